@@ -37,7 +37,12 @@ impl Default for Tolerance {
     /// that a reached formation is visibly exact, loose enough for the perturbed worlds of
     /// Sec. VI-B to settle inside it.
     fn default() -> Self {
-        Tolerance { shape: 0.01, centroid: 0.01, rotation: 1f64.to_radians(), scale: 0.01 }
+        Tolerance {
+            shape: 0.01,
+            centroid: 0.01,
+            rotation: 1f64.to_radians(),
+            scale: 0.01,
+        }
     }
 }
 
@@ -157,6 +162,16 @@ impl Mission {
         (self.world.duration_s * self.rate_hz).round() as u64
     }
 
+    /// The tolerances that decide "reached" for this mission's law: a law that does not control
+    /// the rotation (`current-shape` in 3D, Sec. V-D) is not judged on it.
+    pub fn reach_tolerance(&self) -> Tolerance {
+        let mut t = self.tolerance;
+        if self.controller.law == Law::CurrentShape && self.dim == Dim::D3 {
+            t.rotation = f64::INFINITY;
+        }
+        t
+    }
+
     /// The formation of the full team (validation guaranteed it exists).
     pub fn formation(&self) -> Formation {
         Formation::new(self.dim, &self.shape).expect("validated shape")
@@ -165,8 +180,11 @@ impl Mission {
     /// Reads and validates a mission file.
     pub fn load(path: &Path) -> Result<Mission, SpecError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| SpecError { file: file.clone(), field: "-".into(), msg: format!("cannot read: {e}") })?;
+        let text = std::fs::read_to_string(path).map_err(|e| SpecError {
+            file: file.clone(),
+            field: "-".into(),
+            msg: format!("cannot read: {e}"),
+        })?;
         Mission::parse(&file, &text)
     }
 
@@ -271,7 +289,11 @@ struct Ctx<'a> {
 
 impl Ctx<'_> {
     fn err(&self, field: impl Into<String>, msg: impl Into<String>) -> SpecError {
-        SpecError { file: self.file.to_string(), field: field.into(), msg: msg.into() }
+        SpecError {
+            file: self.file.to_string(),
+            field: field.into(),
+            msg: msg.into(),
+        }
     }
 
     fn finite(&self, field: &str, x: f64) -> Result<f64, SpecError> {
@@ -311,7 +333,10 @@ impl Ctx<'_> {
 
     fn point(&self, field: &str, p: &[f64], dim: usize) -> Result<Vec3, SpecError> {
         if p.len() != dim {
-            return Err(self.err(field, format!("must have {dim} coordinates, got {}", p.len())));
+            return Err(self.err(
+                field,
+                format!("must have {dim} coordinates, got {}", p.len()),
+            ));
         }
         for x in p {
             self.finite(field, *x)?;
@@ -320,7 +345,10 @@ impl Ctx<'_> {
     }
 
     fn points(&self, field: &str, rows: &[Vec<f64>], dim: usize) -> Result<Vec<Vec3>, SpecError> {
-        rows.iter().enumerate().map(|(i, r)| self.point(&format!("{field}[{i}]"), r, dim)).collect()
+        rows.iter()
+            .enumerate()
+            .map(|(i, r)| self.point(&format!("{field}[{i}]"), r, dim))
+            .collect()
     }
 }
 
@@ -331,22 +359,34 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
     // Shape: all rows 2D or all 3D, at least two robots, not degenerate.
     let rows = &raw.shape.points;
     if rows.len() < 2 {
-        return Err(cx.err("shape.points", format!("needs at least 2 robots, got {}", rows.len())));
+        return Err(cx.err(
+            "shape.points",
+            format!("needs at least 2 robots, got {}", rows.len()),
+        ));
     }
     let d = rows[0].len();
     if d != 2 && d != 3 {
-        return Err(cx.err("shape.points[0]", format!("points must be 2D or 3D, got {d} coordinates")));
+        return Err(cx.err(
+            "shape.points[0]",
+            format!("points must be 2D or 3D, got {d} coordinates"),
+        ));
     }
     if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != d) {
         return Err(cx.err(
             format!("shape.points[{i}]"),
-            format!("mixed dimensions: row 0 has {d} coordinates, row {i} has {}", r.len()),
+            format!(
+                "mixed dimensions: row 0 has {d} coordinates, row {i} has {}",
+                r.len()
+            ),
         ));
     }
     let dim = if d == 2 { Dim::D2 } else { Dim::D3 };
     let shape = cx.points("shape.points", rows, d)?;
     let formation = Formation::new(dim, &shape).map_err(|e| match e {
-        ShapeError::Degenerate => cx.err("shape.points", "all points are equal: the shape is degenerate"),
+        ShapeError::Degenerate => cx.err(
+            "shape.points",
+            "all points are equal: the shape is degenerate",
+        ),
         other => cx.err("shape.points", other.to_string()),
     })?;
 
@@ -355,7 +395,11 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
             if s.points.len() != shape.len() {
                 return Err(cx.err(
                     "start.points",
-                    format!("has {} rows but shape.points has {}", s.points.len(), shape.len()),
+                    format!(
+                        "has {} rows but shape.points has {}",
+                        s.points.len(),
+                        shape.len()
+                    ),
                 ));
             }
             cx.points("start.points", &s.points, d)?
@@ -367,10 +411,20 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
     let c = &raw.control;
     let law = Law::from_name(&c.law).ok_or_else(|| {
         let names: Vec<&str> = Law::ALL.iter().map(|(_, n)| *n).collect();
-        cx.err("control.law", format!("unknown law {:?}; expected one of {}", c.law, names.join(", ")))
+        cx.err(
+            "control.law",
+            format!(
+                "unknown law {:?}; expected one of {}",
+                c.law,
+                names.join(", ")
+            ),
+        )
     })?;
     if !law.supports(dim) {
-        return Err(cx.err("control.law", format!("law {:?} is defined in 2D only, but the shape is 3D", c.law)));
+        return Err(cx.err(
+            "control.law",
+            format!("law {:?} is defined in 2D only, but the shape is 3D", c.law),
+        ));
     }
     let gain = |name: &str, v: Option<f64>, default: f64| -> Result<f64, SpecError> {
         cx.positive(&format!("control.{name}"), v.unwrap_or(default))
@@ -385,7 +439,11 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
         alpha_hd: gain("alpha_hd", c.alpha_hd, 1.0)?,
     };
     if alpha_g > 0.0 && !formation.has_affine() {
-        let what = if dim == Dim::D2 { "collinear" } else { "coplanar" };
+        let what = if dim == Dim::D2 {
+            "collinear"
+        } else {
+            "coplanar"
+        };
         return Err(cx.err(
             "control.alpha_g",
             format!("alpha_g > 0 needs a shape of full rank, but the shape is {what} (C_b C_bᵀ is singular)"),
@@ -415,7 +473,10 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
         };
         let scale = cx.positive(&f("scale"), t.scale)?;
         let hold_s = cx.non_negative(&f("hold_s"), t.hold_s)?;
-        targets.push(TargetSpec { target: Target::new(centroid, theta, axis, scale), hold_s });
+        targets.push(TargetSpec {
+            target: Target::new(centroid, theta, axis, scale),
+            hold_s,
+        });
     }
 
     // Tolerances.
@@ -456,7 +517,8 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
 fn validate_world(cx: &Ctx<'_>, w: &RawWorld) -> Result<WorldSpec, SpecError> {
     let d = WorldSpec::default();
     let opt_pos = |name: &str, v: Option<f64>| -> Result<Option<f64>, SpecError> {
-        v.map(|x| cx.positive(&format!("world.{name}"), x)).transpose()
+        v.map(|x| cx.positive(&format!("world.{name}"), x))
+            .transpose()
     };
     let nonneg = |name: &str, v: Option<f64>, def: f64| -> Result<f64, SpecError> {
         cx.non_negative(&format!("world.{name}"), v.unwrap_or(def))
@@ -466,7 +528,10 @@ fn validate_world(cx: &Ctx<'_>, w: &RawWorld) -> Result<WorldSpec, SpecError> {
     };
     let direction_error_deg = nonneg("direction_error_deg", w.direction_error_deg, 0.0)?;
     if direction_error_deg > 180.0 {
-        return Err(cx.err("world.direction_error_deg", format!("must be ≤ 180, got {direction_error_deg}")));
+        return Err(cx.err(
+            "world.direction_error_deg",
+            format!("must be ≤ 180, got {direction_error_deg}"),
+        ));
     }
     Ok(WorldSpec {
         duration_s: cx.positive("world.duration_s", w.duration_s.unwrap_or(d.duration_s))?,
@@ -491,8 +556,13 @@ pub fn validate_team_name(name: &str) -> Result<(), String> {
     if name.is_empty() || name.len() > 64 {
         return Err(format!("must be 1 to 64 characters, got {}", name.len()));
     }
-    if let Some(c) = name.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '-' || *c == '_')) {
-        return Err(format!("{name:?} contains {c:?}; use letters, digits, '-' and '_'"));
+    if let Some(c) = name
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || *c == '-' || *c == '_'))
+    {
+        return Err(format!(
+            "{name:?} contains {c:?}; use letters, digits, '-' and '_'"
+        ));
     }
     Ok(())
 }
@@ -509,9 +579,16 @@ fn toml_error(file: &str, text: &str, e: &toml::de::Error) -> SpecError {
             let line_no = text[..span.start.min(text.len())].matches('\n').count() + 1;
             let line_text = text.lines().nth(line_no - 1).unwrap_or("").trim();
             let key = line_text.split('=').next().unwrap_or("").trim().to_string();
-            (if key.is_empty() { "-".to_string() } else { key }, format!("line {line_no}: "))
+            (
+                if key.is_empty() { "-".to_string() } else { key },
+                format!("line {line_no}: "),
+            )
         }
         None => ("-".to_string(), String::new()),
     };
-    SpecError { file: file.to_string(), field, msg: format!("{line}{msg}") }
+    SpecError {
+        file: file.to_string(),
+        field,
+        msg: format!("{line}{msg}"),
+    }
 }

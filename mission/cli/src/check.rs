@@ -1,0 +1,140 @@
+//! `mission check`: the one-screen summary of a validated mission, with the convergence time
+//! the gains predict.
+
+use std::fmt::Write;
+
+use mission::law::{Dim, Law, Target};
+use mission::Mission;
+use sim_world::reach;
+
+/// The summary `mission check` prints.
+pub fn summary(m: &Mission) -> String {
+    let mut s = String::new();
+    let f = m.formation();
+    let g = &m.controller.gains;
+    let _ = writeln!(
+        s,
+        "mission {:?}: {} robots in {}D, law {}",
+        m.name,
+        m.n(),
+        m.dim.n(),
+        m.controller.law.name()
+    );
+    let _ = writeln!(
+        s,
+        "gains: alpha_h={} alpha_g={} alpha_0={} alpha_theta={} alpha_s={} alpha_hd={}; rate {} Hz (dt = {} s)",
+        g.alpha_h, g.alpha_g, g.alpha_0, g.alpha_theta, g.alpha_s, g.alpha_hd, m.rate_hz, m.dt()
+    );
+    let _ = writeln!(
+        s,
+        "shape: RMS radius {:.4} m, affine term {}",
+        f.rms_radius(),
+        if f.has_affine() {
+            "available"
+        } else {
+            "unavailable (shape not of full rank)"
+        }
+    );
+    let tol = &m.tolerance;
+    let _ = writeln!(
+        s,
+        "tolerance: shape {} , centroid {} (relative to s_d·radius), rotation {:.3} deg, scale {} (relative)",
+        tol.shape,
+        tol.centroid,
+        m.reach_tolerance().rotation.to_degrees(),
+        tol.scale
+    );
+    let rates = Rates::of(m);
+    let mut from = m.start.clone();
+    let mut total = 0.0;
+    for (k, t) in m.targets.iter().enumerate() {
+        let c = t.target.centroid;
+        let c = if m.dim == Dim::D2 {
+            format!("[{}, {}]", c.x, c.y)
+        } else {
+            format!("[{}, {}, {}]", c.x, c.y, c.z)
+        };
+        let _ = write!(
+            s,
+            "target {k}: centroid {c}, rotation {} deg",
+            round9(t.target.theta.to_degrees())
+        );
+        if m.dim == Dim::D3 {
+            let a = t.target.axis;
+            let _ = write!(s, " about [{:.3}, {:.3}, {:.3}]", a.x, a.y, a.z);
+        }
+        let _ = write!(s, ", scale {}", t.target.scale);
+        if t.hold_s > 0.0 {
+            let _ = write!(s, ", hold {} s", t.hold_s);
+        }
+        let eta = rates.settle(m, &from, &t.target) + t.hold_s;
+        total += eta;
+        let _ = writeln!(s, "; expected {eta:.2} s");
+        from = (0..m.n())
+            .map(|i| f.target_position(&t.target, i))
+            .collect();
+    }
+    let _ = writeln!(
+        s,
+        "expected convergence: {total:.2} s ({}) of duration {} s",
+        if m.controller.law == Law::Decoupled {
+            "from the exponential rates of Theorem 1; the shape term is an upper bound when alpha_g > 0"
+        } else {
+            "an estimate: only the decoupled law has exact rates"
+        },
+        m.world.duration_s
+    );
+    if !m.world.is_ideal() {
+        let _ = writeln!(s, "world: perturbed ({:?})", m.world);
+    }
+    s
+}
+
+/// Exponential rates (1/s) of the error variables under the mission's gains.
+struct Rates {
+    shape: f64,
+    centroid: f64,
+    rotation: f64,
+    scale: f64,
+}
+
+impl Rates {
+    fn of(m: &Mission) -> Rates {
+        let g = &m.controller.gains;
+        // √γ decays at α_H when α_G = 0 (γ at 2α_H, eq. (32)); the affine term only speeds it up.
+        let (rotation, scale) = match m.controller.law {
+            Law::Similarity => (g.alpha_hd, g.alpha_hd),
+            Law::Dimarogonas | Law::Krick => (g.alpha_h, g.alpha_h),
+            _ => (g.alpha_theta, g.alpha_s),
+        };
+        Rates {
+            shape: g.alpha_h,
+            centroid: g.alpha_0,
+            rotation,
+            scale,
+        }
+    }
+
+    /// Time for the slowest error variable to fall within tolerance, from `q` to `target`.
+    fn settle(&self, m: &Mission, q: &[mission::Vec3], target: &Target) -> f64 {
+        let f = m.formation();
+        let snap = f.snapshot(q, target);
+        let e = snap.metrics(q);
+        let len = target.scale * f.rms_radius();
+        let tol = &m.reach_tolerance();
+        let shape = (2.0 * e.gamma / m.n() as f64).sqrt() / len;
+        [
+            reach::settle_time(shape, tol.shape, self.shape),
+            reach::settle_time(e.e_0.norm() / len, tol.centroid, self.centroid),
+            reach::settle_time(e.e_theta.abs(), tol.rotation, self.rotation),
+            reach::settle_time(e.e_s.abs() / target.scale, tol.scale, self.scale),
+        ]
+        .into_iter()
+        .fold(0.0, f64::max)
+    }
+}
+
+/// Rounds to 9 decimals for display (30° read from the file prints as 30, not 29.999999999999996).
+fn round9(x: f64) -> f64 {
+    (x * 1e9).round() / 1e9
+}
