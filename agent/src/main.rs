@@ -1,1 +1,387 @@
-fn main() {}
+//! `agent`: one robot's process. A thin tokio/Zenoh driver around [`agent::AgentCore`]: it gets
+//! the mission, declares the robot's liveliness token, feeds sensing, peers' poses and
+//! liveliness into the core, emulates the mission's network delay and loss on the poses it
+//! receives, and publishes what the core says.
+//!
+//! Exit status: 0 on a clean stop (SIGTERM, Ctrl-C, parent gone), 2 bad input, 1 otherwise.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use agent::{AgentConfig, AgentCore, Input, Output};
+use anyhow::Context;
+use clap::Parser;
+use mission::wire::{self, Body, Counters};
+use mission::Mission;
+use mission_net::{BadZenohArgs, Keys, ZenohArgs};
+// The agent uses the world model only for its network emulation (the `[world]` section's
+// delay and loss on the poses it receives), never for physics.
+use sim_world::link::{DelayQueue, LinkModel};
+use sim_world::rng::Rng;
+use tokio::sync::mpsc;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::{Locality, SampleKind};
+
+/// One robot of a deformo team.
+#[derive(Parser, Debug)]
+#[command(name = "agent", version, about)]
+struct Args {
+    /// Robot id: 0..N-1 in the mission's shape order.
+    #[arg(long)]
+    id: u32,
+    /// Team name (the mission's `name`); required unless --mission is given.
+    #[arg(long)]
+    team: Option<String>,
+    /// Read the mission from this file instead of fetching it from the world.
+    #[arg(long, value_name = "FILE")]
+    mission: Option<PathBuf>,
+    /// Seconds to keep asking the network for the mission before giving up.
+    #[arg(long, default_value_t = 30.0)]
+    mission_timeout_s: f64,
+    /// A peer or our own sensing older than this many ms counts as stale (default: 10 control
+    /// periods, at least 250 ms).
+    #[arg(long)]
+    stale_ms: Option<f64>,
+    /// Exit when the process that started this one exits (used by `mission run`).
+    #[arg(long)]
+    exit_with_parent: bool,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+#[derive(Debug)]
+struct BadInput(String);
+impl std::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for BadInput {}
+
+fn main() -> ExitCode {
+    let args = match Args::try_parse() {
+        Ok(a) => a,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            };
+        }
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .try_init();
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: starting the runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    match rt.block_on(run(args)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            if e.downcast_ref::<BadInput>().is_some() || e.downcast_ref::<BadZenohArgs>().is_some()
+            {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            } else {
+                eprintln!("error: {e:#}");
+                ExitCode::from(1)
+            }
+        }
+    }
+}
+
+enum Net {
+    Sensed(Vec<u8>),
+    Pose { key: String, bytes: Vec<u8> },
+    Alive { key: String, up: bool },
+}
+
+/// Asks the world for the mission until `timeout`, saying in the log that it waits.
+async fn fetch_mission(
+    session: &zenoh::Session,
+    keys: &Keys,
+    timeout: Duration,
+) -> anyhow::Result<Mission> {
+    let deadline = Instant::now() + timeout;
+    let mut said = false;
+    loop {
+        // With nobody serving the key, `get` ends at once with no reply: retry until the deadline.
+        let replies = session
+            .get(keys.mission())
+            .timeout(Duration::from_secs(1))
+            .await
+            .map_err(|e| anyhow::anyhow!("zenoh get: {e}"))?;
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                let bytes = sample.payload().to_bytes();
+                // The mission's size is unknown before it is parsed: validate the team only.
+                match wire::decode(&bytes, keys.team(), usize::MAX) {
+                    Ok(Body::Mission { toml }) => {
+                        return Mission::parse(&format!("mission from {}", keys.mission()), &toml)
+                            .map_err(|e| BadInput(e.to_string()).into());
+                    }
+                    Ok(_) => tracing::warn!("unexpected reply on {}", keys.mission()),
+                    Err(e) => tracing::warn!(error = %e, "undecodable mission reply"),
+                }
+            }
+        }
+        if Instant::now() >= deadline {
+            anyhow::bail!(
+                "could not fetch the mission: nobody answered on key {} within {:.0} s (is the world running and reachable?)",
+                keys.mission(),
+                timeout.as_secs_f64()
+            );
+        }
+        if !said {
+            tracing::info!(key = %keys.mission(), "waiting for the world to serve the mission");
+            said = true;
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+async fn run(args: Args) -> anyhow::Result<()> {
+    let parent = std::os::unix::process::parent_id();
+    let file_mission = match &args.mission {
+        Some(p) => Some(Mission::load(p).map_err(|e| BadInput(e.to_string()))?),
+        None => None,
+    };
+    let team = match (&args.team, &file_mission) {
+        (Some(t), Some(m)) if *t != m.name => {
+            return Err(BadInput(format!(
+                "--team {t:?} differs from the mission's name {:?}",
+                m.name
+            ))
+            .into())
+        }
+        (Some(t), _) => t.clone(),
+        (None, Some(m)) => m.name.clone(),
+        (None, None) => return Err(BadInput("give --team NAME (or --mission FILE)".into()).into()),
+    };
+    mission::spec::validate_team_name(&team).map_err(|m| BadInput(format!("--team: {m}")))?;
+    let keys = Keys::new(&team);
+    let session = args.zenoh.open().await?;
+    let mission = match file_mission {
+        Some(m) => m,
+        None => {
+            fetch_mission(
+                &session,
+                &keys,
+                Duration::from_secs_f64(args.mission_timeout_s),
+            )
+            .await?
+        }
+    };
+    let n = mission.n();
+    if args.id as usize >= n {
+        return Err(BadInput(format!(
+            "agent id {} is outside the mission {:?}, whose robots are 0..{}",
+            args.id,
+            mission.name,
+            n - 1
+        ))
+        .into());
+    }
+    let id = args.id;
+    tracing::info!(team = %team, id, zid = %session.zid(), "agent up");
+
+    let mut cfg = AgentConfig::for_mission(&mission);
+    if let Some(ms) = args.stale_ms {
+        cfg.stale_after = ms / 1000.0;
+    }
+    let link = LinkModel::from_spec(&mission.world);
+    let mut net_rng = Rng::stream(mission.world.seed, 1000 + id as u64);
+    let dt = mission.dt();
+    let mut core = AgentCore::new(mission, id, cfg);
+
+    let _token = session
+        .liveliness()
+        .declare_token(keys.alive(id))
+        .await
+        .map_err(anyhow_z)?;
+    let (tx, mut rx) = mpsc::channel::<Net>(8192);
+    let txs = tx.clone();
+    let _sense = session
+        .declare_subscriber(keys.sense(id))
+        .callback(move |s| {
+            let _ = txs.try_send(Net::Sensed(s.payload().to_bytes().into_owned()));
+        })
+        .await
+        .map_err(anyhow_z)?;
+    let txp = tx.clone();
+    let _poses = session
+        .declare_subscriber(keys.poses())
+        .allowed_origin(Locality::Remote)
+        .callback(move |s| {
+            let _ = txp.try_send(Net::Pose {
+                key: s.key_expr().as_str().to_string(),
+                bytes: s.payload().to_bytes().into_owned(),
+            });
+        })
+        .await
+        .map_err(anyhow_z)?;
+    let txa = tx.clone();
+    let _alive = session
+        .liveliness()
+        .declare_subscriber(keys.alive_all())
+        .history(true)
+        .callback(move |s| {
+            let _ = txa.try_send(Net::Alive {
+                key: s.key_expr().as_str().to_string(),
+                up: s.kind() == SampleKind::Put,
+            });
+        })
+        .await
+        .map_err(anyhow_z)?;
+    let publisher = |key: String| {
+        session
+            .declare_publisher(key)
+            .congestion_control(CongestionControl::Drop)
+            .priority(Priority::RealTime)
+            .express(true)
+    };
+    let pose_pub = publisher(keys.pose(id)).await.map_err(anyhow_z)?;
+    let cmd_pub = publisher(keys.cmd(id)).await.map_err(anyhow_z)?;
+    let event_pub = session
+        .declare_publisher(keys.event(id))
+        .await
+        .map_err(anyhow_z)?;
+    let stats_pub = session
+        .declare_publisher(keys.stats(id))
+        .await
+        .map_err(anyhow_z)?;
+
+    let clock = Instant::now();
+    let now = || clock.elapsed().as_secs_f64();
+    let mut counters = Counters::default();
+    let mut delayed: DelayQueue<(u32, u64, mission::Vec3)> = DelayQueue::default();
+    let mut out = Vec::new();
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(dt));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut stats_tick = tokio::time::interval(Duration::from_secs(1));
+    let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .context("SIGTERM handler")?;
+
+    loop {
+        let next = delayed
+            .next_due()
+            .map(|d| clock + Duration::from_secs_f64(d.max(0.0)));
+        let far = Instant::now() + Duration::from_secs(3600);
+        tokio::select! {
+            Some(m) = rx.recv() => {
+                counters.received += 1;
+                match m {
+                    Net::Sensed(bytes) => match wire::decode_for_key(&bytes, &team, n, id) {
+                        Ok(Body::Sensed { tick, pos, target, lockstep, members, .. }) => {
+                            let input = Input::Sensed { tick, pos: wire::from_wire(pos), target: target as usize, lockstep, members };
+                            core.handle(now(), input, &mut out);
+                        }
+                        Ok(_) => counters.dropped += 1,
+                        Err(e) => { counters.dropped += 1; tracing::debug!(error = %e, "dropped sensing"); }
+                    },
+                    Net::Pose { key, bytes } => {
+                        let decoded = Keys::id_of(&key).ok_or(()).and_then(|kid| wire::decode_for_key(&bytes, &team, n, kid).map_err(|_| ()));
+                        match decoded {
+                            Ok(Body::Pose { id: pid, tick, pos }) => {
+                                // The team link's emulated delay and loss, applied on reception.
+                                // Lockstep is exact by definition: nothing is emulated there.
+                                match link.draw_ms(&mut net_rng) {
+                                    None => counters.dropped += 1,
+                                    Some(ms) if ms > 0.0 => {
+                                        counters.delayed += 1;
+                                        delayed.push(now() + ms / 1000.0, (pid, tick, wire::from_wire(pos)));
+                                    }
+                                    Some(_) => core.handle(now(), Input::Pose { id: pid, tick, pos: wire::from_wire(pos) }, &mut out),
+                                }
+                            }
+                            _ => counters.dropped += 1,
+                        }
+                    }
+                    Net::Alive { key, up } => {
+                        if key == keys.alive_world() {
+                            core.handle(now(), Input::World(up), &mut out);
+                        } else if let Some(pid) = Keys::id_of(&key) {
+                            core.handle(now(), if up { Input::PeerUp(pid) } else { Input::PeerDown(pid) }, &mut out);
+                        }
+                    }
+                }
+            }
+            _ = tokio::time::sleep_until(next.unwrap_or(far).into()) => {
+                for (pid, tick, pos) in delayed.pop_due(now()) {
+                    core.handle(now(), Input::Pose { id: pid, tick, pos }, &mut out);
+                }
+            }
+            _ = tick.tick() => {
+                core.handle(now(), Input::Tick, &mut out);
+                if args.exit_with_parent && mission_net::parent_gone(parent) {
+                    tracing::info!("parent gone: stopping");
+                    break;
+                }
+            }
+            _ = stats_tick.tick() => {
+                let _ = stats_pub.put(wire::encode(&team, &Body::Stats { id, counters })).await;
+            }
+            _ = tokio::signal::ctrl_c() => break,
+            _ = sigterm.recv() => break,
+        }
+        for o in out.drain(..) {
+            let (publisher, body) = match o {
+                Output::Pose { tick, pos } => (
+                    &pose_pub,
+                    Body::Pose {
+                        id,
+                        tick,
+                        pos: wire::to_wire(pos),
+                    },
+                ),
+                Output::Command { tick, vel } => (
+                    &cmd_pub,
+                    Body::Command {
+                        id,
+                        tick,
+                        vel: wire::to_wire(vel),
+                    },
+                ),
+                Output::Event { kind, detail } => {
+                    tracing::info!(kind, %detail, "event");
+                    (
+                        &event_pub,
+                        Body::Event {
+                            id,
+                            unix_ms: mission_net::unix_ms(),
+                            kind: kind.into(),
+                            detail,
+                        },
+                    )
+                }
+            };
+            counters.sent += 1;
+            if let Err(e) = publisher.put(wire::encode(&team, &body)).await {
+                tracing::warn!(error = %e, "publish failed");
+            }
+        }
+    }
+    let _ = stats_pub
+        .put(wire::encode(&team, &Body::Stats { id, counters }))
+        .await;
+    let _ = session.close().await;
+    Ok(())
+}
+
+fn anyhow_z(e: zenoh::Error) -> anyhow::Error {
+    anyhow::anyhow!("zenoh: {e}")
+}

@@ -8,6 +8,7 @@
 
 pub mod law;
 pub mod spec;
+pub mod wire;
 
 pub use law::{Controller, Dim, Formation, Gains, Law, Metrics, Snapshot, Target, Vec3};
-pub use spec::{Mission, SpecError, TargetSpec, Tolerance, WorldSpec};
+pub use spec::{Mission, ObjectKind, ObjectSpec, SpecError, TargetSpec, Tolerance, WorldSpec};

@@ -5,10 +5,12 @@
 //! Only the world holds true positions; a robot's controller sees them only through sensing.
 
 pub mod link;
+pub mod object;
 pub mod physics;
 pub mod reach;
 pub mod record;
 pub mod rng;
+pub mod server;
 pub mod sim;
 
 pub use sim::{simulate, Sample, Simulation};

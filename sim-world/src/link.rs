@@ -149,3 +149,56 @@ mod tests {
         assert!(ch.deliver(9).is_empty());
     }
 }
+
+/// Messages held back until a wall-clock time (s, driver's monotonic origin): the networked
+/// processes' emulation of delay.
+#[derive(Debug)]
+pub struct DelayQueue<T> {
+    items: Vec<(f64, u64, T)>,
+    seq: u64,
+}
+
+impl<T> Default for DelayQueue<T> {
+    fn default() -> Self {
+        DelayQueue {
+            items: Vec::new(),
+            seq: 0,
+        }
+    }
+}
+
+impl<T> DelayQueue<T> {
+    /// Holds `msg` until `due`.
+    pub fn push(&mut self, due: f64, msg: T) {
+        self.seq += 1;
+        self.items.push((due, self.seq, msg));
+    }
+
+    /// The earliest due time, if any.
+    pub fn next_due(&self) -> Option<f64> {
+        self.items.iter().map(|(d, _, _)| *d).min_by(f64::total_cmp)
+    }
+
+    /// Removes and returns every message due at or before `now`, earliest first.
+    pub fn pop_due(&mut self, now: f64) -> Vec<T> {
+        let mut due: Vec<(f64, u64, T)> = Vec::new();
+        let mut i = 0;
+        while i < self.items.len() {
+            if self.items[i].0 <= now {
+                due.push(self.items.swap_remove(i));
+            } else {
+                i += 1;
+            }
+        }
+        due.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        due.into_iter().map(|(_, _, m)| m).collect()
+    }
+
+    pub fn len(&self) -> usize {
+        self.items.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.items.is_empty()
+    }
+}

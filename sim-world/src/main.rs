@@ -1,1 +1,525 @@
-fn main() {}
+//! `sim-world`: the networked world process. A thin tokio/Zenoh driver around
+//! [`sim_world::server::WorldCore`]: it serves the mission, publishes each robot's sensing,
+//! takes the robots' commands, paces the physics on the wall clock (or in lockstep), and
+//! writes the records.
+//!
+//! Exit status: 0 every target reached, 2 bad input, 1 anything else (including a run that
+//! ended without reaching every target).
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Parser;
+use mission::wire::{self, Body};
+use mission::Mission;
+use mission_net::{BadZenohArgs, Keys, ZenohArgs};
+use serde::Serialize;
+use sim_world::reach::TargetOutcome;
+use sim_world::record::{self, FinalErrors, Recorder};
+use sim_world::server::{percentile, Outgoing, Sample, WorldCore, WorldEvent, WorldStats};
+use tokio::sync::mpsc;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::SampleKind;
+
+/// The world of a deformo team: true positions, kinematics, perturbations, records.
+#[derive(Parser, Debug)]
+#[command(name = "sim-world", version, about)]
+struct Args {
+    /// The mission file (TOML).
+    mission: PathBuf,
+    /// Directory for trajectory.csv, metrics.csv, events.jsonl and summary.json.
+    #[arg(long)]
+    out: PathBuf,
+    /// Deterministic mode: integrate tick k only once every live robot's tick-k command is in.
+    #[arg(long)]
+    lockstep: bool,
+    /// Seconds to wait for every robot's agent before starting with those present.
+    #[arg(long, default_value_t = 30.0)]
+    wait_agents_s: f64,
+    /// Keep running until the mission's duration even after every target is reached.
+    #[arg(long)]
+    full_duration: bool,
+    /// Print a JSON status line (prefixed `STATUS `) on stdout twice a second.
+    #[arg(long)]
+    status: bool,
+    /// Exit when the process that started this one exits (used by `mission run`).
+    #[arg(long)]
+    exit_with_parent: bool,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+/// An error the user must fix.
+#[derive(Debug)]
+struct BadInput(String);
+impl std::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for BadInput {}
+
+fn main() -> ExitCode {
+    let args = match Args::try_parse() {
+        Ok(a) => a,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            };
+        }
+    };
+    init_tracing();
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: starting the runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    match rt.block_on(run(args)) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(e) => {
+            if e.downcast_ref::<BadInput>().is_some() || e.downcast_ref::<BadZenohArgs>().is_some()
+            {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            } else {
+                eprintln!("error: {e:#}");
+                ExitCode::from(1)
+            }
+        }
+    }
+}
+
+fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .try_init();
+}
+
+/// What the Zenoh callbacks hand to the loop.
+enum Net {
+    Msg {
+        kind: Kind,
+        key: String,
+        bytes: Vec<u8>,
+    },
+    Alive {
+        key: String,
+        up: bool,
+    },
+}
+
+#[derive(Clone, Copy)]
+enum Kind {
+    Cmd,
+    Event,
+    Stats,
+}
+
+/// `summary.json` of a networked run.
+#[derive(Serialize)]
+struct RunSummary {
+    mission: String,
+    law: String,
+    n: usize,
+    dim: usize,
+    mode: &'static str,
+    converged: bool,
+    interrupted: bool,
+    targets: Vec<TargetOutcome>,
+    #[serde(rename = "final")]
+    final_errors: FinalErrors,
+    final_live: Vec<u32>,
+    steps: u64,
+    sim_time_s: f64,
+    wall_time_s: f64,
+    messages: WorldStats,
+    loop_latency_ms: Latency,
+}
+
+#[derive(Serialize)]
+struct Latency {
+    samples: usize,
+    p50: f64,
+    p99: f64,
+}
+
+struct Io {
+    rec: Recorder,
+    events: std::fs::File,
+    t0: Instant,
+}
+
+impl Io {
+    fn event(&mut self, t_sim: f64, source: &str, id: Option<u32>, kind: &str, detail: &str) {
+        let detail: serde_json::Value =
+            serde_json::from_str(detail).unwrap_or(serde_json::Value::String(detail.into()));
+        let line = serde_json::json!({
+            "t": t_sim, "unix_ms": mission_net::unix_ms(), "source": source, "id": id, "kind": kind, "detail": detail,
+        });
+        // One write per whole line, flushed at once: a crash never leaves half an event.
+        let _ = writeln!(self.events, "{line}");
+        tracing::info!(source, ?id, kind, %detail, "event");
+    }
+
+    fn world_events(&mut self, t: f64, evs: &mut Vec<WorldEvent>) {
+        for e in evs.drain(..) {
+            self.event(t, "world", e.id, e.kind, &e.detail);
+        }
+    }
+}
+
+async fn run(args: Args) -> anyhow::Result<bool> {
+    let mission = Mission::load(&args.mission).map_err(|e| BadInput(e.to_string()))?;
+    let text = std::fs::read_to_string(&args.mission).context("reading the mission")?;
+    let n = mission.n();
+    let keys = Keys::new(&mission.name);
+    let team = mission.name.clone();
+    let parent = std::os::unix::process::parent_id();
+
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let rec = Recorder::create(&args.out, mission.dim)
+        .with_context(|| format!("records in {}", args.out.display()))?;
+    let events =
+        std::fs::File::create(args.out.join("events.jsonl")).context("creating events.jsonl")?;
+    let mut io = Io {
+        rec,
+        events,
+        t0: Instant::now(),
+    };
+
+    let session = args.zenoh.open().await?;
+    tracing::info!(team = %team, zid = %session.zid(), "world session open");
+    let _token = session
+        .liveliness()
+        .declare_token(keys.alive_world())
+        .await
+        .map_err(anyhow_z)?;
+    let queryable = session
+        .declare_queryable(keys.mission())
+        .await
+        .map_err(anyhow_z)?;
+
+    let (tx, mut rx) = mpsc::channel::<Net>(8192);
+    let mut subs = Vec::new();
+    for (kind, key) in [
+        (Kind::Cmd, keys.cmds()),
+        (Kind::Event, keys.events()),
+        (Kind::Stats, keys.all_stats()),
+    ] {
+        let tx = tx.clone();
+        let sub = session
+            .declare_subscriber(key)
+            .callback(move |s| {
+                // Never block a zenoh thread: a full queue drops (and the loop counts it).
+                let _ = tx.try_send(Net::Msg {
+                    kind,
+                    key: s.key_expr().as_str().to_string(),
+                    bytes: s.payload().to_bytes().into_owned(),
+                });
+            })
+            .await
+            .map_err(anyhow_z)?;
+        subs.push(sub);
+    }
+    let tx_alive = tx.clone();
+    let _alive = session
+        .liveliness()
+        .declare_subscriber(keys.alive_all())
+        .history(true)
+        .callback(move |s| {
+            let _ = tx_alive.try_send(Net::Alive {
+                key: s.key_expr().as_str().to_string(),
+                up: s.kind() == SampleKind::Put,
+            });
+        })
+        .await
+        .map_err(anyhow_z)?;
+    let mut pubs = Vec::with_capacity(n);
+    for i in 0..n as u32 {
+        pubs.push(
+            session
+                .declare_publisher(keys.sense(i))
+                .congestion_control(CongestionControl::Drop)
+                .priority(Priority::RealTime)
+                .express(true)
+                .await
+                .map_err(anyhow_z)?,
+        );
+    }
+
+    let mut core = WorldCore::new(mission.clone(), args.lockstep);
+    let mut wevents = Vec::new();
+    let mission_reply = wire::encode(&team, &Body::Mission { toml: text });
+    let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .context("SIGTERM handler")?;
+    let mut interrupted = false;
+
+    // Handles one network input; returns nothing, updates the core.
+    let clock = Instant::now();
+    let now = |c: &Instant| c.elapsed().as_secs_f64();
+    macro_rules! on_net {
+        ($m:expr) => {
+            match $m {
+                Net::Alive { key, up } => {
+                    if let Some(id) = Keys::id_of(&key) {
+                        core.token(id, up, &mut wevents);
+                    }
+                }
+                Net::Msg { kind, key, bytes } => match Keys::id_of(&key) {
+                    None => core.drop_msg("bad-key"),
+                    Some(kid) => match wire::decode_for_key(&bytes, &team, n, kid) {
+                        Err(e) => {
+                            tracing::debug!(%key, error = %e, "dropped message");
+                            core.drop_msg(e.reason());
+                        }
+                        Ok(body) => match (kind, body) {
+                            (Kind::Cmd, Body::Command { id, tick, vel }) => core.command_in(now(&clock), id, tick, wire::from_wire(vel)),
+                            (Kind::Event, Body::Event { id, unix_ms: _, kind, detail }) => {
+                                io.event(core.time(), "agent", Some(id), &kind, &detail)
+                            }
+                            (Kind::Stats, Body::Stats { id, counters }) => core.agent_stats(id, counters),
+                            _ => core.drop_msg("wrong-body-for-key"),
+                        },
+                    },
+                },
+            }
+        };
+    }
+
+    // Wait for the team.
+    let wait_deadline = Instant::now() + Duration::from_secs_f64(args.wait_agents_s);
+    let mut last_log = Instant::now() - Duration::from_secs(10);
+    io.event(
+        0.0,
+        "world",
+        None,
+        "world-up",
+        &format!("{{\"lockstep\":{}}}", args.lockstep),
+    );
+    while core.tokens().len() < n && Instant::now() < wait_deadline {
+        if last_log.elapsed() >= Duration::from_secs(2) {
+            tracing::info!("waiting for agents: {}/{} live", core.tokens().len(), n);
+            last_log = Instant::now();
+        }
+        tokio::select! {
+            Some(m) = rx.recv() => on_net!(m),
+            Ok(q) = queryable.recv_async() => { let _ = q.reply(keys.mission(), mission_reply.clone()).await; }
+            _ = tokio::time::sleep(Duration::from_millis(100)) => {}
+            _ = tokio::signal::ctrl_c() => { interrupted = true; break; }
+            _ = sigterm.recv() => { interrupted = true; break; }
+        }
+        if args.exit_with_parent && mission_net::parent_gone(parent) {
+            interrupted = true;
+            break;
+        }
+        io.world_events(0.0, &mut wevents);
+    }
+    tracing::info!("starting with {}/{} agents live", core.tokens().len(), n);
+
+    let dt = mission.dt();
+    let steps = mission.steps();
+    let started = Instant::now();
+    let mut last_status = Instant::now() - Duration::from_secs(1);
+    let mut last_sample: Option<Sample> = None;
+    let mut delayed: sim_world::link::DelayQueue<Outgoing> = Default::default();
+    let mut finished = interrupted;
+    while !finished {
+        // ---- sample Q_k, record it, hand out tick k's sensing
+        let sample = core.sample();
+        io.rec
+            .positions(sample.t, core.positions())
+            .context("writing trajectory.csv")?;
+        io.rec
+            .metrics(sample.t, &sample.metrics, sample.target)
+            .context("writing metrics.csv")?;
+        if let Some(j) = sample.reached {
+            io.event(
+                sample.t,
+                "world",
+                None,
+                "target-reached",
+                &format!("{{\"target\":{j}}}"),
+            );
+        }
+        if args.status && last_status.elapsed() >= Duration::from_millis(500) {
+            print_status(&sample, n);
+            last_status = Instant::now();
+        }
+        let done = core.progress().done() && !args.full_duration;
+        let k = sample.k;
+        last_sample = Some(sample);
+        if done || k >= steps {
+            break;
+        }
+        let mut members = core.live();
+        for o in core.sensing(now(&clock)) {
+            publish_or_hold(&pubs, &team, o, now(&clock), &mut delayed).await;
+        }
+
+        // ---- wait: until the next tick (free-running) or every command of tick k (lockstep)
+        let tick_end = started + Duration::from_secs_f64((k + 1) as f64 * dt);
+        let mut stall_log = Instant::now();
+        loop {
+            if args.lockstep {
+                if core.lockstep_ready(&members) && !members.is_empty() {
+                    break;
+                }
+                let live = core.live();
+                if live != members {
+                    // A robot came or went while we waited: ask again with the new team.
+                    members = live;
+                    for o in core.sensing(now(&clock)) {
+                        publish_or_hold(&pubs, &team, o, now(&clock), &mut delayed).await;
+                    }
+                }
+                if stall_log.elapsed() > Duration::from_secs(5) {
+                    tracing::warn!(tick = k, ?members, "lockstep: still waiting for commands");
+                    stall_log = Instant::now();
+                }
+            } else if Instant::now() >= tick_end {
+                break;
+            }
+            let next_delayed = delayed
+                .next_due()
+                .into_iter()
+                .chain(core.next_due())
+                .fold(f64::INFINITY, f64::min);
+            let wake = if args.lockstep {
+                Instant::now() + Duration::from_millis(50)
+            } else {
+                tick_end
+            };
+            let wake = if next_delayed.is_finite() {
+                wake.min(clock + Duration::from_secs_f64(next_delayed.max(0.0)))
+            } else {
+                wake
+            };
+            tokio::select! {
+                Some(m) = rx.recv() => on_net!(m),
+                Ok(q) = queryable.recv_async() => { let _ = q.reply(keys.mission(), mission_reply.clone()).await; }
+                _ = tokio::time::sleep_until(wake.into()) => {}
+                _ = tokio::signal::ctrl_c() => { interrupted = true; finished = true; break; }
+                _ = sigterm.recv() => { interrupted = true; finished = true; break; }
+            }
+            let t = now(&clock);
+            core.poll(t);
+            for o in delayed.pop_due(t) {
+                publish(&pubs, &team, &o).await;
+            }
+            io.world_events(core.time(), &mut wevents);
+            if args.exit_with_parent && mission_net::parent_gone(parent) {
+                interrupted = true;
+                finished = true;
+                break;
+            }
+        }
+        if finished {
+            break;
+        }
+        core.step(now(&clock), &mut wevents);
+        io.world_events(core.time(), &mut wevents);
+    }
+
+    // ---- summary
+    io.rec.flush().context("flushing records")?;
+    let last = match last_sample {
+        Some(s) => s,
+        None => core.sample(),
+    };
+    if args.status {
+        print_status(&last, n);
+    }
+    let lat = core.latency();
+    let summary = RunSummary {
+        mission: mission.name.clone(),
+        law: mission.controller.law.name().into(),
+        n,
+        dim: mission.dim.n(),
+        mode: if args.lockstep {
+            "lockstep"
+        } else {
+            "free-running"
+        },
+        converged: core.progress().done(),
+        interrupted,
+        targets: core.progress().outcomes(),
+        final_errors: FinalErrors::from(&last.metrics),
+        final_live: last.live.clone(),
+        steps: last.k,
+        sim_time_s: last.t,
+        wall_time_s: io.t0.elapsed().as_secs_f64(),
+        messages: core.stats.clone(),
+        loop_latency_ms: Latency {
+            samples: lat.len(),
+            p50: percentile(lat, 50.0) * 1e3,
+            p99: percentile(lat, 99.0) * 1e3,
+        },
+    };
+    io.event(
+        last.t,
+        "world",
+        None,
+        "world-end",
+        &format!(
+            "{{\"converged\":{},\"interrupted\":{interrupted}}}",
+            summary.converged
+        ),
+    );
+    record::write_json_atomic(&args.out.join("summary.json"), &summary)
+        .context("writing summary.json")?;
+    tracing::info!(converged = summary.converged, "world done");
+    let _ = session.close().await;
+    Ok(summary.converged)
+}
+
+async fn publish_or_hold(
+    pubs: &[zenoh::pubsub::Publisher<'_>],
+    team: &str,
+    o: Outgoing,
+    now: f64,
+    delayed: &mut sim_world::link::DelayQueue<Outgoing>,
+) {
+    if o.delay > 0.0 {
+        delayed.push(now + o.delay, o);
+    } else {
+        publish(pubs, team, &o).await;
+    }
+}
+
+async fn publish(pubs: &[zenoh::pubsub::Publisher<'_>], team: &str, o: &Outgoing) {
+    if let Err(e) = pubs[o.id as usize].put(wire::encode(team, &o.body)).await {
+        tracing::warn!(id = o.id, error = %e, "publishing sensing failed");
+    }
+}
+
+fn print_status(s: &Sample, n: usize) {
+    let line = serde_json::json!({
+        "t": s.t, "gamma": s.metrics.gamma, "e0": s.metrics.e_0.norm(), "e_theta": s.metrics.e_theta,
+        "e_s": s.metrics.e_s, "live": s.live.len(), "n": n, "target": s.target,
+    });
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "STATUS {line}");
+    let _ = out.flush();
+}
+
+fn anyhow_z(e: zenoh::Error) -> anyhow::Error {
+    anyhow::anyhow!("zenoh: {e}")
+}

@@ -1,0 +1,324 @@
+//! The wire format: every message robots and the world exchange, and the only types here that
+//! derive the serialisation traits.
+//!
+//! A message is `version: u16` then an [`Envelope`] (team name and [`Body`]), encoded with
+//! bincode 2 (standard configuration: little-endian varints). The version is decoded on its own
+//! first, so a peer speaking another version is recognised as such, not as garbage. Anyone can
+//! publish on a key: [`decode`] checks the version, the team, the robot id against the mission
+//! and that every number is finite, and the receiver drops (and counts) what fails.
+
+use serde::{Deserialize, Serialize};
+
+use crate::law::Vec3;
+
+/// The protocol version this build speaks. Bump it on any change of [`Envelope`] or [`Body`].
+pub const WIRE_VERSION: u16 = 1;
+
+/// Commands faster than this (m/s) are implausible and dropped: no robot of this project's
+/// scale moves at a kilometre per second, while the fastest legitimate command (α_G = 10 on a
+/// 10 m deformation) is ~100 m/s.
+pub const MAX_PLAUSIBLE_SPEED: f64 = 1.0e3;
+
+/// Positions farther than this from the origin (m) are implausible and dropped.
+pub const MAX_PLAUSIBLE_COORD: f64 = 1.0e6;
+
+/// A message with its team namespace.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Envelope {
+    pub team: String,
+    pub body: Body,
+}
+
+/// What a message says.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Body {
+    /// World → robot `id`: its sensed position at world tick `tick` (sim time `t`), the active
+    /// target, and (lockstep) the robots the world counts as live, in id order.
+    Sensed {
+        id: u32,
+        tick: u64,
+        t: f64,
+        pos: [f64; 3],
+        target: u32,
+        lockstep: bool,
+        members: Vec<u32>,
+    },
+    /// Robot `id` → team: its position as sensed at world tick `tick`.
+    Pose { id: u32, tick: u64, pos: [f64; 3] },
+    /// Robot `id` → world: its velocity command computed from its sensing of tick `tick`.
+    Command { id: u32, tick: u64, vel: [f64; 3] },
+    /// Robot `id` → world: something the robot observed (membership change, hold, …), stamped
+    /// with the robot's own clock (ms since the Unix epoch). `detail` is a JSON object.
+    Event {
+        id: u32,
+        unix_ms: u64,
+        kind: String,
+        detail: String,
+    },
+    /// Robot `id` → world: its message counters so far.
+    Stats { id: u32, counters: Counters },
+    /// World → robot (query reply): the mission file's text.
+    Mission { toml: String },
+}
+
+/// Message counters of one process.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Counters {
+    pub sent: u64,
+    pub received: u64,
+    /// Dropped: failed to decode or validate, or lost by the emulated network.
+    pub dropped: u64,
+    /// Held back by the emulated network delay.
+    pub delayed: u64,
+}
+
+/// Why a message was dropped.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WireError {
+    #[error("message does not decode: {0}")]
+    Decode(String),
+    #[error("wire version {got}, this build speaks {WIRE_VERSION}")]
+    Version { got: u16 },
+    #[error("message of team {got:?}")]
+    Team { got: String },
+    #[error("robot id {id} outside the mission's 0..{n}")]
+    IdOutOfRange { id: u32, n: usize },
+    #[error("non-finite number in message")]
+    NotFinite,
+    #[error("implausible value in message: {0}")]
+    Implausible(&'static str),
+    #[error("message id {body} does not match its key's id {key}")]
+    KeyMismatch { key: u32, body: u32 },
+}
+
+impl WireError {
+    /// A short stable name for counters.
+    pub fn reason(&self) -> &'static str {
+        match self {
+            WireError::Decode(_) => "decode",
+            WireError::Version { .. } => "version",
+            WireError::Team { .. } => "team",
+            WireError::IdOutOfRange { .. } => "id-out-of-range",
+            WireError::NotFinite => "not-finite",
+            WireError::Implausible(_) => "implausible",
+            WireError::KeyMismatch { .. } => "key-mismatch",
+        }
+    }
+}
+
+fn config() -> bincode::config::Configuration {
+    bincode::config::standard()
+}
+
+/// Encodes a message of `team`.
+pub fn encode(team: &str, body: &Body) -> Vec<u8> {
+    let mut out = bincode::serde::encode_to_vec(WIRE_VERSION, config()).expect("u16 encodes");
+    let env = EnvelopeRef { team, body };
+    out.extend(bincode::serde::encode_to_vec(&env, config()).expect("envelope encodes"));
+    out
+}
+
+#[derive(Serialize)]
+struct EnvelopeRef<'a> {
+    team: &'a str,
+    body: &'a Body,
+}
+
+/// Decodes and validates a message for `team`, whose mission has `n` robots.
+pub fn decode(bytes: &[u8], team: &str, n: usize) -> Result<Body, WireError> {
+    let (version, used): (u16, usize) = bincode::serde::decode_from_slice(bytes, config())
+        .map_err(|e| WireError::Decode(e.to_string()))?;
+    if version != WIRE_VERSION {
+        return Err(WireError::Version { got: version });
+    }
+    let (env, used2): (Envelope, usize) =
+        bincode::serde::decode_from_slice(&bytes[used..], config())
+            .map_err(|e| WireError::Decode(e.to_string()))?;
+    if used + used2 != bytes.len() {
+        return Err(WireError::Decode(format!(
+            "{} trailing bytes",
+            bytes.len() - used - used2
+        )));
+    }
+    if env.team != team {
+        return Err(WireError::Team { got: env.team });
+    }
+    validate(&env.body, n)?;
+    Ok(env.body)
+}
+
+fn check_id(id: u32, n: usize) -> Result<(), WireError> {
+    if (id as usize) < n {
+        Ok(())
+    } else {
+        Err(WireError::IdOutOfRange { id, n })
+    }
+}
+
+fn check_pos(p: &[f64; 3]) -> Result<(), WireError> {
+    if !p.iter().all(|x| x.is_finite()) {
+        return Err(WireError::NotFinite);
+    }
+    if p.iter().any(|x| x.abs() > MAX_PLAUSIBLE_COORD) {
+        return Err(WireError::Implausible("position too far"));
+    }
+    Ok(())
+}
+
+fn validate(body: &Body, n: usize) -> Result<(), WireError> {
+    match body {
+        Body::Sensed {
+            id,
+            t,
+            pos,
+            members,
+            ..
+        } => {
+            check_id(*id, n)?;
+            check_pos(pos)?;
+            if !t.is_finite() {
+                return Err(WireError::NotFinite);
+            }
+            for m in members {
+                check_id(*m, n)?;
+            }
+            if members.windows(2).any(|w| w[0] >= w[1]) {
+                return Err(WireError::Implausible("members not sorted"));
+            }
+            Ok(())
+        }
+        Body::Pose { id, pos, .. } => {
+            check_id(*id, n)?;
+            check_pos(pos)
+        }
+        Body::Command { id, vel, .. } => {
+            check_id(*id, n)?;
+            if !vel.iter().all(|x| x.is_finite()) {
+                return Err(WireError::NotFinite);
+            }
+            if Vec3::from(*vel).norm() > MAX_PLAUSIBLE_SPEED {
+                return Err(WireError::Implausible("velocity too large"));
+            }
+            Ok(())
+        }
+        Body::Event { id, .. } | Body::Stats { id, .. } => check_id(*id, n),
+        Body::Mission { .. } => Ok(()),
+    }
+}
+
+/// The robot id a body speaks for, if any.
+pub fn body_id(body: &Body) -> Option<u32> {
+    match body {
+        Body::Sensed { id, .. }
+        | Body::Pose { id, .. }
+        | Body::Command { id, .. }
+        | Body::Event { id, .. }
+        | Body::Stats { id, .. } => Some(*id),
+        Body::Mission { .. } => None,
+    }
+}
+
+/// Decodes, validates, and checks that the body's id equals the id in its key.
+pub fn decode_for_key(bytes: &[u8], team: &str, n: usize, key_id: u32) -> Result<Body, WireError> {
+    let body = decode(bytes, team, n)?;
+    match body_id(&body) {
+        Some(id) if id != key_id => Err(WireError::KeyMismatch {
+            key: key_id,
+            body: id,
+        }),
+        _ => Ok(body),
+    }
+}
+
+/// Converts a point to its wire form.
+pub fn to_wire(v: Vec3) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+/// Converts a wire point back.
+pub fn from_wire(p: [f64; 3]) -> Vec3 {
+    Vec3::new(p[0], p[1], p[2])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pose() -> Body {
+        Body::Pose {
+            id: 2,
+            tick: 7,
+            pos: [1.0, -2.5, 0.0],
+        }
+    }
+
+    #[test]
+    fn round_trip_is_exact() {
+        let b = Body::Sensed {
+            id: 1,
+            tick: 9,
+            t: 0.09,
+            pos: [0.1 + 0.2, 1e-300, -0.0],
+            target: 1,
+            lockstep: true,
+            members: vec![0, 1, 3],
+        };
+        assert_eq!(decode(&encode("t", &b), "t", 4).unwrap(), b);
+    }
+
+    #[test]
+    fn every_bad_message_is_rejected_with_its_reason() {
+        let good = encode("team", &pose());
+        assert!(decode(&good, "team", 3).is_ok());
+        assert!(matches!(
+            decode(&good, "other", 3),
+            Err(WireError::Team { .. })
+        ));
+        assert!(matches!(
+            decode(&good, "team", 2),
+            Err(WireError::IdOutOfRange { id: 2, n: 2 })
+        ));
+        assert!(matches!(
+            decode(&good[..good.len() - 3], "team", 3),
+            Err(WireError::Decode(_))
+        ));
+        let mut trailing = good.clone();
+        trailing.push(0);
+        assert!(matches!(
+            decode(&trailing, "team", 3),
+            Err(WireError::Decode(_))
+        ));
+        let mut v2 = bincode::serde::encode_to_vec(2u16, config()).unwrap();
+        v2.extend_from_slice(&good[1..]);
+        assert!(matches!(
+            decode(&v2, "team", 3),
+            Err(WireError::Version { got: 2 })
+        ));
+        let nan = encode(
+            "team",
+            &Body::Pose {
+                id: 0,
+                tick: 0,
+                pos: [f64::NAN, 0.0, 0.0],
+            },
+        );
+        assert_eq!(decode(&nan, "team", 3), Err(WireError::NotFinite));
+        let fast = encode(
+            "team",
+            &Body::Command {
+                id: 0,
+                tick: 0,
+                vel: [1e9, 0.0, 0.0],
+            },
+        );
+        assert!(matches!(
+            decode(&fast, "team", 3),
+            Err(WireError::Implausible(_))
+        ));
+        assert!(matches!(
+            decode_for_key(&good, "team", 3, 1),
+            Err(WireError::KeyMismatch { key: 1, body: 2 })
+        ));
+        assert!(decode(&[], "team", 3).is_err());
+    }
+}
