@@ -1,1 +1,237 @@
+//! The harness of the end-to-end tests: real binaries, one temporary directory, one team name
+//! and one set of loopback ports per test, multicast scouting off, and a guard that kills every
+//! process a test started — by its pid, even when the test fails.
 
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+/// The workspace root.
+pub fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ is inside the workspace").to_path_buf()
+}
+
+/// The directory holding the workspace's binaries, built once per test process.
+///
+/// A test cannot rely on another package's `CARGO_BIN_EXE_*`, so the harness builds every
+/// binary of the workspace itself (a no-op when they are up to date), with the cargo that runs
+/// the tests and into the same target directory and profile.
+pub fn bin_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let exe = std::env::current_exe().expect("test executable path");
+        // target/<profile>/deps/<test> → target/<profile>
+        let profile_dir = exe.parent().and_then(Path::parent).expect("target/<profile>/deps").to_path_buf();
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.current_dir(workspace()).args(["build", "--workspace", "--bins", "--quiet"]);
+        if profile_dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        if let Some(target) = profile_dir.parent() {
+            cmd.env("CARGO_TARGET_DIR", target);
+        }
+        let status = cmd.status().expect("running cargo build for the binaries");
+        assert!(status.success(), "cargo build --workspace --bins failed");
+        profile_dir
+    })
+}
+
+/// Path of a workspace binary.
+pub fn bin(name: &str) -> PathBuf {
+    bin_dir().join(name)
+}
+
+/// A fresh directory for one test (left behind for inspection; it is under the system's
+/// temporary directory).
+pub fn test_dir(name: &str) -> PathBuf {
+    static N: AtomicU32 = AtomicU32::new(0);
+    let d = std::env::temp_dir().join(format!(
+        "deformo-{name}-{}-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed),
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros()).unwrap_or(0)
+    ));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("creating the test directory");
+    d
+}
+
+/// A team name no other test (or run) uses.
+pub fn team(name: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!("t-{name}-{}-{}", std::process::id(), N.fetch_add(1, Ordering::Relaxed))
+}
+
+/// `count` loopback ports the OS reports free right now.
+pub fn ports(count: usize) -> Vec<u16> {
+    let ls: Vec<std::net::TcpListener> =
+        (0..count).map(|_| std::net::TcpListener::bind("127.0.0.1:0").expect("a free port")).collect();
+    ls.iter().map(|l| l.local_addr().expect("bound").port()).collect()
+}
+
+/// A mission file for a test: `base` (a file under `missions/`) with its name replaced by
+/// `team`, its `[world]` table replaced by `world`, written into `dir`.
+pub fn mission_file(dir: &Path, base: &str, team: &str, world: &str) -> PathBuf {
+    let text = std::fs::read_to_string(workspace().join("missions").join(base)).expect("mission file");
+    let mut out = String::new();
+    let mut skipping = false;
+    for line in text.lines() {
+        let l = line.trim();
+        if l.starts_with("name = ") && !skipping && out.lines().all(|x| !x.starts_with("name = ")) {
+            out.push_str(&format!("name = \"{team}\"\n"));
+            continue;
+        }
+        if l.starts_with('[') {
+            skipping = l == "[world]";
+            if skipping {
+                continue;
+            }
+        }
+        if !skipping {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    out.push_str("\n[world]\n");
+    out.push_str(world);
+    out.push('\n');
+    let path = dir.join(format!("{team}.toml"));
+    std::fs::write(&path, out).expect("writing the mission");
+    path
+}
+
+/// A spawned process that is killed (SIGKILL, by its pid) when dropped.
+pub struct Proc {
+    pub name: String,
+    pub child: Child,
+    pub log: PathBuf,
+    pub cmdline: String,
+}
+
+impl Proc {
+    /// Starts `program args…` with a scrubbed environment, output into `log`.
+    pub fn spawn(name: &str, program: &Path, args: &[String], log: PathBuf) -> Proc {
+        let file = std::fs::File::create(&log).expect("log file");
+        let child = Command::new(program)
+            .args(args)
+            .env_clear()
+            .env("PATH", std::env::var("PATH").unwrap_or_default())
+            .env("RUST_LOG", "info,zenoh=warn")
+            .stdin(Stdio::null())
+            .stdout(file.try_clone().expect("log file"))
+            .stderr(file)
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()));
+        Proc { name: name.into(), child, log, cmdline: format!("{} {}", program.display(), args.join(" ")) }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Waits for the process to end, up to `timeout`.
+    pub fn wait_timeout(&mut self, timeout: Duration) -> Option<ExitStatus> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Ok(Some(st)) = self.child.try_wait() {
+                return Some(st);
+            }
+            if Instant::now() >= deadline {
+                return None;
+            }
+            std::thread::park_timeout(Duration::from_millis(20));
+        }
+    }
+
+    /// The process's output so far.
+    pub fn output(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// Sends a signal by pid (only to a process this test started and has not reaped).
+    pub fn signal(&self, sig: &str) {
+        let _ = Command::new("kill").args([&format!("-{sig}"), &self.pid().to_string()]).status();
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Every process of a test, for the failure message.
+pub struct Procs(pub Vec<Proc>);
+
+impl Procs {
+    /// The command lines and the last lines of every process's output.
+    pub fn report(&self) -> String {
+        let mut s = String::new();
+        for p in &self.0 {
+            let out = p.output();
+            let lines: Vec<&str> = out.lines().collect();
+            let tail = lines[lines.len().saturating_sub(25)..].join("\n");
+            s.push_str(&format!("\n----- {} (pid {}): {}\n{tail}\n", p.name, p.pid(), p.cmdline));
+        }
+        s
+    }
+}
+
+/// Polls `cond` every 20 ms until it holds or `timeout` passes; returns whether it held.
+pub fn wait_until(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if cond() {
+            return true;
+        }
+        if Instant::now() >= deadline {
+            return false;
+        }
+        std::thread::park_timeout(Duration::from_millis(20));
+    }
+}
+
+/// The Zenoh arguments of a process listening on `listen` and connecting to `connect`.
+pub fn zenoh_args(listen: u16, connect: Option<u16>) -> Vec<String> {
+    let mut a = vec!["--listen".into(), format!("tcp/127.0.0.1:{listen}"), "--no-multicast-scouting".into()];
+    if let Some(c) = connect {
+        a.push("--connect".into());
+        a.push(format!("tcp/127.0.0.1:{c}"));
+    }
+    a
+}
+
+/// Reads a CSV file into its header and rows of numbers.
+pub fn read_csv(path: &Path) -> (String, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header = lines.next().unwrap_or("").to_string();
+    let rows = lines
+        .map(|l| {
+            l.split(',').map(|x| x.parse::<f64>().unwrap_or_else(|_| panic!("bad number {x:?} in {l:?}"))).collect()
+        })
+        .collect();
+    (header, rows)
+}
+
+/// Reads a JSON file.
+pub fn read_json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("parsing {}: {e}", path.display()))
+}
+
+/// Runs a command to completion with a timeout (killing it past that), returning its status
+/// and combined output.
+pub fn run_to_end(name: &str, program: &Path, args: &[String], dir: &Path, timeout: Duration) -> (ExitStatus, String) {
+    let mut p = Proc::spawn(name, program, args, dir.join(format!("{name}.log")));
+    match p.wait_timeout(timeout) {
+        Some(st) => (st, p.output()),
+        None => panic!("{name} did not finish within {timeout:?}: {}\n{}", p.cmdline, p.output()),
+    }
+}

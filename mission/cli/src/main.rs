@@ -11,6 +11,8 @@ use clap::{Parser, Subcommand};
 use mission::Mission;
 
 mod check;
+mod experiment;
+mod run;
 
 /// Robotic motion coordination by a geometric deformation measure.
 #[derive(Parser)]
@@ -35,6 +37,10 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Run the team for real: one sim-world and N agent processes over Zenoh on this machine.
+    Run(run::RunArgs),
+    /// Reproduce an experiment of the paper's Sec. VI: figures (SVG) and numbers (JSON).
+    Experiment(experiment::Args),
 }
 
 /// An error the user must fix (exit status 2).
@@ -59,11 +65,7 @@ fn main() -> ExitCode {
         Ok(c) => c,
         Err(e) => {
             let _ = e.print();
-            return if e.use_stderr() {
-                ExitCode::from(2)
-            } else {
-                ExitCode::SUCCESS
-            };
+            return if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS };
         }
     };
     match run(cli) {
@@ -87,6 +89,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             print!("{}", check::summary(&m));
             Ok(ExitCode::SUCCESS)
         }
+        Command::Experiment(args) => experiment::main(args),
+        Command::Run(args) => {
+            let m = load(&args.file)?;
+            run::run(args, m)
+        }
         Command::Simulate { file, out } => {
             let m = load(&file)?;
             let s = sim_world::simulate(&m, Some(&out))
@@ -99,14 +106,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             println!(
                 "final: gamma = {:.3e}, |e0| = {:.3e}, e_theta = {:.3e}, e_s = {:.3e} ({} steps in {:.3} s wall)",
-                s.final_errors.gamma, s.final_errors.e0, s.final_errors.e_theta, s.final_errors.e_s, s.steps, s.wall_time_s
+                s.final_errors.gamma,
+                s.final_errors.e0,
+                s.final_errors.e_theta,
+                s.final_errors.e_s,
+                s.steps,
+                s.wall_time_s
             );
             println!("records: {}", out.display());
-            Ok(if s.converged {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::from(1)
-            })
+            Ok(if s.converged { ExitCode::SUCCESS } else { ExitCode::from(1) })
         }
     }
 }

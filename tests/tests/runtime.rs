@@ -1,0 +1,251 @@
+//! End-to-end tests of the distributed runtime: real `sim-world` and `agent` processes on
+//! loopback, each test with its own team name and ports and multicast scouting off.
+
+use std::time::Duration;
+
+use deformo_tests::*;
+
+/// Relative agreement of two numbers: |a − b| ≤ tol · max(1, |b|).
+fn close(a: f64, b: f64, tol: f64) -> bool {
+    (a - b).abs() <= tol * b.abs().max(1.0)
+}
+
+/// `mission run --lockstep` must record exactly the trajectory `mission simulate` computes:
+/// the distributed team computes the paper's centralized controller.
+fn lockstep_equals_simulate(base: &str, name: &str) {
+    let dir = test_dir(name);
+    let team = team(name);
+    let file = mission_file(&dir, base, &team, "duration_s = 3.0");
+    let sim_out = dir.join("sim");
+    let (st, out) = run_to_end(
+        "simulate",
+        &bin("mission"),
+        &["simulate".into(), file.display().to_string(), "--out".into(), sim_out.display().to_string()],
+        &dir,
+        Duration::from_secs(60),
+    );
+    assert!(st.code().is_some(), "simulate crashed: {out}");
+    let run_out = dir.join("run");
+    let (st, out) = run_to_end(
+        "run",
+        &bin("mission"),
+        &[
+            "run".into(),
+            file.display().to_string(),
+            "--out".into(),
+            run_out.display().to_string(),
+            "--lockstep".into(),
+            "--full-duration".into(),
+            "--quiet".into(),
+        ],
+        &dir,
+        Duration::from_secs(120),
+    );
+    assert!(st.code().is_some(), "mission run crashed: {out}");
+    for file in ["trajectory.csv", "metrics.csv"] {
+        let (h1, a) = read_csv(&sim_out.join(file));
+        let (h2, b) = read_csv(&run_out.join(file));
+        assert_eq!(h1, h2, "{file}: headers differ");
+        assert_eq!(a.len(), b.len(), "{file}: {} rows simulated, {} recorded by the runtime\n{out}", a.len(), b.len());
+        assert!(a.len() > 300, "{file}: too few rows ({})", a.len());
+        for (r, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert_eq!(x.len(), y.len());
+            for (c, (u, v)) in x.iter().zip(y).enumerate() {
+                assert!(close(*v, *u, 1e-9), "{file} row {r} column {c}: runtime {v} vs simulate {u}");
+            }
+        }
+    }
+}
+
+#[test]
+fn lockstep_equals_simulate_hexagon_2d() {
+    lockstep_equals_simulate("hexagon.toml", "ls-hex");
+}
+
+#[test]
+fn lockstep_equals_simulate_fingertips_3d() {
+    lockstep_equals_simulate("fingertips-3d-similarity.toml", "ls-finger");
+}
+
+/// Starts a world and N agents by hand (so tests control order and arguments).
+struct Team {
+    procs: Procs,
+    world_port: u16,
+    agent_ports: Vec<u16>,
+    file: std::path::PathBuf,
+    out: std::path::PathBuf,
+    dir: std::path::PathBuf,
+    team: String,
+}
+
+impl Team {
+    fn new(name: &str, base: &str, world: &str, n: usize) -> Team {
+        let dir = test_dir(name);
+        let team = team(name);
+        let file = mission_file(&dir, base, &team, world);
+        let p = ports(n + 1);
+        Team {
+            procs: Procs(Vec::new()),
+            world_port: p[0],
+            agent_ports: p[1..].to_vec(),
+            out: dir.join("out"),
+            file,
+            dir,
+            team,
+        }
+    }
+
+    fn world(&mut self, extra: &[&str]) {
+        let mut args = vec![self.file.display().to_string(), "--out".into(), self.out.display().to_string()];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        args.extend(zenoh_args(self.world_port, None));
+        let log = self.dir.join("world.log");
+        self.procs.0.push(Proc::spawn("world", &bin("sim-world"), &args, log));
+    }
+
+    fn agent(&mut self, id: usize) {
+        let mut args = vec!["--team".into(), self.team.clone(), "--id".into(), id.to_string()];
+        args.extend(zenoh_args(self.agent_ports[id], Some(self.world_port)));
+        let log = self.dir.join(format!("agent-{id}.log"));
+        self.procs.0.push(Proc::spawn(&format!("agent {id}"), &bin("agent"), &args, log));
+    }
+
+    /// Waits for the world (procs[0] must be it) to end and returns its summary.
+    fn finish(&mut self, timeout: Duration) -> serde_json::Value {
+        let w = self.procs.0.iter_mut().find(|p| p.name == "world").expect("a world");
+        let st = w.wait_timeout(timeout);
+        let report = self.procs.report();
+        let st = st.unwrap_or_else(|| panic!("the world did not finish within {timeout:?}{report}"));
+        assert!(st.code().is_some(), "the world crashed: {st}{report}");
+        let s = read_json(&self.out.join("summary.json"));
+        assert!(s["converged"].as_bool() == Some(true), "the team did not reach its targets: {s:#}{report}");
+        s
+    }
+}
+
+#[test]
+fn free_running_hexagon_converges_under_delay_dropout_and_heterogeneity() {
+    let world = "duration_s = 40.0\nseed = 3\ndelay_ms = 20.0\njitter_ms = 10.0\ndropout = 0.1\n\
+                 gain_spread = 0.3\nspeed_limit = 4.0\nspeed_limit_spread = 0.5";
+    let mut t = Team::new("free-hex", "hexagon.toml", world, 6);
+    t.world(&[]);
+    for i in 0..6 {
+        t.agent(i);
+    }
+    let s = t.finish(Duration::from_secs(90));
+    let m = &s["messages"];
+    assert!(m["counters"]["delayed"].as_u64().unwrap_or(0) > 0, "no message was delayed: {m}");
+    assert!(m["dropped_by_reason"]["emulated-loss"].as_u64().unwrap_or(0) > 0, "no message was lost: {m}");
+    let fe = &s["final"];
+    assert!(fe["gamma"].as_f64().unwrap() < 1e-2, "final γ too large: {fe}");
+    assert!(s["loop_latency_ms"]["samples"].as_u64().unwrap_or(0) > 100);
+}
+
+#[test]
+fn free_running_square_reaches_two_targets_in_a_row() {
+    let world = "duration_s = 40.0\nseed = 7\ngain_spread = 0.3\nspeed_limit = 1.2\nspeed_limit_spread = 0.4\n\
+                 velocity_noise = 0.05";
+    let mut t = Team::new("two-targets", "square-two-targets.toml", world, 4);
+    t.world(&[]);
+    for i in 0..4 {
+        t.agent(i);
+    }
+    let s = t.finish(Duration::from_secs(90));
+    let targets = s["targets"].as_array().expect("targets");
+    assert_eq!(targets.len(), 2);
+    let t0 = targets[0]["time_s"].as_f64().expect("target 0 reached");
+    let t1 = targets[1]["time_s"].as_f64().expect("target 1 reached");
+    assert!(t1 > t0, "targets reached out of order: {t0} then {t1}");
+    let events = std::fs::read_to_string(t.out.join("events.jsonl")).unwrap();
+    assert_eq!(events.lines().filter(|l| l.contains("\"target-reached\"")).count(), 2, "{events}");
+}
+
+#[test]
+fn agents_started_before_the_world_and_in_any_order_wait_for_it() {
+    let mut t = Team::new("order", "hexagon.toml", "duration_s = 30.0", 6);
+    for i in [5, 2, 0, 4, 1, 3] {
+        t.agent(i);
+    }
+    // Every agent must say, in its log, that it waits for the world.
+    let waiting = wait_until(Duration::from_secs(20), || {
+        t.procs.0.iter().all(|p| p.output().contains("waiting for the world to serve the mission"))
+    });
+    assert!(waiting, "agents did not report waiting for the world{}", t.procs.report());
+    t.world(&[]);
+    let s = t.finish(Duration::from_secs(60));
+    assert_eq!(s["final_live"].as_array().map(Vec::len), Some(6), "{s}");
+}
+
+#[test]
+fn an_agent_id_outside_the_mission_is_refused() {
+    let dir = test_dir("bad-id");
+    let team = team("bad-id");
+    let file = mission_file(&dir, "hexagon.toml", &team, "duration_s = 1.0");
+    let p = ports(1);
+    let mut args = vec!["--id".into(), "9".into(), "--mission".into(), file.display().to_string()];
+    args.extend(zenoh_args(p[0], None));
+    let (st, out) = run_to_end("agent", &bin("agent"), &args, &dir, Duration::from_secs(30));
+    assert_eq!(st.code(), Some(2), "{out}");
+    assert!(out.contains("agent id 9 is outside the mission"), "{out}");
+    assert!(!out.contains("panicked"), "{out}");
+}
+
+#[test]
+fn an_unreachable_mission_fails_with_the_key_it_asked() {
+    let dir = test_dir("no-world");
+    let team = team("no-world");
+    let p = ports(2);
+    let mut args =
+        vec!["--id".into(), "0".into(), "--team".into(), team.clone(), "--mission-timeout-s".into(), "2".into()];
+    // Connect to a port nobody listens on.
+    args.extend(zenoh_args(p[0], Some(p[1])));
+    let (st, out) = run_to_end("agent", &bin("agent"), &args, &dir, Duration::from_secs(30));
+    assert_eq!(st.code(), Some(1), "{out}");
+    assert!(out.contains(&format!("deformo/{team}/mission")), "{out}");
+    assert!(out.contains("could not fetch the mission"), "{out}");
+}
+
+#[test]
+fn a_malformed_endpoint_is_bad_input() {
+    let dir = test_dir("bad-endpoint");
+    let team = team("bad-endpoint");
+    let file = mission_file(&dir, "hexagon.toml", &team, "duration_s = 1.0");
+    let args: Vec<String> = vec![
+        file.display().to_string(),
+        "--out".into(),
+        dir.join("o").display().to_string(),
+        "--connect".into(),
+        "nowhere".into(),
+    ];
+    let (st, out) = run_to_end("world", &bin("sim-world"), &args, &dir, Duration::from_secs(30));
+    assert_eq!(st.code(), Some(2), "{out}");
+    assert!(out.contains("not a Zenoh endpoint"), "{out}");
+}
+
+#[test]
+fn killing_mission_run_leaves_no_process_behind() {
+    let dir = test_dir("orphans");
+    let team = team("orphans");
+    let file = mission_file(&dir, "hexagon.toml", &team, "duration_s = 60.0");
+    let out = dir.join("out");
+    let args = vec![
+        "run".into(),
+        file.display().to_string(),
+        "--out".into(),
+        out.display().to_string(),
+        "--full-duration".into(),
+    ];
+    let run = Proc::spawn("mission run", &bin("mission"), &args, dir.join("run.log"));
+    let count = |pattern: &str| {
+        let o = std::process::Command::new("pgrep").args(["-f", "--", pattern]).output().expect("pgrep");
+        String::from_utf8_lossy(&o.stdout).lines().count()
+    };
+    let agents = format!("--team {team}");
+    let world = format!("{team}.toml --out \\S+ --listen");
+    let started = wait_until(Duration::from_secs(30), || count(&agents) == 6 && count(&world) == 1);
+    assert!(started, "the team did not start ({} agents, {} world): {}", count(&agents), count(&world), run.output());
+    // SIGKILL: mission run gets no chance to clean up; the children must notice on their own.
+    run.signal("KILL");
+    let gone = wait_until(Duration::from_secs(15), || count(&agents) == 0 && count(&world) == 0);
+    assert!(gone, "{} agents and {} world outlived mission run", count(&agents), count(&world));
+}
