@@ -260,7 +260,9 @@ fn progress(json: &str, tty: bool) {
 }
 
 fn print_summary(s: &serde_json::Value, out: &Path) {
-    println!("mission {} ({}, {} robots, {})", s["mission"], s["law"], s["n"], s["mode"]);
+    let text = |v: &serde_json::Value| v.as_str().map(str::to_string).unwrap_or_else(|| v.to_string());
+    let num = |v: &serde_json::Value| v.as_f64().map(|x| format!("{x:.3e}")).unwrap_or_else(|| "-".into());
+    println!("mission {} ({}, {} robots, {})", text(&s["mission"]), text(&s["law"]), s["n"], text(&s["mode"]));
     if let Some(ts) = s["targets"].as_array() {
         for t in ts {
             match t["time_s"].as_f64() {
@@ -270,14 +272,22 @@ fn print_summary(s: &serde_json::Value, out: &Path) {
         }
     }
     let fe = &s["final"];
-    println!("  final: γ = {}, |e0| = {}, eθ = {}, es = {}", fe["gamma"], fe["e0"], fe["e_theta"], fe["e_s"]);
+    println!(
+        "  final: γ = {}, |e0| = {}, eθ = {}, es = {}, live robots {}",
+        num(&fe["gamma"]),
+        num(&fe["e0"]),
+        num(&fe["e_theta"]),
+        num(&fe["e_s"]),
+        s["final_live"].as_array().map(Vec::len).unwrap_or(0)
+    );
     let m = &s["messages"]["counters"];
     println!(
         "  world messages: sent {}, received {}, dropped {}, delayed {}",
         m["sent"], m["received"], m["dropped"], m["delayed"]
     );
     let l = &s["loop_latency_ms"];
-    println!("  loop latency: p50 {} ms, p99 {} ms ({} samples)", l["p50"], l["p99"], l["samples"]);
+    let ms = |v: &serde_json::Value| v.as_f64().map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
+    println!("  loop latency: p50 {} ms, p99 {} ms ({} samples)", ms(&l["p50"]), ms(&l["p99"]), l["samples"]);
     if s["interrupted"].as_bool() == Some(true) {
         println!("  interrupted");
     }
