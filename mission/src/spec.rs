@@ -37,12 +37,7 @@ impl Default for Tolerance {
     /// that a reached formation is visibly exact, loose enough for the perturbed worlds of
     /// Sec. VI-B to settle inside it.
     fn default() -> Self {
-        Tolerance {
-            shape: 0.01,
-            centroid: 0.01,
-            rotation: 1f64.to_radians(),
-            scale: 0.01,
-        }
+        Tolerance { shape: 0.01, centroid: 0.01, rotation: 1f64.to_radians(), scale: 0.01 }
     }
 }
 
@@ -144,6 +139,8 @@ pub struct Mission {
     pub rate_hz: f64,
     pub tolerance: Tolerance,
     pub world: WorldSpec,
+    /// The elastic object the robots carry (`[object]`), if any. 2D missions only.
+    pub object: Option<ObjectSpec>,
 }
 
 impl Mission {
@@ -209,6 +206,7 @@ struct RawMission {
     control: RawControl,
     tolerance: Option<RawTolerance>,
     world: Option<RawWorld>,
+    object: Option<RawObject>,
 }
 
 #[derive(Deserialize)]
@@ -289,11 +287,7 @@ struct Ctx<'a> {
 
 impl Ctx<'_> {
     fn err(&self, field: impl Into<String>, msg: impl Into<String>) -> SpecError {
-        SpecError {
-            file: self.file.to_string(),
-            field: field.into(),
-            msg: msg.into(),
-        }
+        SpecError { file: self.file.to_string(), field: field.into(), msg: msg.into() }
     }
 
     fn finite(&self, field: &str, x: f64) -> Result<f64, SpecError> {
@@ -333,10 +327,7 @@ impl Ctx<'_> {
 
     fn point(&self, field: &str, p: &[f64], dim: usize) -> Result<Vec3, SpecError> {
         if p.len() != dim {
-            return Err(self.err(
-                field,
-                format!("must have {dim} coordinates, got {}", p.len()),
-            ));
+            return Err(self.err(field, format!("must have {dim} coordinates, got {}", p.len())));
         }
         for x in p {
             self.finite(field, *x)?;
@@ -345,10 +336,7 @@ impl Ctx<'_> {
     }
 
     fn points(&self, field: &str, rows: &[Vec<f64>], dim: usize) -> Result<Vec<Vec3>, SpecError> {
-        rows.iter()
-            .enumerate()
-            .map(|(i, r)| self.point(&format!("{field}[{i}]"), r, dim))
-            .collect()
+        rows.iter().enumerate().map(|(i, r)| self.point(&format!("{field}[{i}]"), r, dim)).collect()
     }
 }
 
@@ -359,48 +347,31 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
     // Shape: all rows 2D or all 3D, at least two robots, not degenerate.
     let rows = &raw.shape.points;
     if rows.len() < 2 {
-        return Err(cx.err(
-            "shape.points",
-            format!("needs at least 2 robots, got {}", rows.len()),
-        ));
+        return Err(cx.err("shape.points", format!("needs at least 2 robots, got {}", rows.len())));
     }
     let d = rows[0].len();
     if d != 2 && d != 3 {
-        return Err(cx.err(
-            "shape.points[0]",
-            format!("points must be 2D or 3D, got {d} coordinates"),
-        ));
+        return Err(cx.err("shape.points[0]", format!("points must be 2D or 3D, got {d} coordinates")));
     }
     if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != d) {
         return Err(cx.err(
             format!("shape.points[{i}]"),
-            format!(
-                "mixed dimensions: row 0 has {d} coordinates, row {i} has {}",
-                r.len()
-            ),
+            format!("mixed dimensions: row 0 has {d} coordinates, row {i} has {}", r.len()),
         ));
     }
     let dim = if d == 2 { Dim::D2 } else { Dim::D3 };
     let shape = cx.points("shape.points", rows, d)?;
     let formation = Formation::new(dim, &shape).map_err(|e| match e {
-        ShapeError::Degenerate => cx.err(
-            "shape.points",
-            "all points are equal: the shape is degenerate",
-        ),
+        ShapeError::Degenerate => cx.err("shape.points", "all points are equal: the shape is degenerate"),
         other => cx.err("shape.points", other.to_string()),
     })?;
 
     let start = match &raw.start {
         Some(s) => {
             if s.points.len() != shape.len() {
-                return Err(cx.err(
-                    "start.points",
-                    format!(
-                        "has {} rows but shape.points has {}",
-                        s.points.len(),
-                        shape.len()
-                    ),
-                ));
+                return Err(
+                    cx.err("start.points", format!("has {} rows but shape.points has {}", s.points.len(), shape.len()))
+                );
             }
             cx.points("start.points", &s.points, d)?
         }
@@ -411,20 +382,10 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
     let c = &raw.control;
     let law = Law::from_name(&c.law).ok_or_else(|| {
         let names: Vec<&str> = Law::ALL.iter().map(|(_, n)| *n).collect();
-        cx.err(
-            "control.law",
-            format!(
-                "unknown law {:?}; expected one of {}",
-                c.law,
-                names.join(", ")
-            ),
-        )
+        cx.err("control.law", format!("unknown law {:?}; expected one of {}", c.law, names.join(", ")))
     })?;
     if !law.supports(dim) {
-        return Err(cx.err(
-            "control.law",
-            format!("law {:?} is defined in 2D only, but the shape is 3D", c.law),
-        ));
+        return Err(cx.err("control.law", format!("law {:?} is defined in 2D only, but the shape is 3D", c.law)));
     }
     let gain = |name: &str, v: Option<f64>, default: f64| -> Result<f64, SpecError> {
         cx.positive(&format!("control.{name}"), v.unwrap_or(default))
@@ -439,11 +400,7 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
         alpha_hd: gain("alpha_hd", c.alpha_hd, 1.0)?,
     };
     if alpha_g > 0.0 && !formation.has_affine() {
-        let what = if dim == Dim::D2 {
-            "collinear"
-        } else {
-            "coplanar"
-        };
+        let what = if dim == Dim::D2 { "collinear" } else { "coplanar" };
         return Err(cx.err(
             "control.alpha_g",
             format!("alpha_g > 0 needs a shape of full rank, but the shape is {what} (C_b C_bᵀ is singular)"),
@@ -473,10 +430,7 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
         };
         let scale = cx.positive(&f("scale"), t.scale)?;
         let hold_s = cx.non_negative(&f("hold_s"), t.hold_s)?;
-        targets.push(TargetSpec {
-            target: Target::new(centroid, theta, axis, scale),
-            hold_s,
-        });
+        targets.push(TargetSpec { target: Target::new(centroid, theta, axis, scale), hold_s });
     }
 
     // Tolerances.
@@ -501,6 +455,8 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
         None => WorldSpec::default(),
     };
 
+    let object = raw.object.as_ref().map(|o| validate_object(&cx, o, dim, &start)).transpose()?;
+
     Ok(Mission {
         name: raw.name,
         dim,
@@ -511,14 +467,14 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
         rate_hz,
         tolerance,
         world,
+        object,
     })
 }
 
 fn validate_world(cx: &Ctx<'_>, w: &RawWorld) -> Result<WorldSpec, SpecError> {
     let d = WorldSpec::default();
     let opt_pos = |name: &str, v: Option<f64>| -> Result<Option<f64>, SpecError> {
-        v.map(|x| cx.positive(&format!("world.{name}"), x))
-            .transpose()
+        v.map(|x| cx.positive(&format!("world.{name}"), x)).transpose()
     };
     let nonneg = |name: &str, v: Option<f64>, def: f64| -> Result<f64, SpecError> {
         cx.non_negative(&format!("world.{name}"), v.unwrap_or(def))
@@ -528,10 +484,7 @@ fn validate_world(cx: &Ctx<'_>, w: &RawWorld) -> Result<WorldSpec, SpecError> {
     };
     let direction_error_deg = nonneg("direction_error_deg", w.direction_error_deg, 0.0)?;
     if direction_error_deg > 180.0 {
-        return Err(cx.err(
-            "world.direction_error_deg",
-            format!("must be ≤ 180, got {direction_error_deg}"),
-        ));
+        return Err(cx.err("world.direction_error_deg", format!("must be ≤ 180, got {direction_error_deg}")));
     }
     Ok(WorldSpec {
         duration_s: cx.positive("world.duration_s", w.duration_s.unwrap_or(d.duration_s))?,
@@ -551,18 +504,238 @@ fn validate_world(cx: &Ctx<'_>, w: &RawWorld) -> Result<WorldSpec, SpecError> {
     })
 }
 
+// ---------------------------------------------------------------------------------------------
+// The elastic object (`[object]`): validated here, simulated by `sim-world`'s Meshless Shape
+// Matching model. It lives in the mission so that the centralized simulator and the networked
+// world build the same object from the same file.
+
+/// Which elastic object the team carries; the kind only chooses defaults (Sec. VI-B, VI-C).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ObjectKind {
+    /// A soft, nearly square sheet: 9 × 9 particles, one shape-matching cluster (Sec. VI-B).
+    Sheet,
+    /// A long strip: 29 × 3 particles, overlapping clusters so that it can bend (Sec. VI-C).
+    Bar,
+}
+
+/// A validated `[object]`: a rest grid of particles, the shape-matching parameters of Müller et
+/// al. [6], and which particle each robot holds.
+///
+/// File keys (all but `kind` optional):
+/// - `kind`: `"sheet"` or `"bar"`;
+/// - `center = [x, y]` (m): centre of the rest grid; default the centre of the start positions'
+///   bounding box;
+/// - `size = [w, h]` (m): side lengths of the rest grid; default that bounding box, each side
+///   at least a tenth of the longer one (so robots in a row still hold a strip);
+/// - `rotation_deg` (°): rotation of the rest grid about its centre; default 0;
+/// - `particles = [nx, ny]`: grid resolution, each ≥ 2; default 9 × 9 (sheet), 29 × 3 (bar);
+/// - `mass` (kg): total mass, shared equally; default 1 (shape matching depends only on the
+///   ratios of the masses, so this is bookkeeping);
+/// - `stiffness`: α ∈ (0, 1], the fraction of the way to its goal a particle is pulled per
+///   step; default 0.2 (sheet), 0.3 (bar);
+/// - `beta`: β ∈ [0, 0.5], blend of the linear (affine) match into the rigid one; default 0.5
+///   (sheet), 0.2 (bar);
+/// - `damping` (1/s): ≥ 0, and ≥ 0.5 when β > 0, velocity decay rate; default 5;
+/// - `cluster_radius` (m): particles within this distance of a particle (at rest) form its
+///   cluster; 0 means one cluster of all particles; default 0 (sheet), 2.5 grid steps (bar);
+///   must be 0 or at least the larger grid step (so every cluster is two-dimensional);
+/// - `grasp = [p_0, …]`: the particle robot i holds; default the particle nearest its start.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObjectSpec {
+    pub kind: ObjectKind,
+    /// Centre of the rest grid (z = 0).
+    pub center: Vec3,
+    /// Side lengths (w, h) of the rest grid in m.
+    pub size: [f64; 2],
+    /// Rotation of the rest grid in rad.
+    pub rotation: f64,
+    /// Grid resolution (nx, ny).
+    pub particles: [usize; 2],
+    /// Total mass in kg.
+    pub mass: f64,
+    /// α ∈ (0, 1].
+    pub stiffness: f64,
+    /// β ∈ [0, 0.5].
+    pub beta: f64,
+    /// Velocity decay rate in 1/s.
+    pub damping: f64,
+    /// Cluster radius in m; 0 for a single cluster.
+    pub cluster_radius: f64,
+    /// `grasp[i]`: the particle robot i holds (distinct).
+    pub grasp: Vec<usize>,
+}
+
+impl ObjectSpec {
+    /// The rest position of every particle, row by row: particle `iy · nx + ix` sits at
+    /// `center + R (−w/2 + ix w/(nx−1), −h/2 + iy h/(ny−1))`.
+    pub fn rest_positions(&self) -> Vec<Vec3> {
+        rest_grid(self.center, self.size, self.rotation, self.particles)
+    }
+
+    /// The larger of the two grid steps, in m.
+    pub fn grid_step(&self) -> f64 {
+        grid_step(self.size, self.particles)
+    }
+}
+
+fn rest_grid(center: Vec3, size: [f64; 2], rotation: f64, n: [usize; 2]) -> Vec<Vec3> {
+    let (s, c) = rotation.sin_cos();
+    let mut out = Vec::with_capacity(n[0] * n[1]);
+    for iy in 0..n[1] {
+        for ix in 0..n[0] {
+            let x = -size[0] / 2.0 + size[0] * ix as f64 / (n[0] - 1) as f64;
+            let y = -size[1] / 2.0 + size[1] * iy as f64 / (n[1] - 1) as f64;
+            out.push(center + Vec3::new(c * x - s * y, s * x + c * y, 0.0));
+        }
+    }
+    out
+}
+
+fn grid_step(size: [f64; 2], n: [usize; 2]) -> f64 {
+    (size[0] / (n[0] - 1) as f64).max(size[1] / (n[1] - 1) as f64)
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawObject {
+    kind: String,
+    center: Option<Vec<f64>>,
+    size: Option<Vec<f64>>,
+    rotation_deg: Option<f64>,
+    particles: Option<Vec<usize>>,
+    mass: Option<f64>,
+    stiffness: Option<f64>,
+    beta: Option<f64>,
+    damping: Option<f64>,
+    cluster_radius: Option<f64>,
+    grasp: Option<Vec<usize>>,
+}
+
+/// The most particles an object may have: shape matching is O(particles · cluster size) per
+/// step, and 10 000 keeps a 100 Hz world comfortably real-time even with clusters.
+const MAX_PARTICLES: usize = 10_000;
+
+fn validate_object(cx: &Ctx<'_>, o: &RawObject, dim: Dim, start: &[Vec3]) -> Result<ObjectSpec, SpecError> {
+    if dim != Dim::D2 {
+        return Err(cx.err("object", "an elastic object needs a 2D mission"));
+    }
+    let kind = match o.kind.as_str() {
+        "sheet" => ObjectKind::Sheet,
+        "bar" => ObjectKind::Bar,
+        other => return Err(cx.err("object.kind", format!("unknown object {other:?}; expected \"sheet\" or \"bar\""))),
+    };
+    let (lo, hi) = start
+        .iter()
+        .fold((Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY)), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
+    let center = match &o.center {
+        Some(c) => cx.point("object.center", c, 2)?,
+        None => (lo + hi) / 2.0,
+    };
+    let size = match &o.size {
+        Some(s) => {
+            let p = cx.point("object.size", s, 2)?;
+            [cx.positive("object.size", p.x)?, cx.positive("object.size", p.y)?]
+        }
+        None => {
+            let (w, h) = (hi.x - lo.x, hi.y - lo.y);
+            let long = w.max(h);
+            [w.max(long / 10.0), h.max(long / 10.0)]
+        }
+    };
+    let rotation = cx.finite("object.rotation_deg", o.rotation_deg.unwrap_or(0.0))?.to_radians();
+    let particles = match &o.particles {
+        Some(p) if p.len() == 2 && p[0] >= 2 && p[1] >= 2 => [p[0], p[1]],
+        Some(p) => return Err(cx.err("object.particles", format!("must be [nx, ny] with nx, ny ≥ 2, got {p:?}"))),
+        None => match kind {
+            ObjectKind::Sheet => [9, 9],
+            ObjectKind::Bar => [29, 3],
+        },
+    };
+    let count = particles[0].saturating_mul(particles[1]);
+    if count > MAX_PARTICLES {
+        return Err(cx.err("object.particles", format!("{count} particles is more than the maximum {MAX_PARTICLES}")));
+    }
+    let mass = cx.positive("object.mass", o.mass.unwrap_or(1.0))?;
+    let stiffness = cx.positive(
+        "object.stiffness",
+        o.stiffness.unwrap_or(match kind {
+            ObjectKind::Sheet => 0.2,
+            ObjectKind::Bar => 0.3,
+        }),
+    )?;
+    if stiffness > 1.0 {
+        return Err(cx.err("object.stiffness", format!("must be in (0, 1], got {stiffness}")));
+    }
+    let beta = cx.non_negative(
+        "object.beta",
+        o.beta.unwrap_or(match kind {
+            ObjectKind::Sheet => 0.5,
+            ObjectKind::Bar => 0.2,
+        }),
+    )?;
+    // The range where shape matching is stable (sim-world's tests/object.rs sweeps it): past
+    // β = 0.5, or with β > 0 and no damping, the volume-preserving affine modes have almost no
+    // restoring force and their energy grows without bound.
+    if beta > 0.5 {
+        return Err(cx.err("object.beta", format!("must be in [0, 0.5], got {beta}")));
+    }
+    let damping = cx.non_negative("object.damping", o.damping.unwrap_or(5.0))?;
+    if beta > 0.0 && damping < 0.5 {
+        return Err(cx.err("object.damping", format!("must be ≥ 0.5 (1/s) when beta > 0, got {damping}")));
+    }
+    let step = grid_step(size, particles);
+    let cluster_radius = cx.non_negative(
+        "object.cluster_radius",
+        o.cluster_radius.unwrap_or(match kind {
+            ObjectKind::Sheet => 0.0,
+            ObjectKind::Bar => 2.5 * step,
+        }),
+    )?;
+    // A cluster must hold particles in two directions or its linear match is singular; a
+    // radius of one (larger) grid step gives every particle at least its two grid neighbours.
+    if cluster_radius > 0.0 && cluster_radius < step * (1.0 - 1e-9) {
+        return Err(cx.err(
+            "object.cluster_radius",
+            format!("must be 0 or at least the grid step {step} m, got {cluster_radius}"),
+        ));
+    }
+    let rest = rest_grid(center, size, rotation, particles);
+    let grasp = match &o.grasp {
+        Some(g) => {
+            if g.len() != start.len() {
+                return Err(
+                    cx.err("object.grasp", format!("has {} entries but there are {} robots", g.len(), start.len()))
+                );
+            }
+            if let Some(p) = g.iter().find(|&&p| p >= rest.len()) {
+                return Err(
+                    cx.err("object.grasp", format!("particle {p} does not exist (the object has {})", rest.len()))
+                );
+            }
+            g.clone()
+        }
+        None => start
+            .iter()
+            .map(|q| {
+                (0..rest.len()).min_by(|&a, &b| (rest[a] - q).norm().total_cmp(&(rest[b] - q).norm())).unwrap_or(0)
+            })
+            .collect(),
+    };
+    for (i, p) in grasp.iter().enumerate() {
+        if let Some(j) = grasp[..i].iter().position(|x| x == p) {
+            return Err(cx.err("object.grasp", format!("robots {j} and {i} both hold particle {p}; give each its own")));
+        }
+    }
+    Ok(ObjectSpec { kind, center, size, rotation, particles, mass, stiffness, beta, damping, cluster_radius, grasp })
+}
+
 /// Team names become Zenoh key segments: keep them to a safe alphabet.
 pub fn validate_team_name(name: &str) -> Result<(), String> {
     if name.is_empty() || name.len() > 64 {
         return Err(format!("must be 1 to 64 characters, got {}", name.len()));
     }
-    if let Some(c) = name
-        .chars()
-        .find(|c| !(c.is_ascii_alphanumeric() || *c == '-' || *c == '_'))
-    {
-        return Err(format!(
-            "{name:?} contains {c:?}; use letters, digits, '-' and '_'"
-        ));
+    if let Some(c) = name.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '-' || *c == '_')) {
+        return Err(format!("{name:?} contains {c:?}; use letters, digits, '-' and '_'"));
     }
     Ok(())
 }
@@ -572,23 +745,105 @@ fn validate_name(cx: &Ctx<'_>, name: &str) -> Result<(), SpecError> {
 }
 
 /// Turns a TOML/serde error into one line: the line number, the field, the message.
+///
+/// The field is the dotted path validation uses (`control.alpha_h`, `target[1].scale`), so a
+/// typo and an out-of-range value in the same key are reported under the same name.
 fn toml_error(file: &str, text: &str, e: &toml::de::Error) -> SpecError {
     let msg = e.message().replace('\n', " ");
     let (field, line) = match e.span() {
         Some(span) => {
-            let line_no = text[..span.start.min(text.len())].matches('\n').count() + 1;
-            let line_text = text.lines().nth(line_no - 1).unwrap_or("").trim();
-            let key = line_text.split('=').next().unwrap_or("").trim().to_string();
-            (
-                if key.is_empty() { "-".to_string() } else { key },
-                format!("line {line_no}: "),
-            )
+            let start = span.start.min(text.len());
+            let line_no = text[..start].matches('\n').count() + 1;
+            let spanned = text.get(start..span.end.min(text.len())).unwrap_or("");
+            (toml_error_field(text, start, spanned, &msg), format!("line {line_no}: "))
         }
         None => ("-".to_string(), String::new()),
     };
-    SpecError {
-        file: file.to_string(),
-        field,
-        msg: format!("{line}{msg}"),
+    SpecError { file: file.to_string(), field, msg: format!("{line}{msg}") }
+}
+
+/// The dotted path of what a TOML error at byte `start` is about: the table in force there
+/// (`target[k]` for the k-th `[[target]]`) joined with the key of the `key = value` line the
+/// error sits in (or whose multi-line value it sits in), or with the key a "missing field"
+/// message names. `spanned` is the text serde points at: for a missing field, the header or
+/// inline table that lacks it, or nothing (the top level).
+fn toml_error_field(text: &str, start: usize, spanned: &str, msg: &str) -> String {
+    let mut table = String::new();
+    let mut array_counts: Vec<(String, usize)> = Vec::new();
+    let mut key: Option<String> = None;
+    let mut on_header = false;
+    // Bracket depth outside strings and comments: a line that starts inside a multi-line array
+    // is a continuation of the last key's value, not a header.
+    let mut depth = 0usize;
+    let mut offset = 0;
+    for line in text.split_inclusive('\n') {
+        let t = line.trim();
+        if depth == 0 {
+            on_header = false;
+            if let Some(rest) = t.strip_prefix("[[") {
+                let name = rest.split("]]").next().unwrap_or("").trim().to_string();
+                let k = match array_counts.iter_mut().find(|(n, _)| *n == name) {
+                    Some((_, c)) => {
+                        *c += 1;
+                        *c - 1
+                    }
+                    None => {
+                        array_counts.push((name.clone(), 1));
+                        0
+                    }
+                };
+                table = format!("{name}[{k}]");
+                (key, on_header) = (None, true);
+            } else if let Some(rest) = t.strip_prefix('[') {
+                table = rest.split(']').next().unwrap_or("").trim().to_string();
+                (key, on_header) = (None, true);
+            } else if let Some((k, _)) = t.split_once('=').filter(|_| !t.starts_with('#')) {
+                key = Some(k.trim().to_string());
+            }
+        }
+        if offset + line.len() > start {
+            break;
+        }
+        offset += line.len();
+        depth = bracket_depth_after(line, depth);
     }
+    let join = |a: &str, b: &str| {
+        if a.is_empty() {
+            b.to_string()
+        } else {
+            format!("{a}.{b}")
+        }
+    };
+    let missing = msg.strip_prefix("missing field `").and_then(|m| m.split('`').next());
+    match (missing, key) {
+        (Some(name), _) if spanned.starts_with('[') => join(&table, name),
+        (Some(name), Some(k)) if spanned.starts_with('{') => join(&join(&table, &k), name),
+        (Some(name), _) => name.to_string(),
+        (None, _) if on_header => table,
+        (None, Some(k)) => join(&table, &k),
+        (None, None) => "-".to_string(),
+    }
+}
+
+/// The bracket depth after `line`, given the depth before it; brackets inside strings and
+/// comments do not count.
+fn bracket_depth_after(line: &str, mut depth: usize) -> usize {
+    let mut quote: Option<char> = None;
+    let mut escaped = false;
+    for c in line.chars() {
+        match quote {
+            Some('"') if escaped => escaped = false,
+            Some('"') if c == '\\' => escaped = true,
+            Some(q) if c == q => quote = None,
+            Some(_) => {}
+            None => match c {
+                '"' | '\'' => quote = Some(c),
+                '#' => break,
+                '[' => depth += 1,
+                ']' => depth = depth.saturating_sub(1),
+                _ => {}
+            },
+        }
+    }
+    depth
 }

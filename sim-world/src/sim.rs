@@ -18,6 +18,7 @@ use mission::law::{Formation, KrickSums, Metrics, Vec3};
 use mission::Mission;
 
 use crate::link::{LinkModel, TickChannel};
+use crate::object::{ElasticObject, ObjectDeformation};
 use crate::physics::Physics;
 use crate::reach::{self, Progress};
 use crate::record::{self, Recorder, SimSummary};
@@ -81,6 +82,9 @@ pub struct Simulation {
     watchdog_ticks: u64,
     net: Option<Net>,
     u: Vec<Vec3>,
+    /// The mission's elastic object, stepped after the robots every tick (its grasped particles
+    /// follow their robots). `None` leaves the simulation exactly as without objects.
+    object: Option<ElasticObject>,
 }
 
 impl Simulation {
@@ -118,8 +122,24 @@ impl Simulation {
             watchdog_ticks,
             net,
             u: Vec::with_capacity(n),
+            object: mission.object.as_ref().map(|o| ElasticObject::from_spec(o, &mission.start)),
             mission: mission.clone(),
         }
+    }
+
+    /// The elastic object, if the mission carries one.
+    pub fn object(&self) -> Option<&ElasticObject> {
+        self.object.as_ref()
+    }
+
+    /// Replaces (or removes) the elastic object, e.g. one built by an experiment.
+    pub fn set_object(&mut self, object: Option<ElasticObject>) {
+        self.object = object;
+    }
+
+    /// γ_obj of the object against its rest shape, if there is an object.
+    pub fn object_deformation(&self) -> Option<ObjectDeformation> {
+        self.object.as_ref().map(ElasticObject::deformation)
     }
 
     pub fn mission(&self) -> &Mission {
@@ -169,13 +189,7 @@ impl Simulation {
         let t = self.time();
         let inside = reach::within(&metrics, self.q.len(), self.size, spec, &self.tolerance);
         let reached = self.progress.observe(t, inside, &self.mission.targets);
-        Sample {
-            k: self.k,
-            t,
-            metrics,
-            target,
-            reached,
-        }
+        Sample { k: self.k, t, metrics, target, reached }
     }
 
     /// Advances one control tick: Q_k → Q_{k+1}.
@@ -187,22 +201,13 @@ impl Simulation {
                 // The ideal sampled-data system, computed exactly as U(Q_k) held over dt. The
                 // physics is skipped only when it is the identity (no perturbation at all), so
                 // this is the same arithmetic as the perturbed path with a perfect world.
-                self.mission
-                    .controller
-                    .commands(&self.formation, &target, &self.q, &mut self.u);
+                self.mission.controller.commands(&self.formation, &target, &self.q, &mut self.u);
                 if self.substeps == 1 {
                     for (q, u) in self.q.iter_mut().zip(&self.u) {
                         *q += *u * dt;
                     }
                 } else {
-                    integrate(
-                        &self.physics,
-                        &mut self.motion_rng,
-                        &mut self.q,
-                        &self.u,
-                        dt,
-                        self.substeps,
-                    );
+                    integrate(&self.physics, &mut self.motion_rng, &mut self.q, &self.u, dt, self.substeps);
                 }
             }
             Some(net) => {
@@ -212,13 +217,7 @@ impl Simulation {
                 // 1. The world senses every robot and sends each its own position.
                 for i in 0..n {
                     let sensed = self.physics.sense(self.q[i], &mut self.motion_rng);
-                    net.sense[i].send(
-                        &link,
-                        dt,
-                        k,
-                        (k, sensed, self.progress.active),
-                        &mut net.rng,
-                    );
+                    net.sense[i].send(&link, dt, k, (k, sensed, self.progress.active), &mut net.rng);
                 }
                 // 2. Robots take in their sensing and broadcast it to their peers.
                 for i in 0..n {
@@ -243,16 +242,13 @@ impl Simulation {
                             net.known[i][j] = Some((stamp, p));
                         }
                     }
-                    let table: Option<Vec<Vec3>> =
-                        net.known[i].iter().map(|e| e.map(|(_, p)| p)).collect();
+                    let table: Option<Vec<Vec3>> = net.known[i].iter().map(|e| e.map(|(_, p)| p)).collect();
                     // A robot that has not yet heard from every peer holds still.
                     if let Some(table) = table {
                         let tgt = self.mission.targets[net.known_target[i]].target;
                         let s = self.formation.snapshot(&table, &tgt);
                         let ctl = &self.mission.controller;
-                        let ks = ctl
-                            .needs_krick_sums()
-                            .then(|| KrickSums::new(&self.formation, &s, &table));
+                        let ks = ctl.needs_krick_sums().then(|| KrickSums::new(&self.formation, &s, &table));
                         let u = ctl.command(&s, ks.as_ref(), i, table[i]);
                         net.cmd[i].send(&link, dt, k, (k, u), &mut net.rng);
                     }
@@ -272,15 +268,13 @@ impl Simulation {
                     };
                     self.u.push(u);
                 }
-                integrate(
-                    &self.physics,
-                    &mut self.motion_rng,
-                    &mut self.q,
-                    &self.u,
-                    dt,
-                    self.substeps,
-                );
+                integrate(&self.physics, &mut self.motion_rng, &mut self.q, &self.u, dt, self.substeps);
             }
+        }
+        // The object moves after the robots: its grasped particles take the robots' new
+        // positions, the free ones follow by shape matching over the same tick.
+        if let Some(obj) = self.object.as_mut() {
+            obj.step(&self.q, dt);
         }
         self.k += 1;
     }
@@ -305,6 +299,10 @@ pub fn simulate(mission: &Mission, out: Option<&Path>) -> std::io::Result<SimSum
     let started = Instant::now();
     let mut sim = Simulation::new(mission);
     let mut rec = out.map(|d| Recorder::create(d, mission.dim)).transpose()?;
+    let mut obj_rec = match (out, sim.object()) {
+        (Some(d), Some(_)) => Some(ObjectRecorder::create(d)?),
+        _ => None,
+    };
     let steps = mission.steps();
     let mut last = None;
     for k in 0..=steps {
@@ -312,6 +310,9 @@ pub fn simulate(mission: &Mission, out: Option<&Path>) -> std::io::Result<SimSum
         if let Some(r) = rec.as_mut() {
             r.positions(sample.t, sim.positions())?;
             r.metrics(sample.t, &sample.metrics, sample.target)?;
+        }
+        if let (Some(r), Some(obj)) = (obj_rec.as_mut(), sim.object()) {
+            r.sample(sample.t, obj)?;
         }
         last = Some(sample.metrics);
         if k < steps {
@@ -332,7 +333,55 @@ pub fn simulate(mission: &Mission, out: Option<&Path>) -> std::io::Result<SimSum
     };
     if let (Some(r), Some(dir)) = (rec.as_mut(), out) {
         r.flush()?;
+        if let Some(o) = obj_rec.as_mut() {
+            o.flush()?;
+        }
         record::write_json_atomic(&dir.join("summary.json"), &summary)?;
     }
     Ok(summary)
+}
+
+/// Header of `object.csv`: one row per particle per sample.
+pub const OBJECT_HEADER: &str = "t,particle,x,y";
+/// Header of `object_metrics.csv`: γ_obj with the similarity and with the rotation only.
+pub const OBJECT_METRICS_HEADER: &str = "t,gamma_obj,gamma_obj_rot";
+
+/// Writes the object's records beside `trajectory.csv`: `object.csv` and `object_metrics.csv`
+/// (separate files, so the robot records keep their format whether or not there is an object).
+struct ObjectRecorder {
+    particles: std::io::BufWriter<std::fs::File>,
+    metrics: std::io::BufWriter<std::fs::File>,
+    line: String,
+}
+
+impl ObjectRecorder {
+    fn create(dir: &Path) -> std::io::Result<ObjectRecorder> {
+        use std::io::Write as _;
+        std::fs::create_dir_all(dir)?;
+        let mut particles = std::io::BufWriter::new(std::fs::File::create(dir.join("object.csv"))?);
+        let mut metrics = std::io::BufWriter::new(std::fs::File::create(dir.join("object_metrics.csv"))?);
+        writeln!(particles, "{OBJECT_HEADER}")?;
+        writeln!(metrics, "{OBJECT_METRICS_HEADER}")?;
+        Ok(ObjectRecorder { particles, metrics, line: String::new() })
+    }
+
+    fn sample(&mut self, t: f64, obj: &ElasticObject) -> std::io::Result<()> {
+        use std::fmt::Write as _;
+        use std::io::Write as _;
+        for (i, p) in obj.positions().iter().enumerate() {
+            self.line.clear();
+            let _ = writeln!(self.line, "{t},{i},{},{}", p.x, p.y);
+            self.particles.write_all(self.line.as_bytes())?;
+        }
+        let d = obj.deformation();
+        self.line.clear();
+        let _ = writeln!(self.line, "{t},{},{}", d.gamma, d.gamma_rot);
+        self.metrics.write_all(self.line.as_bytes())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        use std::io::Write as _;
+        self.particles.flush()?;
+        self.metrics.flush()
+    }
 }
