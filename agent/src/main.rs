@@ -14,7 +14,7 @@ use anyhow::Context;
 use clap::Parser;
 use mission::wire::{self, Body, Counters};
 use mission::Mission;
-use mission_net::{BadZenohArgs, Keys, ZenohArgs};
+use mission_net::{BadZenohArgs, Keys, Token, TokenTable, ZenohArgs};
 // The agent uses the world model only for its network emulation (the `[world]` section's
 // delay and loss on the poses it receives), never for physics.
 use sim_world::link::{DelayQueue, LinkModel};
@@ -27,9 +27,9 @@ use zenoh::sample::{Locality, SampleKind};
 #[derive(Parser, Debug)]
 #[command(name = "agent", version, about)]
 struct Args {
-    /// Robot id: 0..N-1 in the mission's shape order.
-    #[arg(long)]
-    id: u32,
+    /// Robot id: 0..N-1 in the mission's shape order, or `auto` for the lowest free id.
+    #[arg(long, value_parser = parse_id)]
+    id: IdChoice,
     /// Team name (the mission's `name`); required unless --mission is given.
     #[arg(long)]
     team: Option<String>,
@@ -43,11 +43,29 @@ struct Args {
     /// periods, at least 250 ms).
     #[arg(long)]
     stale_ms: Option<f64>,
+    /// How long (ms) a claim of an id settles before it counts: long enough for a new peer's
+    /// gossip to reach the team, so two agents claiming one id at once see each other.
+    #[arg(long, default_value_t = 600)]
+    claim_settle_ms: u64,
     /// Exit when the process that started this one exits (used by `mission run`).
     #[arg(long)]
     exit_with_parent: bool,
     #[command(flatten)]
     zenoh: ZenohArgs,
+}
+
+/// `--id`: a number or `auto`.
+#[derive(Clone, Copy, Debug)]
+enum IdChoice {
+    Fixed(u32),
+    Auto,
+}
+
+fn parse_id(s: &str) -> Result<IdChoice, String> {
+    if s == "auto" {
+        return Ok(IdChoice::Auto);
+    }
+    s.parse().map(IdChoice::Fixed).map_err(|_| format!("{s:?} is neither a robot id (0, 1, …) nor `auto`"))
 }
 
 #[derive(Debug)]
@@ -64,11 +82,7 @@ fn main() -> ExitCode {
         Ok(a) => a,
         Err(e) => {
             let _ = e.print();
-            return if e.use_stderr() {
-                ExitCode::from(2)
-            } else {
-                ExitCode::SUCCESS
-            };
+            return if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS };
         }
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
@@ -78,11 +92,7 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .try_init();
-    let rt = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-    {
+    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("error: starting the runtime: {e}");
@@ -92,8 +102,7 @@ fn main() -> ExitCode {
     match rt.block_on(run(args)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            if e.downcast_ref::<BadInput>().is_some() || e.downcast_ref::<BadZenohArgs>().is_some()
-            {
+            if e.downcast_ref::<BadInput>().is_some() || e.downcast_ref::<BadZenohArgs>().is_some() {
                 eprintln!("error: {e}");
                 ExitCode::from(2)
             } else {
@@ -111,11 +120,7 @@ enum Net {
 }
 
 /// Asks the world for the mission until `timeout`, saying in the log that it waits.
-async fn fetch_mission(
-    session: &zenoh::Session,
-    keys: &Keys,
-    timeout: Duration,
-) -> anyhow::Result<Mission> {
+async fn fetch_mission(session: &zenoh::Session, keys: &Keys, timeout: Duration) -> anyhow::Result<Mission> {
     let deadline = Instant::now() + timeout;
     let mut said = false;
     loop {
@@ -162,11 +167,7 @@ async fn run(args: Args) -> anyhow::Result<()> {
     };
     let team = match (&args.team, &file_mission) {
         (Some(t), Some(m)) if *t != m.name => {
-            return Err(BadInput(format!(
-                "--team {t:?} differs from the mission's name {:?}",
-                m.name
-            ))
-            .into())
+            return Err(BadInput(format!("--team {t:?} differs from the mission's name {:?}", m.name)).into())
         }
         (Some(t), _) => t.clone(),
         (None, Some(m)) => m.name.clone(),
@@ -177,26 +178,27 @@ async fn run(args: Args) -> anyhow::Result<()> {
     let session = args.zenoh.open().await?;
     let mission = match file_mission {
         Some(m) => m,
-        None => {
-            fetch_mission(
-                &session,
-                &keys,
-                Duration::from_secs_f64(args.mission_timeout_s),
-            )
-            .await?
-        }
+        None => fetch_mission(&session, &keys, Duration::from_secs_f64(args.mission_timeout_s)).await?,
     };
     let n = mission.n();
-    if args.id as usize >= n {
-        return Err(BadInput(format!(
-            "agent id {} is outside the mission {:?}, whose robots are 0..{}",
-            args.id,
-            mission.name,
-            n - 1
-        ))
-        .into());
-    }
-    let id = args.id;
+    let want = match args.id {
+        IdChoice::Fixed(i) if i as usize >= n => {
+            return Err(BadInput(format!(
+                "agent id {i} is outside the mission {:?}, whose robots are 0..{}",
+                mission.name,
+                n - 1
+            ))
+            .into())
+        }
+        IdChoice::Fixed(i) => Some(i),
+        IdChoice::Auto => None,
+    };
+    let settle = Duration::from_millis(args.claim_settle_ms);
+    let (id, _token) = match mission_net::claim_id(&session, &keys, n, want, settle).await {
+        Ok(x) => x,
+        Err(e @ mission_net::ClaimError::Taken { .. }) => return Err(BadInput(e.to_string()).into()),
+        Err(e) => return Err(anyhow::anyhow!(e)),
+    };
     tracing::info!(team = %team, id, zid = %session.zid(), "agent up");
 
     let mut cfg = AgentConfig::for_mission(&mission);
@@ -208,11 +210,6 @@ async fn run(args: Args) -> anyhow::Result<()> {
     let dt = mission.dt();
     let mut core = AgentCore::new(mission, id, cfg);
 
-    let _token = session
-        .liveliness()
-        .declare_token(keys.alive(id))
-        .await
-        .map_err(anyhow_z)?;
     let (tx, mut rx) = mpsc::channel::<Net>(8192);
     let txs = tx.clone();
     let _sense = session
@@ -240,10 +237,8 @@ async fn run(args: Args) -> anyhow::Result<()> {
         .declare_subscriber(keys.alive_all())
         .history(true)
         .callback(move |s| {
-            let _ = txa.try_send(Net::Alive {
-                key: s.key_expr().as_str().to_string(),
-                up: s.kind() == SampleKind::Put,
-            });
+            let _ =
+                txa.try_send(Net::Alive { key: s.key_expr().as_str().to_string(), up: s.kind() == SampleKind::Put });
         })
         .await
         .map_err(anyhow_z)?;
@@ -256,30 +251,23 @@ async fn run(args: Args) -> anyhow::Result<()> {
     };
     let pose_pub = publisher(keys.pose(id)).await.map_err(anyhow_z)?;
     let cmd_pub = publisher(keys.cmd(id)).await.map_err(anyhow_z)?;
-    let event_pub = session
-        .declare_publisher(keys.event(id))
-        .await
-        .map_err(anyhow_z)?;
-    let stats_pub = session
-        .declare_publisher(keys.stats(id))
-        .await
-        .map_err(anyhow_z)?;
+    let event_pub = session.declare_publisher(keys.event(id)).await.map_err(anyhow_z)?;
+    let stats_pub = session.declare_publisher(keys.stats(id)).await.map_err(anyhow_z)?;
 
     let clock = Instant::now();
     let now = || clock.elapsed().as_secs_f64();
     let mut counters = Counters::default();
+    let mut tokens = TokenTable::default();
     let mut delayed: DelayQueue<(u32, u64, mission::Vec3)> = DelayQueue::default();
     let mut out = Vec::new();
     let mut tick = tokio::time::interval(Duration::from_secs_f64(dt));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut stats_tick = tokio::time::interval(Duration::from_secs(1));
-    let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        .context("SIGTERM handler")?;
+    let mut sigterm =
+        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("SIGTERM handler")?;
 
     loop {
-        let next = delayed
-            .next_due()
-            .map(|d| clock + Duration::from_secs_f64(d.max(0.0)));
+        let next = delayed.next_due().map(|d| clock + Duration::from_secs_f64(d.max(0.0)));
         let far = Instant::now() + Duration::from_secs(3600);
         tokio::select! {
             Some(m) = rx.recv() => {
@@ -311,13 +299,15 @@ async fn run(args: Args) -> anyhow::Result<()> {
                             _ => counters.dropped += 1,
                         }
                     }
-                    Net::Alive { key, up } => {
-                        if key == keys.alive_world() {
-                            core.handle(now(), Input::World(up), &mut out);
-                        } else if let Some(pid) = Keys::id_of(&key) {
-                            core.handle(now(), if up { Input::PeerUp(pid) } else { Input::PeerDown(pid) }, &mut out);
+                    Net::Alive { key, up } => match keys.parse_token(&key) {
+                        Some(Token::World) => core.handle(now(), Input::World(up), &mut out),
+                        Some(Token::Robot { id: pid, zid }) if (pid as usize) < n => {
+                            if let Some(live) = tokens.apply(pid, &zid, up) {
+                                core.handle(now(), if live { Input::PeerUp(pid) } else { Input::PeerDown(pid) }, &mut out);
+                            }
                         }
-                    }
+                        _ => {}
+                    },
                 }
             }
             _ = tokio::time::sleep_until(next.unwrap_or(far).into()) => {
@@ -340,33 +330,11 @@ async fn run(args: Args) -> anyhow::Result<()> {
         }
         for o in out.drain(..) {
             let (publisher, body) = match o {
-                Output::Pose { tick, pos } => (
-                    &pose_pub,
-                    Body::Pose {
-                        id,
-                        tick,
-                        pos: wire::to_wire(pos),
-                    },
-                ),
-                Output::Command { tick, vel } => (
-                    &cmd_pub,
-                    Body::Command {
-                        id,
-                        tick,
-                        vel: wire::to_wire(vel),
-                    },
-                ),
+                Output::Pose { tick, pos } => (&pose_pub, Body::Pose { id, tick, pos: wire::to_wire(pos) }),
+                Output::Command { tick, vel } => (&cmd_pub, Body::Command { id, tick, vel: wire::to_wire(vel) }),
                 Output::Event { kind, detail } => {
                     tracing::info!(kind, %detail, "event");
-                    (
-                        &event_pub,
-                        Body::Event {
-                            id,
-                            unix_ms: mission_net::unix_ms(),
-                            kind: kind.into(),
-                            detail,
-                        },
-                    )
+                    (&event_pub, Body::Event { id, unix_ms: mission_net::unix_ms(), kind: kind.into(), detail })
                 }
             };
             counters.sent += 1;
@@ -375,9 +343,7 @@ async fn run(args: Args) -> anyhow::Result<()> {
             }
         }
     }
-    let _ = stats_pub
-        .put(wire::encode(&team, &Body::Stats { id, counters }))
-        .await;
+    let _ = stats_pub.put(wire::encode(&team, &Body::Stats { id, counters })).await;
     let _ = session.close().await;
     Ok(())
 }

@@ -15,7 +15,7 @@ use anyhow::Context;
 use clap::Parser;
 use mission::wire::{self, Body};
 use mission::Mission;
-use mission_net::{BadZenohArgs, Keys, ZenohArgs};
+use mission_net::{BadZenohArgs, Keys, Token, TokenTable, ZenohArgs};
 use serde::Serialize;
 use sim_world::reach::TargetOutcome;
 use sim_world::record::{self, FinalErrors, Recorder};
@@ -67,19 +67,11 @@ fn main() -> ExitCode {
         Ok(a) => a,
         Err(e) => {
             let _ = e.print();
-            return if e.use_stderr() {
-                ExitCode::from(2)
-            } else {
-                ExitCode::SUCCESS
-            };
+            return if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS };
         }
     };
     init_tracing();
-    let rt = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-    {
+    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("error: starting the runtime: {e}");
@@ -90,8 +82,7 @@ fn main() -> ExitCode {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::from(1),
         Err(e) => {
-            if e.downcast_ref::<BadInput>().is_some() || e.downcast_ref::<BadZenohArgs>().is_some()
-            {
+            if e.downcast_ref::<BadInput>().is_some() || e.downcast_ref::<BadZenohArgs>().is_some() {
                 eprintln!("error: {e}");
                 ExitCode::from(2)
             } else {
@@ -114,15 +105,8 @@ fn init_tracing() {
 
 /// What the Zenoh callbacks hand to the loop.
 enum Net {
-    Msg {
-        kind: Kind,
-        key: String,
-        bytes: Vec<u8>,
-    },
-    Alive {
-        key: String,
-        up: bool,
-    },
+    Msg { kind: Kind, key: String, bytes: Vec<u8> },
+    Alive { key: String, up: bool },
 }
 
 #[derive(Clone, Copy)]
@@ -193,37 +177,19 @@ async fn run(args: Args) -> anyhow::Result<bool> {
     let team = mission.name.clone();
     let parent = std::os::unix::process::parent_id();
 
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    let rec = Recorder::create(&args.out, mission.dim)
-        .with_context(|| format!("records in {}", args.out.display()))?;
-    let events =
-        std::fs::File::create(args.out.join("events.jsonl")).context("creating events.jsonl")?;
-    let mut io = Io {
-        rec,
-        events,
-        t0: Instant::now(),
-    };
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let rec = Recorder::create(&args.out, mission.dim).with_context(|| format!("records in {}", args.out.display()))?;
+    let events = std::fs::File::create(args.out.join("events.jsonl")).context("creating events.jsonl")?;
+    let mut io = Io { rec, events, t0: Instant::now() };
 
     let session = args.zenoh.open().await?;
     tracing::info!(team = %team, zid = %session.zid(), "world session open");
-    let _token = session
-        .liveliness()
-        .declare_token(keys.alive_world())
-        .await
-        .map_err(anyhow_z)?;
-    let queryable = session
-        .declare_queryable(keys.mission())
-        .await
-        .map_err(anyhow_z)?;
+    let _token = session.liveliness().declare_token(keys.alive_world()).await.map_err(anyhow_z)?;
+    let queryable = session.declare_queryable(keys.mission()).await.map_err(anyhow_z)?;
 
     let (tx, mut rx) = mpsc::channel::<Net>(8192);
     let mut subs = Vec::new();
-    for (kind, key) in [
-        (Kind::Cmd, keys.cmds()),
-        (Kind::Event, keys.events()),
-        (Kind::Stats, keys.all_stats()),
-    ] {
+    for (kind, key) in [(Kind::Cmd, keys.cmds()), (Kind::Event, keys.events()), (Kind::Stats, keys.all_stats())] {
         let tx = tx.clone();
         let sub = session
             .declare_subscriber(key)
@@ -245,10 +211,8 @@ async fn run(args: Args) -> anyhow::Result<bool> {
         .declare_subscriber(keys.alive_all())
         .history(true)
         .callback(move |s| {
-            let _ = tx_alive.try_send(Net::Alive {
-                key: s.key_expr().as_str().to_string(),
-                up: s.kind() == SampleKind::Put,
-            });
+            let _ = tx_alive
+                .try_send(Net::Alive { key: s.key_expr().as_str().to_string(), up: s.kind() == SampleKind::Put });
         })
         .await
         .map_err(anyhow_z)?;
@@ -266,10 +230,11 @@ async fn run(args: Args) -> anyhow::Result<bool> {
     }
 
     let mut core = WorldCore::new(mission.clone(), args.lockstep);
+    let mut tokens = TokenTable::default();
     let mut wevents = Vec::new();
     let mission_reply = wire::encode(&team, &Body::Mission { toml: text });
-    let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        .context("SIGTERM handler")?;
+    let mut sigterm =
+        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("SIGTERM handler")?;
     let mut interrupted = false;
 
     // Handles one network input; returns nothing, updates the core.
@@ -279,8 +244,10 @@ async fn run(args: Args) -> anyhow::Result<bool> {
         ($m:expr) => {
             match $m {
                 Net::Alive { key, up } => {
-                    if let Some(id) = Keys::id_of(&key) {
-                        core.token(id, up, &mut wevents);
+                    if let Some(Token::Robot { id, zid }) = keys.parse_token(&key) {
+                        if let Some(live) = tokens.apply(id, &zid, up) {
+                            core.token(id, live, &mut wevents);
+                        }
                     }
                 }
                 Net::Msg { kind, key, bytes } => match Keys::id_of(&key) {
@@ -307,13 +274,7 @@ async fn run(args: Args) -> anyhow::Result<bool> {
     // Wait for the team.
     let wait_deadline = Instant::now() + Duration::from_secs_f64(args.wait_agents_s);
     let mut last_log = Instant::now() - Duration::from_secs(10);
-    io.event(
-        0.0,
-        "world",
-        None,
-        "world-up",
-        &format!("{{\"lockstep\":{}}}", args.lockstep),
-    );
+    io.event(0.0, "world", None, "world-up", &format!("{{\"lockstep\":{}}}", args.lockstep));
     while core.tokens().len() < n && Instant::now() < wait_deadline {
         if last_log.elapsed() >= Duration::from_secs(2) {
             tracing::info!("waiting for agents: {}/{} live", core.tokens().len(), n);
@@ -344,20 +305,10 @@ async fn run(args: Args) -> anyhow::Result<bool> {
     while !finished {
         // ---- sample Q_k, record it, hand out tick k's sensing
         let sample = core.sample();
-        io.rec
-            .positions(sample.t, core.positions())
-            .context("writing trajectory.csv")?;
-        io.rec
-            .metrics(sample.t, &sample.metrics, sample.target)
-            .context("writing metrics.csv")?;
+        io.rec.positions(sample.t, core.positions()).context("writing trajectory.csv")?;
+        io.rec.metrics(sample.t, &sample.metrics, sample.target).context("writing metrics.csv")?;
         if let Some(j) = sample.reached {
-            io.event(
-                sample.t,
-                "world",
-                None,
-                "target-reached",
-                &format!("{{\"target\":{j}}}"),
-            );
+            io.event(sample.t, "world", None, "target-reached", &format!("{{\"target\":{j}}}"));
         }
         if args.status && last_status.elapsed() >= Duration::from_millis(500) {
             print_status(&sample, n);
@@ -397,16 +348,8 @@ async fn run(args: Args) -> anyhow::Result<bool> {
             } else if Instant::now() >= tick_end {
                 break;
             }
-            let next_delayed = delayed
-                .next_due()
-                .into_iter()
-                .chain(core.next_due())
-                .fold(f64::INFINITY, f64::min);
-            let wake = if args.lockstep {
-                Instant::now() + Duration::from_millis(50)
-            } else {
-                tick_end
-            };
+            let next_delayed = delayed.next_due().into_iter().chain(core.next_due()).fold(f64::INFINITY, f64::min);
+            let wake = if args.lockstep { Instant::now() + Duration::from_millis(50) } else { tick_end };
             let wake = if next_delayed.is_finite() {
                 wake.min(clock + Duration::from_secs_f64(next_delayed.max(0.0)))
             } else {
@@ -453,11 +396,7 @@ async fn run(args: Args) -> anyhow::Result<bool> {
         law: mission.controller.law.name().into(),
         n,
         dim: mission.dim.n(),
-        mode: if args.lockstep {
-            "lockstep"
-        } else {
-            "free-running"
-        },
+        mode: if args.lockstep { "lockstep" } else { "free-running" },
         converged: core.progress().done(),
         interrupted,
         targets: core.progress().outcomes(),
@@ -478,13 +417,9 @@ async fn run(args: Args) -> anyhow::Result<bool> {
         "world",
         None,
         "world-end",
-        &format!(
-            "{{\"converged\":{},\"interrupted\":{interrupted}}}",
-            summary.converged
-        ),
+        &format!("{{\"converged\":{},\"interrupted\":{interrupted}}}", summary.converged),
     );
-    record::write_json_atomic(&args.out.join("summary.json"), &summary)
-        .context("writing summary.json")?;
+    record::write_json_atomic(&args.out.join("summary.json"), &summary).context("writing summary.json")?;
     tracing::info!(converged = summary.converged, "world done");
     let _ = session.close().await;
     Ok(summary.converged)
