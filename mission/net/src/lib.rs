@@ -21,6 +21,8 @@ use std::str::FromStr;
 use anyhow::{bail, Context};
 use zenoh::config::EndPoint;
 
+pub mod subnet;
+
 /// The root of every key.
 pub const ROOT: &str = "deformo";
 
@@ -174,6 +176,11 @@ pub struct ZenohArgs {
     /// there; peers then find each other through the endpoints and gossip).
     #[arg(long)]
     pub no_multicast_scouting: bool,
+    /// Listen on this host's address inside a subnet, CIDR:PORT, e.g. 10.77.2.0/24:7448
+    /// (repeatable; added to --listen). On a host with several networks, this keeps peers
+    /// from linking over the others: gossip advertises every address a peer listens on.
+    #[arg(long = "listen-subnet", value_name = "CIDR:PORT")]
+    pub listen_subnet: Vec<subnet::SubnetListen>,
 }
 
 /// A Zenoh-argument error the user must fix.
@@ -214,7 +221,14 @@ impl ZenohArgs {
             };
             set(&mut c, "mode", format!("{m:?}"))?;
         }
-        for (what, list) in [("connect", &self.connect), ("listen", &self.listen)] {
+        let mut listen = self.listen.clone();
+        if !self.listen_subnet.is_empty() {
+            let local = subnet::local_addrs().map_err(BadZenohArgs)?;
+            for l in &self.listen_subnet {
+                listen.extend(l.endpoints(&local).map_err(|e| BadZenohArgs(format!("--listen-subnet: {e}")))?);
+            }
+        }
+        for (what, list) in [("connect", &self.connect), ("listen", &listen)] {
             for e in list {
                 EndPoint::from_str(e)
                     .map_err(|err| BadZenohArgs(format!("--{what} {e:?}: not a Zenoh endpoint: {err}")))?;
@@ -415,6 +429,7 @@ mod tests {
             connect: vec!["tcp/127.0.0.1:7447".into()],
             listen: vec!["tcp/127.0.0.1:0".into()],
             no_multicast_scouting: true,
+            listen_subnet: vec!["127.0.0.0/8:0".parse().unwrap()],
             mode: Some(Mode::Peer),
             config: None,
         };
