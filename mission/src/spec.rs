@@ -512,7 +512,7 @@ fn validate_world(cx: &Ctx<'_>, w: &RawWorld) -> Result<WorldSpec, SpecError> {
 /// Which elastic object the team carries; the kind only chooses defaults (Sec. VI-B, VI-C).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ObjectKind {
-    /// A soft, nearly square sheet: 9 × 9 particles, one shape-matching cluster (Sec. VI-B).
+    /// A soft sheet: 9 × 9 particles, small overlapping clusters (Sec. VI-B).
     Sheet,
     /// A long strip: 29 × 3 particles, overlapping clusters so that it can bend (Sec. VI-C).
     Bar,
@@ -537,7 +537,8 @@ pub enum ObjectKind {
 ///   (sheet), 0.2 (bar);
 /// - `damping` (1/s): ≥ 0, and ≥ 0.5 when β > 0, velocity decay rate; default 5;
 /// - `cluster_radius` (m): particles within this distance of a particle (at rest) form its
-///   cluster; 0 means one cluster of all particles; default 0 (sheet), 2.5 grid steps (bar);
+///   cluster; 0 means one cluster of all particles; default 1.5 grid steps (sheet: soft, it
+///   stretches where it is pulled), 2.5 (bar: stiffer, it bends as a whole);
 ///   must be 0 or at least the larger grid step (so every cluster is two-dimensional);
 /// - `grasp = [p_0, …]`: the particle robot i holds; default the particle nearest its start.
 #[derive(Clone, Debug, PartialEq)]
@@ -687,7 +688,7 @@ fn validate_object(cx: &Ctx<'_>, o: &RawObject, dim: Dim, start: &[Vec3]) -> Res
     let cluster_radius = cx.non_negative(
         "object.cluster_radius",
         o.cluster_radius.unwrap_or(match kind {
-            ObjectKind::Sheet => 0.0,
+            ObjectKind::Sheet => 1.5 * step,
             ObjectKind::Bar => 2.5 * step,
         }),
     )?;
