@@ -145,9 +145,10 @@ pub struct Args {
 pub fn main(args: Args) -> Result<std::process::ExitCode> {
     if args.distributed {
         return Err(crate::BadInput(
-            "--distributed is not available yet: the experiments run in the centralized \
-             simulator (which models delay, loss and perturbations message for message); \
-             drop --distributed"
+            "--distributed is not available yet for experiments: they run hundreds of missions \
+             (batches, trials, sweeps) in the centralized simulator, which models delay, loss and \
+             perturbations message for message; to run one mission through the runtime use \
+             `mission run FILE --out DIR`"
                 .into(),
         )
         .into());

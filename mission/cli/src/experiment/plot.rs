@@ -232,8 +232,6 @@ pub enum Item {
     Line { points: Vec<(f64, f64)>, color: RGBColor, width: u32, dashed: bool },
     /// Circles of `radius` pixels.
     Dots { points: Vec<(f64, f64)>, color: RGBColor, radius: u32, filled: bool },
-    /// Text at a point.
-    Label { at: (f64, f64), text: String, color: RGBColor },
 }
 
 impl Item {
@@ -256,7 +254,6 @@ impl Item {
     fn extent(&self) -> Vec<(f64, f64)> {
         match self {
             Item::Line { points, .. } | Item::Dots { points, .. } => points.clone(),
-            Item::Label { at, .. } => vec![*at],
         }
     }
 }
@@ -341,9 +338,6 @@ fn draw_scene(area: &Area<'_>, s: &Scene, (cx, cy, half): (f64, f64, f64)) -> Re
                 let style = if *filled { color.filled() } else { color.stroke_width(1) };
                 chart.draw_series(points.iter().map(|p| Circle::new(*p, *radius, style))).map(|_| ())
             }
-            Item::Label { at, text, color } => chart
-                .draw_series(std::iter::once(Text::new(text.clone(), *at, ("sans-serif", 11).into_font().color(color))))
-                .map(|_| ()),
         };
         r.map_err(dbg)?;
     }
@@ -384,7 +378,7 @@ pub fn heatmap(
             .margin(12)
             .x_label_area_size(44)
             .y_label_area_size(70)
-            .build_cartesian_2d((0..nx).into_segmented(), (0..ny).into_segmented())
+            .build_cartesian_2d((0..nx - 1).into_segmented(), (0..ny - 1).into_segmented())
             .map_err(dbg)?;
         chart
             .configure_mesh()

@@ -23,7 +23,8 @@ pub fn run_with(
     let steps = mission.steps();
     for k in 0..=steps {
         let sample = sim.observe();
-        let diverged = !sample.metrics.gamma.is_finite() || sim.positions().iter().any(|p| !(p.norm() < DIVERGED_M));
+        let diverged = !sample.metrics.gamma.is_finite()
+            || sim.positions().iter().any(|p| !p.norm().is_finite() || p.norm() >= DIVERGED_M);
         if diverged {
             return true;
         }

@@ -273,7 +273,7 @@ pub fn trial(p: Perturbation, duration_s: f64, sheet_side: usize) -> Trial {
 }
 
 pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
-    let duration_s = if opts.quick { 14.0 } else { 25.0 };
+    let duration_s = if opts.quick { 18.0 } else { 25.0 };
     let n_side = side(opts.quick);
     let fig_p = Perturbation::figure(opts.seed);
     let traces: Vec<(Variant, Trace)> = [Variant::Ours, Variant::Dimarogonas]
@@ -295,7 +295,7 @@ pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
         })
         .collect();
     let ratio = |f: &dyn Fn(&Trial) -> (f64, f64)| {
-        trials.iter().map(|t| f(t)).map(|(d, o)| d / o - 1.0).sum::<f64>() / trials.len() as f64
+        trials.iter().map(f).map(|(d, o)| d / o - 1.0).sum::<f64>() / trials.len() as f64
     };
     let table = Table {
         trials: trials.len(),
