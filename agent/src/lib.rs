@@ -21,13 +21,7 @@ use mission::Mission;
 #[derive(Clone, Debug, PartialEq)]
 pub enum Input {
     /// The world sensed this robot at tick `tick`.
-    Sensed {
-        tick: u64,
-        pos: Vec3,
-        target: usize,
-        lockstep: bool,
-        members: Vec<u32>,
-    },
+    Sensed { tick: u64, pos: Vec3, target: usize, lockstep: bool, members: Vec<u32> },
     /// Peer `id` broadcast its position of tick `tick`.
     Pose { id: u32, tick: u64, pos: Vec3 },
     /// Peer `id`'s liveliness token appeared.
@@ -63,9 +57,7 @@ impl AgentConfig {
     /// per the design; the floor keeps a 100 Hz team from dropping peers on the tens-of-ms
     /// scheduling stalls these shared machines show.
     pub fn for_mission(m: &Mission) -> AgentConfig {
-        AgentConfig {
-            stale_after: (10.0 * m.dt()).max(0.25),
-        }
+        AgentConfig { stale_after: (10.0 * m.dt()).max(0.25) }
     }
 }
 
@@ -151,13 +143,7 @@ impl AgentCore {
     /// publish to `out`.
     pub fn handle(&mut self, now: f64, input: Input, out: &mut Vec<Output>) {
         match input {
-            Input::Sensed {
-                tick,
-                pos,
-                target,
-                lockstep,
-                members,
-            } => {
+            Input::Sensed { tick, pos, target, lockstep, members } => {
                 if target >= self.mission.targets.len() {
                     return; // the driver validated ids; a bad target index is dropped too
                 }
@@ -165,18 +151,10 @@ impl AgentCore {
                     return; // an older sample overtaken by a newer one
                 }
                 self.lockstep = lockstep;
-                self.own = Some(Own {
-                    tick,
-                    pos,
-                    target,
-                    at: now,
-                });
+                self.own = Some(Own { tick, pos, target, at: now });
                 out.push(Output::Pose { tick, pos });
                 if lockstep {
-                    let members: Vec<u32> = members
-                        .into_iter()
-                        .filter(|&m| (m as usize) < self.table.len())
-                        .collect();
+                    let members: Vec<u32> = members.into_iter().filter(|&m| (m as usize) < self.table.len()).collect();
                     self.set_members(now, members, out);
                     self.pending = Some(tick);
                     self.try_lockstep(out);
@@ -216,20 +194,14 @@ impl AgentCore {
             Input::World(up) => {
                 if up != self.world_up {
                     self.world_up = up;
-                    out.push(Output::Event {
-                        kind: if up { "world-up" } else { "world-down" },
-                        detail: "{}".into(),
-                    });
+                    out.push(Output::Event { kind: if up { "world-up" } else { "world-down" }, detail: "{}".into() });
                 }
             }
             Input::Tick => {
                 if !self.lockstep {
                     self.refresh_members(now, out);
                 }
-                let fresh = self
-                    .own
-                    .as_ref()
-                    .is_some_and(|o| now - o.at <= self.cfg.stale_after);
+                let fresh = self.own.as_ref().is_some_and(|o| now - o.at <= self.cfg.stale_after);
                 if !fresh && !self.lockstep {
                     self.set_hold(Hold::NoSensing, out);
                 }
@@ -269,11 +241,8 @@ impl AgentCore {
         self.members = members;
         // C_b⁺ and c_s of the sub-team are recomputed here, on a membership change only.
         let ids: Vec<usize> = self.members.iter().map(|&j| j as usize).collect();
-        self.formation = if ids.len() >= 2 {
-            Formation::sub_team(self.mission.dim, &self.mission.shape, &ids).ok()
-        } else {
-            None
-        };
+        self.formation =
+            if ids.len() >= 2 { Formation::sub_team(self.mission.dim, &self.mission.shape, &ids).ok() } else { None };
         if let Some(f) = &self.formation {
             let wants_affine = self.mission.controller.gains.alpha_g > 0.0;
             if wants_affine && !f.has_affine() && !self.affine_dropped {
@@ -309,36 +278,20 @@ impl AgentCore {
         let Some(own) = self.own.clone() else { return };
         if self.members.len() < 2 || !self.members.contains(&self.id) {
             self.set_hold(Hold::TooFewLive, out);
-            out.push(Output::Command {
-                tick,
-                vel: Vec3::zeros(),
-            });
+            out.push(Output::Command { tick, vel: Vec3::zeros() });
             return;
         }
         let Some(f) = &self.formation else {
             self.set_hold(Hold::BadShape, out);
-            out.push(Output::Command {
-                tick,
-                vel: Vec3::zeros(),
-            });
+            out.push(Output::Command { tick, vel: Vec3::zeros() });
             return;
         };
         let q: Vec<Vec3> = self
             .members
             .iter()
-            .map(|&j| {
-                if j == self.id {
-                    own.pos
-                } else {
-                    self.table[j as usize].map(|e| e.pos).unwrap_or(own.pos)
-                }
-            })
+            .map(|&j| if j == self.id { own.pos } else { self.table[j as usize].map(|e| e.pos).unwrap_or(own.pos) })
             .collect();
-        let me = self
-            .members
-            .iter()
-            .position(|&j| j == self.id)
-            .expect("self is a member");
+        let me = self.members.iter().position(|&j| j == self.id).expect("self is a member");
         let target = self.mission.targets[own.target].target;
         let ctl = &self.mission.controller;
         let s = f.snapshot(&q, &target);
@@ -359,9 +312,6 @@ impl AgentCore {
             Hold::BadShape => "hold-degenerate-sub-shape",
         };
         self.hold = h;
-        out.push(Output::Event {
-            kind,
-            detail: format!("{{\"members\":{:?}}}", self.members),
-        });
+        out.push(Output::Event { kind, detail: format!("{{\"members\":{:?}}}", self.members) });
     }
 }

@@ -113,6 +113,9 @@ fn main() -> ExitCode {
     }
 }
 
+/// Events kept while the world is down (a few per second at most: membership and holds).
+const MAX_UNSENT_EVENTS: usize = 10_000;
+
 enum Net {
     Sensed(Vec<u8>),
     Pose { key: String, bytes: Vec<u8> },
@@ -258,6 +261,8 @@ async fn run(args: Args) -> anyhow::Result<()> {
     let now = || clock.elapsed().as_secs_f64();
     let mut counters = Counters::default();
     let mut tokens = TokenTable::default();
+    let mut world_up = false;
+    let mut unsent: Vec<Body> = Vec::new();
     let mut delayed: DelayQueue<(u32, u64, mission::Vec3)> = DelayQueue::default();
     let mut out = Vec::new();
     let mut tick = tokio::time::interval(Duration::from_secs_f64(dt));
@@ -334,7 +339,24 @@ async fn run(args: Args) -> anyhow::Result<()> {
                 Output::Command { tick, vel } => (&cmd_pub, Body::Command { id, tick, vel: wire::to_wire(vel) }),
                 Output::Event { kind, detail } => {
                     tracing::info!(kind, %detail, "event");
-                    (&event_pub, Body::Event { id, unix_ms: mission_net::unix_ms(), kind: kind.into(), detail })
+                    let body = Body::Event { id, unix_ms: mission_net::unix_ms(), kind: kind.into(), detail };
+                    match kind {
+                        "world-up" => world_up = true,
+                        "world-down" => world_up = false,
+                        _ => {}
+                    }
+                    // Events go to the world's records: while it is down they wait here, with
+                    // their original timestamps, and follow it when it comes back.
+                    if !world_up {
+                        if unsent.len() < MAX_UNSENT_EVENTS {
+                            unsent.push(body);
+                        }
+                        continue;
+                    }
+                    for b in unsent.drain(..) {
+                        let _ = event_pub.put(wire::encode(&team, &b)).await;
+                    }
+                    (&event_pub, body)
                 }
             };
             counters.sent += 1;

@@ -141,6 +141,8 @@ pub struct Mission {
     pub world: WorldSpec,
     /// The elastic object the robots carry (`[object]`), if any. 2D missions only.
     pub object: Option<ObjectSpec>,
+    /// Faults `mission run` injects (`[[fault]]`), in file order.
+    pub faults: Vec<FaultSpec>,
 }
 
 impl Mission {
@@ -192,6 +194,19 @@ impl Mission {
     }
 }
 
+/// A fault of the `[[fault]]` list: `action` at `at_s` seconds after the world starts stepping.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FaultSpec {
+    pub at_s: f64,
+    /// One of [`FAULT_ACTIONS`].
+    pub action: String,
+    /// The robot, for the agent faults.
+    pub robot: Option<u32>,
+}
+
+/// The fault actions `mission run` knows.
+pub const FAULT_ACTIONS: [&str; 6] = ["kill", "restart", "stop", "cont", "kill-world", "resume-world"];
+
 // ---------------------------------------------------------------------------------------------
 // Raw serde shapes of the file. Only these derive `Deserialize`.
 
@@ -207,6 +222,16 @@ struct RawMission {
     tolerance: Option<RawTolerance>,
     world: Option<RawWorld>,
     object: Option<RawObject>,
+    #[serde(default)]
+    fault: Vec<RawFault>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFault {
+    at_s: f64,
+    action: String,
+    robot: Option<u32>,
 }
 
 #[derive(Deserialize)]
@@ -456,6 +481,32 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
     };
 
     let object = raw.object.as_ref().map(|o| validate_object(&cx, o, dim, &start)).transpose()?;
+    let mut faults = Vec::with_capacity(raw.fault.len());
+    for (k, f) in raw.fault.iter().enumerate() {
+        let at_s = cx.non_negative(&format!("fault[{k}].at_s"), f.at_s)?;
+        if !FAULT_ACTIONS.contains(&f.action.as_str()) {
+            return Err(cx.err(
+                format!("fault[{k}].action"),
+                format!("unknown action {:?}; expected one of {}", f.action, FAULT_ACTIONS.join(", ")),
+            ));
+        }
+        let needs_robot = !f.action.ends_with("-world");
+        match f.robot {
+            Some(r) if !needs_robot => {
+                return Err(
+                    cx.err(format!("fault[{k}].robot"), format!("action {:?} takes no robot, got {r}", f.action))
+                )
+            }
+            Some(r) if r as usize >= shape.len() => {
+                return Err(cx.err(format!("fault[{k}].robot"), format!("robot {r} is outside 0..{}", shape.len() - 1)))
+            }
+            None if needs_robot => {
+                return Err(cx.err(format!("fault[{k}].robot"), format!("action {:?} needs a robot", f.action)))
+            }
+            _ => {}
+        }
+        faults.push(FaultSpec { at_s, action: f.action.clone(), robot: f.robot });
+    }
 
     Ok(Mission {
         name: raw.name,
@@ -468,6 +519,7 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
         tolerance,
         world,
         object,
+        faults,
     })
 }
 

@@ -34,27 +34,14 @@ pub struct Envelope {
 pub enum Body {
     /// World → robot `id`: its sensed position at world tick `tick` (sim time `t`), the active
     /// target, and (lockstep) the robots the world counts as live, in id order.
-    Sensed {
-        id: u32,
-        tick: u64,
-        t: f64,
-        pos: [f64; 3],
-        target: u32,
-        lockstep: bool,
-        members: Vec<u32>,
-    },
+    Sensed { id: u32, tick: u64, t: f64, pos: [f64; 3], target: u32, lockstep: bool, members: Vec<u32> },
     /// Robot `id` → team: its position as sensed at world tick `tick`.
     Pose { id: u32, tick: u64, pos: [f64; 3] },
     /// Robot `id` → world: its velocity command computed from its sensing of tick `tick`.
     Command { id: u32, tick: u64, vel: [f64; 3] },
     /// Robot `id` → world: something the robot observed (membership change, hold, …), stamped
     /// with the robot's own clock (ms since the Unix epoch). `detail` is a JSON object.
-    Event {
-        id: u32,
-        unix_ms: u64,
-        kind: String,
-        detail: String,
-    },
+    Event { id: u32, unix_ms: u64, kind: String, detail: String },
     /// Robot `id` → world: its message counters so far.
     Stats { id: u32, counters: Counters },
     /// World → robot (query reply): the mission file's text.
@@ -126,19 +113,15 @@ struct EnvelopeRef<'a> {
 
 /// Decodes and validates a message for `team`, whose mission has `n` robots.
 pub fn decode(bytes: &[u8], team: &str, n: usize) -> Result<Body, WireError> {
-    let (version, used): (u16, usize) = bincode::serde::decode_from_slice(bytes, config())
-        .map_err(|e| WireError::Decode(e.to_string()))?;
+    let (version, used): (u16, usize) =
+        bincode::serde::decode_from_slice(bytes, config()).map_err(|e| WireError::Decode(e.to_string()))?;
     if version != WIRE_VERSION {
         return Err(WireError::Version { got: version });
     }
     let (env, used2): (Envelope, usize) =
-        bincode::serde::decode_from_slice(&bytes[used..], config())
-            .map_err(|e| WireError::Decode(e.to_string()))?;
+        bincode::serde::decode_from_slice(&bytes[used..], config()).map_err(|e| WireError::Decode(e.to_string()))?;
     if used + used2 != bytes.len() {
-        return Err(WireError::Decode(format!(
-            "{} trailing bytes",
-            bytes.len() - used - used2
-        )));
+        return Err(WireError::Decode(format!("{} trailing bytes", bytes.len() - used - used2)));
     }
     if env.team != team {
         return Err(WireError::Team { got: env.team });
@@ -167,13 +150,7 @@ fn check_pos(p: &[f64; 3]) -> Result<(), WireError> {
 
 fn validate(body: &Body, n: usize) -> Result<(), WireError> {
     match body {
-        Body::Sensed {
-            id,
-            t,
-            pos,
-            members,
-            ..
-        } => {
+        Body::Sensed { id, t, pos, members, .. } => {
             check_id(*id, n)?;
             check_pos(pos)?;
             if !t.is_finite() {
@@ -222,10 +199,7 @@ pub fn body_id(body: &Body) -> Option<u32> {
 pub fn decode_for_key(bytes: &[u8], team: &str, n: usize, key_id: u32) -> Result<Body, WireError> {
     let body = decode(bytes, team, n)?;
     match body_id(&body) {
-        Some(id) if id != key_id => Err(WireError::KeyMismatch {
-            key: key_id,
-            body: id,
-        }),
+        Some(id) if id != key_id => Err(WireError::KeyMismatch { key: key_id, body: id }),
         _ => Ok(body),
     }
 }
@@ -245,11 +219,7 @@ mod tests {
     use super::*;
 
     fn pose() -> Body {
-        Body::Pose {
-            id: 2,
-            tick: 7,
-            pos: [1.0, -2.5, 0.0],
-        }
+        Body::Pose { id: 2, tick: 7, pos: [1.0, -2.5, 0.0] }
     }
 
     #[test]
@@ -270,55 +240,20 @@ mod tests {
     fn every_bad_message_is_rejected_with_its_reason() {
         let good = encode("team", &pose());
         assert!(decode(&good, "team", 3).is_ok());
-        assert!(matches!(
-            decode(&good, "other", 3),
-            Err(WireError::Team { .. })
-        ));
-        assert!(matches!(
-            decode(&good, "team", 2),
-            Err(WireError::IdOutOfRange { id: 2, n: 2 })
-        ));
-        assert!(matches!(
-            decode(&good[..good.len() - 3], "team", 3),
-            Err(WireError::Decode(_))
-        ));
+        assert!(matches!(decode(&good, "other", 3), Err(WireError::Team { .. })));
+        assert!(matches!(decode(&good, "team", 2), Err(WireError::IdOutOfRange { id: 2, n: 2 })));
+        assert!(matches!(decode(&good[..good.len() - 3], "team", 3), Err(WireError::Decode(_))));
         let mut trailing = good.clone();
         trailing.push(0);
-        assert!(matches!(
-            decode(&trailing, "team", 3),
-            Err(WireError::Decode(_))
-        ));
+        assert!(matches!(decode(&trailing, "team", 3), Err(WireError::Decode(_))));
         let mut v2 = bincode::serde::encode_to_vec(2u16, config()).unwrap();
         v2.extend_from_slice(&good[1..]);
-        assert!(matches!(
-            decode(&v2, "team", 3),
-            Err(WireError::Version { got: 2 })
-        ));
-        let nan = encode(
-            "team",
-            &Body::Pose {
-                id: 0,
-                tick: 0,
-                pos: [f64::NAN, 0.0, 0.0],
-            },
-        );
+        assert!(matches!(decode(&v2, "team", 3), Err(WireError::Version { got: 2 })));
+        let nan = encode("team", &Body::Pose { id: 0, tick: 0, pos: [f64::NAN, 0.0, 0.0] });
         assert_eq!(decode(&nan, "team", 3), Err(WireError::NotFinite));
-        let fast = encode(
-            "team",
-            &Body::Command {
-                id: 0,
-                tick: 0,
-                vel: [1e9, 0.0, 0.0],
-            },
-        );
-        assert!(matches!(
-            decode(&fast, "team", 3),
-            Err(WireError::Implausible(_))
-        ));
-        assert!(matches!(
-            decode_for_key(&good, "team", 3, 1),
-            Err(WireError::KeyMismatch { key: 1, body: 2 })
-        ));
+        let fast = encode("team", &Body::Command { id: 0, tick: 0, vel: [1e9, 0.0, 0.0] });
+        assert!(matches!(decode(&fast, "team", 3), Err(WireError::Implausible(_))));
+        assert!(matches!(decode_for_key(&good, "team", 3, 1), Err(WireError::KeyMismatch { key: 1, body: 2 })));
         assert!(decode(&[], "team", 3).is_err());
     }
 }

@@ -23,20 +23,12 @@ pub struct LinkModel {
 
 impl LinkModel {
     pub fn from_spec(w: &WorldSpec) -> LinkModel {
-        LinkModel {
-            delay_ms: w.delay_ms,
-            jitter_ms: w.jitter_ms,
-            dropout: w.dropout,
-        }
+        LinkModel { delay_ms: w.delay_ms, jitter_ms: w.jitter_ms, dropout: w.dropout }
     }
 
     /// A perfect link.
     pub fn ideal() -> LinkModel {
-        LinkModel {
-            delay_ms: 0.0,
-            jitter_ms: 0.0,
-            dropout: 0.0,
-        }
+        LinkModel { delay_ms: 0.0, jitter_ms: 0.0, dropout: 0.0 }
     }
 
     pub fn is_ideal(&self) -> bool {
@@ -52,18 +44,13 @@ impl LinkModel {
         if rng.chance(self.dropout) {
             return None;
         }
-        let jitter = if self.jitter_ms > 0.0 {
-            rng.range(-self.jitter_ms, self.jitter_ms)
-        } else {
-            0.0
-        };
+        let jitter = if self.jitter_ms > 0.0 { rng.range(-self.jitter_ms, self.jitter_ms) } else { 0.0 };
         Some((self.delay_ms + jitter).max(0.0))
     }
 
     /// The fate of one message in whole ticks of `dt` seconds.
     pub fn draw_ticks(&self, dt: f64, rng: &mut Rng) -> Option<u64> {
-        self.draw_ms(rng)
-            .map(|ms| (ms / (1000.0 * dt)).round() as u64)
+        self.draw_ms(rng).map(|ms| (ms / (1000.0 * dt)).round() as u64)
     }
 }
 
@@ -75,9 +62,7 @@ pub struct TickChannel<T> {
 
 impl<T> Default for TickChannel<T> {
     fn default() -> Self {
-        TickChannel {
-            in_flight: VecDeque::new(),
-        }
+        TickChannel { in_flight: VecDeque::new() }
     }
 }
 
@@ -116,11 +101,7 @@ mod tests {
 
     #[test]
     fn dropout_rate_and_delay_range() {
-        let link = LinkModel {
-            delay_ms: 20.0,
-            jitter_ms: 10.0,
-            dropout: 0.1,
-        };
+        let link = LinkModel { delay_ms: 20.0, jitter_ms: 10.0, dropout: 0.1 };
         let mut rng = Rng::new(5);
         let n = 100_000;
         let mut lost = 0;
@@ -136,11 +117,7 @@ mod tests {
 
     #[test]
     fn tick_channel_delivers_on_time() {
-        let link = LinkModel {
-            delay_ms: 30.0,
-            jitter_ms: 0.0,
-            dropout: 0.0,
-        };
+        let link = LinkModel { delay_ms: 30.0, jitter_ms: 0.0, dropout: 0.0 };
         let mut rng = Rng::new(0);
         let mut ch = TickChannel::default();
         assert!(ch.send(&link, 0.01, 5, "a", &mut rng));
@@ -160,10 +137,7 @@ pub struct DelayQueue<T> {
 
 impl<T> Default for DelayQueue<T> {
     fn default() -> Self {
-        DelayQueue {
-            items: Vec::new(),
-            seq: 0,
-        }
+        DelayQueue { items: Vec::new(), seq: 0 }
     }
 }
 

@@ -19,7 +19,7 @@ use mission_net::{BadZenohArgs, Keys, Token, TokenTable, ZenohArgs};
 use serde::Serialize;
 use sim_world::reach::TargetOutcome;
 use sim_world::record::{self, FinalErrors, Recorder};
-use sim_world::server::{percentile, Outgoing, Sample, WorldCore, WorldEvent, WorldStats};
+use sim_world::server::{percentile, Checkpoint, Outage, Outgoing, Sample, WorldCore, WorldEvent, WorldStats};
 use tokio::sync::mpsc;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::SampleKind;
@@ -28,11 +28,20 @@ use zenoh::sample::SampleKind;
 #[derive(Parser, Debug)]
 #[command(name = "sim-world", version, about)]
 struct Args {
-    /// The mission file (TOML).
-    mission: PathBuf,
-    /// Directory for trajectory.csv, metrics.csv, events.jsonl and summary.json.
-    #[arg(long)]
-    out: PathBuf,
+    /// The mission file (TOML). Not needed with --resume (the run directory keeps a copy).
+    #[arg(required_unless_present = "resume")]
+    mission: Option<PathBuf>,
+    /// Directory for trajectory.csv, metrics.csv, events.jsonl, summary.json and checkpoints.
+    #[arg(long, required_unless_present = "resume")]
+    out: Option<PathBuf>,
+    /// Continue the run recorded in DIR from its last checkpoint, appending to its records.
+    /// Given with a mission and `--out DIR` (the same DIR), a DIR without a checkpoint starts
+    /// the mission afresh there: one command line for a container's first start and restarts.
+    #[arg(long, value_name = "DIR")]
+    resume: Option<PathBuf>,
+    /// Simulated seconds between checkpoints (each one syncs the records to disk first).
+    #[arg(long, default_value_t = 0.25)]
+    checkpoint_every_s: f64,
     /// Deterministic mode: integrate tick k only once every live robot's tick-k command is in.
     #[arg(long)]
     lockstep: bool,
@@ -134,6 +143,8 @@ struct RunSummary {
     sim_time_s: f64,
     wall_time_s: f64,
     messages: WorldStats,
+    /// Periods the world process was down (crash, then `--resume`).
+    outages: Vec<Outage>,
     loop_latency_ms: Latency,
 }
 
@@ -157,8 +168,9 @@ impl Io {
         let line = serde_json::json!({
             "t": t_sim, "unix_ms": mission_net::unix_ms(), "source": source, "id": id, "kind": kind, "detail": detail,
         });
-        // One write per whole line, flushed at once: a crash never leaves half an event.
-        let _ = writeln!(self.events, "{line}");
+        // One write of the whole line (O_APPEND): a crash never leaves half an event, and other
+        // writers (mission run's fault log) never interleave within a line.
+        let _ = self.events.write_all(format!("{line}\n").as_bytes());
         tracing::info!(source, ?id, kind, %detail, "event");
     }
 
@@ -169,18 +181,95 @@ impl Io {
     }
 }
 
+/// The run's files: a fresh run creates them, a resumed one cuts them back to its checkpoint.
+struct Opened {
+    mission: Mission,
+    text: String,
+    out: PathBuf,
+    io: Io,
+    checkpoint: Option<Checkpoint>,
+    lockstep: bool,
+    full_duration: bool,
+}
+
+fn open_run(args: &Args) -> anyhow::Result<Opened> {
+    let events_file = |path: &std::path::Path, truncate: bool| {
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .and_then(|f| {
+                if truncate {
+                    f.set_len(0)?;
+                }
+                Ok(f)
+            })
+            .with_context(|| format!("opening {}", path.display()))
+    };
+    if args.mission.is_some() && args.resume.is_some() && args.out != args.resume {
+        return Err(BadInput("--resume DIR with a mission file needs --out DIR, the same DIR".into()).into());
+    }
+    let fresh_start =
+        args.mission.is_some() && args.resume.as_ref().is_some_and(|d| !d.join("checkpoint.json").exists());
+    if let Some(dir) = args.resume.as_ref().filter(|_| !fresh_start) {
+        let mission_path = dir.join("mission.toml");
+        let text = std::fs::read_to_string(&mission_path).map_err(|e| {
+            BadInput(format!("--resume {}: cannot read {}: {e}", dir.display(), mission_path.display()))
+        })?;
+        let mission =
+            Mission::parse(&mission_path.display().to_string(), &text).map_err(|e| BadInput(e.to_string()))?;
+        let ck_path = dir.join("checkpoint.json");
+        let ck: Checkpoint = std::fs::read_to_string(&ck_path)
+            .map_err(|e| BadInput(format!("--resume {}: cannot read {}: {e}", dir.display(), ck_path.display())))
+            .and_then(|t| serde_json::from_str(&t).map_err(|e| BadInput(format!("{}: {e}", ck_path.display()))))?;
+        // Rows after the checkpoint describe a state the crash lost: cut them (and any torn
+        // line) so the records continue exactly where the resumed world does.
+        record::truncate(&dir.join("trajectory.csv"), ck.trajectory_bytes).context("cutting trajectory.csv")?;
+        record::truncate(&dir.join("metrics.csv"), ck.metrics_bytes).context("cutting metrics.csv")?;
+        let torn = record::cut_torn_line(&dir.join("events.jsonl")).unwrap_or(0);
+        if torn > 0 {
+            tracing::warn!(bytes = torn, "cut a torn last line off events.jsonl");
+        }
+        let rec = Recorder::append(dir, mission.dim).context("reopening the records")?;
+        let events = events_file(&dir.join("events.jsonl"), false)?;
+        return Ok(Opened {
+            lockstep: ck.lockstep,
+            full_duration: ck.full_duration,
+            mission,
+            text,
+            out: dir.clone(),
+            io: Io { rec, events, t0: Instant::now() },
+            checkpoint: Some(ck),
+        });
+    }
+    let (Some(file), Some(out)) = (&args.mission, &args.out) else {
+        return Err(BadInput("give a mission file and --out DIR, or --resume DIR".into()).into());
+    };
+    let mission = Mission::load(file).map_err(|e| BadInput(e.to_string()))?;
+    let text = std::fs::read_to_string(file).context("reading the mission")?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::write(out.join("mission.toml"), &text).context("copying the mission into the run directory")?;
+    let _ = std::fs::remove_file(out.join("checkpoint.json"));
+    let _ = std::fs::remove_file(out.join("summary.json"));
+    let rec = Recorder::create(out, mission.dim).with_context(|| format!("records in {}", out.display()))?;
+    let events = events_file(&out.join("events.jsonl"), true)?;
+    Ok(Opened {
+        mission,
+        text,
+        out: out.clone(),
+        io: Io { rec, events, t0: Instant::now() },
+        checkpoint: None,
+        lockstep: args.lockstep,
+        full_duration: args.full_duration,
+    })
+}
+
 async fn run(args: Args) -> anyhow::Result<bool> {
-    let mission = Mission::load(&args.mission).map_err(|e| BadInput(e.to_string()))?;
-    let text = std::fs::read_to_string(&args.mission).context("reading the mission")?;
+    let Opened { mission, text, out, mut io, checkpoint, lockstep, full_duration } = open_run(&args)?;
     let n = mission.n();
     let keys = Keys::new(&mission.name);
     let team = mission.name.clone();
     let parent = std::os::unix::process::parent_id();
-
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    let rec = Recorder::create(&args.out, mission.dim).with_context(|| format!("records in {}", args.out.display()))?;
-    let events = std::fs::File::create(args.out.join("events.jsonl")).context("creating events.jsonl")?;
-    let mut io = Io { rec, events, t0: Instant::now() };
 
     let session = args.zenoh.open().await?;
     tracing::info!(team = %team, zid = %session.zid(), "world session open");
@@ -229,8 +318,30 @@ async fn run(args: Args) -> anyhow::Result<bool> {
         );
     }
 
-    let mut core = WorldCore::new(mission.clone(), args.lockstep);
+    let mut core = WorldCore::new(mission.clone(), lockstep);
     let mut tokens = TokenTable::default();
+    let mut outages = Vec::new();
+    let mut wait_for = n;
+    if let Some(ck) = &checkpoint {
+        core.restore(ck).map_err(|e| BadInput(format!("--resume: {e}")))?;
+        let now_ms = mission_net::unix_ms();
+        outages = ck.outages.clone();
+        outages.push(Outage {
+            last_checkpoint_unix_ms: ck.unix_ms,
+            resumed_unix_ms: now_ms,
+            duration_s: now_ms.saturating_sub(ck.unix_ms) as f64 / 1000.0,
+            resumed_at_k: ck.k,
+        });
+        wait_for = ck.live.len();
+        let o = outages.last().expect("just pushed");
+        io.event(
+            core.time(),
+            "world",
+            None,
+            "world-resumed",
+            &format!("{{\"k\":{},\"outage_upper_bound_s\":{}}}", ck.k, o.duration_s),
+        );
+    }
     let mut wevents = Vec::new();
     let mission_reply = wire::encode(&team, &Body::Mission { toml: text });
     let mut sigterm =
@@ -274,8 +385,8 @@ async fn run(args: Args) -> anyhow::Result<bool> {
     // Wait for the team.
     let wait_deadline = Instant::now() + Duration::from_secs_f64(args.wait_agents_s);
     let mut last_log = Instant::now() - Duration::from_secs(10);
-    io.event(0.0, "world", None, "world-up", &format!("{{\"lockstep\":{}}}", args.lockstep));
-    while core.tokens().len() < n && Instant::now() < wait_deadline {
+    io.event(core.time(), "world", None, "world-up", &format!("{{\"lockstep\":{lockstep}}}"));
+    while core.tokens().len() < wait_for && Instant::now() < wait_deadline {
         if last_log.elapsed() >= Duration::from_secs(2) {
             tracing::info!("waiting for agents: {}/{} live", core.tokens().len(), n);
             last_log = Instant::now();
@@ -291,7 +402,7 @@ async fn run(args: Args) -> anyhow::Result<bool> {
             interrupted = true;
             break;
         }
-        io.world_events(0.0, &mut wevents);
+        io.world_events(core.time(), &mut wevents);
     }
     tracing::info!("starting with {}/{} agents live", core.tokens().len(), n);
 
@@ -302,9 +413,43 @@ async fn run(args: Args) -> anyhow::Result<bool> {
     let mut last_sample: Option<Sample> = None;
     let mut delayed: sim_world::link::DelayQueue<Outgoing> = Default::default();
     let mut finished = interrupted;
+    let k0 = core.k();
+    let every = ((args.checkpoint_every_s / dt).round() as u64).max(1);
+    let mut prev_live: Vec<u32> = Vec::new();
+    let mut prev_inside = false;
     while !finished {
+        // ---- checkpoint (records synced first: a checkpoint never points past what is on disk)
+        if (core.k() - k0) % every == 0 {
+            io.rec.sync().context("syncing the records")?;
+            let (tb, mb) = io.rec.lengths().context("measuring the records")?;
+            let mut ck = core.checkpoint(tb, mb, mission_net::unix_ms(), full_duration);
+            ck.outages = outages.clone();
+            record::write_json_atomic(&out.join("checkpoint.json"), &ck).context("writing checkpoint.json")?;
+        }
         // ---- sample Q_k, record it, hand out tick k's sensing
         let sample = core.sample();
+        if sample.live != prev_live {
+            io.event(sample.t, "world", None, "live-set", &format!("{{\"live\":{:?}}}", sample.live));
+        }
+        if sample.inside && (!prev_inside || sample.live != prev_live) {
+            io.event(
+                sample.t,
+                "world",
+                None,
+                "formation-in",
+                &format!("{{\"live\":{:?},\"target\":{}}}", sample.live, sample.target),
+            );
+        } else if !sample.inside && prev_inside {
+            io.event(
+                sample.t,
+                "world",
+                None,
+                "formation-out",
+                &format!("{{\"live\":{:?},\"target\":{}}}", sample.live, sample.target),
+            );
+        }
+        prev_inside = sample.inside;
+        prev_live = sample.live.clone();
         io.rec.positions(sample.t, core.positions()).context("writing trajectory.csv")?;
         io.rec.metrics(sample.t, &sample.metrics, sample.target).context("writing metrics.csv")?;
         if let Some(j) = sample.reached {
@@ -314,7 +459,7 @@ async fn run(args: Args) -> anyhow::Result<bool> {
             print_status(&sample, n);
             last_status = Instant::now();
         }
-        let done = core.progress().done() && !args.full_duration;
+        let done = core.progress().done() && !full_duration;
         let k = sample.k;
         last_sample = Some(sample);
         if done || k >= steps {
@@ -326,10 +471,10 @@ async fn run(args: Args) -> anyhow::Result<bool> {
         }
 
         // ---- wait: until the next tick (free-running) or every command of tick k (lockstep)
-        let tick_end = started + Duration::from_secs_f64((k + 1) as f64 * dt);
+        let tick_end = started + Duration::from_secs_f64((k + 1 - k0) as f64 * dt);
         let mut stall_log = Instant::now();
         loop {
-            if args.lockstep {
+            if lockstep {
                 if core.lockstep_ready(&members) && !members.is_empty() {
                     break;
                 }
@@ -349,7 +494,7 @@ async fn run(args: Args) -> anyhow::Result<bool> {
                 break;
             }
             let next_delayed = delayed.next_due().into_iter().chain(core.next_due()).fold(f64::INFINITY, f64::min);
-            let wake = if args.lockstep { Instant::now() + Duration::from_millis(50) } else { tick_end };
+            let wake = if lockstep { Instant::now() + Duration::from_millis(50) } else { tick_end };
             let wake = if next_delayed.is_finite() {
                 wake.min(clock + Duration::from_secs_f64(next_delayed.max(0.0)))
             } else {
@@ -396,7 +541,7 @@ async fn run(args: Args) -> anyhow::Result<bool> {
         law: mission.controller.law.name().into(),
         n,
         dim: mission.dim.n(),
-        mode: if args.lockstep { "lockstep" } else { "free-running" },
+        mode: if lockstep { "lockstep" } else { "free-running" },
         converged: core.progress().done(),
         interrupted,
         targets: core.progress().outcomes(),
@@ -406,6 +551,7 @@ async fn run(args: Args) -> anyhow::Result<bool> {
         sim_time_s: last.t,
         wall_time_s: io.t0.elapsed().as_secs_f64(),
         messages: core.stats.clone(),
+        outages,
         loop_latency_ms: Latency {
             samples: lat.len(),
             p50: percentile(lat, 50.0) * 1e3,
@@ -419,7 +565,7 @@ async fn run(args: Args) -> anyhow::Result<bool> {
         "world-end",
         &format!("{{\"converged\":{},\"interrupted\":{interrupted}}}", summary.converged),
     );
-    record::write_json_atomic(&args.out.join("summary.json"), &summary).context("writing summary.json")?;
+    record::write_json_atomic(&out.join("summary.json"), &summary).context("writing summary.json")?;
     tracing::info!(converged = summary.converged, "world done");
     let _ = session.close().await;
     Ok(summary.converged)

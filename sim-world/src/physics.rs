@@ -41,9 +41,7 @@ impl Physics {
                     1.0
                 };
                 let speed_limit = match spec.speed_limit {
-                    Some(l) if spec.speed_limit_spread > 0.0 => {
-                        rng.range(l * (1.0 - spec.speed_limit_spread), l)
-                    }
+                    Some(l) if spec.speed_limit_spread > 0.0 => rng.range(l * (1.0 - spec.speed_limit_spread), l),
                     Some(l) => l,
                     None => f64::INFINITY,
                 };
@@ -66,11 +64,7 @@ impl Physics {
     /// ground adds its own error.
     pub fn velocity(&self, i: usize, u: Vec3, rng: &mut Rng) -> Vec3 {
         let r = &self.robots[i];
-        let mut v = if u.norm() < self.dead_zone {
-            Vec3::zeros()
-        } else {
-            u
-        };
+        let mut v = if u.norm() < self.dead_zone { Vec3::zeros() } else { u };
         if self.direction_error > 0.0 {
             v = rotate_random(self.dim, v, self.direction_error, rng);
         }
@@ -95,11 +89,7 @@ impl Physics {
     }
 
     fn noise(&self, sigma: f64, rng: &mut Rng) -> Vec3 {
-        let z = if self.dim == Dim::D3 {
-            rng.normal() * sigma
-        } else {
-            0.0
-        };
+        let z = if self.dim == Dim::D3 { rng.normal() * sigma } else { 0.0 };
         Vec3::new(rng.normal() * sigma, rng.normal() * sigma, z)
     }
 }
@@ -119,11 +109,7 @@ fn rotate_random(dim: Dim, v: Vec3, max: f64, rng: &mut Rng) -> Vec3 {
                 return v;
             }
             let e = v / n;
-            let helper = if e.x.abs() < 0.9 {
-                Vec3::x()
-            } else {
-                Vec3::y()
-            };
+            let helper = if e.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() };
             let p1 = e.cross(&helper).normalize();
             let p2 = e.cross(&p1);
             let phi = rng.range(0.0, std::f64::consts::TAU);
@@ -148,12 +134,7 @@ mod tests {
 
     #[test]
     fn saturation_gain_and_dead_zone() {
-        let spec = WorldSpec {
-            speed_limit: Some(0.5),
-            gain_spread: 0.3,
-            dead_zone: 0.01,
-            ..WorldSpec::default()
-        };
+        let spec = WorldSpec { speed_limit: Some(0.5), gain_spread: 0.3, dead_zone: 0.01, ..WorldSpec::default() };
         let mut rng = Rng::new(1);
         let p = Physics::new(&spec, Dim::D2, 10, &mut rng);
         for (i, r) in p.robots.iter().enumerate() {
@@ -162,27 +143,17 @@ mod tests {
             assert!((v.norm() - 0.5).abs() < 1e-12);
             let small = p.velocity(i, Vec3::new(0.1, 0.0, 0.0), &mut rng);
             assert!((small.norm() - 0.1 * r.gain).abs() < 1e-12);
-            assert_eq!(
-                p.velocity(i, Vec3::new(0.005, 0.0, 0.0), &mut rng),
-                Vec3::zeros()
-            );
+            assert_eq!(p.velocity(i, Vec3::new(0.005, 0.0, 0.0), &mut rng), Vec3::zeros());
         }
     }
 
     #[test]
     fn direction_error_is_bounded_by_its_maximum() {
         for dim in [Dim::D2, Dim::D3] {
-            let spec = WorldSpec {
-                direction_error_deg: 60.0,
-                ..WorldSpec::default()
-            };
+            let spec = WorldSpec { direction_error_deg: 60.0, ..WorldSpec::default() };
             let mut rng = Rng::new(2);
             let p = Physics::new(&spec, dim, 1, &mut rng);
-            let u = if dim == Dim::D2 {
-                Vec3::new(1.0, 2.0, 0.0)
-            } else {
-                Vec3::new(1.0, 2.0, -0.5)
-            };
+            let u = if dim == Dim::D2 { Vec3::new(1.0, 2.0, 0.0) } else { Vec3::new(1.0, 2.0, -0.5) };
             let mut max_seen: f64 = 0.0;
             for _ in 0..2000 {
                 let v = p.velocity(0, u, &mut rng);
@@ -191,10 +162,7 @@ mod tests {
                 assert!(ang <= 60f64.to_radians() + 1e-9);
                 max_seen = max_seen.max(ang);
             }
-            assert!(
-                max_seen > 55f64.to_radians(),
-                "{dim:?}: draws should reach near the bound"
-            );
+            assert!(max_seen > 55f64.to_radians(), "{dim:?}: draws should reach near the bound");
         }
     }
 }

@@ -42,11 +42,7 @@ pub struct Progress {
 
 impl Progress {
     pub fn new(n_targets: usize) -> Progress {
-        Progress {
-            active: 0,
-            inside_since: None,
-            reached_at: vec![None; n_targets],
-        }
+        Progress { active: 0, inside_since: None, reached_at: vec![None; n_targets] }
     }
 
     /// Whether every target was reached.
@@ -81,11 +77,7 @@ impl Progress {
         self.reached_at
             .iter()
             .enumerate()
-            .map(|(index, t)| TargetOutcome {
-                index,
-                reached: t.is_some(),
-                time_s: *t,
-            })
+            .map(|(index, t)| TargetOutcome { index, reached: t.is_some(), time_s: *t })
             .collect()
     }
 }

@@ -41,13 +41,7 @@ impl Recorder {
         let mut metrics = BufWriter::new(File::create(dir.join("metrics.csv"))?);
         writeln!(trajectory, "{}", trajectory_header(dim))?;
         writeln!(metrics, "{METRICS_HEADER}")?;
-        Ok(Recorder {
-            dim,
-            dir: dir.to_path_buf(),
-            trajectory,
-            metrics,
-            line: String::new(),
-        })
+        Ok(Recorder { dim, dir: dir.to_path_buf(), trajectory, metrics, line: String::new() })
     }
 
     /// Opens existing record files for appending (a resumed run).
@@ -84,14 +78,7 @@ impl Recorder {
     pub fn metrics(&mut self, t: f64, m: &Metrics, target: usize) -> io::Result<()> {
         use std::fmt::Write as _;
         self.line.clear();
-        let _ = writeln!(
-            self.line,
-            "{t},{},{},{},{},{target}",
-            m.gamma,
-            m.e_0.norm(),
-            m.e_theta,
-            m.e_s
-        );
+        let _ = writeln!(self.line, "{t},{},{},{},{},{target}", m.gamma, m.e_0.norm(), m.e_theta, m.e_s);
         self.metrics.write_all(self.line.as_bytes())
     }
 
@@ -99,6 +86,12 @@ impl Recorder {
     pub fn flush(&mut self) -> io::Result<()> {
         self.trajectory.flush()?;
         self.metrics.flush()
+    }
+
+    /// Byte lengths of trajectory.csv and metrics.csv as flushed so far.
+    pub fn lengths(&mut self) -> io::Result<(u64, u64)> {
+        self.flush()?;
+        Ok((self.trajectory.get_ref().metadata()?.len(), self.metrics.get_ref().metadata()?.len()))
     }
 
     /// Flushes and asks the OS to put the rows on disk (for checkpoints).
@@ -120,12 +113,7 @@ pub struct FinalErrors {
 
 impl From<&Metrics> for FinalErrors {
     fn from(m: &Metrics) -> Self {
-        FinalErrors {
-            gamma: m.gamma,
-            e0: m.e_0.norm(),
-            e_theta: m.e_theta,
-            e_s: m.e_s,
-        }
+        FinalErrors { gamma: m.gamma, e0: m.e_0.norm(), e_theta: m.e_theta, e_s: m.e_s }
     }
 }
 
@@ -156,5 +144,38 @@ pub fn write_json_atomic(path: &Path, value: &impl Serialize) -> io::Result<()> 
         f.write_all(b"\n")?;
         f.sync_all()?;
     }
-    std::fs::rename(tmp, path)
+    std::fs::rename(&tmp, path)?;
+    // The rename itself is durable only once the directory is synced.
+    if let Some(dir) = path.parent() {
+        if let Ok(d) = File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
+}
+
+/// Cuts `path` to `len` bytes (a resumed run drops what followed its checkpoint).
+pub fn truncate(path: &Path, len: u64) -> io::Result<()> {
+    let f = OpenOptions::new().write(true).open(path)?;
+    if f.metadata()?.len() < len {
+        return Err(io::Error::other(format!("{} is shorter than its checkpoint says", path.display())));
+    }
+    f.set_len(len)?;
+    f.sync_all()
+}
+
+/// Cuts a torn last line (one without its newline) off `path`; returns the bytes removed.
+pub fn cut_torn_line(path: &Path) -> io::Result<u64> {
+    let data = std::fs::read(path)?;
+    let keep = match data.iter().rposition(|&b| b == b'\n') {
+        Some(i) => i + 1,
+        None => 0,
+    };
+    let removed = (data.len() - keep) as u64;
+    if removed > 0 {
+        let f = OpenOptions::new().write(true).open(path)?;
+        f.set_len(keep as u64)?;
+        f.sync_all()?;
+    }
+    Ok(removed)
 }

@@ -58,6 +58,46 @@ pub struct Sample {
     pub target: usize,
     pub reached: Option<usize>,
     pub live: Vec<u32>,
+    /// Whether the live sub-team is within tolerance of the active target.
+    pub inside: bool,
+}
+
+/// Everything the world needs to continue a run after a crash: written (atomically, after the
+/// records are synced) every few ticks, read by `sim-world --resume`.
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
+pub struct Checkpoint {
+    /// The tick whose sample has NOT been recorded yet.
+    pub k: u64,
+    pub q: Vec<[f64; 3]>,
+    pub progress: Progress,
+    pub motion_rng: Rng,
+    pub net_rng: Rng,
+    pub counters: Counters,
+    pub dropped_by_reason: BTreeMap<String, u64>,
+    /// Robots live when the checkpoint was taken.
+    pub live: Vec<u32>,
+    /// Byte lengths of trajectory.csv and metrics.csv holding exactly the samples 0..k.
+    pub trajectory_bytes: u64,
+    pub metrics_bytes: u64,
+    pub unix_ms: u64,
+    pub lockstep: bool,
+    pub full_duration: bool,
+    /// The world outages so far (filled by the driver).
+    #[serde(default)]
+    pub outages: Vec<Outage>,
+}
+
+/// A period during which the world process was down.
+#[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
+pub struct Outage {
+    /// The last checkpoint before the crash (ms since the Unix epoch).
+    pub last_checkpoint_unix_ms: u64,
+    /// When the resumed world started (ms since the Unix epoch).
+    pub resumed_unix_ms: u64,
+    /// Upper bound of the outage (s): resume minus last checkpoint.
+    pub duration_s: f64,
+    /// The tick the run resumed from.
+    pub resumed_at_k: u64,
 }
 
 /// The world's counters and measurements for `summary.json`.
@@ -113,11 +153,7 @@ impl WorldCore {
             motion_rng: Rng::stream(w.seed, STREAM_MOTION),
             net_rng: Rng::stream(w.seed, STREAM_NET),
             // Lockstep waits for every command anyway: network emulation would only slow it.
-            link: if lockstep {
-                LinkModel::ideal()
-            } else {
-                LinkModel::from_spec(w)
-            },
+            link: if lockstep { LinkModel::ideal() } else { LinkModel::from_spec(w) },
             q: mission.start.clone(),
             k: 0,
             substeps,
@@ -170,11 +206,7 @@ impl WorldCore {
 
     /// The robots the world counts as live: a token, and not stopped by the watchdog.
     pub fn live(&self) -> Vec<u32> {
-        self.tokens
-            .iter()
-            .copied()
-            .filter(|&i| !self.stopped[i as usize])
-            .collect()
+        self.tokens.iter().copied().filter(|&i| !self.stopped[i as usize]).collect()
     }
 
     /// A robot's liveliness token appeared or vanished.
@@ -182,11 +214,7 @@ impl WorldCore {
         if id as usize >= self.q.len() {
             return;
         }
-        let changed = if up {
-            self.tokens.insert(id)
-        } else {
-            self.tokens.remove(&id)
-        };
+        let changed = if up { self.tokens.insert(id) } else { self.tokens.remove(&id) };
         if changed {
             events.push(WorldEvent {
                 kind: if up { "agent-up" } else { "agent-down" },
@@ -199,11 +227,7 @@ impl WorldCore {
     /// Counts a message dropped for `reason`.
     pub fn drop_msg(&mut self, reason: &str) {
         self.stats.counters.dropped += 1;
-        *self
-            .stats
-            .dropped_by_reason
-            .entry(reason.to_string())
-            .or_default() += 1;
+        *self.stats.dropped_by_reason.entry(reason.to_string()).or_default() += 1;
     }
 
     /// A command arrived from robot `id` at `now`. Applies the emulated link (loss, delay).
@@ -224,6 +248,56 @@ impl WorldCore {
         for (id, tick, vel) in self.delayed_cmds.pop_due(now) {
             self.apply_command(now, id, tick, vel);
         }
+    }
+
+    /// The state to checkpoint before recording sample k (the record lengths are the caller's).
+    pub fn checkpoint(
+        &self,
+        trajectory_bytes: u64,
+        metrics_bytes: u64,
+        unix_ms: u64,
+        full_duration: bool,
+    ) -> Checkpoint {
+        Checkpoint {
+            k: self.k,
+            q: self.q.iter().map(|p| wire::to_wire(*p)).collect(),
+            progress: self.progress.clone(),
+            motion_rng: self.motion_rng.clone(),
+            net_rng: self.net_rng.clone(),
+            counters: self.stats.counters,
+            dropped_by_reason: self.stats.dropped_by_reason.clone(),
+            live: self.live(),
+            trajectory_bytes,
+            metrics_bytes,
+            unix_ms,
+            lockstep: self.lockstep,
+            full_duration,
+            outages: Vec::new(),
+        }
+    }
+
+    /// Continues from a checkpoint (per-robot parameters follow from the seed, so they are not
+    /// stored). Fails if the checkpoint does not fit the mission.
+    pub fn restore(&mut self, c: &Checkpoint) -> Result<(), String> {
+        if c.q.len() != self.q.len() {
+            return Err(format!("checkpoint has {} robots, the mission {}", c.q.len(), self.q.len()));
+        }
+        if c.progress.reached_at.len() != self.mission.targets.len() || c.progress.active >= self.mission.targets.len()
+        {
+            return Err("checkpoint's targets do not match the mission".into());
+        }
+        if c.q.iter().flatten().any(|x| !x.is_finite()) {
+            return Err("checkpoint holds a non-finite position".into());
+        }
+        self.k = c.k;
+        self.q = c.q.iter().map(|p| wire::from_wire(*p)).collect();
+        self.progress = c.progress.clone();
+        self.motion_rng = c.motion_rng.clone();
+        self.net_rng = c.net_rng.clone();
+        self.stats.counters = c.counters;
+        self.stats.dropped_by_reason = c.dropped_by_reason.clone();
+        self.lockstep = c.lockstep;
+        Ok(())
     }
 
     /// When the next delayed command is due.
@@ -265,27 +339,17 @@ impl WorldCore {
             Some(f) if live.len() < self.q.len() => {
                 let q: Vec<Vec3> = live.iter().map(|&i| self.q[i as usize]).collect();
                 let m = f.snapshot(&q, &spec.target).metrics(&q);
-                (
-                    m,
-                    reach::within(&m, q.len(), self.size, &spec, &self.tolerance),
-                )
+                (m, reach::within(&m, q.len(), self.size, &spec, &self.tolerance))
             }
             _ => {
                 let m = self.full.snapshot(&self.q, &spec.target).metrics(&self.q);
-                let inside = live.len() == self.q.len()
-                    && reach::within(&m, self.q.len(), self.size, &spec, &self.tolerance);
+                let inside =
+                    live.len() == self.q.len() && reach::within(&m, self.q.len(), self.size, &spec, &self.tolerance);
                 (m, inside)
             }
         };
         let reached = self.progress.observe(t, inside, &self.mission.targets);
-        Sample {
-            k: self.k,
-            t,
-            metrics,
-            target,
-            reached,
-            live,
-        }
+        Sample { k: self.k, t, metrics, target, reached, live, inside }
     }
 
     /// The sensing messages of tick k for every robot, with their emulated delays (lost ones
@@ -328,9 +392,7 @@ impl WorldCore {
 
     /// Lockstep: whether every live robot's command for tick k is in.
     pub fn lockstep_ready(&self, members: &[u32]) -> bool {
-        members
-            .iter()
-            .all(|&i| self.cmds[i as usize].is_some_and(|c| c.tick == self.k))
+        members.iter().all(|&i| self.cmds[i as usize].is_some_and(|c| c.tick == self.k))
     }
 
     /// Integrates one control tick (ZOH on each robot's last command, watchdog applied at
@@ -347,11 +409,7 @@ impl WorldCore {
                     *ui = c.vel;
                     if self.stopped[i] {
                         self.stopped[i] = false;
-                        events.push(WorldEvent {
-                            kind: "watchdog-resume",
-                            id: Some(i as u32),
-                            detail: "{}".into(),
-                        });
+                        events.push(WorldEvent { kind: "watchdog-resume", id: Some(i as u32), detail: "{}".into() });
                     }
                 }
                 None => {

@@ -235,3 +235,70 @@ pub fn run_to_end(name: &str, program: &Path, args: &[String], dir: &Path, timeo
         None => panic!("{name} did not finish within {timeout:?}: {}\n{}", p.cmdline, p.output()),
     }
 }
+
+/// Starts a world and N agents by hand (so tests control order and arguments).
+pub struct Team {
+    pub procs: Procs,
+    pub world_port: u16,
+    pub agent_ports: Vec<u16>,
+    pub file: std::path::PathBuf,
+    pub out: std::path::PathBuf,
+    pub dir: std::path::PathBuf,
+    pub team: String,
+}
+
+impl Team {
+    pub fn new(name: &str, base: &str, world: &str, n: usize) -> Team {
+        let dir = test_dir(name);
+        let team = team(name);
+        let file = mission_file(&dir, base, &team, world);
+        let p = ports(n + 1);
+        Team {
+            procs: Procs(Vec::new()),
+            world_port: p[0],
+            agent_ports: p[1..].to_vec(),
+            out: dir.join("out"),
+            file,
+            dir,
+            team,
+        }
+    }
+
+    pub fn world(&mut self, extra: &[&str]) {
+        let mut args = vec![self.file.display().to_string(), "--out".into(), self.out.display().to_string()];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        args.extend(zenoh_args(self.world_port, None));
+        let log = self.dir.join("world.log");
+        self.procs.0.push(Proc::spawn("world", &bin("sim-world"), &args, log));
+    }
+
+    pub fn agent(&mut self, id: usize) {
+        let port = self.agent_ports[id];
+        self.agent_with(&format!("agent {id}"), &id.to_string(), port);
+    }
+
+    /// Starts an agent with `--id ID_ARG` (a number or `auto`) listening on `port`.
+    pub fn agent_with(&mut self, name: &str, id_arg: &str, port: u16) {
+        let mut args = vec!["--team".into(), self.team.clone(), "--id".into(), id_arg.into()];
+        args.extend(zenoh_args(port, Some(self.world_port)));
+        let log = self.dir.join(format!("{}.log", name.replace(' ', "-")));
+        self.procs.0.push(Proc::spawn(name, &bin("agent"), &args, log));
+    }
+
+    /// The process named `name`.
+    pub fn proc(&mut self, name: &str) -> &mut Proc {
+        self.procs.0.iter_mut().find(|p| p.name == name).unwrap_or_else(|| panic!("no process {name}"))
+    }
+
+    /// Waits for the world (procs[0] must be it) to end and returns its summary.
+    pub fn finish(&mut self, timeout: Duration) -> serde_json::Value {
+        let w = self.proc("world");
+        let st = w.wait_timeout(timeout);
+        let report = self.procs.report();
+        let st = st.unwrap_or_else(|| panic!("the world did not finish within {timeout:?}{report}"));
+        assert!(st.code().is_some(), "the world crashed: {st}{report}");
+        let s = read_json(&self.out.join("summary.json"));
+        assert!(s["converged"].as_bool() == Some(true), "the team did not reach its targets: {s:#}{report}");
+        s
+    }
+}

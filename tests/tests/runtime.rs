@@ -67,62 +67,6 @@ fn lockstep_equals_simulate_fingertips_3d() {
     lockstep_equals_simulate("fingertips-3d-similarity.toml", "ls-finger");
 }
 
-/// Starts a world and N agents by hand (so tests control order and arguments).
-struct Team {
-    procs: Procs,
-    world_port: u16,
-    agent_ports: Vec<u16>,
-    file: std::path::PathBuf,
-    out: std::path::PathBuf,
-    dir: std::path::PathBuf,
-    team: String,
-}
-
-impl Team {
-    fn new(name: &str, base: &str, world: &str, n: usize) -> Team {
-        let dir = test_dir(name);
-        let team = team(name);
-        let file = mission_file(&dir, base, &team, world);
-        let p = ports(n + 1);
-        Team {
-            procs: Procs(Vec::new()),
-            world_port: p[0],
-            agent_ports: p[1..].to_vec(),
-            out: dir.join("out"),
-            file,
-            dir,
-            team,
-        }
-    }
-
-    fn world(&mut self, extra: &[&str]) {
-        let mut args = vec![self.file.display().to_string(), "--out".into(), self.out.display().to_string()];
-        args.extend(extra.iter().map(|s| s.to_string()));
-        args.extend(zenoh_args(self.world_port, None));
-        let log = self.dir.join("world.log");
-        self.procs.0.push(Proc::spawn("world", &bin("sim-world"), &args, log));
-    }
-
-    fn agent(&mut self, id: usize) {
-        let mut args = vec!["--team".into(), self.team.clone(), "--id".into(), id.to_string()];
-        args.extend(zenoh_args(self.agent_ports[id], Some(self.world_port)));
-        let log = self.dir.join(format!("agent-{id}.log"));
-        self.procs.0.push(Proc::spawn(&format!("agent {id}"), &bin("agent"), &args, log));
-    }
-
-    /// Waits for the world (procs[0] must be it) to end and returns its summary.
-    fn finish(&mut self, timeout: Duration) -> serde_json::Value {
-        let w = self.procs.0.iter_mut().find(|p| p.name == "world").expect("a world");
-        let st = w.wait_timeout(timeout);
-        let report = self.procs.report();
-        let st = st.unwrap_or_else(|| panic!("the world did not finish within {timeout:?}{report}"));
-        assert!(st.code().is_some(), "the world crashed: {st}{report}");
-        let s = read_json(&self.out.join("summary.json"));
-        assert!(s["converged"].as_bool() == Some(true), "the team did not reach its targets: {s:#}{report}");
-        s
-    }
-}
-
 #[test]
 fn free_running_hexagon_converges_under_delay_dropout_and_heterogeneity() {
     let world = "duration_s = 40.0\nseed = 3\ndelay_ms = 20.0\njitter_ms = 10.0\ndropout = 0.1\n\

@@ -12,28 +12,24 @@ pub fn summary(m: &Mission) -> String {
     let mut s = String::new();
     let f = m.formation();
     let g = &m.controller.gains;
-    let _ = writeln!(
-        s,
-        "mission {:?}: {} robots in {}D, law {}",
-        m.name,
-        m.n(),
-        m.dim.n(),
-        m.controller.law.name()
-    );
+    let _ = writeln!(s, "mission {:?}: {} robots in {}D, law {}", m.name, m.n(), m.dim.n(), m.controller.law.name());
     let _ = writeln!(
         s,
         "gains: alpha_h={} alpha_g={} alpha_0={} alpha_theta={} alpha_s={} alpha_hd={}; rate {} Hz (dt = {} s)",
-        g.alpha_h, g.alpha_g, g.alpha_0, g.alpha_theta, g.alpha_s, g.alpha_hd, m.rate_hz, m.dt()
+        g.alpha_h,
+        g.alpha_g,
+        g.alpha_0,
+        g.alpha_theta,
+        g.alpha_s,
+        g.alpha_hd,
+        m.rate_hz,
+        m.dt()
     );
     let _ = writeln!(
         s,
         "shape: RMS radius {:.4} m, affine term {}",
         f.rms_radius(),
-        if f.has_affine() {
-            "available"
-        } else {
-            "unavailable (shape not of full rank)"
-        }
+        if f.has_affine() { "available" } else { "unavailable (shape not of full rank)" }
     );
     let tol = &m.tolerance;
     let _ = writeln!(
@@ -49,16 +45,8 @@ pub fn summary(m: &Mission) -> String {
     let mut total = 0.0;
     for (k, t) in m.targets.iter().enumerate() {
         let c = t.target.centroid;
-        let c = if m.dim == Dim::D2 {
-            format!("[{}, {}]", c.x, c.y)
-        } else {
-            format!("[{}, {}, {}]", c.x, c.y, c.z)
-        };
-        let _ = write!(
-            s,
-            "target {k}: centroid {c}, rotation {} deg",
-            round9(t.target.theta.to_degrees())
-        );
+        let c = if m.dim == Dim::D2 { format!("[{}, {}]", c.x, c.y) } else { format!("[{}, {}, {}]", c.x, c.y, c.z) };
+        let _ = write!(s, "target {k}: centroid {c}, rotation {} deg", round9(t.target.theta.to_degrees()));
         if m.dim == Dim::D3 {
             let a = t.target.axis;
             let _ = write!(s, " about [{:.3}, {:.3}, {:.3}]", a.x, a.y, a.z);
@@ -70,9 +58,7 @@ pub fn summary(m: &Mission) -> String {
         let eta = rates.settle(m, &from, &t.target) + t.hold_s;
         total += eta;
         let _ = writeln!(s, "; expected {eta:.2} s");
-        from = (0..m.n())
-            .map(|i| f.target_position(&t.target, i))
-            .collect();
+        from = (0..m.n()).map(|i| f.target_position(&t.target, i)).collect();
     }
     let _ = writeln!(
         s,
@@ -107,12 +93,7 @@ impl Rates {
             Law::Dimarogonas | Law::Krick => (g.alpha_h, g.alpha_h),
             _ => (g.alpha_theta, g.alpha_s),
         };
-        Rates {
-            shape: g.alpha_h,
-            centroid: g.alpha_0,
-            rotation,
-            scale,
-        }
+        Rates { shape: g.alpha_h, centroid: g.alpha_0, rotation, scale }
     }
 
     /// Time for the slowest error variable to fall within tolerance, from `q` to `target`.

@@ -12,6 +12,7 @@ use mission::Mission;
 
 mod check;
 mod experiment;
+mod fault;
 mod run;
 
 /// Robotic motion coordination by a geometric deformation measure.

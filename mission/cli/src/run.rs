@@ -17,7 +17,9 @@ use mission::Mission;
 use nix::sys::signal::{self, Signal};
 use nix::unistd::Pid;
 use tokio::io::{AsyncBufReadExt, BufReader};
-use tokio::process::{Child, Command};
+use tokio::process::{Child, ChildStdout, Command};
+
+use crate::fault::{self, Action, Applied, Fault};
 
 /// Options of `mission run`.
 #[derive(clap::Args, Debug, Clone)]
@@ -45,6 +47,11 @@ pub struct RunArgs {
     /// Print no progress line.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Inject a fault, e.g. `kill:2@5s`, `restart:2@12s`, `stop:4@3s`, `cont:4@7s`,
+    /// `kill-world@9s`, `resume-world@11s` (seconds after the world starts stepping;
+    /// repeatable; added to the mission file's `[[fault]]` list).
+    #[arg(long = "fault", value_name = "SPEC", value_parser = fault::parse)]
+    pub faults: Vec<Fault>,
 }
 
 /// A child process with its role, for messages.
@@ -102,83 +109,195 @@ pub fn run(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> {
     rt.block_on(run_async(args, mission))
 }
 
-async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> {
-    let n = mission.n();
-    let dir = bin_dir(&args)?;
-    let world_bin = binary(&dir, "sim-world")?;
-    let agent_bin = binary(&dir, "agent")?;
-    let logs = args.out.join("logs");
-    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
-    let ports: Vec<u16> = match args.base_port {
-        Some(p) => (0..=n as u16).map(|i| p.saturating_add(i)).collect(),
-        None => free_ports(n + 1)?,
-    };
-    let world_ep = format!("tcp/127.0.0.1:{}", ports[0]);
+/// How to start each process of the team.
+struct Launcher {
+    world_bin: PathBuf,
+    agent_bin: PathBuf,
+    logs: PathBuf,
+    world_ep: String,
+    ports: Vec<u16>,
+    team: String,
+    starts: Vec<u32>,
+}
 
-    // The world first, so agents find it at once (they would wait for it anyway).
-    let mut world_cmd = Command::new(&world_bin);
-    world_cmd.arg(&args.file).arg("--out").arg(&args.out).args([
-        "--listen",
-        &world_ep,
-        "--no-multicast-scouting",
-        "--status",
-        "--exit-with-parent",
-    ]);
-    if args.lockstep {
-        world_cmd.arg("--lockstep");
+impl Launcher {
+    fn world(&self, args: &RunArgs, resume: bool) -> anyhow::Result<(Proc, Lines)> {
+        let mut cmd = Command::new(&self.world_bin);
+        if resume {
+            cmd.arg("--resume").arg(&args.out);
+        } else {
+            cmd.arg(&args.file).arg("--out").arg(&args.out);
+            if args.lockstep {
+                cmd.arg("--lockstep");
+            }
+            if args.full_duration {
+                cmd.arg("--full-duration");
+            }
+        }
+        cmd.args(["--listen", &self.world_ep, "--no-multicast-scouting", "--status", "--exit-with-parent"]);
+        let log = self.logs.join(if resume { "world-resumed.log" } else { "world.log" });
+        let file = std::fs::OpenOptions::new().create(true).append(true).open(&log).context("opening the world log")?;
+        cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(file).kill_on_drop(true);
+        let mut child = cmd.spawn().with_context(|| format!("starting {}", self.world_bin.display()))?;
+        let stdout = child.stdout.take().context("world stdout")?;
+        Ok((Proc { name: "sim-world".into(), child, log }, BufReader::new(stdout).lines()))
     }
-    if args.full_duration {
-        world_cmd.arg("--full-duration");
-    }
-    let world_log = logs.join("world.log");
-    world_cmd
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(&world_log).context("creating world.log")?)
-        .kill_on_drop(true);
-    let mut world = Proc {
-        name: "sim-world".into(),
-        child: world_cmd.spawn().with_context(|| format!("starting {}", world_bin.display()))?,
-        log: world_log,
-    };
-    let mut agents = Vec::with_capacity(n);
-    for i in 0..n {
-        let log = logs.join(format!("agent-{i}.log"));
-        let file = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-        let child = Command::new(&agent_bin)
-            .args(["--team", &mission.name, "--id", &i.to_string()])
-            .args(["--connect", &world_ep])
-            .args(["--listen", &format!("tcp/127.0.0.1:{}", ports[i + 1])])
+
+    fn agent(&mut self, i: usize) -> anyhow::Result<Proc> {
+        self.starts[i] += 1;
+        let log = self.logs.join(format!("agent-{i}.log"));
+        // A restarted agent appends to the same log.
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log)
+            .with_context(|| format!("opening {}", log.display()))?;
+        let child = Command::new(&self.agent_bin)
+            .args(["--team", &self.team, "--id", &i.to_string()])
+            .args(["--connect", &self.world_ep])
+            .args(["--listen", &format!("tcp/127.0.0.1:{}", self.ports[i + 1])])
             .args(["--no-multicast-scouting", "--exit-with-parent"])
             .stdin(Stdio::null())
             .stdout(file.try_clone()?)
             .stderr(file)
             .kill_on_drop(true)
             .spawn()
-            .with_context(|| format!("starting {}", agent_bin.display()))?;
-        agents.push(Proc { name: format!("agent {i}"), child, log });
+            .with_context(|| format!("starting {}", self.agent_bin.display()))?;
+        Ok(Proc { name: format!("agent {i}"), child, log })
+    }
+}
+
+type Lines = tokio::io::Lines<BufReader<ChildStdout>>;
+
+async fn next_line(lines: &mut Option<Lines>) -> std::io::Result<Option<String>> {
+    match lines {
+        Some(l) => l.next_line().await,
+        None => std::future::pending().await,
+    }
+}
+
+/// Appends one line to events.jsonl (one write, O_APPEND: it never interleaves with the
+/// world's own lines).
+fn log_fault(out: &Path, f: &Fault, unix_ms: u64) {
+    let line = serde_json::json!({
+        "t": null, "unix_ms": unix_ms, "source": "mission-run", "id": f.action.robot(), "kind": "fault",
+        "detail": { "action": f.action.name(), "at_s": f.at_s },
+    });
+    if let Ok(mut file) = std::fs::OpenOptions::new().create(true).append(true).open(out.join("events.jsonl")) {
+        let _ = file.write_all(format!("{line}\n").as_bytes());
+    }
+}
+
+async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> {
+    let n = mission.n();
+    let mut faults: Vec<Fault> = mission
+        .faults
+        .iter()
+        .map(|f| fault::from_parts(&f.action, f.robot, f.at_s))
+        .collect::<Result<_, _>>()
+        .map_err(crate::BadInput)?;
+    faults.extend(args.faults.iter().copied());
+    faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+    fault::validate(&faults, n).map_err(crate::BadInput)?;
+    let dir = bin_dir(&args)?;
+    let logs = args.out.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    let ports: Vec<u16> = match args.base_port {
+        Some(p) => (0..=n as u16).map(|i| p.saturating_add(i)).collect(),
+        None => free_ports(n + 1)?,
+    };
+    let mut launch = Launcher {
+        world_bin: binary(&dir, "sim-world")?,
+        agent_bin: binary(&dir, "agent")?,
+        logs,
+        world_ep: format!("tcp/127.0.0.1:{}", ports[0]),
+        ports,
+        team: mission.name.clone(),
+        starts: vec![0; n],
+    };
+
+    // The world first, so agents find it at once (they would wait for it anyway).
+    let (mut world, l) = launch.world(&args, false)?;
+    let mut lines = Some(l);
+    let mut agents: Vec<Option<Proc>> = Vec::with_capacity(n);
+    for i in 0..n {
+        agents.push(Some(launch.agent(i)?));
     }
 
-    let stdout = world.child.stdout.take().context("world stdout")?;
-    let mut lines = BufReader::new(stdout).lines();
     let tty = std::io::stderr().is_terminal();
     let mut last_print = Instant::now() - Duration::from_secs(10);
     let mut interrupted = false;
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+    // Fault times count from the world's first STATUS line (it is stepping by then).
+    let mut t0: Option<tokio::time::Instant> = None;
+    let mut pending = faults.into_iter().peekable();
+    let mut applied: Vec<Applied> = Vec::new();
+    let mut world_down = false;
     let world_status = loop {
+        let next_fault = match (t0, pending.peek()) {
+            (Some(t0), Some(f)) => t0 + Duration::from_secs_f64(f.at_s),
+            _ => tokio::time::Instant::now() + Duration::from_secs(3600),
+        };
         tokio::select! {
-            line = lines.next_line() => match line {
+            line = next_line(&mut lines) => match line {
                 Ok(Some(l)) => {
                     if let Some(json) = l.strip_prefix("STATUS ") {
+                        t0.get_or_insert_with(tokio::time::Instant::now);
                         if !args.quiet && (tty || last_print.elapsed() >= Duration::from_secs(2)) {
                             progress(json, tty);
                             last_print = Instant::now();
                         }
                     }
                 }
-                // The world closed its stdout: it is ending.
-                _ => break world.child.wait().await?,
+                // The world closed its stdout: it is ending (or was killed by a fault).
+                _ => {
+                    let st = world.child.wait().await?;
+                    lines = None;
+                    if !(world_down && pending.clone().any(|f| f.action == Action::ResumeWorld)) {
+                        break st;
+                    }
+                }
             },
+            _ = tokio::time::sleep_until(next_fault) => {
+                let Some(f) = pending.next() else { continue };
+                let unix_ms = mission_net_unix_ms();
+                log_fault(&args.out, &f, unix_ms);
+                if tty && !args.quiet {
+                    eprintln!();
+                }
+                eprintln!("fault at {:.1} s: {}{}", f.at_s, f.action.name(), f.action.robot().map(|i| format!(" robot {i}")).unwrap_or_default());
+                match f.action {
+                    Action::Kill(i) => {
+                        if let Some(p) = agents[i as usize].as_mut() {
+                            p.signal(Signal::SIGKILL);
+                            let _ = p.child.wait().await;
+                        }
+                    }
+                    Action::Restart(i) => {
+                        if let Some(mut old) = agents[i as usize].take() {
+                            if old.child.try_wait().ok().flatten().is_none() {
+                                old.signal(Signal::SIGKILL);
+                                let _ = old.child.wait().await;
+                            }
+                        }
+                        agents[i as usize] = Some(launch.agent(i as usize)?);
+                    }
+                    Action::Stop(i) => { if let Some(p) = &agents[i as usize] { p.signal(Signal::SIGSTOP) } }
+                    Action::Cont(i) => { if let Some(p) = &agents[i as usize] { p.signal(Signal::SIGCONT) } }
+                    Action::KillWorld => {
+                        world_down = true;
+                        world.signal(Signal::SIGKILL);
+                    }
+                    Action::ResumeWorld => {
+                        let _ = world.child.wait().await;
+                        let (w, l) = launch.world(&args, true)?;
+                        world = w;
+                        lines = Some(l);
+                        world_down = false;
+                    }
+                }
+                applied.push(Applied { fault: f, unix_ms });
+            }
             _ = tokio::signal::ctrl_c() => {
                 interrupted = true;
                 world.signal(Signal::SIGTERM);
@@ -192,12 +311,17 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
     if tty && !args.quiet {
         eprintln!();
     }
-    stop_all(&mut agents).await;
+    // A stopped agent cannot act on SIGTERM: continue it first.
+    for p in agents.iter().flatten() {
+        p.signal(Signal::SIGCONT);
+    }
+    let mut live_agents: Vec<Proc> = agents.into_iter().flatten().collect();
+    stop_all(&mut live_agents).await;
 
     let summary_path = args.out.join("summary.json");
     let summary: Option<serde_json::Value> =
         std::fs::read_to_string(&summary_path).ok().and_then(|s| serde_json::from_str(&s).ok());
-    let Some(summary) = summary else {
+    let Some(mut summary) = summary else {
         bail!(
             "the world ended ({world_status}) without writing {}; see {}:\n{}",
             summary_path.display(),
@@ -205,12 +329,19 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
             tail(&world.log, 15)
         );
     };
-    for a in &mut agents {
+    for a in &mut live_agents {
         if let Ok(Some(st)) = a.child.try_wait() {
             if !st.success() && st.code().is_some() {
                 eprintln!("warning: {} exited with {st}; see {}:\n{}", a.name, a.log.display(), tail(&a.log, 5));
             }
         }
+    }
+    if !applied.is_empty() {
+        let reports = fault::report(&applied, &args.out.join("events.jsonl"));
+        summary["faults"] = serde_json::to_value(&reports)?;
+        let tmp = summary_path.with_extension("json.tmp");
+        std::fs::write(&tmp, serde_json::to_string_pretty(&summary)? + "\n").context("writing summary.json")?;
+        std::fs::rename(&tmp, &summary_path).context("writing summary.json")?;
     }
     print_summary(&summary, &args.out);
     let converged = summary["converged"].as_bool().unwrap_or(false);
@@ -221,6 +352,10 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
     } else {
         ExitCode::from(1)
     })
+}
+
+fn mission_net_unix_ms() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0)
 }
 
 /// SIGTERM every process, give them 3 s to close their sessions, then SIGKILL the rest.
@@ -288,6 +423,26 @@ fn print_summary(s: &serde_json::Value, out: &Path) {
     let l = &s["loop_latency_ms"];
     let ms = |v: &serde_json::Value| v.as_f64().map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
     println!("  loop latency: p50 {} ms, p99 {} ms ({} samples)", ms(&l["p50"]), ms(&l["p99"]), l["samples"]);
+    if let Some(fs) = s["faults"].as_array() {
+        let opt = |v: &serde_json::Value| v.as_f64().map(|x| format!("{x:.3} s")).unwrap_or_else(|| "-".into());
+        for f in fs {
+            println!(
+                "  fault {}{} @ {} s: detected after {} (by agent {}), watchdog stop after {}, re-formed after {}",
+                f["action"].as_str().unwrap_or("?"),
+                f["robot"].as_u64().map(|r| format!(":{r}")).unwrap_or_default(),
+                f["at_s"],
+                opt(&f["detection_s"]),
+                f["detected_by"],
+                opt(&f["watchdog_stop_s"]),
+                opt(&f["reformation_s"])
+            );
+        }
+    }
+    if let Some(os) = s["outages"].as_array() {
+        for o in os {
+            println!("  world outage: ≤ {} s, resumed at tick {}", o["duration_s"], o["resumed_at_k"]);
+        }
+    }
     if s["interrupted"].as_bool() == Some(true) {
         println!("  interrupted");
     }
