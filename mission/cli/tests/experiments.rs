@@ -1,0 +1,51 @@
+//! The `experiment` subcommand as a user meets it: the real binary, a fresh directory, the exit
+//! status. The experiments' claims are tested inside their modules (reduced form).
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn mission() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_mission"));
+    c.env_clear();
+    c
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mission-cli-exp-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn an_experiment_writes_figures_and_numbers_into_out_name() {
+    let d = temp_dir("fingertips");
+    let out = mission().args(["experiment", "fingertips", "--quick", "--out"]).arg(&d).output().expect("runs");
+    assert!(
+        out.status.success(),
+        "stdout: {}\nstderr: {}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let dir = d.join("fingertips");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).expect("results.json")).expect("JSON");
+    assert_eq!(json["runs"].as_array().map(Vec::len), Some(4));
+    let svg = std::fs::read_to_string(dir.join("fingertips-errors.svg")).expect("svg");
+    assert!(svg.starts_with("<svg") && svg.contains("</svg>"));
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn distributed_is_refused_as_bad_input_until_the_experiments_can_use_the_runtime() {
+    let d = temp_dir("distributed");
+    let out = mission().args(["experiment", "sheet", "--distributed", "--out"]).arg(&d).output().expect("runs");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not available yet"));
+    assert!(!d.exists(), "nothing may be written");
+}
+
+#[test]
+fn an_unknown_experiment_is_bad_input() {
+    let out = mission().args(["experiment", "fig7", "--out", "x"]).output().expect("runs");
+    assert_eq!(out.status.code(), Some(2));
+}
