@@ -174,7 +174,8 @@ fn a_fully_linear_undamped_match_is_outside_the_range_because_it_blows_up() {
     for _ in 0..2000 {
         obj.step(&[], H);
     }
-    assert!(!(energy(&mut obj, 0.5, 1.0) <= 100.0 * e0));
+    let e = energy(&mut obj, 0.5, 1.0);
+    assert!(e.is_nan() || e > 100.0 * e0, "{e} vs {e0}");
 }
 
 const SHEET_MISSION: &str = r#"
