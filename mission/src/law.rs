@@ -418,8 +418,12 @@ impl Snapshot<'_> {
     }
 
     /// U_s column i: `−α_s e_s (1/s_h) H c_b,i` — eq. (17).
+    ///
+    /// Computed as `−α_s e_s R_h c_b,i` (H / s_h = R_h): the same for s_h > 0, and defined when
+    /// every robot is at one point (s_h = 0, where H / s_h would be 0 · ∞ = NaN); there it
+    /// expands the team along its shape.
     pub fn u_s(&self, g: &Gains, i: usize) -> Vec3 {
-        -(self.h * self.f.c_b[i]) * (g.alpha_s * self.e_s / self.s_h)
+        -(self.r_h * self.f.c_b[i]) * (g.alpha_s * self.e_s)
     }
 
     /// U_θq column i: `−α_θq e_θ S q_b,i` — eq. (19). 2D only.
