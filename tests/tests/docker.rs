@@ -289,7 +289,7 @@ impl Deployment {
     }
 
     /// The first membership report at or after `after_ms` by one of `observers` that leaves out
-    /// every robot of `gone`; its time.
+    /// a robot of `gone`; its time.
     fn first_dropping(&self, observers: &[u32], gone: &[u32], after_ms: u64) -> Option<u64> {
         self.events()
             .iter()
@@ -298,7 +298,7 @@ impl Deployment {
             .filter(|e| e["unix_ms"].as_u64().unwrap_or(0) >= after_ms)
             .find(|e| {
                 let m = ids(&e["detail"]["members"]);
-                gone.iter().all(|g| !m.contains(g))
+                gone.iter().any(|g| !m.contains(g))
             })
             .and_then(|e| e["unix_ms"].as_u64())
     }
@@ -319,12 +319,6 @@ impl Deployment {
     fn ip(&self, container: &str, name: &str) -> String {
         let f = format!("{{{{(index .NetworkSettings.Networks \"{}\").IPAddress}}}}", self.network(name));
         docker(&["inspect", "--format", &f, container]).unwrap_or_else(|e| self.fail(&e)).trim().to_string()
-    }
-
-    /// When the container's main process ended (unix ms), from the engine's record.
-    fn finished_at_ms(&self, container: &str) -> u64 {
-        let s = docker(&["inspect", "--format", "{{.State.FinishedAt}}", container]).unwrap_or_else(|e| self.fail(&e));
-        rfc3339_ms(s.trim()).unwrap_or_else(|| self.fail(&format!("unreadable FinishedAt {s:?}")))
     }
 
     /// Panics with `msg`, the tail of every container's log and of the world's events.
@@ -424,11 +418,12 @@ fn docker_killed_agents_are_replaced_and_the_team_reforms() {
     let victims: Vec<(u32, String)> = vec![agents[1].clone(), agents[4].clone()];
     let gone: Vec<u32> = victims.iter().map(|v| v.0).collect();
     let survivors: Vec<u32> = (0..N as u32).filter(|i| !gone.contains(i)).collect();
-    let before = now_ms();
-    for (_, c) in &victims {
-        docker(&["kill", c]).unwrap_or_else(|e| d.fail(&e));
-    }
-    let killed = victims.iter().map(|(_, c)| d.finished_at_ms(c)).max().unwrap().max(before);
+    // One `docker kill` for both. The engine's FinishedAt comes after the process is gone (it
+    // is when the engine learns of the exit), so times are measured from the command's start:
+    // an upper bound that includes the CLI's own latency, reported beside them.
+    let killed = now_ms();
+    docker(&["kill", &victims[0].1, &victims[1].1]).unwrap_or_else(|e| d.fail(&e));
+    let kill_cmd = now_ms() - killed;
     // Survivors: the new membership, then their sub-team in tolerance of the second target.
     let agreed = d.wait_membership("after the kill", &survivors, &survivors, killed, Duration::from_secs(20));
     let detected = d.first_dropping(&survivors, &gone, killed).unwrap_or(agreed);
@@ -446,7 +441,7 @@ fn docker_killed_agents_are_replaced_and_the_team_reforms() {
     assert_eq!(now_agents.iter().map(|a| a.0).collect::<Vec<_>>(), all, "the new agents did not take the free ids");
     let full = d.wait_formed("full team at the second target", &all, 1, restarted, Duration::from_secs(60));
     eprintln!(
-        "measured: kill of 2 agents → first survivor drops them {} ms, all survivors agree {} ms, \
+        "measured: kill of 2 agents (docker kill took {kill_cmd} ms) → first survivor drops one {} ms, all survivors agree {} ms, \
          survivors' sub-team in tolerance {:.2} s; compose up of 2 new agents → all 6 agree {:.2} s, \
          full team at target {:.2} s",
         detected.saturating_sub(killed),
@@ -475,14 +470,27 @@ fn docker_team_network_partition_splits_the_team_and_heals() {
     // A cut is a cut: each side sees only itself, although the world still has all six (their
     // physics links are intact), and the world keeps every robot live.
     let rest_agree = d.wait_membership("connected side", &rest, &rest, before, Duration::from_secs(30));
-    let cut_agree = d.wait_membership("cut side", &cut_ids, &cut_ids, before, Duration::from_secs(30));
+    // Both cut agents are off the team network, so each is alone: it sees only itself and
+    // holds still (fewer than 2 live).
+    let mut cut_agree = 0;
+    for &i in &cut_ids {
+        cut_agree = cut_agree.max(d.wait_membership("cut agent", &[i], &[i], before, Duration::from_secs(30)));
+        d.wait_event("a cut agent holding still", Duration::from_secs(10), |e| {
+            e["source"] == "agent"
+                && e["id"].as_u64() == Some(i as u64)
+                && e["kind"] == "hold-too-few-live"
+                && e["unix_ms"].as_u64().unwrap_or(0) >= before
+        });
+    }
     let detected = d.first_dropping(&rest, &cut_ids, before).unwrap_or(rest_agree);
     let live_all = d.events().iter().rev().find(|e| e["kind"] == "live-set").map(|e| ids(&e["detail"]["live"]));
     assert_eq!(live_all, Some((0..N as u32).collect()), "the partition cut a physics link");
-    // Each side forms what it can: the connected side's sub-team reaches its places in the
-    // second target (the world judges the live team, which is all six: so we look at the
-    // agents' reports instead) — here: both sides keep their split membership while cut.
+    // The connected side forms what it can: its sub-team heads for its places in the second
+    // target (the world still counts all six live, so this is judged from the agents' reports).
     // Heal: same addresses back (a cable plugged in again), the full team re-forms.
+    // The partition is healed as soon as both sides have re-formed, well inside Zenoh's lease
+    // (10 s): the links survive it. A partition longer than the lease closes them, and the
+    // runtime does not re-dial peers it learned by gossip (see README, "Containers").
     let healed_at = now_ms();
     for ((_, c), ip) in cut.iter().zip(&ips) {
         docker(&["network", "connect", "--ip", ip, &team_net, c]).unwrap_or_else(|e| d.fail(&e));
@@ -492,7 +500,7 @@ fn docker_team_network_partition_splits_the_team_and_heals() {
     let full = d.wait_formed("full team at the second target", &all, 1, before, Duration::from_secs(60));
     eprintln!(
         "measured: team-network cut of 2 agents (docker network disconnect took {} ms) → first \
-         connected agent drops them {} ms, connected side agrees {} ms, cut side agrees {} ms; \
+         connected agent drops them {} ms, connected side agrees {} ms, each cut agent alone {} ms; \
          reconnect → all 6 agree {:.2} s; full team at target {:.2} s after the reconnect",
         cut_done - before,
         detected.saturating_sub(before),
@@ -508,11 +516,11 @@ fn docker_world_restart_keeps_its_records_and_agents_hold_then_resume() {
     let image = image_or_skip!();
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (d, agents, reached) = formed("restart", image);
-    let world = d.containers("world").pop().unwrap_or_else(|| d.fail("no world container"));
     let since = since_now();
+    let stop_start = now_ms();
     d.compose(&["stop", "-t", "2", "world"]);
-    let stopped = d.finished_at_ms(&world);
-    // Every agent says it holds still: its own sensing stopped.
+    // Every agent says it holds still: its own sensing stopped. Its log's timestamps tell when
+    // it saw the world go (the world is not there to record it).
     let mut held = Vec::new();
     let ok = wait_until(Duration::from_secs(20), || {
         held = agents
@@ -525,6 +533,18 @@ fn docker_world_restart_keeps_its_records_and_agents_hold_then_resume() {
     if !ok {
         d.fail(&format!("only agents {held:?} reported hold-no-sensing after the world stopped"));
     }
+    let seen_down = |kind: &str| -> Vec<u64> {
+        agents
+            .iter()
+            .filter_map(|(_, c)| {
+                let log = container_log(c, Some(&since));
+                let line = log.lines().find(|l| l.contains(&format!("kind=\"{kind}\"")))?.to_string();
+                rfc3339_ms(line.split_whitespace().next()?)
+            })
+            .collect()
+    };
+    let down = seen_down("world-down");
+    let held_at = seen_down("hold-no-sensing");
     let started = now_ms();
     d.compose(&["start", "world"]);
     let resumed = d.wait_event("world-resumed", Duration::from_secs(30), |e| e["kind"] == "world-resumed");
@@ -535,10 +555,11 @@ fn docker_world_restart_keeps_its_records_and_agents_hold_then_resume() {
     let all: Vec<u32> = (0..N as u32).collect();
     let full = d.wait_formed("second target after the restart", &all, 1, started, Duration::from_secs(60));
     eprintln!(
-        "measured: world container stopped → resumed {:.2} s after `start` (down {:.2} s in all); \
-         team at the second target {:.2} s after `start`",
+        "measured: `compose stop world` → every agent saw world-down within {} ms, held still within {} ms \
+         ; `compose start world` → world resumed {:.2} s, team at the second target {:.2} s",
+        down.iter().max().map_or(0, |t| t.saturating_sub(stop_start)),
+        held_at.iter().max().map_or(0, |t| t.saturating_sub(stop_start)),
         resumed_ms.saturating_sub(started) as f64 / 1e3,
-        resumed_ms.saturating_sub(stopped) as f64 / 1e3,
         full.saturating_sub(started) as f64 / 1e3,
     );
 }

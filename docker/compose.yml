@@ -1,0 +1,78 @@
+# A deformo team as containers on one host: one world, N agents.
+#
+#   docker/build.sh                                   # the image deformo:latest
+#   docker compose -f docker/compose.yml up -d --scale agent=6
+#   (or docker-compose; see README.md, "Containers")
+#
+# Two networks, as in the field: `physics` joins the world to every robot (sensing and
+# actuation), `team` joins the robots to each other (position broadcasts). Both are internal
+# (no route off the host, no gateway): a container cut off one of them has no other path to
+# it, so a cut is a cut. Discovery does not use multicast: each agent connects to the world
+# over `physics`, and Zenoh's gossip tells it the other agents' `team` addresses. Every
+# process listens only on its address inside one subnet (--listen-subnet), so no agent is
+# reachable over `physics` by another agent.
+#
+# Settings, from the environment or an .env file next to this one:
+#   DEFORMO_IMAGE           the image (deformo:latest)
+#   DEFORMO_MISSIONS        the directory mounted at /missions (../missions)
+#   DEFORMO_MISSION         the mission file in it (hexagon.toml)
+#   DEFORMO_TEAM            the mission's `name` (hexagon)
+#   DEFORMO_RECORDS         the host directory of the world's records (../runs/compose)
+#   DEFORMO_PHYSICS_SUBNET  the physics network (10.77.1.0/24)
+#   DEFORMO_TEAM_SUBNET     the team network (10.77.2.0/24)
+
+services:
+  world:
+    image: ${DEFORMO_IMAGE:-deformo:latest}
+    # --resume on a records directory without a checkpoint starts the mission afresh; after a
+    # restart of the container it continues from the last checkpoint, appending to the records.
+    command:
+      - sim-world
+      - /missions/${DEFORMO_MISSION:-hexagon.toml}
+      - --out
+      - /records
+      - --resume
+      - /records
+      - --full-duration
+      - --status
+      - --listen-subnet
+      - ${DEFORMO_PHYSICS_SUBNET:-10.77.1.0/24}:7447
+      - --no-multicast-scouting
+    volumes:
+      - ${DEFORMO_MISSIONS:-../missions}:/missions:ro
+      - ${DEFORMO_RECORDS:-../runs/compose}:/records
+    networks:
+      - physics
+    stop_grace_period: 5s
+
+  agent:
+    image: ${DEFORMO_IMAGE:-deformo:latest}
+    command:
+      - agent
+      - --team
+      - ${DEFORMO_TEAM:-hexagon}
+      - --id
+      - auto
+      - --connect
+      - tcp/world:7447
+      - --listen-subnet
+      - ${DEFORMO_TEAM_SUBNET:-10.77.2.0/24}:7448
+      - --no-multicast-scouting
+    networks:
+      - physics
+      - team
+    depends_on:
+      - world
+    stop_grace_period: 5s
+
+networks:
+  physics:
+    internal: true
+    ipam:
+      config:
+        - subnet: ${DEFORMO_PHYSICS_SUBNET:-10.77.1.0/24}
+  team:
+    internal: true
+    ipam:
+      config:
+        - subnet: ${DEFORMO_TEAM_SUBNET:-10.77.2.0/24}
