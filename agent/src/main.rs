@@ -245,15 +245,18 @@ async fn run(args: Args) -> anyhow::Result<()> {
         })
         .await
         .map_err(anyhow_z)?;
-    let publisher = |key: String| {
+    let publisher = |key: String, express: bool| {
         session
             .declare_publisher(key)
             .congestion_control(CongestionControl::Drop)
             .priority(Priority::RealTime)
-            .express(true)
+            .express(express)
     };
-    let pose_pub = publisher(keys.pose(id)).await.map_err(anyhow_z)?;
-    let cmd_pub = publisher(keys.cmd(id)).await.map_err(anyhow_z)?;
+    // Poses go to every peer: N − 1 sends per tick per agent. Letting zenoh batch them (not
+    // express) halved the loop latency of a 20-robot team at 100 Hz on a 2-core machine
+    // (`mission bench`, BENCHMARKS.md); the command to the world stays express.
+    let pose_pub = publisher(keys.pose(id), false).await.map_err(anyhow_z)?;
+    let cmd_pub = publisher(keys.cmd(id), true).await.map_err(anyhow_z)?;
     let event_pub = session.declare_publisher(keys.event(id)).await.map_err(anyhow_z)?;
     let stats_pub = session.declare_publisher(keys.stats(id)).await.map_err(anyhow_z)?;
 

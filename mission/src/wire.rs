@@ -93,8 +93,20 @@ impl WireError {
     }
 }
 
-fn config() -> bincode::config::Configuration {
-    bincode::config::standard()
+/// The largest message we decode (bytes). A length prefix claiming more is refused before any
+/// allocation: without this limit, one mutated byte in a string's length makes the decoder try
+/// to allocate exabytes and abort the process (found by `tests/wire_fuzz.rs`). 1 MiB holds any
+/// mission file with room to spare.
+pub const MAX_MESSAGE_BYTES: usize = 1 << 20;
+
+type Config = bincode::config::Configuration<
+    bincode::config::LittleEndian,
+    bincode::config::Varint,
+    bincode::config::Limit<MAX_MESSAGE_BYTES>,
+>;
+
+fn config() -> Config {
+    bincode::config::standard().with_limit::<MAX_MESSAGE_BYTES>()
 }
 
 /// Encodes a message of `team`.
@@ -113,6 +125,9 @@ struct EnvelopeRef<'a> {
 
 /// Decodes and validates a message for `team`, whose mission has `n` robots.
 pub fn decode(bytes: &[u8], team: &str, n: usize) -> Result<Body, WireError> {
+    if bytes.len() > MAX_MESSAGE_BYTES {
+        return Err(WireError::Decode(format!("{} bytes is over the {MAX_MESSAGE_BYTES}-byte limit", bytes.len())));
+    }
     let (version, used): (u16, usize) =
         bincode::serde::decode_from_slice(bytes, config()).map_err(|e| WireError::Decode(e.to_string()))?;
     if version != WIRE_VERSION {

@@ -52,6 +52,8 @@ struct Net {
     cmd: Vec<TickChannel<(u64, Vec3)>>,
     /// The command the world executes for each robot, with the tick it was computed at.
     last_cmd: Vec<Option<(u64, Vec3)>>,
+    /// The tick each robot's last command arrived at the world.
+    last_rx: Vec<Option<u64>>,
     rng: Rng,
 }
 
@@ -107,6 +109,7 @@ impl Simulation {
             peer: (0..n).map(|_| TickChannel::default()).collect(),
             cmd: (0..n).map(|_| TickChannel::default()).collect(),
             last_cmd: vec![None; n],
+            last_rx: vec![None; n],
             rng: Rng::stream(w.seed, STREAM_NET),
         });
         Simulation {
@@ -260,10 +263,13 @@ impl Simulation {
                     for (stamp, u) in net.cmd[i].deliver(k) {
                         if newer(&net.last_cmd[i], stamp) {
                             net.last_cmd[i] = Some((stamp, u));
+                            net.last_rx[i] = Some(k);
                         }
                     }
-                    let u = match net.last_cmd[i] {
-                        Some((stamp, u)) if k - stamp <= self.watchdog_ticks => u,
+                    // Staleness counts from the command's arrival, as the networked world's
+                    // watchdog does: a long but steady delay is not a dead robot.
+                    let u = match (net.last_cmd[i], net.last_rx[i]) {
+                        (Some((_, u)), Some(rx)) if k - rx <= self.watchdog_ticks => u,
                         _ => Vec3::zeros(),
                     };
                     self.u.push(u);

@@ -10,6 +10,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use mission::Mission;
 
+mod bench;
 mod check;
 mod experiment;
 mod fault;
@@ -40,6 +41,8 @@ enum Command {
     },
     /// Run the team for real: one sim-world and N agent processes over Zenoh on this machine.
     Run(run::RunArgs),
+    /// Measure the runtime's control-loop latency against the raw Zenoh round trip.
+    Bench(bench::BenchArgs),
     /// Reproduce an experiment of the paper's Sec. VI: figures (SVG) and numbers (JSON).
     Experiment(experiment::Args),
 }
@@ -91,6 +94,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Experiment(args) => experiment::main(args),
+        Command::Bench(args) => {
+            bench::bench(args)?;
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Run(args) => {
             let m = load(&args.file)?;
             run::run(args, m)

@@ -1,0 +1,95 @@
+//! The wire decoders on arbitrary and mutated bytes: they never panic, and what they accept is
+//! always valid (finite, in range, of the right team). Run with more cases by setting
+//! `PROPTEST_CASES=100000 cargo test -p mission --test wire_fuzz`.
+
+use mission::wire::{self, Body, Counters, WireError};
+use proptest::prelude::*;
+
+const TEAM: &str = "fuzz-team";
+const N: usize = 6;
+
+fn valid_bodies() -> Vec<Body> {
+    vec![
+        Body::Sensed {
+            id: 2,
+            tick: 7,
+            t: 0.07,
+            pos: [1.0, -2.0, 0.0],
+            target: 0,
+            lockstep: true,
+            members: vec![0, 2, 5],
+        },
+        Body::Pose { id: 5, tick: 1, pos: [0.5, 0.25, 3.0] },
+        Body::Command { id: 0, tick: 99, vel: [0.1, 0.2, -0.3] },
+        Body::Event { id: 1, unix_ms: 5, kind: "membership".into(), detail: "{\"members\":[0,1]}".into() },
+        Body::Stats { id: 3, counters: Counters { sent: 1, received: 2, dropped: 3, delayed: 4 } },
+        Body::Mission { toml: "name = \"x\"".into() },
+    ]
+}
+
+/// What an accepted message must satisfy, whatever bytes produced it.
+fn assert_trustworthy(b: &Body) {
+    let finite = |p: &[f64; 3]| p.iter().all(|x| x.is_finite());
+    match b {
+        Body::Sensed { id, pos, t, members, .. } => {
+            assert!((*id as usize) < N && finite(pos) && t.is_finite());
+            assert!(members.iter().all(|m| (*m as usize) < N));
+        }
+        Body::Pose { id, pos, .. } => assert!((*id as usize) < N && finite(pos)),
+        Body::Command { id, vel, .. } => {
+            assert!((*id as usize) < N && finite(vel));
+            assert!(vel.iter().map(|v| v * v).sum::<f64>().sqrt() <= wire::MAX_PLAUSIBLE_SPEED);
+        }
+        Body::Event { id, .. } | Body::Stats { id, .. } => assert!((*id as usize) < N),
+        Body::Mission { .. } => {}
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(2000),
+        ..ProptestConfig::default()
+    })]
+
+    #[test]
+    fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..256)) {
+        if let Ok(b) = wire::decode(&bytes, TEAM, N) {
+            assert_trustworthy(&b);
+        }
+    }
+
+    #[test]
+    fn mutated_valid_messages_never_panic(which in 0usize..6, flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..6), cut in any::<usize>()) {
+        let mut bytes = wire::encode(TEAM, &valid_bodies()[which]);
+        for (at, x) in flips {
+            let i = at % bytes.len();
+            bytes[i] ^= x;
+        }
+        let len = bytes.len();
+        bytes.truncate(1 + cut % len);
+        if let Ok(b) = wire::decode(&bytes, TEAM, N) {
+            assert_trustworthy(&b);
+        }
+    }
+
+    #[test]
+    fn any_finite_pose_in_range_round_trips(id in 0u32..6, tick in any::<u64>(), x in -1e5f64..1e5, y in -1e5f64..1e5, z in -1e5f64..1e5) {
+        let b = Body::Pose { id, tick, pos: [x, y, z] };
+        prop_assert_eq!(wire::decode(&wire::encode(TEAM, &b), TEAM, N), Ok(b));
+    }
+
+    #[test]
+    fn out_of_range_ids_and_non_finite_numbers_are_refused(id in 6u32.., bad in prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY)]) {
+        let far = wire::encode(TEAM, &Body::Pose { id, tick: 0, pos: [0.0; 3] });
+        prop_assert!(matches!(wire::decode(&far, TEAM, N), Err(WireError::IdOutOfRange { .. })), "id {} accepted", id);
+        let nan = wire::encode(TEAM, &Body::Command { id: 0, tick: 0, vel: [bad, 0.0, 0.0] });
+        prop_assert_eq!(wire::decode(&nan, TEAM, N), Err(WireError::NotFinite));
+    }
+}
+
+#[test]
+fn every_valid_body_round_trips() {
+    for b in valid_bodies() {
+        assert_eq!(wire::decode(&wire::encode(TEAM, &b), TEAM, N), Ok(b));
+    }
+}
