@@ -22,7 +22,7 @@ pub type Vec3 = Vector3<f64>;
 pub type Mat3 = Matrix3<f64>;
 
 /// Dimension of the workspace the robots move in.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Dim {
     D2,
     D3,
@@ -67,11 +67,7 @@ impl Law {
 
     /// The mission-file name of this law.
     pub fn name(self) -> &'static str {
-        Law::ALL
-            .iter()
-            .find(|(l, _)| *l == self)
-            .map(|(_, n)| *n)
-            .unwrap_or("?")
+        Law::ALL.iter().find(|(l, _)| *l == self).map(|(_, n)| *n).unwrap_or("?")
     }
 
     /// Parses a mission-file name.
@@ -106,14 +102,7 @@ pub struct Gains {
 
 impl Default for Gains {
     fn default() -> Self {
-        Gains {
-            alpha_h: 1.0,
-            alpha_g: 0.0,
-            alpha_0: 1.0,
-            alpha_theta: 1.0,
-            alpha_s: 1.0,
-            alpha_hd: 1.0,
-        }
+        Gains { alpha_h: 1.0, alpha_g: 0.0, alpha_0: 1.0, alpha_theta: 1.0, alpha_s: 1.0, alpha_hd: 1.0 }
     }
 }
 
@@ -133,12 +122,7 @@ pub struct Target {
 impl Target {
     /// A target with the given centroid, angle (rad) about `axis`, and scale.
     pub fn new(centroid: Vec3, theta: f64, axis: Vec3, scale: f64) -> Target {
-        Target {
-            centroid,
-            theta,
-            axis: axis.normalize(),
-            scale,
-        }
+        Target { centroid, theta, axis: axis.normalize(), scale }
     }
 
     /// R_d(θ_d).
@@ -223,15 +207,7 @@ impl Formation {
         }
         let pinv = inverse_scatter(dim, &c_b, c_s);
         let pinv_rows = pinv.map(|p| c_b.iter().map(|c| p * c).collect());
-        Ok(Formation {
-            dim,
-            c_b,
-            c_0,
-            offset: c_0 - full_c0,
-            c_s,
-            pinv_rows,
-            pinv,
-        })
+        Ok(Formation { dim, c_b, c_0, offset: c_0 - full_c0, c_s, pinv_rows, pinv })
     }
 
     pub fn dim(&self) -> Dim {
@@ -289,11 +265,7 @@ impl Formation {
     /// `q` must have `self.len()` finite entries; the agent and the world validate positions at
     /// their edges, so this function does not return a `Result`.
     pub fn snapshot(&self, q: &[Vec3], target: &Target) -> Snapshot<'_> {
-        assert_eq!(
-            q.len(),
-            self.len(),
-            "snapshot needs one position per member"
-        );
+        assert_eq!(q.len(), self.len(), "snapshot needs one position per member");
         let q_0 = mean(q.iter().copied());
         // M = Q_b C_bᵀ = Σ_i q_b,i c_b,iᵀ. Since Σ c_b,i = 0 this equals Σ q_i c_b,iᵀ, but
         // centring first keeps it accurate far from the origin.
@@ -443,11 +415,7 @@ impl Snapshot<'_> {
 
     /// γ = ½‖Q_b − H C_b‖²_F — eq. (5). O(N): a metric, not needed for the commands.
     pub fn gamma(&self, q: &[Vec3]) -> f64 {
-        0.5 * q
-            .iter()
-            .zip(&self.f.c_b)
-            .map(|(qi, ci)| (self.q_b(*qi) - self.h * ci).norm_squared())
-            .sum::<f64>()
+        0.5 * q.iter().zip(&self.f.c_b).map(|(qi, ci)| (self.q_b(*qi) - self.h * ci).norm_squared()).sum::<f64>()
     }
 
     /// The error variables of eq. (14) and the similarity's parameters, for records.
@@ -492,13 +460,7 @@ impl Controller {
     /// Robot i's column u_i of the team input for snapshot `s` (member index `i`, position
     /// `q[i]`). O(1) for every law except `krick`, whose aggregates [`KrickSums`] make it O(1)
     /// too once computed.
-    pub fn command(
-        &self,
-        s: &Snapshot<'_>,
-        krick: Option<&KrickSums>,
-        i: usize,
-        q_i: Vec3,
-    ) -> Vec3 {
+    pub fn command(&self, s: &Snapshot<'_>, krick: Option<&KrickSums>, i: usize, q_i: Vec3) -> Vec3 {
         let g = &self.gains;
         let f = s.formation();
         // The affine term needs a full-rank C_b; a sub-team that lost it drops the term (the
@@ -534,11 +496,7 @@ impl Controller {
         let s = f.snapshot(q, target);
         let k = self.needs_krick_sums().then(|| KrickSums::new(f, &s, q));
         out.clear();
-        out.extend(
-            q.iter()
-                .enumerate()
-                .map(|(i, qi)| self.command(&s, k.as_ref(), i, *qi)),
-        );
+        out.extend(q.iter().enumerate().map(|(i, qi)| self.command(&s, k.as_ref(), i, *qi)));
     }
 }
 
@@ -559,13 +517,8 @@ pub struct KrickSums {
 
 impl KrickSums {
     pub fn new(f: &Formation, s: &Snapshot<'_>, q: &[Vec3]) -> KrickSums {
-        let mut k = KrickSums {
-            sum_q2: 0.0,
-            sum_c2: f.c_s(),
-            qq: Mat3::zeros(),
-            q2q: Vec3::zeros(),
-            c2q: Vec3::zeros(),
-        };
+        let mut k =
+            KrickSums { sum_q2: 0.0, sum_c2: f.c_s(), qq: Mat3::zeros(), q2q: Vec3::zeros(), c2q: Vec3::zeros() };
         for (j, qj) in q.iter().enumerate() {
             let qb = qj - s.q_0;
             let q2 = qb.norm_squared();
@@ -583,8 +536,7 @@ impl KrickSums {
         let s2 = s.target.scale * s.target.scale;
         let qi = q_i - s.q_0;
         let ci = f.c_b(i);
-        let sum_a =
-            n * qi.norm_squared() + self.sum_q2 - s2 * (n * ci.norm_squared() + self.sum_c2);
+        let sum_a = n * qi.norm_squared() + self.sum_q2 - s2 * (n * ci.norm_squared() + self.sum_c2);
         let sum_aq = -2.0 * (self.qq * qi) + self.q2q + 2.0 * s2 * (s.m * ci) - s2 * self.c2q;
         qi * sum_a - sum_aq
     }
@@ -692,9 +644,7 @@ fn similarity_3d(m: &Mat3, c_s: f64) -> (Mat3, f64, Mat3) {
     // smallest one.
     let mut d = Mat3::identity();
     if (u * v_t).determinant() < 0.0 {
-        let k = (0..3)
-            .min_by(|&a, &b| svd.singular_values[a].total_cmp(&svd.singular_values[b]))
-            .unwrap_or(2);
+        let k = (0..3).min_by(|&a, &b| svd.singular_values[a].total_cmp(&svd.singular_values[b])).unwrap_or(2);
         d[(k, k)] = -1.0;
     }
     let r = u * d * v_t;
