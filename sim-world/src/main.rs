@@ -20,6 +20,7 @@ use serde::Serialize;
 use sim_world::reach::TargetOutcome;
 use sim_world::record::{self, FinalErrors, Recorder};
 use sim_world::server::{percentile, Checkpoint, Outage, Outgoing, Sample, WorldCore, WorldEvent, WorldStats};
+use sim_world::sim::ObjectRecorder;
 use tokio::sync::mpsc;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::SampleKind;
@@ -157,6 +158,8 @@ struct Latency {
 
 struct Io {
     rec: Recorder,
+    /// object.csv and object_metrics.csv, when the mission carries an elastic object.
+    obj: Option<ObjectRecorder>,
     events: std::fs::File,
     t0: Instant,
 }
@@ -226,6 +229,14 @@ fn open_run(args: &Args) -> anyhow::Result<Opened> {
         // line) so the records continue exactly where the resumed world does.
         record::truncate(&dir.join("trajectory.csv"), ck.trajectory_bytes).context("cutting trajectory.csv")?;
         record::truncate(&dir.join("metrics.csv"), ck.metrics_bytes).context("cutting metrics.csv")?;
+        let obj = match ck.object_bytes {
+            Some((pb, mb)) => {
+                record::truncate(&dir.join("object.csv"), pb).context("cutting object.csv")?;
+                record::truncate(&dir.join("object_metrics.csv"), mb).context("cutting object_metrics.csv")?;
+                Some(ObjectRecorder::append(dir).context("reopening the object records")?)
+            }
+            None => None,
+        };
         let torn = record::cut_torn_line(&dir.join("events.jsonl")).unwrap_or(0);
         if torn > 0 {
             tracing::warn!(bytes = torn, "cut a torn last line off events.jsonl");
@@ -238,7 +249,7 @@ fn open_run(args: &Args) -> anyhow::Result<Opened> {
             mission,
             text,
             out: dir.clone(),
-            io: Io { rec, events, t0: Instant::now() },
+            io: Io { rec, obj, events, t0: Instant::now() },
             checkpoint: Some(ck),
         });
     }
@@ -252,12 +263,16 @@ fn open_run(args: &Args) -> anyhow::Result<Opened> {
     let _ = std::fs::remove_file(out.join("checkpoint.json"));
     let _ = std::fs::remove_file(out.join("summary.json"));
     let rec = Recorder::create(out, mission.dim).with_context(|| format!("records in {}", out.display()))?;
+    let obj = match mission.object {
+        Some(_) => Some(ObjectRecorder::create(out).context("creating the object records")?),
+        None => None,
+    };
     let events = events_file(&out.join("events.jsonl"), true)?;
     Ok(Opened {
         mission,
         text,
         out: out.clone(),
-        io: Io { rec, events, t0: Instant::now() },
+        io: Io { rec, obj, events, t0: Instant::now() },
         checkpoint: None,
         lockstep: args.lockstep,
         full_duration: args.full_duration,
@@ -423,6 +438,9 @@ async fn run(args: Args) -> anyhow::Result<bool> {
             io.rec.sync().context("syncing the records")?;
             let (tb, mb) = io.rec.lengths().context("measuring the records")?;
             let mut ck = core.checkpoint(tb, mb, mission_net::unix_ms(), full_duration);
+            if let Some(o) = io.obj.as_mut() {
+                ck.object_bytes = Some(o.sync_lengths().context("syncing the object records")?);
+            }
             ck.outages = outages.clone();
             record::write_json_atomic(&out.join("checkpoint.json"), &ck).context("writing checkpoint.json")?;
         }
@@ -451,6 +469,9 @@ async fn run(args: Args) -> anyhow::Result<bool> {
         prev_inside = sample.inside;
         prev_live = sample.live.clone();
         io.rec.positions(sample.t, core.positions()).context("writing trajectory.csv")?;
+        if let (Some(r), Some(obj)) = (io.obj.as_mut(), core.object()) {
+            r.sample(sample.t, obj).context("writing object.csv")?;
+        }
         io.rec.metrics(sample.t, &sample.metrics, sample.target).context("writing metrics.csv")?;
         if let Some(j) = sample.reached {
             io.event(sample.t, "world", None, "target-reached", &format!("{{\"target\":{j}}}"));
@@ -528,6 +549,9 @@ async fn run(args: Args) -> anyhow::Result<bool> {
 
     // ---- summary
     io.rec.flush().context("flushing records")?;
+    if let Some(o) = io.obj.as_mut() {
+        o.flush().context("flushing the object records")?;
+    }
     let last = match last_sample {
         Some(s) => s,
         None => core.sample(),

@@ -11,6 +11,7 @@ use mission::Mission;
 use serde::Serialize;
 
 use crate::link::{DelayQueue, LinkModel};
+use crate::object::ElasticObject;
 use crate::physics::Physics;
 use crate::reach::{self, Progress};
 use crate::rng::Rng;
@@ -82,6 +83,12 @@ pub struct Checkpoint {
     pub unix_ms: u64,
     pub lockstep: bool,
     pub full_duration: bool,
+    /// The elastic object's particle positions and velocities, if the mission has one.
+    #[serde(default)]
+    pub object: Option<(Vec<[f64; 3]>, Vec<[f64; 3]>)>,
+    /// Byte lengths of object.csv and object_metrics.csv at the checkpoint.
+    #[serde(default)]
+    pub object_bytes: Option<(u64, u64)>,
     /// The world outages so far (filled by the driver).
     #[serde(default)]
     pub outages: Vec<Outage>,
@@ -135,6 +142,9 @@ pub struct WorldCore {
     latency: Vec<f64>,
     pub stats: WorldStats,
     delayed_cmds: DelayQueue<(u32, u64, Vec3)>,
+    /// The elastic object the robots carry, stepped after them every tick exactly as in the
+    /// centralized simulator.
+    object: Option<ElasticObject>,
 }
 
 impl WorldCore {
@@ -171,6 +181,7 @@ impl WorldCore {
             latency: Vec::new(),
             stats: WorldStats::default(),
             delayed_cmds: DelayQueue::default(),
+            object: mission.object.as_ref().map(|o| ElasticObject::from_spec(o, &mission.start)),
             mission,
         }
     }
@@ -272,6 +283,13 @@ impl WorldCore {
             unix_ms,
             lockstep: self.lockstep,
             full_duration,
+            object: self.object.as_ref().map(|o| {
+                (
+                    o.positions().iter().map(|p| wire::to_wire(*p)).collect(),
+                    o.velocities().iter().map(|p| wire::to_wire(*p)).collect(),
+                )
+            }),
+            object_bytes: None,
             outages: Vec::new(),
         }
     }
@@ -297,6 +315,14 @@ impl WorldCore {
         self.stats.counters = c.counters;
         self.stats.dropped_by_reason = c.dropped_by_reason.clone();
         self.lockstep = c.lockstep;
+        if let (Some(obj), Some((x, v))) = (self.object.as_mut(), &c.object) {
+            if x.len() != obj.positions().len() || v.len() != x.len() {
+                return Err("checkpoint's object does not match the mission's".into());
+            }
+            let x: Vec<Vec3> = x.iter().map(|p| wire::from_wire(*p)).collect();
+            let v: Vec<Vec3> = v.iter().map(|p| wire::from_wire(*p)).collect();
+            obj.set_state(&x, &v);
+        }
         Ok(())
     }
 
@@ -438,7 +464,15 @@ impl WorldCore {
                 }
             }
         }
+        if let Some(obj) = self.object.as_mut() {
+            obj.step(&self.q, dt);
+        }
         self.k += 1;
+    }
+
+    /// The elastic object, if the mission carries one.
+    pub fn object(&self) -> Option<&ElasticObject> {
+        self.object.as_ref()
     }
 }
 

@@ -354,14 +354,14 @@ pub const OBJECT_METRICS_HEADER: &str = "t,gamma_obj,gamma_obj_rot";
 
 /// Writes the object's records beside `trajectory.csv`: `object.csv` and `object_metrics.csv`
 /// (separate files, so the robot records keep their format whether or not there is an object).
-struct ObjectRecorder {
+pub struct ObjectRecorder {
     particles: std::io::BufWriter<std::fs::File>,
     metrics: std::io::BufWriter<std::fs::File>,
     line: String,
 }
 
 impl ObjectRecorder {
-    fn create(dir: &Path) -> std::io::Result<ObjectRecorder> {
+    pub fn create(dir: &Path) -> std::io::Result<ObjectRecorder> {
         use std::io::Write as _;
         std::fs::create_dir_all(dir)?;
         let mut particles = std::io::BufWriter::new(std::fs::File::create(dir.join("object.csv"))?);
@@ -371,7 +371,25 @@ impl ObjectRecorder {
         Ok(ObjectRecorder { particles, metrics, line: String::new() })
     }
 
-    fn sample(&mut self, t: f64, obj: &ElasticObject) -> std::io::Result<()> {
+    /// Opens existing object records for appending (a resumed run).
+    pub fn append(dir: &Path) -> std::io::Result<ObjectRecorder> {
+        let open = |name: &str| std::fs::OpenOptions::new().append(true).open(dir.join(name));
+        Ok(ObjectRecorder {
+            particles: std::io::BufWriter::new(open("object.csv")?),
+            metrics: std::io::BufWriter::new(open("object_metrics.csv")?),
+            line: String::new(),
+        })
+    }
+
+    /// Byte lengths of object.csv and object_metrics.csv as flushed so far (synced to disk).
+    pub fn sync_lengths(&mut self) -> std::io::Result<(u64, u64)> {
+        self.flush()?;
+        self.particles.get_ref().sync_data()?;
+        self.metrics.get_ref().sync_data()?;
+        Ok((self.particles.get_ref().metadata()?.len(), self.metrics.get_ref().metadata()?.len()))
+    }
+
+    pub fn sample(&mut self, t: f64, obj: &ElasticObject) -> std::io::Result<()> {
         use std::fmt::Write as _;
         use std::io::Write as _;
         for (i, p) in obj.positions().iter().enumerate() {
@@ -385,7 +403,7 @@ impl ObjectRecorder {
         self.metrics.write_all(self.line.as_bytes())
     }
 
-    fn flush(&mut self) -> std::io::Result<()> {
+    pub fn flush(&mut self) -> std::io::Result<()> {
         use std::io::Write as _;
         self.particles.flush()?;
         self.metrics.flush()

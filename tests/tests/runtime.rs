@@ -42,7 +42,11 @@ fn lockstep_equals_simulate(base: &str, name: &str) {
         Duration::from_secs(120),
     );
     assert!(st.code().is_some(), "mission run crashed: {out}");
-    for file in ["trajectory.csv", "metrics.csv"] {
+    let mut files = vec!["trajectory.csv", "metrics.csv"];
+    if sim_out.join("object.csv").exists() {
+        files.extend(["object.csv", "object_metrics.csv"]);
+    }
+    for file in files {
         let (h1, a) = read_csv(&sim_out.join(file));
         let (h2, b) = read_csv(&run_out.join(file));
         assert_eq!(h1, h2, "{file}: headers differ");
@@ -60,6 +64,11 @@ fn lockstep_equals_simulate(base: &str, name: &str) {
 #[test]
 fn lockstep_equals_simulate_hexagon_2d() {
     lockstep_equals_simulate("hexagon.toml", "ls-hex");
+}
+
+#[test]
+fn lockstep_equals_simulate_sheet_with_its_elastic_object() {
+    lockstep_equals_simulate("sheet.toml", "ls-sheet");
 }
 
 #[test]
