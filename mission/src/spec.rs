@@ -176,6 +176,85 @@ impl Mission {
         Formation::new(self.dim, &self.shape).expect("validated shape")
     }
 
+    /// The mission as mission-file text that parses back to the same mission (floats are
+    /// written in their shortest round-trip form; angles go through degrees, so they come back
+    /// within an ulp). Used to hand a programmatically built mission to the runtime.
+    pub fn to_toml(&self) -> String {
+        use std::fmt::Write as _;
+        let d3 = self.dim == Dim::D3;
+        let pt = |p: &Vec3| {
+            if d3 {
+                format!("[{:?}, {:?}, {:?}]", p.x, p.y, p.z)
+            } else {
+                format!("[{:?}, {:?}]", p.x, p.y)
+            }
+        };
+        let pts = |ps: &[Vec3]| ps.iter().map(pt).collect::<Vec<_>>().join(", ");
+        let mut t = String::new();
+        let _ = writeln!(
+            t,
+            "name = {:?}\n[shape]\npoints = [{}]\n[start]\npoints = [{}]",
+            self.name,
+            pts(&self.shape),
+            pts(&self.start)
+        );
+        for ts in &self.targets {
+            let tg = &ts.target;
+            let _ =
+                writeln!(t, "[[target]]\ncentroid = {}\nrotation_deg = {:?}", pt(&tg.centroid), tg.theta.to_degrees());
+            if d3 {
+                let _ = writeln!(t, "axis = {}", pt(&tg.axis));
+            }
+            let _ = writeln!(t, "scale = {:?}\nhold_s = {:?}", tg.scale, ts.hold_s);
+        }
+        let g = &self.controller.gains;
+        let _ = writeln!(
+            t,
+            "[control]\nlaw = {:?}\nalpha_h = {:?}\nalpha_g = {:?}\nalpha_0 = {:?}\nalpha_theta = {:?}\nalpha_s = {:?}\nalpha_hd = {:?}\nrate_hz = {:?}",
+            self.controller.law.name(), g.alpha_h, g.alpha_g, g.alpha_0, g.alpha_theta, g.alpha_s, g.alpha_hd, self.rate_hz
+        );
+        let tol = &self.tolerance;
+        let _ = writeln!(
+            t,
+            "[tolerance]\nshape = {:?}\ncentroid = {:?}\nrotation_deg = {:?}\nscale = {:?}",
+            tol.shape,
+            tol.centroid,
+            tol.rotation.to_degrees(),
+            tol.scale
+        );
+        let w = &self.world;
+        let _ = writeln!(
+            t,
+            "[world]\nduration_s = {:?}\nseed = {}\ngain_spread = {:?}\nspeed_limit_spread = {:?}\nvelocity_noise = {:?}\nsensing_noise = {:?}\ndead_zone = {:?}\ndirection_error_deg = {:?}\ndelay_ms = {:?}\njitter_ms = {:?}\ndropout = {:?}",
+            w.duration_s, w.seed, w.gain_spread, w.speed_limit_spread, w.velocity_noise, w.sensing_noise, w.dead_zone,
+            w.direction_error_deg, w.delay_ms, w.jitter_ms, w.dropout
+        );
+        for (k, v) in [("physics_hz", w.physics_hz), ("speed_limit", w.speed_limit), ("watchdog_ms", w.watchdog_ms)] {
+            if let Some(v) = v {
+                let _ = writeln!(t, "{k} = {v:?}");
+            }
+        }
+        if let Some(o) = &self.object {
+            let kind = match o.kind {
+                ObjectKind::Sheet => "sheet",
+                ObjectKind::Bar => "bar",
+            };
+            let _ = writeln!(
+                t,
+                "[object]\nkind = {kind:?}\ncenter = [{:?}, {:?}]\nsize = [{:?}, {:?}]\nrotation_deg = {:?}\nparticles = [{}, {}]\nmass = {:?}\nstiffness = {:?}\nbeta = {:?}\ndamping = {:?}\ncluster_radius = {:?}\ngrasp = {:?}",
+                o.center.x, o.center.y, o.size[0], o.size[1], o.rotation.to_degrees(), o.particles[0], o.particles[1],
+                o.mass, o.stiffness, o.beta, o.damping, o.cluster_radius, o.grasp
+            );
+        }
+        for f in &self.faults {
+            let _ = writeln!(t, "[[fault]]\nat_s = {:?}\naction = {:?}", f.at_s, f.action);
+            if let Some(r) = f.robot {
+                let _ = writeln!(t, "robot = {r}");
+            }
+        }
+        t
+    }
+
     /// Reads and validates a mission file.
     pub fn load(path: &Path) -> Result<Mission, SpecError> {
         let file = path.display().to_string();
@@ -899,4 +978,37 @@ fn bracket_depth_after(line: &str, mut depth: usize) -> usize {
         }
     }
     depth
+}
+
+#[cfg(test)]
+mod to_toml_tests {
+    use super::*;
+
+    #[test]
+    fn every_shipped_mission_round_trips_through_to_toml() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../missions");
+        let mut seen = 0;
+        for e in std::fs::read_dir(dir).unwrap() {
+            let path = e.unwrap().path();
+            let m = Mission::load(&path).unwrap();
+            let back = Mission::parse("round trip", &m.to_toml()).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert_eq!(back.shape, m.shape);
+            assert_eq!(back.start, m.start);
+            assert_eq!(back.world, m.world);
+            assert_eq!(back.object, m.object);
+            assert_eq!(back.faults, m.faults);
+            assert_eq!(back.controller.gains, m.controller.gains);
+            assert_eq!(back.controller.law, m.controller.law);
+            assert_eq!(back.rate_hz, m.rate_hz);
+            assert_eq!(back.targets.len(), m.targets.len());
+            for (a, b) in back.targets.iter().zip(&m.targets) {
+                assert!((a.target.theta - b.target.theta).abs() <= 1e-15 * b.target.theta.abs().max(1.0));
+                assert_eq!(a.target.centroid, b.target.centroid);
+                assert_eq!(a.target.scale, b.target.scale);
+                assert_eq!(a.hold_s, b.hold_s);
+            }
+            seen += 1;
+        }
+        assert!(seen >= 5, "only {seen} missions shipped");
+    }
 }

@@ -202,3 +202,20 @@ fn killing_mission_run_leaves_no_process_behind() {
     let gone = wait_until(Duration::from_secs(15), || count(&agents) == 0 && count(&world) == 0);
     assert!(gone, "{} agents and {} world outlived mission run", count(&agents), count(&world));
 }
+
+#[test]
+fn an_experiment_run_through_the_runtime_measures_what_the_simulator_measures() {
+    let dir = test_dir("exp-distributed");
+    let run = |extra: &[&str], out: &str| {
+        let mut args: Vec<String> = vec!["experiment".into(), "bar".into(), "--quick".into(), "--out".into()];
+        args.push(dir.join(out).display().to_string());
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let (st, log) = run_to_end(out, &bin("mission"), &args, &dir, Duration::from_secs(120));
+        assert_eq!(st.code(), Some(0), "{log}");
+        read_json(&dir.join(out).join("bar").join("results.json"))
+    };
+    let centralized = run(&[], "centralized");
+    let distributed = run(&["--distributed"], "distributed");
+    assert_eq!(centralized, distributed, "the runtime's lockstep run measured something else");
+    assert!(dir.join("distributed").join("bar-runtime-runs").exists(), "no runtime run was made");
+}

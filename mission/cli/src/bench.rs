@@ -31,6 +31,13 @@ pub struct BenchArgs {
     /// Round trips of the raw Zenoh baseline.
     #[arg(long, default_value_t = 2000)]
     pub pings: usize,
+    /// Instead: run this mission (with its `[[fault]]` list) `--repeat` times and report the
+    /// median detection and re-formation time of each fault kind.
+    #[arg(long, value_name = "FILE")]
+    pub faults: Option<PathBuf>,
+    /// Runs of the fault mission.
+    #[arg(long, default_value_t = 5)]
+    pub repeat: usize,
 }
 
 fn exe_dir() -> anyhow::Result<PathBuf> {
@@ -115,9 +122,63 @@ fn raw_round_trip(dir: &Path, out: &Path, pings: usize) -> anyhow::Result<serde_
     serde_json::from_slice(&ping.stdout).context("ping output")
 }
 
+/// Runs a fault mission `repeat` times; prints per fault the median and worst detection,
+/// watchdog-stop and re-formation times.
+fn fault_bench(dir: &Path, file: &Path, args: &BenchArgs) -> anyhow::Result<()> {
+    let mut rows: std::collections::BTreeMap<(usize, String), Vec<[Option<f64>; 3]>> = Default::default();
+    for r in 0..args.repeat {
+        let out = args.out.join(format!("faults-{r}"));
+        eprintln!("fault run {}/{}…", r + 1, args.repeat);
+        let st = Command::new(dir.join("mission"))
+            .arg("run")
+            .arg(file)
+            .arg("--out")
+            .arg(&out)
+            .args(["--full-duration", "-q"])
+            .stdout(Stdio::null())
+            .status()?;
+        let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?;
+        if !st.success() {
+            eprintln!("warning: run {r} did not reach its target ({st})");
+        }
+        for (k, f) in s["faults"].as_array().into_iter().flatten().enumerate() {
+            let name = format!(
+                "{}{}",
+                f["action"].as_str().unwrap_or("?"),
+                f["robot"].as_u64().map(|r| format!(":{r}")).unwrap_or_default()
+            );
+            rows.entry((k, name)).or_default().push([
+                f["detection_s"].as_f64(),
+                f["watchdog_stop_s"].as_f64(),
+                f["reformation_s"].as_f64(),
+            ]);
+        }
+    }
+    let stat = |xs: Vec<f64>| -> String {
+        if xs.is_empty() {
+            return "–".into();
+        }
+        let mut v = xs;
+        v.sort_by(f64::total_cmp);
+        format!("{:.3} / {:.3}", v[v.len() / 2], v[v.len() - 1])
+    };
+    let mut o = std::io::stdout().lock();
+    writeln!(o, "| fault | runs | detection median / max (s) | watchdog stop median / max (s) | re-formation median / max (s) |")?;
+    writeln!(o, "|---|---|---|---|---|")?;
+    for ((_, name), v) in rows {
+        let col = |c: usize| stat(v.iter().filter_map(|r| r[c]).collect());
+        writeln!(o, "| {name} | {} | {} | {} | {} |", v.len(), col(0), col(1), col(2))?;
+    }
+    Ok(())
+}
+
 /// Runs the benchmark and prints its table.
 pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     let dir = exe_dir()?;
+    if let Some(file) = &args.faults {
+        std::fs::create_dir_all(&args.out)?;
+        return fault_bench(&dir, file, &args);
+    }
     std::fs::create_dir_all(&args.out)?;
     eprintln!("raw zenoh round trip ({} pings)…", args.pings);
     let raw = raw_round_trip(&dir, &args.out, args.pings)?;

@@ -162,9 +162,11 @@ pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
     let duration_s = if opts.quick { 10.0 } else { 15.0 };
     let spec = bar(opts.quick);
     let (shape, desired) = bend(&spec, 3.0, 2.0);
-    let m = mission(&shape, duration_s, opts.seed);
-    let start: Vec<Vec3> = (0..ROBOTS).map(rest_robot).collect();
-    let tr = Trace::record(&m, Some(ElasticObject::from_spec(&spec, &start)));
+    // The mission carries the bar (built on the mission's start, the rest robots), so the
+    // centralized simulator and the runtime (`--distributed`) build the same object.
+    let mut m = mission(&shape, duration_s, opts.seed);
+    m.object = Some(spec.clone());
+    let tr = Trace::record(&m, None);
 
     let vs_desired = ShapeMeasure::new(&desired);
     let shift = Vec3::new(TARGET_OFFSET.0, TARGET_OFFSET.1, 0.0);

@@ -144,14 +144,18 @@ pub struct Args {
 /// The subcommand's entry point.
 pub fn main(args: Args) -> Result<std::process::ExitCode> {
     if args.distributed {
-        return Err(crate::BadInput(
-            "--distributed is not available yet for experiments: they run hundreds of missions \
-             (batches, trials, sweeps) in the centralized simulator, which models delay, loss and \
-             perturbations message for message; to run one mission through the runtime use \
-             `mission run FILE --out DIR`"
-                .into(),
-        )
-        .into());
+        // These two step the simulator themselves (a check at every tick, sweeps of hundreds of
+        // runs with emulated delay); the runtime's lockstep mode has no network delay to sweep.
+        if matches!(args.name, Name::DirectionErrors | Name::Network | Name::All) {
+            return Err(crate::BadInput(
+                "--distributed runs large-deformation, sheet, bar and fingertips through the runtime; \
+                 direction-errors and network step the centralized simulator tick by tick (run them \
+                 without --distributed)"
+                    .into(),
+            )
+            .into());
+        }
+        run::use_runtime(args.out.join(format!("{}-runtime-runs", args.name.dir())));
     }
     run(args.name, &Options { out: args.out, seed: args.seed, quick: args.quick })?;
     Ok(std::process::ExitCode::SUCCESS)

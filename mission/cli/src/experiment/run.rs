@@ -55,9 +55,22 @@ pub struct Trace {
     pub diverged: bool,
 }
 
+/// Where [`Trace::record`] runs missions: unset, the centralized simulator; set (by
+/// `--distributed`), a scratch directory for `mission run --lockstep` runs of real processes.
+static RUNTIME_SCRATCH: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
+
+/// Makes every [`Trace::record`] of this process go through the networked runtime.
+pub fn use_runtime(scratch: std::path::PathBuf) {
+    let _ = RUNTIME_SCRATCH.set(scratch);
+}
+
 impl Trace {
     /// Runs `mission` (with `object`, or the mission's own) and keeps every sample.
     pub fn record(mission: &Mission, object: Option<ElasticObject>) -> Trace {
+        if let Some(scratch) = RUNTIME_SCRATCH.get() {
+            assert!(object.is_none(), "the runtime builds the object from the mission's [object]");
+            return Trace::record_distributed(mission, scratch).unwrap_or_else(|e| panic!("distributed run: {e:#}"));
+        }
         let mut tr = Trace { dt: mission.dt(), reached: vec![None; mission.targets.len()], ..Trace::default() };
         tr.diverged = run_with(mission, object, |sim, s| {
             tr.t.push(s.t);
@@ -74,6 +87,70 @@ impl Trace {
             true
         });
         tr
+    }
+
+    /// The same run through the runtime: `mission run --lockstep --full-duration` (one world and
+    /// N agent processes over Zenoh), read back from its records. Lockstep makes it the same
+    /// sampled-data system as the simulator, so the figures can be compared one for one.
+    fn record_distributed(mission: &Mission, scratch: &std::path::Path) -> anyhow::Result<Trace> {
+        use anyhow::Context;
+        static RUNS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let k = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let dir = scratch.join(format!("{}-{k}", mission.name));
+        std::fs::create_dir_all(&dir)?;
+        let file = dir.join("mission.toml");
+        std::fs::write(&file, mission.to_toml())?;
+        let out = dir.join("run");
+        let exe = std::env::current_exe().context("locating the mission binary")?;
+        let st = std::process::Command::new(exe)
+            .arg("run")
+            .arg(&file)
+            .arg("--out")
+            .arg(&out)
+            .args(["--lockstep", "--full-duration", "-q"])
+            .stdout(std::process::Stdio::null())
+            .status()
+            .context("starting mission run")?;
+        anyhow::ensure!(st.code().is_some(), "mission run was killed ({st}); see {}", out.display());
+        let read = |name: &str| -> anyhow::Result<Vec<Vec<f64>>> {
+            let text = std::fs::read_to_string(out.join(name)).with_context(|| format!("reading {name}"))?;
+            text.lines()
+                .skip(1)
+                .map(|l| l.split(',').map(|x| x.parse::<f64>().with_context(|| format!("{name}: {l}"))).collect())
+                .collect()
+        };
+        let n = mission.n();
+        let traj = read("trajectory.csv")?;
+        let met = read("metrics.csv")?;
+        let f = mission.formation();
+        let mut tr = Trace { dt: mission.dt(), reached: vec![None; mission.targets.len()], ..Trace::default() };
+        for (step, m) in traj.chunks(n).zip(&met) {
+            let q: Vec<Vec3> =
+                step.iter().map(|r| Vec3::new(r[2], r[3], if r.len() > 4 { r[4] } else { 0.0 })).collect();
+            let target = m[5] as usize;
+            tr.t.push(m[0]);
+            tr.metrics.push(f.snapshot(&q, &mission.targets[target].target).metrics(&q));
+            tr.target.push(target);
+            tr.q.push(q);
+        }
+        let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?;
+        for (k, t) in summary["targets"].as_array().into_iter().flatten().enumerate() {
+            if k < tr.reached.len() {
+                tr.reached[k] = t["time_s"].as_f64();
+            }
+        }
+        if let Some(spec) = &mission.object {
+            let rest = ElasticObject::from_spec(spec, &mission.start);
+            let measure = sim_world::object::ShapeMeasure::new(rest.rest());
+            let parts = read("object.csv")?;
+            let per = rest.positions().len();
+            for step in parts.chunks(per) {
+                let x: Vec<Vec3> = step.iter().map(|r| Vec3::new(r[2], r[3], 0.0)).collect();
+                tr.object_def.push(measure.deformation(&x));
+                tr.object.push(x);
+            }
+        }
+        Ok(tr)
     }
 
     pub fn len(&self) -> usize {
