@@ -166,10 +166,15 @@ struct Io {
 
 impl Io {
     fn event(&mut self, t_sim: f64, source: &str, id: Option<u32>, kind: &str, detail: &str) {
+        self.event_at(mission_net::unix_ms(), t_sim, source, id, kind, detail)
+    }
+
+    /// An event stamped `unix_ms` by whoever observed it (an agent's own clock for its events).
+    fn event_at(&mut self, unix_ms: u64, t_sim: f64, source: &str, id: Option<u32>, kind: &str, detail: &str) {
         let detail: serde_json::Value =
             serde_json::from_str(detail).unwrap_or(serde_json::Value::String(detail.into()));
         let line = serde_json::json!({
-            "t": t_sim, "unix_ms": mission_net::unix_ms(), "source": source, "id": id, "kind": kind, "detail": detail,
+            "t": t_sim, "unix_ms": unix_ms, "source": source, "id": id, "kind": kind, "detail": detail,
         });
         // One write of the whole line (O_APPEND): a crash never leaves half an event, and other
         // writers (mission run's fault log) never interleave within a line.
@@ -385,8 +390,8 @@ async fn run(args: Args) -> anyhow::Result<bool> {
                         }
                         Ok(body) => match (kind, body) {
                             (Kind::Cmd, Body::Command { id, tick, vel }) => core.command_in(now(&clock), id, tick, wire::from_wire(vel)),
-                            (Kind::Event, Body::Event { id, unix_ms: _, kind, detail }) => {
-                                io.event(core.time(), "agent", Some(id), &kind, &detail)
+                            (Kind::Event, Body::Event { id, unix_ms, kind, detail }) => {
+                                io.event_at(unix_ms, core.time(), "agent", Some(id), &kind, &detail)
                             }
                             (Kind::Stats, Body::Stats { id, counters }) => core.agent_stats(id, counters),
                             _ => core.drop_msg("wrong-body-for-key"),

@@ -144,8 +144,11 @@ pub struct Applied {
 /// Computes each fault's report from the events of the run.
 pub fn report(applied: &[Applied], events: &Path) -> Vec<FaultReport> {
     let text = std::fs::read_to_string(events).unwrap_or_default();
-    let evs: Vec<serde_json::Value> = text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect();
+    let mut evs: Vec<serde_json::Value> = text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect();
     let ms = |e: &serde_json::Value| e["unix_ms"].as_u64().unwrap_or(0);
+    // Agents hold their events while the world is down and send them, with their own
+    // timestamps, when it is back: the file is not in time order, the timestamps are.
+    evs.sort_by_key(ms);
     let ids = |v: &serde_json::Value| -> Vec<u32> {
         v.as_array().map(|a| a.iter().filter_map(|x| x.as_u64().map(|x| x as u32)).collect()).unwrap_or_default()
     };
