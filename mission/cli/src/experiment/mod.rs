@@ -3,8 +3,8 @@
 //! its numbers (`results.json`) into `DIR/NAME/`.
 //!
 //! The experiments run in the centralized simulator (`sim_world::Simulation`), which models the
-//! networked runtime message for message; `--distributed` is refused until the runtime's
-//! `mission run` exists.
+//! networked runtime message for message; with `--distributed`, those built on
+//! [`run::Trace::record`] run each mission through `mission run --lockstep` instead.
 
 use std::path::{Path, PathBuf};
 
