@@ -14,7 +14,8 @@ use anyhow::Context;
 use clap::Parser;
 use mission::wire::{self, Body, Counters};
 use mission::Mission;
-use mission_net::{BadZenohArgs, Keys, Token, TokenTable, ZenohArgs};
+use mission_net::process::{self, BadInput};
+use mission_net::{Keys, Token, TokenTable, ZenohArgs};
 // The agent uses the world model only for its network emulation (the `[world]` section's
 // delay and loss on the poses it receives), never for physics.
 use sim_world::link::{DelayQueue, LinkModel};
@@ -68,49 +69,13 @@ fn parse_id(s: &str) -> Result<IdChoice, String> {
     s.parse().map(IdChoice::Fixed).map_err(|_| format!("{s:?} is neither a robot id (0, 1, …) nor `auto`"))
 }
 
-#[derive(Debug)]
-struct BadInput(String);
-impl std::fmt::Display for BadInput {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-impl std::error::Error for BadInput {}
-
 fn main() -> ExitCode {
-    let args = match Args::try_parse() {
+    let args = match process::parse_args::<Args>() {
         Ok(a) => a,
-        Err(e) => {
-            let _ = e.print();
-            return if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS };
-        }
+        Err(code) => return code,
     };
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .try_init();
-    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("error: starting the runtime: {e}");
-            return ExitCode::from(1);
-        }
-    };
-    match rt.block_on(run(args)) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            if e.downcast_ref::<BadInput>().is_some() || e.downcast_ref::<BadZenohArgs>().is_some() {
-                eprintln!("error: {e}");
-                ExitCode::from(2)
-            } else {
-                eprintln!("error: {e:#}");
-                ExitCode::from(1)
-            }
-        }
-    }
+    process::init_tracing();
+    process::block_on(async { run(args).await.map(|()| ExitCode::SUCCESS) })
 }
 
 /// Events kept while the world is down (a few per second at most: membership and holds).

@@ -15,7 +15,8 @@ use anyhow::Context;
 use clap::Parser;
 use mission::wire::{self, Body};
 use mission::Mission;
-use mission_net::{BadZenohArgs, Keys, Token, TokenTable, ZenohArgs};
+use mission_net::process::{self, BadInput};
+use mission_net::{Keys, Token, TokenTable, ZenohArgs};
 use serde::Serialize;
 use sim_world::reach::TargetOutcome;
 use sim_world::record::{self, FinalErrors, Recorder};
@@ -62,55 +63,14 @@ struct Args {
     zenoh: ZenohArgs,
 }
 
-/// An error the user must fix.
-#[derive(Debug)]
-struct BadInput(String);
-impl std::fmt::Display for BadInput {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-impl std::error::Error for BadInput {}
-
 fn main() -> ExitCode {
-    let args = match Args::try_parse() {
+    let args = match process::parse_args::<Args>() {
         Ok(a) => a,
-        Err(e) => {
-            let _ = e.print();
-            return if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS };
-        }
+        Err(code) => return code,
     };
-    init_tracing();
-    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("error: starting the runtime: {e}");
-            return ExitCode::from(1);
-        }
-    };
-    match rt.block_on(run(args)) {
-        Ok(true) => ExitCode::SUCCESS,
-        Ok(false) => ExitCode::from(1),
-        Err(e) => {
-            if e.downcast_ref::<BadInput>().is_some() || e.downcast_ref::<BadZenohArgs>().is_some() {
-                eprintln!("error: {e}");
-                ExitCode::from(2)
-            } else {
-                eprintln!("error: {e:#}");
-                ExitCode::from(1)
-            }
-        }
-    }
-}
-
-fn init_tracing() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .try_init();
+    process::init_tracing();
+    // 0 when every target was reached, 1 when the run ended without.
+    process::block_on(async { run(args).await.map(|done| if done { ExitCode::SUCCESS } else { ExitCode::from(1) }) })
 }
 
 /// What the Zenoh callbacks hand to the loop.
@@ -439,7 +399,7 @@ async fn run(args: Args) -> anyhow::Result<bool> {
     let mut prev_inside = false;
     while !finished {
         // ---- checkpoint (records synced first: a checkpoint never points past what is on disk)
-        if (core.k() - k0) % every == 0 {
+        if (core.k() - k0).is_multiple_of(every) {
             io.rec.sync().context("syncing the records")?;
             let (tb, mb) = io.rec.lengths().context("measuring the records")?;
             let mut ck = core.checkpoint(tb, mb, mission_net::unix_ms(), full_duration);

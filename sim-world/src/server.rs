@@ -85,13 +85,22 @@ pub struct Checkpoint {
     pub full_duration: bool,
     /// The elastic object's particle positions and velocities, if the mission has one.
     #[serde(default)]
-    pub object: Option<(Vec<[f64; 3]>, Vec<[f64; 3]>)>,
+    pub object: Option<ObjectState>,
     /// Byte lengths of object.csv and object_metrics.csv at the checkpoint.
     #[serde(default)]
     pub object_bytes: Option<(u64, u64)>,
     /// The world outages so far (filled by the driver).
     #[serde(default)]
     pub outages: Vec<Outage>,
+}
+
+/// The elastic object's state in a checkpoint.
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
+pub struct ObjectState {
+    /// Particle positions.
+    pub x: Vec<[f64; 3]>,
+    /// Particle velocities.
+    pub v: Vec<[f64; 3]>,
 }
 
 /// A period during which the world process was down.
@@ -283,11 +292,9 @@ impl WorldCore {
             unix_ms,
             lockstep: self.lockstep,
             full_duration,
-            object: self.object.as_ref().map(|o| {
-                (
-                    o.positions().iter().map(|p| wire::to_wire(*p)).collect(),
-                    o.velocities().iter().map(|p| wire::to_wire(*p)).collect(),
-                )
+            object: self.object.as_ref().map(|o| ObjectState {
+                x: o.positions().iter().map(|p| wire::to_wire(*p)).collect(),
+                v: o.velocities().iter().map(|p| wire::to_wire(*p)).collect(),
             }),
             object_bytes: None,
             outages: Vec::new(),
@@ -315,7 +322,7 @@ impl WorldCore {
         self.stats.counters = c.counters;
         self.stats.dropped_by_reason = c.dropped_by_reason.clone();
         self.lockstep = c.lockstep;
-        if let (Some(obj), Some((x, v))) = (self.object.as_mut(), &c.object) {
+        if let (Some(obj), Some(ObjectState { x, v })) = (self.object.as_mut(), &c.object) {
             if x.len() != obj.positions().len() || v.len() != x.len() {
                 return Err("checkpoint's object does not match the mission's".into());
             }

@@ -162,7 +162,7 @@ pub fn report(applied: &[Applied], events: &Path) -> Vec<FaultReport> {
             let (detect, watchdog, reform) = match a.fault.action {
                 Action::Kill(i) | Action::Stop(i) => (
                     after().filter(agent).filter(kind("membership")).find(|e| ids(&e["detail"]["left"]).contains(&i)),
-                    after().filter(|e| e["kind"] == "watchdog-stop" && e["id"].as_u64() == Some(i as u64)).next(),
+                    after().find(|e| e["kind"] == "watchdog-stop" && e["id"].as_u64() == Some(i as u64)),
                     after().filter(kind("formation-in")).find(|e| !ids(&e["detail"]["live"]).contains(&i)),
                 ),
                 Action::Restart(i) | Action::Cont(i) => (

@@ -15,6 +15,8 @@
 //! | `deformo/<team>/alive/world`| liveliness      | token of the world   |
 //! | `deformo/<team>/claim/<i>/<zid>` | liveliness | session zid is claiming id i (settling) |
 
+pub mod process;
+
 use std::path::PathBuf;
 use std::str::FromStr;
 

@@ -1,0 +1,67 @@
+//! What the two network binaries (`agent`, `sim-world`) share around their `run`: argument
+//! parsing, logging, the tokio runtime, and the mapping of errors to exit statuses
+//! (0 success, 2 bad input, 1 anything else).
+
+use std::future::Future;
+use std::process::ExitCode;
+
+use crate::BadZenohArgs;
+
+/// An error the user must fix (exit status 2).
+#[derive(Debug)]
+pub struct BadInput(pub String);
+
+impl std::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BadInput {}
+
+/// Parses the command line; on `--help`/`--version` or an error, the exit code to return.
+pub fn parse_args<A: clap::Parser>() -> Result<A, ExitCode> {
+    A::try_parse().map_err(|e| {
+        let _ = e.print();
+        if e.use_stderr() {
+            ExitCode::from(2)
+        } else {
+            ExitCode::SUCCESS
+        }
+    })
+}
+
+/// Logs to stderr (`RUST_LOG` filters; default `info,zenoh=warn`), coloured only on a terminal
+/// so that log files stay plain text.
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .try_init();
+}
+
+/// Runs `main` on a two-worker tokio runtime (zenoh refuses the current-thread one) and turns
+/// its error into a one-line message and an exit status.
+pub fn block_on(main: impl Future<Output = anyhow::Result<ExitCode>>) -> ExitCode {
+    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: starting the runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    match rt.block_on(main) {
+        Ok(code) => code,
+        Err(e) if e.downcast_ref::<BadInput>().is_some() || e.downcast_ref::<BadZenohArgs>().is_some() => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
