@@ -19,7 +19,7 @@ use serde::Serialize;
 
 use super::large_deformation::{self, figure_start, Variant as Fig4};
 use super::plot::{self, Panel, Series};
-use super::run::{run_with, Trace};
+use super::run::Trace;
 use super::Options;
 
 /// γ must fall to this fraction of γ(0) for "converged".
@@ -71,13 +71,15 @@ pub struct RunStats {
 }
 
 pub fn stats(m: &Mission) -> RunStats {
+    // Through `Trace::record`, so that `--distributed` runs these through the runtime too.
+    let tr = Trace::record(m, None);
     let mut prev: Option<f64> = None;
     let mut g0 = 0.0;
     let mut increases = 0;
     let mut max_rise: f64 = 0.0;
     let mut converge_s = None;
-    run_with(m, None, |_, s| {
-        let g = s.metrics.gamma;
+    for (t, metrics) in tr.t.iter().zip(&tr.metrics) {
+        let g = metrics.gamma;
         match prev {
             None => g0 = g,
             Some(p) => {
@@ -88,11 +90,10 @@ pub fn stats(m: &Mission) -> RunStats {
             }
         }
         if converge_s.is_none() && g <= CONVERGED * g0 {
-            converge_s = Some(s.t);
+            converge_s = Some(*t);
         }
         prev = Some(g);
-        true
-    });
+    }
     RunStats { increases, max_rise, converge_s }
 }
 

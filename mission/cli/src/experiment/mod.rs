@@ -144,13 +144,15 @@ pub struct Args {
 /// The subcommand's entry point.
 pub fn main(args: Args) -> Result<std::process::ExitCode> {
     if args.distributed {
-        // These two step the simulator themselves (a check at every tick, sweeps of hundreds of
-        // runs with emulated delay); the runtime's lockstep mode has no network delay to sweep.
+        // Direction errors run controllers with zero gains, which a mission file refuses; the
+        // network sweep is about emulated delay and loss, which the runtime's deterministic
+        // (lockstep) mode has not, and a free-running sweep would not be reproducible.
         if matches!(args.name, Name::DirectionErrors | Name::Network | Name::All) {
             return Err(crate::BadInput(
-                "--distributed runs large-deformation, sheet, bar and fingertips through the runtime; \
-                 direction-errors and network step the centralized simulator tick by tick (run them \
-                 without --distributed)"
+                "--distributed runs large-deformation, sheet, bar and fingertips through the runtime in \
+                 lockstep; direction-errors runs the bare gradient (α_0 = 0), which no mission file can \
+                 express, and the network sweep measures emulated delay and loss, which lockstep does \
+                 not have (run them without --distributed)"
                     .into(),
             )
             .into());

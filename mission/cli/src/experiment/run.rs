@@ -69,7 +69,12 @@ impl Trace {
     pub fn record(mission: &Mission, object: Option<ElasticObject>) -> Trace {
         if let Some(scratch) = RUNTIME_SCRATCH.get() {
             assert!(object.is_none(), "the runtime builds the object from the mission's [object]");
-            return Trace::record_distributed(mission, scratch).unwrap_or_else(|e| panic!("distributed run: {e:#}"));
+            return Trace::record_distributed(mission, scratch).unwrap_or_else(|e| {
+                // Deep inside an experiment there is no error path to return through: stop the
+                // command with a one-line message rather than a panic.
+                eprintln!("error: running mission {:?} through the runtime: {e:#}", mission.name);
+                std::process::exit(1)
+            });
         }
         let mut tr = Trace { dt: mission.dt(), reached: vec![None; mission.targets.len()], ..Trace::default() };
         tr.diverged = run_with(mission, object, |sim, s| {
@@ -99,7 +104,10 @@ impl Trace {
         let dir = scratch.join(format!("{}-{k}", mission.name));
         std::fs::create_dir_all(&dir)?;
         let file = dir.join("mission.toml");
-        std::fs::write(&file, mission.to_toml())?;
+        let text = mission.to_toml();
+        Mission::parse(&file.display().to_string(), &text)
+            .map_err(|e| anyhow::anyhow!("the experiment's mission cannot be written as a mission file: {e}"))?;
+        std::fs::write(&file, text)?;
         let out = dir.join("run");
         let exe = std::env::current_exe().context("locating the mission binary")?;
         let st = std::process::Command::new(exe)
@@ -111,7 +119,7 @@ impl Trace {
             .stdout(std::process::Stdio::null())
             .status()
             .context("starting mission run")?;
-        anyhow::ensure!(st.code().is_some(), "mission run was killed ({st}); see {}", out.display());
+        anyhow::ensure!(matches!(st.code(), Some(0 | 1)), "mission run failed ({st}); see {}", out.display());
         let read = |name: &str| -> anyhow::Result<Vec<Vec<f64>>> {
             let text = std::fs::read_to_string(out.join(name)).with_context(|| format!("reading {name}"))?;
             text.lines()
