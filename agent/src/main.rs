@@ -75,6 +75,9 @@ fn main() -> ExitCode {
         Err(code) => return code,
     };
     process::init_tracing();
+    if args.exit_with_parent {
+        process::exit_with_parent();
+    }
     process::block_on(async { run(args).await.map(|()| ExitCode::SUCCESS) })
 }
 

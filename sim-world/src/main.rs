@@ -69,6 +69,9 @@ fn main() -> ExitCode {
         Err(code) => return code,
     };
     process::init_tracing();
+    if args.exit_with_parent {
+        process::exit_with_parent();
+    }
     // 0 when every target was reached, 1 when the run ended without.
     process::block_on(async { run(args).await.map(|done| if done { ExitCode::SUCCESS } else { ExitCode::from(1) }) })
 }

@@ -1,6 +1,7 @@
 //! End-to-end tests of the distributed runtime: real `sim-world` and `agent` processes on
 //! loopback, each test with its own team name and ports and multicast scouting off.
 
+use std::path::Path;
 use std::time::Duration;
 
 use deformo_tests::*;
@@ -194,13 +195,27 @@ fn killing_mission_run_leaves_no_process_behind() {
         String::from_utf8_lossy(&o.stdout).lines().count()
     };
     let agents = format!("--team {team}");
-    let world = format!("{team}.toml --out \\S+ --listen");
+    // The world is the process started with the mission file and `--status` (mission run's own
+    // command line names the file too, but not `--status`).
+    let world = format!("{team}\\.toml --out .*--status");
     let started = wait_until(Duration::from_secs(30), || count(&agents) == 6 && count(&world) == 1);
     assert!(started, "the team did not start ({} agents, {} world): {}", count(&agents), count(&world), run.output());
     // SIGKILL: mission run gets no chance to clean up; the children must notice on their own.
     run.signal("KILL");
     let gone = wait_until(Duration::from_secs(15), || count(&agents) == 0 && count(&world) == 0);
-    assert!(gone, "{} agents and {} world outlived mission run", count(&agents), count(&world));
+    let listing = |pattern: &str| {
+        let o = std::process::Command::new("pgrep").args(["-a", "-f", "--", pattern]).output().expect("pgrep");
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    assert!(
+        gone,
+        "{} agents and {} world outlived mission run:\n{}{}\nlogs in {}",
+        count(&agents),
+        count(&world),
+        listing(&agents),
+        listing(&world),
+        out.display()
+    );
 }
 
 #[test]
@@ -218,4 +233,32 @@ fn an_experiment_run_through_the_runtime_measures_what_the_simulator_measures() 
     let distributed = run(&["--distributed"], "distributed");
     assert_eq!(centralized, distributed, "the runtime's lockstep run measured something else");
     assert!(dir.join("distributed").join("bar-runtime-runs").exists(), "no runtime run was made");
+}
+
+#[test]
+fn an_agent_still_waiting_for_its_mission_exits_when_its_parent_dies() {
+    let dir = test_dir("orphan-waiting");
+    let team = team("orphan-waiting");
+    let p = ports(2);
+    // A parent that only starts the agent (nobody serves the mission) and waits.
+    let agent = format!(
+        "{} --team {team} --id 0 --listen tcp/127.0.0.1:{} --connect tcp/127.0.0.1:{} --no-multicast-scouting \
+         --exit-with-parent --mission-timeout-s 120",
+        bin("agent").display(),
+        p[0],
+        p[1]
+    );
+    let parent =
+        Proc::spawn("parent", Path::new("/bin/sh"), &["-c".into(), format!("{agent} & wait")], dir.join("parent.log"));
+    let waiting = wait_until(Duration::from_secs(20), || parent.output().contains("waiting for the world"));
+    assert!(waiting, "the agent did not start waiting: {}", parent.output());
+    // The agent's own command line starts with its binary (the shell's starts with /bin/sh).
+    let pattern = format!("^{} --team {team}", bin("agent").display());
+    let count = || {
+        let o = std::process::Command::new("pgrep").args(["-f", "--", &pattern]).output().expect("pgrep");
+        String::from_utf8_lossy(&o.stdout).lines().count()
+    };
+    assert_eq!(count(), 1, "the agent is not running");
+    parent.signal("KILL");
+    assert!(wait_until(Duration::from_secs(10), || count() == 0), "the agent outlived its parent");
 }

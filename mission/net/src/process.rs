@@ -65,3 +65,22 @@ pub fn block_on(main: impl Future<Output = anyhow::Result<ExitCode>>) -> ExitCod
         }
     }
 }
+
+/// Ends this process if the one that started it goes away, in every phase of its life (also
+/// while it is still waiting for a mission or claiming an id). The normal loops notice within a
+/// control tick and stop cleanly; this watchdog thread only forces the exit if they have not
+/// done so 2 s later.
+pub fn exit_with_parent() {
+    let parent = std::os::unix::process::parent_id();
+    let spawned = std::thread::Builder::new().name("parent-watch".into()).spawn(move || loop {
+        std::thread::park_timeout(std::time::Duration::from_millis(100));
+        if crate::parent_gone(parent) {
+            std::thread::park_timeout(std::time::Duration::from_secs(2));
+            eprintln!("parent process {parent} is gone: exiting");
+            std::process::exit(0);
+        }
+    });
+    if let Err(e) = spawned {
+        eprintln!("warning: cannot watch the parent process: {e}");
+    }
+}
