@@ -116,7 +116,7 @@ mod dense {
                     u -= &h_c_b * (g.alpha_s * e_s / s_h);
                 }
                 Law::Similarity => u += (h_d * &self.c_b - &q_b) * g.alpha_hd,
-                other => unimplemented!("the dense reference covers decoupled and similarity, not {other:?}"),
+                other => unreachable!("the benchmark runs decoupled (2D) and similarity (3D) only, not {other:?}"),
             }
             u
         }
