@@ -36,12 +36,18 @@ fn an_experiment_writes_figures_and_numbers_into_out_name() {
 }
 
 #[test]
-fn distributed_is_refused_as_bad_input_until_the_experiments_can_use_the_runtime() {
-    let d = temp_dir("distributed");
-    let out = mission().args(["experiment", "sheet", "--distributed", "--out"]).arg(&d).output().expect("runs");
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("not available yet"));
-    assert!(!d.exists(), "nothing may be written");
+fn distributed_is_refused_as_bad_input_where_lockstep_cannot_run_the_experiment() {
+    // The network sweep is about emulated delay, which the runtime's lockstep mode has not;
+    // direction errors need a zero gain no mission file accepts. (The other experiments do run
+    // with --distributed: tests/tests/runtime.rs checks bar gives the simulator's numbers.)
+    for name in ["network", "direction-errors", "all"] {
+        let d = temp_dir(&format!("distributed-{name}"));
+        let out = mission().args(["experiment", name, "--distributed", "--out"]).arg(&d).output().expect("runs");
+        assert_eq!(out.status.code(), Some(2), "{name}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--distributed runs large-deformation, sheet, bar and fingertips"), "{name}: {err}");
+        assert!(!d.exists(), "{name}: nothing may be written");
+    }
 }
 
 #[test]
