@@ -15,11 +15,7 @@ use crate::object::ElasticObject;
 use crate::physics::Physics;
 use crate::reach::{self, Progress};
 use crate::rng::Rng;
-use crate::sim::watchdog_s;
-
-const STREAM_PARAMS: u64 = 1;
-const STREAM_MOTION: u64 = 2;
-const STREAM_NET: u64 = 3;
+use crate::sim::{watchdog_s, world_physics, STREAM_MOTION, STREAM_NET};
 
 /// How many recent sensing publications per robot are remembered for latency matching.
 const LATENCY_WINDOW: usize = 64;
@@ -160,12 +156,7 @@ impl WorldCore {
     pub fn new(mission: Mission, lockstep: bool) -> WorldCore {
         let n = mission.n();
         let w = &mission.world;
-        let mut params_rng = Rng::stream(w.seed, STREAM_PARAMS);
-        let physics = Physics::new(w, mission.dim, n, &mut params_rng);
-        let substeps = match w.physics_hz {
-            Some(hz) => ((hz / mission.rate_hz).round() as u32).max(1),
-            None => 1,
-        };
+        let (physics, substeps) = world_physics(&mission);
         let full = mission.formation();
         WorldCore {
             physics,

@@ -24,11 +24,25 @@ use crate::reach::{self, Progress};
 use crate::record::{self, Recorder, SimSummary};
 use crate::rng::Rng;
 
-/// Random streams of a simulation, one per purpose, so that e.g. adding sensing noise does not
-/// change which messages are lost.
-const STREAM_PARAMS: u64 = 1;
-const STREAM_MOTION: u64 = 2;
-const STREAM_NET: u64 = 3;
+/// Random streams of a world, one per purpose, so that e.g. adding sensing noise does not
+/// change which messages are lost. The centralized simulator and the networked world must use
+/// the same ones: lockstep runs reproduce the simulator's perturbed runs draw for draw.
+pub(crate) const STREAM_PARAMS: u64 = 1;
+pub(crate) const STREAM_MOTION: u64 = 2;
+pub(crate) const STREAM_NET: u64 = 3;
+
+/// The per-robot physics (drawn from the seed's parameter stream) and the number of physics
+/// steps per control tick: the set-up both worlds share.
+pub(crate) fn world_physics(mission: &Mission) -> (Physics, u32) {
+    let w = &mission.world;
+    let mut params_rng = Rng::stream(w.seed, STREAM_PARAMS);
+    let physics = Physics::new(w, mission.dim, mission.n(), &mut params_rng);
+    let substeps = match w.physics_hz {
+        Some(hz) => ((hz / mission.rate_hz).round() as u32).max(1),
+        None => 1,
+    };
+    (physics, substeps)
+}
 
 /// The default command watchdog: 5 control periods, but at least 100 ms (a robot on a 1 kHz
 /// loop must not be stopped by one scheduling hiccup of a shared machine).
@@ -93,13 +107,8 @@ impl Simulation {
     pub fn new(mission: &Mission) -> Simulation {
         let n = mission.n();
         let w = &mission.world;
-        let mut params_rng = Rng::stream(w.seed, STREAM_PARAMS);
-        let physics = Physics::new(w, mission.dim, n, &mut params_rng);
+        let (physics, substeps) = world_physics(mission);
         let formation = mission.formation();
-        let substeps = match w.physics_hz {
-            Some(hz) => ((hz / mission.rate_hz).round() as u32).max(1),
-            None => 1,
-        };
         let watchdog_ticks = (watchdog_s(mission) / mission.dt()).ceil() as u64;
         let net = (!w.is_ideal()).then(|| Net {
             link: LinkModel::from_spec(w),
