@@ -1,14 +1,25 @@
-//! `mission`: what the team must do.
+//! `mission`: what the team must do, and the pure pieces every process shares.
 //!
 //! - [`spec`]: the mission file (TOML) and its validation into [`spec::Mission`];
 //! - [`law`]: the paper's control laws, pure functions of a position snapshot;
-//! - [`wire`]: the messages robots and the world exchange (the only serialised types).
+//! - [`wire`]: the messages robots and the world exchange (versioned, validated on decode);
+//! - [`keys`]: the team's key expressions and their parsing;
+//! - [`event`]: the typed events of a run (`events.jsonl`);
+//! - [`link`]: the emulated network (delay, jitter, loss) and [`rng`]: the seeded generator;
+//! - [`exit`]: the exit statuses every binary uses.
 //!
 //! This crate knows nothing of Zenoh, tokio or the wall clock.
 
+pub mod event;
+pub mod exit;
+pub mod keys;
 pub mod law;
+pub mod link;
+pub mod rng;
 pub mod spec;
 pub mod wire;
 
 pub use law::{Controller, Dim, Formation, Gains, Law, Metrics, Snapshot, Target, Vec3};
-pub use spec::{Mission, ObjectKind, ObjectSpec, SpecError, TargetSpec, Tolerance, WorldSpec};
+pub use spec::{
+    FaultAction, FaultKind, FaultSpec, Mission, ObjectKind, ObjectSpec, SpecError, TargetSpec, Tolerance, WorldSpec,
+};

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::law::{Controller, Dim, Formation, Gains, Law, ShapeError, Target, Vec3};
 
@@ -110,15 +110,23 @@ impl Default for WorldSpec {
 impl WorldSpec {
     /// True when nothing perturbs the ideal sampled-data system.
     pub fn is_ideal(&self) -> bool {
+        self.is_physically_ideal() && self.is_link_ideal()
+    }
+
+    /// True when motion and sensing are exact (no gain, limit, noise, dead zone or direction
+    /// error; the physics rate may still differ from the control rate).
+    pub fn is_physically_ideal(&self) -> bool {
         self.gain_spread == 0.0
             && self.speed_limit.is_none()
             && self.velocity_noise == 0.0
             && self.sensing_noise == 0.0
             && self.dead_zone == 0.0
             && self.direction_error_deg == 0.0
-            && self.delay_ms == 0.0
-            && self.jitter_ms == 0.0
-            && self.dropout == 0.0
+    }
+
+    /// True when no message is delayed or lost.
+    pub fn is_link_ideal(&self) -> bool {
+        self.delay_ms == 0.0 && self.jitter_ms == 0.0 && self.dropout == 0.0
     }
 }
 
@@ -247,8 +255,8 @@ impl Mission {
             );
         }
         for f in &self.faults {
-            let _ = writeln!(t, "[[fault]]\nat_s = {:?}\naction = {:?}", f.at_s, f.action);
-            if let Some(r) = f.robot {
+            let _ = writeln!(t, "[[fault]]\nat_s = {:?}\naction = {:?}", f.at_s, f.action.name());
+            if let Some(r) = f.action.robot() {
                 let _ = writeln!(t, "robot = {r}");
             }
         }
@@ -273,18 +281,168 @@ impl Mission {
     }
 }
 
-/// A fault of the `[[fault]]` list: `action` at `at_s` seconds after the world starts stepping.
-#[derive(Clone, Debug, PartialEq)]
+/// A fault of the `[[fault]]` list (or of `--fault`): `action` at `at_s` seconds after the
+/// world starts stepping (simulated seconds in `mission simulate`).
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FaultSpec {
     pub at_s: f64,
-    /// One of [`FAULT_ACTIONS`].
-    pub action: String,
-    /// The robot, for the agent faults.
-    pub robot: Option<u32>,
+    pub action: FaultAction,
 }
 
-/// The fault actions `mission run` knows.
-pub const FAULT_ACTIONS: [&str; 6] = ["kill", "restart", "stop", "cont", "kill-world", "resume-world"];
+/// The name of a fault action, as written in mission files, on `--fault` and in events.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultKind {
+    Kill,
+    Restart,
+    Stop,
+    Cont,
+    KillWorld,
+    ResumeWorld,
+}
+
+impl FaultKind {
+    pub const ALL: [FaultKind; 6] =
+        [FaultKind::Kill, FaultKind::Restart, FaultKind::Stop, FaultKind::Cont, FaultKind::KillWorld, FaultKind::ResumeWorld];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultKind::Kill => "kill",
+            FaultKind::Restart => "restart",
+            FaultKind::Stop => "stop",
+            FaultKind::Cont => "cont",
+            FaultKind::KillWorld => "kill-world",
+            FaultKind::ResumeWorld => "resume-world",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<FaultKind> {
+        FaultKind::ALL.into_iter().find(|k| k.name() == name)
+    }
+
+    /// Whether the action is about one robot (the world faults are not).
+    pub fn needs_robot(self) -> bool {
+        !matches!(self, FaultKind::KillWorld | FaultKind::ResumeWorld)
+    }
+}
+
+/// What a fault does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FaultAction {
+    /// SIGKILL agent i.
+    Kill(u32),
+    /// Start agent i again (same id).
+    Restart(u32),
+    /// SIGSTOP agent i (it hangs).
+    Stop(u32),
+    /// SIGCONT agent i.
+    Cont(u32),
+    /// SIGKILL the world (a process fault: `mission run` only).
+    KillWorld,
+    /// Start the world again with `--resume`.
+    ResumeWorld,
+}
+
+impl FaultAction {
+    /// The action `kind` on `robot`; errors say what is missing or extra.
+    pub fn new(kind: FaultKind, robot: Option<u32>) -> Result<FaultAction, String> {
+        match (kind.needs_robot(), robot) {
+            (true, None) => return Err(format!("action {:?} needs a robot", kind.name())),
+            (false, Some(r)) => return Err(format!("action {:?} takes no robot, got {r}", kind.name())),
+            _ => {}
+        }
+        let r = robot.unwrap_or(0);
+        Ok(match kind {
+            FaultKind::Kill => FaultAction::Kill(r),
+            FaultKind::Restart => FaultAction::Restart(r),
+            FaultKind::Stop => FaultAction::Stop(r),
+            FaultKind::Cont => FaultAction::Cont(r),
+            FaultKind::KillWorld => FaultAction::KillWorld,
+            FaultKind::ResumeWorld => FaultAction::ResumeWorld,
+        })
+    }
+
+    pub fn kind(&self) -> FaultKind {
+        match self {
+            FaultAction::Kill(_) => FaultKind::Kill,
+            FaultAction::Restart(_) => FaultKind::Restart,
+            FaultAction::Stop(_) => FaultKind::Stop,
+            FaultAction::Cont(_) => FaultKind::Cont,
+            FaultAction::KillWorld => FaultKind::KillWorld,
+            FaultAction::ResumeWorld => FaultKind::ResumeWorld,
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        self.kind().name()
+    }
+
+    pub fn robot(&self) -> Option<u32> {
+        match *self {
+            FaultAction::Kill(i) | FaultAction::Restart(i) | FaultAction::Stop(i) | FaultAction::Cont(i) => Some(i),
+            _ => None,
+        }
+    }
+}
+
+impl FaultSpec {
+    /// Parses the `--fault` form: `kill:2@5s`, `restart:2@12s`, `stop:4@3s`, `cont:4@7s`,
+    /// `kill-world@9s`, `resume-world@11s` (the `s` is optional).
+    pub fn parse(spec: &str) -> Result<FaultSpec, String> {
+        let (what, at) =
+            spec.split_once('@').ok_or_else(|| format!("fault {spec:?}: expected ACTION[:ROBOT]@SECONDS"))?;
+        let at_s: f64 = at
+            .trim_end_matches('s')
+            .parse()
+            .ok()
+            .filter(|x: &f64| x.is_finite() && *x >= 0.0)
+            .ok_or_else(|| format!("fault {spec:?}: {at:?} is not a time in seconds ≥ 0"))?;
+        let (name, robot) = match what.split_once(':') {
+            Some((n, r)) => {
+                (n, Some(r.parse::<u32>().map_err(|_| format!("fault {spec:?}: {r:?} is not a robot id"))?))
+            }
+            None => (what, None),
+        };
+        let kind = FaultKind::from_name(name).ok_or_else(|| format!("fault {spec:?}: {}", unknown_fault(name)))?;
+        let action = FaultAction::new(kind, robot).map_err(|e| format!("fault {spec:?}: {e}"))?;
+        Ok(FaultSpec { at_s, action })
+    }
+
+    /// Checks robot ids against a team of `n` and that a schedule (sorted by time) makes sense
+    /// in order: the world is killed only while up, resumed only while down.
+    pub fn validate_schedule(faults: &[FaultSpec], n: usize) -> Result<(), String> {
+        let mut world_dead = false;
+        for f in faults {
+            if let Some(i) = f.action.robot() {
+                if i as usize >= n {
+                    return Err(format!(
+                        "fault {}:{i}@{}s: robot {i} is outside the mission's 0..{}",
+                        f.action.name(),
+                        f.at_s,
+                        n - 1
+                    ));
+                }
+            }
+            match f.action {
+                FaultAction::KillWorld if world_dead => {
+                    return Err(format!("kill-world@{}s: the world is already down", f.at_s))
+                }
+                FaultAction::ResumeWorld if !world_dead => {
+                    return Err(format!("resume-world@{}s: the world is not down", f.at_s))
+                }
+                FaultAction::KillWorld => world_dead = true,
+                FaultAction::ResumeWorld => world_dead = false,
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+}
+
+fn unknown_fault(name: &str) -> String {
+    let names: Vec<&str> = FaultKind::ALL.iter().map(|k| k.name()).collect();
+    format!("unknown action {name:?}; expected one of {}", names.join(", "))
+}
 
 // ---------------------------------------------------------------------------------------------
 // Raw serde shapes of the file. Only these derive `Deserialize`.
@@ -563,28 +721,13 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
     let mut faults = Vec::with_capacity(raw.fault.len());
     for (k, f) in raw.fault.iter().enumerate() {
         let at_s = cx.non_negative(&format!("fault[{k}].at_s"), f.at_s)?;
-        if !FAULT_ACTIONS.contains(&f.action.as_str()) {
-            return Err(cx.err(
-                format!("fault[{k}].action"),
-                format!("unknown action {:?}; expected one of {}", f.action, FAULT_ACTIONS.join(", ")),
-            ));
+        let kind =
+            FaultKind::from_name(&f.action).ok_or_else(|| cx.err(format!("fault[{k}].action"), unknown_fault(&f.action)))?;
+        if let Some(r) = f.robot.filter(|&r| kind.needs_robot() && r as usize >= shape.len()) {
+            return Err(cx.err(format!("fault[{k}].robot"), format!("robot {r} is outside 0..{}", shape.len() - 1)));
         }
-        let needs_robot = !f.action.ends_with("-world");
-        match f.robot {
-            Some(r) if !needs_robot => {
-                return Err(
-                    cx.err(format!("fault[{k}].robot"), format!("action {:?} takes no robot, got {r}", f.action))
-                )
-            }
-            Some(r) if r as usize >= shape.len() => {
-                return Err(cx.err(format!("fault[{k}].robot"), format!("robot {r} is outside 0..{}", shape.len() - 1)))
-            }
-            None if needs_robot => {
-                return Err(cx.err(format!("fault[{k}].robot"), format!("action {:?} needs a robot", f.action)))
-            }
-            _ => {}
-        }
-        faults.push(FaultSpec { at_s, action: f.action.clone(), robot: f.robot });
+        let action = FaultAction::new(kind, f.robot).map_err(|e| cx.err(format!("fault[{k}].robot"), e))?;
+        faults.push(FaultSpec { at_s, action });
     }
 
     Ok(Mission {
@@ -1010,5 +1153,29 @@ mod to_toml_tests {
             seen += 1;
         }
         assert!(seen >= 5, "only {seen} missions shipped");
+    }
+}
+
+#[cfg(test)]
+mod fault_tests {
+    use super::*;
+
+    #[test]
+    fn parses_the_documented_forms_and_rejects_the_rest() {
+        assert_eq!(FaultSpec::parse("kill:2@5s").unwrap(), FaultSpec { at_s: 5.0, action: FaultAction::Kill(2) });
+        assert_eq!(FaultSpec::parse("resume-world@11").unwrap(), FaultSpec { at_s: 11.0, action: FaultAction::ResumeWorld });
+        assert_eq!(FaultSpec::parse("cont:4@7.5s").unwrap().action, FaultAction::Cont(4));
+        for bad in ["kill@5s", "kill:x@5s", "boom:1@2s", "kill:1", "kill:1@-3s", "kill-world:2@1s"] {
+            assert!(FaultSpec::parse(bad).is_err(), "{bad} should be rejected");
+        }
+        let p = |s| FaultSpec::parse(s).unwrap();
+        assert!(FaultSpec::validate_schedule(&[p("kill-world@1"), p("kill-world@2")], 3).is_err());
+        assert!(FaultSpec::validate_schedule(&[p("kill:5@1")], 3).is_err());
+        assert!(FaultSpec::validate_schedule(&[p("resume-world@1")], 3).is_err());
+        assert!(FaultSpec::validate_schedule(&[p("kill-world@1"), p("resume-world@2"), p("kill:2@3")], 3).is_ok());
+        for k in FaultKind::ALL {
+            assert_eq!(FaultKind::from_name(k.name()), Some(k));
+            assert_eq!(serde_json::to_value(k).unwrap(), k.name());
+        }
     }
 }

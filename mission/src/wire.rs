@@ -9,10 +9,11 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::event::Event;
 use crate::law::Vec3;
 
 /// The protocol version this build speaks. Bump it on any change of [`Envelope`] or [`Body`].
-pub const WIRE_VERSION: u16 = 1;
+pub const WIRE_VERSION: u16 = 2;
 
 /// Commands faster than this (m/s) are implausible and dropped: no robot of this project's
 /// scale moves at a kilometre per second, while the fastest legitimate command (α_G = 10 on a
@@ -40,12 +41,35 @@ pub enum Body {
     /// Robot `id` → world: its velocity command computed from its sensing of tick `tick`.
     Command { id: u32, tick: u64, vel: [f64; 3] },
     /// Robot `id` → world: something the robot observed (membership change, hold, …), stamped
-    /// with the robot's own clock (ms since the Unix epoch). `detail` is a JSON object.
-    Event { id: u32, unix_ms: u64, kind: String, detail: String },
+    /// with the robot's own clock (ms since the Unix epoch). Version 2 (version 1 carried the
+    /// event as a kind string and a JSON text).
+    Event {
+        id: u32,
+        unix_ms: u64,
+        #[serde(with = "event_as_json")]
+        event: Event,
+    },
     /// Robot `id` → world: its message counters so far.
     Stats { id: u32, counters: Counters },
     /// World → robot (query reply): the mission file's text.
     Mission { toml: String },
+}
+
+/// An [`Event`] travels as its JSON text (the `events.jsonl` form): bincode cannot carry the
+/// tagged representation, and one form of the event is better than two.
+mod event_as_json {
+    use serde::{de::Error as _, Deserialize, Deserializer, Serializer};
+
+    use crate::event::Event;
+
+    pub fn serialize<S: Serializer>(e: &Event, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&serde_json::to_string(e).map_err(serde::ser::Error::custom)?)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Event, D::Error> {
+        let text = String::deserialize(d)?;
+        serde_json::from_str(&text).map_err(D::Error::custom)
+    }
 }
 
 /// Message counters of one process.
@@ -193,7 +217,14 @@ fn validate(body: &Body, n: usize) -> Result<(), WireError> {
             }
             Ok(())
         }
-        Body::Event { id, .. } | Body::Stats { id, .. } => check_id(*id, n),
+        Body::Event { id, event, .. } => {
+            check_id(*id, n)?;
+            if !event.is_agents() {
+                return Err(WireError::Implausible("an event no agent observes"));
+            }
+            Ok(())
+        }
+        Body::Stats { id, .. } => check_id(*id, n),
         Body::Mission { .. } => Ok(()),
     }
 }
@@ -261,14 +292,28 @@ mod tests {
         let mut trailing = good.clone();
         trailing.push(0);
         assert!(matches!(decode(&trailing, "team", 3), Err(WireError::Decode(_))));
-        let mut v2 = bincode::serde::encode_to_vec(2u16, config()).unwrap();
+        let mut v2 = bincode::serde::encode_to_vec(WIRE_VERSION + 1, config()).unwrap();
         v2.extend_from_slice(&good[1..]);
-        assert!(matches!(decode(&v2, "team", 3), Err(WireError::Version { got: 2 })));
+        assert!(matches!(decode(&v2, "team", 3), Err(WireError::Version { got }) if got == WIRE_VERSION + 1));
         let nan = encode("team", &Body::Pose { id: 0, tick: 0, pos: [f64::NAN, 0.0, 0.0] });
         assert_eq!(decode(&nan, "team", 3), Err(WireError::NotFinite));
         let fast = encode("team", &Body::Command { id: 0, tick: 0, vel: [1e9, 0.0, 0.0] });
         assert!(matches!(decode(&fast, "team", 3), Err(WireError::Implausible(_))));
         assert!(matches!(decode_for_key(&good, "team", 3, 1), Err(WireError::KeyMismatch { key: 1, body: 2 })));
         assert!(decode(&[], "team", 3).is_err());
+        let forged = encode("team", &Body::Event { id: 1, unix_ms: 0, event: Event::WorldEnd { converged: true, interrupted: false } });
+        assert!(matches!(decode(&forged, "team", 3), Err(WireError::Implausible(_))));
+    }
+
+    #[test]
+    fn typed_events_round_trip_through_bincode() {
+        for event in [
+            Event::Membership { members: vec![0, 2], joined: vec![2], left: vec![], t_agent: 1.5 },
+            Event::WorldDown {},
+            Event::HoldTooFewLive { members: vec![1] },
+        ] {
+            let b = Body::Event { id: 1, unix_ms: 99, event };
+            assert_eq!(decode(&encode("t", &b), "t", 3).unwrap(), b);
+        }
     }
 }

@@ -21,7 +21,7 @@ fn valid_bodies() -> Vec<Body> {
         },
         Body::Pose { id: 5, tick: 1, pos: [0.5, 0.25, 3.0] },
         Body::Command { id: 0, tick: 99, vel: [0.1, 0.2, -0.3] },
-        Body::Event { id: 1, unix_ms: 5, kind: "membership".into(), detail: "{\"members\":[0,1]}".into() },
+        Body::Event { id: 1, unix_ms: 5, event: mission::event::Event::HoldTooFewLive { members: vec![0, 1] } },
         Body::Stats { id: 3, counters: Counters { sent: 1, received: 2, dropped: 3, delayed: 4 } },
         Body::Mission { toml: "name = \"x\"".into() },
     ]

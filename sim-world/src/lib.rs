@@ -1,16 +1,26 @@
-//! `sim-world`: the physics. The world model is this library — true positions, kinematics with
-//! perturbations, message delay and loss, target sequencing and records — used by the
-//! centralized simulator (`mission simulate`) and by the networked `sim-world` process alike.
+//! `sim-world`: the physics and the world. Pure of I/O but its own record files: no Zenoh, no
+//! tokio, no command line (the `sim-world` process is the package in `sim-world/process/`).
+//!
+//! - [`world`]: true positions, kinematics with perturbations ([`physics`]), sensing, the
+//!   elastic object ([`object`]) — the one world model;
+//! - [`reach`]: tolerances, target sequencing and the measurement of every sample;
+//! - [`node`]: the world node, the whole protocol of the world process, sans I/O;
+//! - [`team`]: the world node and the agent nodes on a deterministic in-process network;
+//! - [`sim`]: the simulator (`mission simulate`): the closed form, or the team of nodes;
+//! - [`record`], [`summary`], [`rundir`]: the run's files and their typed contents.
 //!
 //! Only the world holds true positions; a robot's controller sees them only through sensing.
 
-pub mod link;
+pub mod node;
 pub mod object;
 pub mod physics;
 pub mod reach;
 pub mod record;
-pub mod rng;
-pub mod server;
+pub mod rundir;
 pub mod sim;
+pub mod summary;
+pub mod team;
+pub mod world;
 
-pub use sim::{simulate, Sample, Simulation};
+pub use reach::Sample;
+pub use sim::{simulate, SimulateError, Simulation};

@@ -2,13 +2,13 @@
 //!
 //! Only this module (and the world that owns it) holds true positions. Every perturbation of
 //! the `[world]` section that acts on motion or sensing lives here; message delay and dropout
-//! live in [`crate::link`].
+//! live in [`mission::link`].
 
 use mission::law::{Dim, Vec3};
 use mission::WorldSpec;
 use serde::{Deserialize, Serialize};
 
-use crate::rng::Rng;
+use mission::rng::Rng;
 
 /// Per-robot actuation parameters, drawn once from the seed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

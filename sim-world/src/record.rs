@@ -1,4 +1,5 @@
-//! The run's records: `trajectory.csv`, `metrics.csv` and `summary.json`.
+//! The run's records: `trajectory.csv`, `metrics.csv`, `object.csv` and `object_metrics.csv`,
+//! `events.jsonl`, `summary.json`.
 //!
 //! One format for every producer (the centralized simulator, the networked world), so the same
 //! tools read both. Rows are written whole, one `write_all` per line, and floats are printed
@@ -8,10 +9,13 @@ use std::fs::{File, OpenOptions};
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use mission::event::EventRecord;
 use mission::law::{Dim, Metrics, Vec3};
 use serde::Serialize;
 
-use crate::reach::TargetOutcome;
+use crate::object::ObjectDeformation;
+use crate::reach::Sample;
+use crate::summary::Summary;
 
 /// Header of `trajectory.csv`.
 pub fn trajectory_header(dim: Dim) -> &'static str {
@@ -102,38 +106,6 @@ impl Recorder {
     }
 }
 
-/// The final errors of a run.
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct FinalErrors {
-    pub gamma: f64,
-    pub e0: f64,
-    pub e_theta: f64,
-    pub e_s: f64,
-}
-
-impl From<&Metrics> for FinalErrors {
-    fn from(m: &Metrics) -> Self {
-        FinalErrors { gamma: m.gamma, e0: m.e_0.norm(), e_theta: m.e_theta, e_s: m.e_s }
-    }
-}
-
-/// `summary.json` of a centralized simulation.
-#[derive(Clone, Debug, Serialize)]
-pub struct SimSummary {
-    pub mission: String,
-    pub law: String,
-    pub n: usize,
-    pub dim: usize,
-    pub steps: u64,
-    pub dt: f64,
-    /// Every target reached.
-    pub converged: bool,
-    pub targets: Vec<TargetOutcome>,
-    #[serde(rename = "final")]
-    pub final_errors: FinalErrors,
-    pub wall_time_s: f64,
-}
-
 /// Writes pretty JSON to `path` atomically (temp file, sync, rename): a crash never leaves a
 /// half-written summary.
 pub fn write_json_atomic(path: &Path, value: &impl Serialize) -> io::Result<()> {
@@ -178,4 +150,163 @@ pub fn cut_torn_line(path: &Path) -> io::Result<u64> {
         f.sync_all()?;
     }
     Ok(removed)
+}
+
+/// One control sample as recorded: the sample, the true positions, the object.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Record {
+    pub sample: Sample,
+    pub q: Vec<Vec3>,
+    pub object: Option<ObjectSample>,
+}
+
+/// The object's particles and deformation at a sample.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObjectSample {
+    pub x: Vec<Vec3>,
+    pub deformation: ObjectDeformation,
+}
+
+/// Header of `object.csv`: one row per particle per sample.
+pub const OBJECT_HEADER: &str = "t,particle,x,y";
+/// Header of `object_metrics.csv`: γ_obj with the similarity and with the rotation only.
+pub const OBJECT_METRICS_HEADER: &str = "t,gamma_obj,gamma_obj_rot";
+
+/// Writes the object's records beside `trajectory.csv`: `object.csv` and `object_metrics.csv`
+/// (separate files, so the robot records keep their format whether or not there is an object).
+pub struct ObjectRecorder {
+    particles: BufWriter<File>,
+    metrics: BufWriter<File>,
+    line: String,
+}
+
+impl ObjectRecorder {
+    pub fn create(dir: &Path) -> io::Result<ObjectRecorder> {
+        std::fs::create_dir_all(dir)?;
+        let mut particles = BufWriter::new(File::create(dir.join("object.csv"))?);
+        let mut metrics = BufWriter::new(File::create(dir.join("object_metrics.csv"))?);
+        writeln!(particles, "{OBJECT_HEADER}")?;
+        writeln!(metrics, "{OBJECT_METRICS_HEADER}")?;
+        Ok(ObjectRecorder { particles, metrics, line: String::new() })
+    }
+
+    /// Opens existing object records for appending (a resumed run).
+    pub fn append(dir: &Path) -> io::Result<ObjectRecorder> {
+        let open = |name: &str| OpenOptions::new().append(true).open(dir.join(name));
+        Ok(ObjectRecorder {
+            particles: BufWriter::new(open("object.csv")?),
+            metrics: BufWriter::new(open("object_metrics.csv")?),
+            line: String::new(),
+        })
+    }
+
+    /// Byte lengths of object.csv and object_metrics.csv as flushed so far (synced to disk).
+    pub fn sync_lengths(&mut self) -> io::Result<(u64, u64)> {
+        self.flush()?;
+        self.particles.get_ref().sync_data()?;
+        self.metrics.get_ref().sync_data()?;
+        Ok((self.particles.get_ref().metadata()?.len(), self.metrics.get_ref().metadata()?.len()))
+    }
+
+    pub fn sample(&mut self, t: f64, o: &ObjectSample) -> io::Result<()> {
+        use std::fmt::Write as _;
+        for (i, p) in o.x.iter().enumerate() {
+            self.line.clear();
+            let _ = writeln!(self.line, "{t},{i},{},{}", p.x, p.y);
+            self.particles.write_all(self.line.as_bytes())?;
+        }
+        self.line.clear();
+        let _ = writeln!(self.line, "{t},{},{}", o.deformation.gamma, o.deformation.gamma_rot);
+        self.metrics.write_all(self.line.as_bytes())
+    }
+
+    pub fn flush(&mut self) -> io::Result<()> {
+        self.particles.flush()?;
+        self.metrics.flush()
+    }
+}
+
+/// Byte lengths of the records at a checkpoint: the files hold exactly the samples before it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct RecordLengths {
+    pub trajectory_bytes: u64,
+    pub metrics_bytes: u64,
+    /// object.csv and object_metrics.csv, when the mission carries an object.
+    #[serde(default)]
+    pub object_bytes: Option<(u64, u64)>,
+}
+
+/// Every record file of one run directory.
+pub struct Records {
+    dir: PathBuf,
+    rec: Recorder,
+    obj: Option<ObjectRecorder>,
+    events: Option<File>,
+}
+
+impl Records {
+    /// Fresh records in `dir` (created if needed): trajectory and metrics, the object's when
+    /// `object`, and `events.jsonl` (emptied) when `events`.
+    pub fn create(dir: &Path, dim: Dim, object: bool, events: bool) -> io::Result<Records> {
+        let rec = Recorder::create(dir, dim)?;
+        let obj = if object { Some(ObjectRecorder::create(dir)?) } else { None };
+        let events = if events {
+            let f = OpenOptions::new().create(true).append(true).open(dir.join("events.jsonl"))?;
+            f.set_len(0)?;
+            Some(f)
+        } else {
+            None
+        };
+        Ok(Records { dir: dir.to_path_buf(), rec, obj, events })
+    }
+
+    /// The records of `dir` opened for appending (a resumed run, already cut to its checkpoint).
+    pub fn append(dir: &Path, dim: Dim, object: bool) -> io::Result<Records> {
+        let rec = Recorder::append(dir, dim)?;
+        let obj = if object { Some(ObjectRecorder::append(dir)?) } else { None };
+        let events = Some(OpenOptions::new().create(true).append(true).open(dir.join("events.jsonl"))?);
+        Ok(Records { dir: dir.to_path_buf(), rec, obj, events })
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Appends one sample's rows.
+    pub fn write(&mut self, r: &Record) -> io::Result<()> {
+        let t = r.sample.t;
+        self.rec.positions(t, &r.q)?;
+        if let (Some(w), Some(o)) = (self.obj.as_mut(), &r.object) {
+            w.sample(t, o)?;
+        }
+        self.rec.metrics(t, &r.sample.metrics, r.sample.target)
+    }
+
+    /// Appends one event line. One write of the whole line (O_APPEND): a crash never leaves
+    /// half an event, and other writers (`mission run`'s fault lines) never interleave within
+    /// a line.
+    pub fn event(&mut self, e: &EventRecord) -> io::Result<()> {
+        match self.events.as_mut() {
+            Some(f) => f.write_all(e.to_line().as_bytes()),
+            None => Ok(()),
+        }
+    }
+
+    /// Syncs every record to disk and returns their lengths (for a checkpoint, which must
+    /// never point past what is on disk).
+    pub fn sync_lengths(&mut self) -> io::Result<RecordLengths> {
+        self.rec.sync()?;
+        let (trajectory_bytes, metrics_bytes) = self.rec.lengths()?;
+        let object_bytes = self.obj.as_mut().map(ObjectRecorder::sync_lengths).transpose()?;
+        Ok(RecordLengths { trajectory_bytes, metrics_bytes, object_bytes })
+    }
+
+    /// Flushes the rows and writes `summary.json` atomically.
+    pub fn finish(&mut self, s: &Summary) -> io::Result<()> {
+        self.rec.flush()?;
+        if let Some(o) = self.obj.as_mut() {
+            o.flush()?;
+        }
+        write_json_atomic(&self.dir.join("summary.json"), s)
+    }
 }

@@ -4,7 +4,7 @@
 use mission::law::Vec3;
 use mission::Mission;
 use sim_world::object::{ElasticObject, Grasp, MsmParams};
-use sim_world::rng::Rng;
+use mission::rng::Rng;
 use sim_world::Simulation;
 
 const H: f64 = 0.01;
@@ -200,7 +200,7 @@ fn the_simulator_carries_the_object_and_records_it_beside_the_robots() {
     let spec = m.object.as_ref().expect("object");
     // Default grasp: the particle nearest each robot's start, here the four corners.
     assert_eq!(spec.grasp, vec![24, 20, 0, 4]);
-    let mut sim = Simulation::new(&m);
+    let mut sim = Simulation::new(&m).unwrap();
     for _ in 0..m.steps() {
         sim.observe();
         sim.step();

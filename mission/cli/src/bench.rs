@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use serde_json::json;
+use sim_world::summary::Summary;
 
 /// Options of `mission bench`.
 #[derive(clap::Args, Debug, Clone)]
@@ -137,21 +138,13 @@ fn fault_bench(dir: &Path, file: &Path, args: &BenchArgs) -> anyhow::Result<()> 
             .args(["--full-duration", "-q"])
             .stdout(Stdio::null())
             .status()?;
-        let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?;
+        let s = read_summary(&out)?;
         if !st.success() {
             eprintln!("warning: run {r} did not reach its target ({st})");
         }
-        for (k, f) in s["faults"].as_array().into_iter().flatten().enumerate() {
-            let name = format!(
-                "{}{}",
-                f["action"].as_str().unwrap_or("?"),
-                f["robot"].as_u64().map(|r| format!(":{r}")).unwrap_or_default()
-            );
-            rows.entry((k, name)).or_default().push([
-                f["detection_s"].as_f64(),
-                f["watchdog_stop_s"].as_f64(),
-                f["reformation_s"].as_f64(),
-            ]);
+        for (k, f) in s.faults.iter().enumerate() {
+            let name = format!("{}{}", f.action.name(), f.robot.map(|r| format!(":{r}")).unwrap_or_default());
+            rows.entry((k, name)).or_default().push([f.detection_s, f.watchdog_stop_s, f.reformation_s]);
         }
     }
     let stat = |xs: Vec<f64>| -> String {
@@ -170,6 +163,13 @@ fn fault_bench(dir: &Path, file: &Path, args: &BenchArgs) -> anyhow::Result<()> 
         writeln!(o, "| {name} | {} | {} | {} | {} |", v.len(), col(0), col(1), col(2))?;
     }
     Ok(())
+}
+
+/// The typed `summary.json` of a run directory.
+fn read_summary(dir: &Path) -> anyhow::Result<Summary> {
+    let path = dir.join("summary.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
 }
 
 /// Runs the benchmark and prints its table.
@@ -207,19 +207,19 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             }
             std::thread::park_timeout(Duration::from_millis(100));
         }
-        let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json"))?)?;
+        let s = read_summary(&run_dir)?;
         let agents: Vec<u64> = rss.iter().filter(|(r, _)| r == "agent").map(|(_, k)| *k).collect();
         let world: Vec<u64> = rss.iter().filter(|(r, _)| r == "world").map(|(_, k)| *k).collect();
         teams.push(json!({
             "n": n,
-            "loop_latency_ms": s["loop_latency_ms"],
+            "loop_latency_ms": s.loop_latency_ms,
             "rss_kb": {
                 "world": world.first(),
                 "agent_median": median(&agents),
                 "agent_max": agents.iter().max(),
                 "agents_sampled": agents.len(),
             },
-            "messages": s["messages"]["counters"],
+            "messages": s.messages.counters,
         }));
     }
     let report = json!({ "raw_zenoh_round_trip": raw, "teams": teams });

@@ -6,14 +6,12 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Context;
 use clap::{Parser, Subcommand};
 use mission::Mission;
 
 mod bench;
 mod check;
 mod experiment;
-mod fault;
 mod run;
 
 /// Robotic motion coordination by a geometric deformation measure.
@@ -47,21 +45,11 @@ enum Command {
     Experiment(experiment::Args),
 }
 
-/// An error the user must fix (exit status 2).
-#[derive(Debug)]
-pub struct BadInput(pub String);
+pub use mission::exit::BadInput;
 
-impl std::fmt::Display for BadInput {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for BadInput {}
-
-/// Loads a mission, mapping every spec error to [`BadInput`].
+/// Loads a mission (a spec error is the user's: exit status 2).
 pub fn load(file: &std::path::Path) -> anyhow::Result<Mission> {
-    Mission::load(file).map_err(|e| BadInput(e.to_string()).into())
+    Ok(Mission::load(file)?)
 }
 
 fn main() -> ExitCode {
@@ -75,13 +63,13 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(code) => code,
         Err(e) => {
-            if let Some(bad) = e.downcast_ref::<BadInput>() {
-                eprintln!("error: {bad}");
-                ExitCode::from(2)
+            let status = mission::exit::status_of(e.as_ref());
+            if status == 2 {
+                eprintln!("error: {e}");
             } else {
                 eprintln!("error: {e:#}");
-                ExitCode::from(1)
             }
+            ExitCode::from(status)
         }
     }
 }
@@ -104,8 +92,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Simulate { file, out } => {
             let m = load(&file)?;
-            let s = sim_world::simulate(&m, Some(&out))
-                .with_context(|| format!("writing records into {}", out.display()))?;
+            let s = match sim_world::simulate(&m, Some(&out)) {
+                Err(sim_world::SimulateError::Mission(e)) => return Err(BadInput(format!("{}: {e}", file.display())).into()),
+                r => r?,
+            };
             for t in &s.targets {
                 match t.time_s {
                     Some(ts) => println!("target {}: reached at t = {ts:.3} s", t.index),

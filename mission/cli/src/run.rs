@@ -19,7 +19,10 @@ use nix::unistd::Pid;
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, ChildStdout, Command};
 
-use crate::fault::{self, Action, Applied, Fault};
+use mission::event::{Event, EventRecord, Source};
+use mission::exit::BadInput;
+use mission::{FaultAction as Action, FaultSpec as Fault};
+use sim_world::summary::{fault_reports, Applied, Status, Summary};
 
 /// Options of `mission run`.
 #[derive(clap::Args, Debug, Clone)]
@@ -50,7 +53,7 @@ pub struct RunArgs {
     /// Inject a fault, e.g. `kill:2@5s`, `restart:2@12s`, `stop:4@3s`, `cont:4@7s`,
     /// `kill-world@9s`, `resume-world@11s` (seconds after the world starts stepping;
     /// repeatable; added to the mission file's `[[fault]]` list).
-    #[arg(long = "fault", value_name = "SPEC", value_parser = fault::parse)]
+    #[arg(long = "fault", value_name = "SPEC", value_parser = Fault::parse)]
     pub faults: Vec<Fault>,
 }
 
@@ -179,26 +182,27 @@ async fn next_line(lines: &mut Option<Lines>) -> std::io::Result<Option<String>>
 /// Appends one line to events.jsonl (one write, O_APPEND: it never interleaves with the
 /// world's own lines).
 fn log_fault(out: &Path, f: &Fault, unix_ms: u64) {
-    let line = serde_json::json!({
-        "t": null, "unix_ms": unix_ms, "source": "mission-run", "id": f.action.robot(), "kind": "fault",
-        "detail": { "action": f.action.name(), "at_s": f.at_s },
-    });
+    let e = EventRecord {
+        t: None,
+        unix_ms,
+        source: Source::MissionRun,
+        id: f.action.robot(),
+        event: Event::Fault { action: f.action.kind(), at_s: f.at_s },
+    };
     if let Ok(mut file) = std::fs::OpenOptions::new().create(true).append(true).open(out.join("events.jsonl")) {
-        let _ = file.write_all(format!("{line}\n").as_bytes());
+        let _ = file.write_all(e.to_line().as_bytes());
     }
 }
 
 async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> {
     let n = mission.n();
-    let mut faults: Vec<Fault> = mission
-        .faults
-        .iter()
-        .map(|f| fault::from_parts(&f.action, f.robot, f.at_s))
-        .collect::<Result<_, _>>()
-        .map_err(crate::BadInput)?;
+    let mut faults: Vec<Fault> = mission.faults.clone();
     faults.extend(args.faults.iter().copied());
     faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
-    fault::validate(&faults, n).map_err(crate::BadInput)?;
+    Fault::validate_schedule(&faults, n).map_err(BadInput)?;
+    if args.lockstep && !mission.world.is_link_ideal() {
+        return Err(BadInput(format!("{}: {}", args.file.display(), sim_world::node::WorldError::LockstepLink)).into());
+    }
     let dir = bin_dir(&args)?;
     let logs = args.out.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
@@ -260,7 +264,7 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
             },
             _ = tokio::time::sleep_until(next_fault) => {
                 let Some(f) = pending.next() else { continue };
-                let unix_ms = mission_net_unix_ms();
+                let unix_ms = unix_ms_now();
                 log_fault(&args.out, &f, unix_ms);
                 if tty && !args.quiet {
                     eprintln!();
@@ -319,7 +323,7 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
     stop_all(&mut live_agents).await;
 
     let summary_path = args.out.join("summary.json");
-    let summary: Option<serde_json::Value> =
+    let summary: Option<Summary> =
         std::fs::read_to_string(&summary_path).ok().and_then(|s| serde_json::from_str(&s).ok());
     let Some(mut summary) = summary else {
         bail!(
@@ -337,14 +341,13 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
         }
     }
     if !applied.is_empty() {
-        let reports = fault::report(&applied, &args.out.join("events.jsonl"));
-        summary["faults"] = serde_json::to_value(&reports)?;
-        let tmp = summary_path.with_extension("json.tmp");
-        std::fs::write(&tmp, serde_json::to_string_pretty(&summary)? + "\n").context("writing summary.json")?;
-        std::fs::rename(&tmp, &summary_path).context("writing summary.json")?;
+        let text = std::fs::read_to_string(args.out.join("events.jsonl")).unwrap_or_default();
+        let (events, _) = EventRecord::parse_lines(&text);
+        summary.faults = fault_reports(&applied, &events);
+        sim_world::record::write_json_atomic(&summary_path, &summary).context("writing summary.json")?;
     }
     print_summary(&summary, &args.out);
-    let converged = summary["converged"].as_bool().unwrap_or(false);
+    let converged = summary.converged;
     Ok(if interrupted {
         ExitCode::from(130)
     } else if converged {
@@ -354,7 +357,7 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
     })
 }
 
-fn mission_net_unix_ms() -> u64 {
+fn unix_ms_now() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0)
 }
 
@@ -372,18 +375,10 @@ async fn stop_all(procs: &mut [Proc]) {
 }
 
 fn progress(json: &str, tty: bool) {
-    let Ok(v) = serde_json::from_str::<serde_json::Value>(json) else { return };
-    let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    let Ok(v) = serde_json::from_str::<Status>(json) else { return };
     let line = format!(
         "t {:7.2} s  γ {:9.3e}  |e0| {:9.3e}  eθ {:9.3e}  es {:9.3e}  live {}/{}  target {}",
-        f("t"),
-        f("gamma"),
-        f("e0"),
-        f("e_theta"),
-        f("e_s"),
-        v["live"],
-        v["n"],
-        v["target"]
+        v.t, v.gamma, v.e0, v.e_theta, v.e_s, v.live, v.n, v.target
     );
     let mut err = std::io::stderr().lock();
     if tty {
@@ -394,56 +389,47 @@ fn progress(json: &str, tty: bool) {
     let _ = err.flush();
 }
 
-fn print_summary(s: &serde_json::Value, out: &Path) {
-    let text = |v: &serde_json::Value| v.as_str().map(str::to_string).unwrap_or_else(|| v.to_string());
-    let num = |v: &serde_json::Value| v.as_f64().map(|x| format!("{x:.3e}")).unwrap_or_else(|| "-".into());
-    println!("mission {} ({}, {} robots, {})", text(&s["mission"]), text(&s["law"]), s["n"], text(&s["mode"]));
-    if let Some(ts) = s["targets"].as_array() {
-        for t in ts {
-            match t["time_s"].as_f64() {
-                Some(x) => println!("  target {}: reached at t = {x:.2} s", t["index"]),
-                None => println!("  target {}: NOT reached", t["index"]),
-            }
+fn print_summary(s: &Summary, out: &Path) {
+    let mode = serde_json::to_value(s.mode).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
+    println!("mission {} ({}, {} robots, {mode})", s.mission, s.law, s.n);
+    for t in &s.targets {
+        match t.time_s {
+            Some(x) => println!("  target {}: reached at t = {x:.2} s", t.index),
+            None => println!("  target {}: NOT reached", t.index),
         }
     }
-    let fe = &s["final"];
+    let fe = &s.final_errors;
     println!(
-        "  final: γ = {}, |e0| = {}, eθ = {}, es = {}, live robots {}",
-        num(&fe["gamma"]),
-        num(&fe["e0"]),
-        num(&fe["e_theta"]),
-        num(&fe["e_s"]),
-        s["final_live"].as_array().map(Vec::len).unwrap_or(0)
+        "  final: γ = {:.3e}, |e0| = {:.3e}, eθ = {:.3e}, es = {:.3e}, live robots {}",
+        fe.gamma,
+        fe.e0,
+        fe.e_theta,
+        fe.e_s,
+        s.final_live.len()
     );
-    let m = &s["messages"]["counters"];
-    println!(
-        "  world messages: sent {}, received {}, dropped {}, delayed {}",
-        m["sent"], m["received"], m["dropped"], m["delayed"]
-    );
-    let l = &s["loop_latency_ms"];
-    let ms = |v: &serde_json::Value| v.as_f64().map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
-    println!("  loop latency: p50 {} ms, p99 {} ms ({} samples)", ms(&l["p50"]), ms(&l["p99"]), l["samples"]);
-    if let Some(fs) = s["faults"].as_array() {
-        let opt = |v: &serde_json::Value| v.as_f64().map(|x| format!("{x:.3} s")).unwrap_or_else(|| "-".into());
-        for f in fs {
-            println!(
-                "  fault {}{} @ {} s: detected after {} (by agent {}), watchdog stop after {}, re-formed after {}",
-                f["action"].as_str().unwrap_or("?"),
-                f["robot"].as_u64().map(|r| format!(":{r}")).unwrap_or_default(),
-                f["at_s"],
-                opt(&f["detection_s"]),
-                f["detected_by"],
-                opt(&f["watchdog_stop_s"]),
-                opt(&f["reformation_s"])
-            );
-        }
+    let m = &s.messages.counters;
+    println!("  world messages: sent {}, received {}, dropped {}, delayed {}", m.sent, m.received, m.dropped, m.delayed);
+    if let Some(l) = &s.loop_latency_ms {
+        let ms = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
+        println!("  loop latency: p50 {} ms, p99 {} ms ({} samples)", ms(l.p50), ms(l.p99), l.samples);
     }
-    if let Some(os) = s["outages"].as_array() {
-        for o in os {
-            println!("  world outage: ≤ {} s, resumed at tick {}", o["duration_s"], o["resumed_at_k"]);
-        }
+    let opt = |v: Option<f64>| v.map(|x| format!("{x:.3} s")).unwrap_or_else(|| "-".into());
+    for f in &s.faults {
+        println!(
+            "  fault {}{} @ {} s: detected after {} (by agent {}), watchdog stop after {}, re-formed after {}",
+            f.action.name(),
+            f.robot.map(|r| format!(":{r}")).unwrap_or_default(),
+            f.at_s,
+            opt(f.detection_s),
+            f.detected_by.map(|i| i.to_string()).unwrap_or_else(|| "-".into()),
+            opt(f.watchdog_stop_s),
+            opt(f.reformation_s)
+        );
     }
-    if s["interrupted"].as_bool() == Some(true) {
+    for o in &s.outages {
+        println!("  world outage: ≤ {} s, resumed at tick {}", o.duration_s, o.resumed_at_k);
+    }
+    if s.interrupted {
         println!("  interrupted");
     }
     println!("  records: {}", out.display());

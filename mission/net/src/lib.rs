@@ -1,155 +1,17 @@
-//! The team's Zenoh network: key expressions, the Zenoh arguments every binary shares (the
-//! letters of zenoh's own examples), and session setup.
-//!
-//! Key expressions, all under the team's namespace `deformo/<team>`:
-//!
-//! | key                         | from → to       | body                 |
-//! |-----------------------------|-----------------|----------------------|
-//! | `deformo/<team>/mission`    | world queryable | `Mission`            |
-//! | `deformo/<team>/sense/<i>`  | world → robot i | `Sensed`             |
-//! | `deformo/<team>/pose/<i>`   | robot i → team  | `Pose`               |
-//! | `deformo/<team>/cmd/<i>`    | robot i → world | `Command`            |
-//! | `deformo/<team>/event/<i>`  | robot i → world | `Event`              |
-//! | `deformo/<team>/stats/<i>`  | robot i → world | `Stats`              |
-//! | `deformo/<team>/alive/<i>/<zid>` | liveliness | robot i's token, held by session zid |
-//! | `deformo/<team>/alive/world`| liveliness      | token of the world   |
-//! | `deformo/<team>/claim/<i>/<zid>` | liveliness | session zid is claiming id i (settling) |
+//! The team's Zenoh network: the Zenoh arguments every binary shares (the letters of zenoh's
+//! own examples), session setup and the id-claim protocol. The key expressions themselves are
+//! pure and live in [`mission::keys`] (re-exported here).
 
 pub mod process;
 
 use std::path::PathBuf;
 use std::str::FromStr;
 
-use anyhow::{bail, Context};
+use mission::exit::BadInput;
+pub use mission::keys::{Keys, Token, TokenTable, Topic, ROOT};
 use zenoh::config::EndPoint;
 
 pub mod subnet;
-
-/// The root of every key.
-pub const ROOT: &str = "deformo";
-
-/// Key expressions of one team.
-#[derive(Clone, Debug)]
-pub struct Keys {
-    team: String,
-}
-
-impl Keys {
-    pub fn new(team: &str) -> Keys {
-        Keys { team: team.to_string() }
-    }
-
-    pub fn team(&self) -> &str {
-        &self.team
-    }
-
-    fn k(&self, rest: &str) -> String {
-        format!("{ROOT}/{}/{rest}", self.team)
-    }
-
-    pub fn mission(&self) -> String {
-        self.k("mission")
-    }
-    pub fn sense(&self, id: u32) -> String {
-        self.k(&format!("sense/{id}"))
-    }
-    pub fn pose(&self, id: u32) -> String {
-        self.k(&format!("pose/{id}"))
-    }
-    pub fn poses(&self) -> String {
-        self.k("pose/*")
-    }
-    pub fn cmd(&self, id: u32) -> String {
-        self.k(&format!("cmd/{id}"))
-    }
-    pub fn cmds(&self) -> String {
-        self.k("cmd/*")
-    }
-    pub fn event(&self, id: u32) -> String {
-        self.k(&format!("event/{id}"))
-    }
-    pub fn events(&self) -> String {
-        self.k("event/*")
-    }
-    pub fn stats(&self, id: u32) -> String {
-        self.k(&format!("stats/{id}"))
-    }
-    pub fn all_stats(&self) -> String {
-        self.k("stats/*")
-    }
-    /// Robot `id`'s liveliness token, held by the session `zid` (the zid in the key lets a
-    /// second claimant of the same id name the holder).
-    pub fn alive(&self, id: u32, zid: &str) -> String {
-        self.k(&format!("alive/{id}/{zid}"))
-    }
-    pub fn alive_world(&self) -> String {
-        self.k("alive/world")
-    }
-    /// Every liveliness token of the team (robots and world).
-    pub fn alive_all(&self) -> String {
-        self.k("alive/**")
-    }
-    /// Every robot token for one id.
-    pub fn alive_id(&self, id: u32) -> String {
-        self.k(&format!("alive/{id}/*"))
-    }
-    pub fn claim(&self, id: u32, zid: &str) -> String {
-        self.k(&format!("claim/{id}/{zid}"))
-    }
-    pub fn claims(&self) -> String {
-        self.k("claim/**")
-    }
-
-    /// Parses a liveliness key of this team.
-    pub fn parse_token(&self, key: &str) -> Option<Token> {
-        let rest = key.strip_prefix(&format!("{ROOT}/{}/", self.team))?;
-        let mut seg = rest.split('/');
-        let kind = seg.next()?;
-        let first = seg.next()?;
-        match (kind, first) {
-            ("alive", "world") => Some(Token::World),
-            ("alive", id) => Some(Token::Robot { id: id.parse().ok()?, zid: seg.next()?.to_string() }),
-            ("claim", id) => Some(Token::Claim { id: id.parse().ok()?, zid: seg.next()?.to_string() }),
-            _ => None,
-        }
-    }
-
-    /// The robot id at the end of `key` (`…/pose/3` → 3), if it is one.
-    pub fn id_of(key: &str) -> Option<u32> {
-        key.rsplit('/').next()?.parse().ok()
-    }
-}
-
-/// A parsed liveliness key.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Token {
-    World,
-    Robot { id: u32, zid: String },
-    Claim { id: u32, zid: String },
-}
-
-/// Which sessions hold each robot id's token. Two sessions may hold the same id for a moment
-/// (a refused duplicate); an id is live while at least one token for it exists.
-#[derive(Clone, Debug, Default)]
-pub struct TokenTable {
-    holders: std::collections::BTreeMap<u32, std::collections::BTreeSet<String>>,
-}
-
-impl TokenTable {
-    /// Applies a Put (`up`) or Delete of robot `id`'s token held by `zid`. Returns
-    /// `Some(true)` when the id became live, `Some(false)` when it stopped being live.
-    pub fn apply(&mut self, id: u32, zid: &str, up: bool) -> Option<bool> {
-        let set = self.holders.entry(id).or_default();
-        let was = !set.is_empty();
-        if up {
-            set.insert(zid.to_string());
-        } else {
-            set.remove(zid);
-        }
-        let is = !set.is_empty();
-        (was != is).then_some(is)
-    }
-}
 
 /// The Zenoh session mode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -185,34 +47,37 @@ pub struct ZenohArgs {
     pub listen_subnet: Vec<subnet::SubnetListen>,
 }
 
-/// A Zenoh-argument error the user must fix.
-#[derive(Debug)]
-pub struct BadZenohArgs(pub String);
+/// Why the network could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum NetError {
+    /// The user's to fix (exit status 2): a malformed endpoint, option or config file, a port
+    /// already in use.
+    #[error("{0}")]
+    Bad(#[source] BadInput),
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+}
 
-impl std::error::Error for BadZenohArgs {}
-
-impl std::fmt::Display for BadZenohArgs {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
+fn bad(msg: String) -> NetError {
+    NetError::Bad(BadInput(msg))
 }
 
 impl ZenohArgs {
     /// Builds the Zenoh configuration. Malformed endpoints and config files are
-    /// [`BadZenohArgs`] errors (the binaries exit with status 2 on them).
-    pub fn to_config(&self) -> anyhow::Result<zenoh::Config> {
+    /// [`NetError::Bad`] (the binaries exit with status 2 on them).
+    pub fn to_config(&self) -> Result<zenoh::Config, NetError> {
         let mut c = match &self.config {
             Some(path) => {
                 if !path.exists() {
-                    return Err(BadZenohArgs(format!("zenoh config {}: no such file", path.display())).into());
+                    return Err(bad(format!("zenoh config {}: no such file", path.display())));
                 }
                 zenoh::Config::from_file(path)
-                    .map_err(|e| BadZenohArgs(format!("zenoh config {}: {e}", path.display())))?
+                    .map_err(|e| bad(format!("zenoh config {}: {e}", path.display())))?
             }
             None => zenoh::Config::default(),
         };
-        let set = |c: &mut zenoh::Config, key: &str, value: String| -> anyhow::Result<()> {
-            c.insert_json5(key, &value).map_err(|e| BadZenohArgs(format!("zenoh option {key}={value}: {e}")))?;
+        let set = |c: &mut zenoh::Config, key: &str, value: String| -> Result<(), NetError> {
+            c.insert_json5(key, &value).map_err(|e| bad(format!("zenoh option {key}={value}: {e}")))?;
             Ok(())
         };
         if let Some(mode) = self.mode {
@@ -225,18 +90,18 @@ impl ZenohArgs {
         }
         let mut listen = self.listen.clone();
         if !self.listen_subnet.is_empty() {
-            let local = subnet::local_addrs().map_err(BadZenohArgs)?;
+            let local = subnet::local_addrs().map_err(bad)?;
             for l in &self.listen_subnet {
-                listen.extend(l.endpoints(&local).map_err(|e| BadZenohArgs(format!("--listen-subnet: {e}")))?);
+                listen.extend(l.endpoints(&local).map_err(|e| bad(format!("--listen-subnet: {e}")))?);
             }
         }
         for (what, list) in [("connect", &self.connect), ("listen", &listen)] {
             for e in list {
                 EndPoint::from_str(e)
-                    .map_err(|err| BadZenohArgs(format!("--{what} {e:?}: not a Zenoh endpoint: {err}")))?;
+                    .map_err(|err| bad(format!("--{what} {e:?}: not a Zenoh endpoint: {err}")))?;
             }
             if !list.is_empty() {
-                set(&mut c, &format!("{what}/endpoints"), serde_json::to_string(list).context("endpoints")?)?;
+                set(&mut c, &format!("{what}/endpoints"), serde_json::to_string(list).expect("strings serialise"))?;
             }
         }
         if self.no_multicast_scouting {
@@ -249,52 +114,33 @@ impl ZenohArgs {
     }
 
     /// Opens the session.
-    pub async fn open(&self) -> anyhow::Result<zenoh::Session> {
+    pub async fn open(&self) -> Result<zenoh::Session, NetError> {
         let config = self.to_config()?;
         match zenoh::open(config).await {
             Ok(s) => Ok(s),
             Err(e) => {
                 let msg = e.to_string();
                 if msg.contains("Address already in use") || msg.contains("Can not create a new TCP listener") {
-                    bail!(BadZenohArgs(format!("cannot listen on {:?}: {msg}", self.listen)));
+                    return Err(bad(format!("cannot listen on {:?}: {msg}", self.listen)));
                 }
-                Err(anyhow::anyhow!("opening the zenoh session: {msg}"))
+                Err(NetError::Zenoh(format!("opening the session: {msg}")))
             }
         }
     }
 }
 
 /// Why an id could not be claimed.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum ClaimError {
     /// The requested id is held (or being claimed first) by another session.
-    Taken {
-        id: u32,
-        holder: String,
-    },
+    #[error("robot id {id} is already taken by the agent with zenoh id {holder}; refusing to run a duplicate")]
+    Taken { id: u32, holder: String },
     /// `--id auto` found no free id.
-    Full {
-        n: usize,
-    },
+    #[error("no free robot id: all {n} ids of the mission are taken")]
+    Full { n: usize },
+    #[error("zenoh: {0}")]
     Zenoh(String),
 }
-
-impl std::fmt::Display for ClaimError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            ClaimError::Taken { id, holder } => {
-                write!(
-                    f,
-                    "robot id {id} is already taken by the agent with zenoh id {holder}; refusing to run a duplicate"
-                )
-            }
-            ClaimError::Full { n } => write!(f, "no free robot id: all {n} ids of the mission are taken"),
-            ClaimError::Zenoh(e) => write!(f, "zenoh: {e}"),
-        }
-    }
-}
-
-impl std::error::Error for ClaimError {}
 
 /// The (id, zid) pairs of the tokens matching `key` right now.
 async fn tokens_now(session: &zenoh::Session, keys: &Keys, key: String) -> Result<Vec<Token>, ClaimError> {
@@ -355,7 +201,7 @@ pub async fn claim_id(
             .map_err(|e| ClaimError::Zenoh(e.to_string()))?;
         tokio::time::sleep(settle).await;
         let alive = tokens_now(session, keys, keys.alive_id(id)).await?;
-        let claims = tokens_now(session, keys, keys.k(&format!("claim/{id}/*"))).await?;
+        let claims = tokens_now(session, keys, keys.claims_id(id)).await?;
         let holder = alive.iter().find_map(|t| match t {
             Token::Robot { zid, .. } if *zid != me => Some(zid.clone()),
             _ => None,
@@ -384,6 +230,54 @@ pub async fn claim_id(
     }
 }
 
+/// Why the mission could not be fetched.
+#[derive(Debug, thiserror::Error)]
+pub enum FetchError {
+    #[error("could not fetch the mission: nobody answered on key {key} within {timeout_s:.0} s (is the world running and reachable?)")]
+    NoAnswer { key: String, timeout_s: f64 },
+    /// The world served a mission this build refuses (the user's to fix: exit status 2).
+    #[error("{0}")]
+    Mission(#[source] mission::SpecError),
+    #[error("zenoh get: {0}")]
+    Zenoh(String),
+}
+
+/// Asks the world for the mission until `timeout`, saying in the log that it waits.
+pub async fn fetch_mission(session: &zenoh::Session, keys: &Keys, timeout: std::time::Duration) -> Result<mission::Mission, FetchError> {
+    let deadline = std::time::Instant::now() + timeout;
+    let mut said = false;
+    loop {
+        // With nobody serving the key, `get` ends at once with no reply: retry until the deadline.
+        let replies = session
+            .get(keys.mission())
+            .timeout(std::time::Duration::from_secs(1))
+            .await
+            .map_err(|e| FetchError::Zenoh(e.to_string()))?;
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                let bytes = sample.payload().to_bytes();
+                // The mission's size is unknown before it is parsed: validate the team only.
+                match mission::wire::decode(&bytes, keys.team(), usize::MAX) {
+                    Ok(mission::wire::Body::Mission { toml }) => {
+                        return mission::Mission::parse(&format!("mission from {}", keys.mission()), &toml)
+                            .map_err(FetchError::Mission);
+                    }
+                    Ok(_) => tracing::warn!("unexpected reply on {}", keys.mission()),
+                    Err(e) => tracing::warn!(error = %e, "undecodable mission reply"),
+                }
+            }
+        }
+        if std::time::Instant::now() >= deadline {
+            return Err(FetchError::NoAnswer { key: keys.mission(), timeout_s: timeout.as_secs_f64() });
+        }
+        if !said {
+            tracing::info!(key = %keys.mission(), "waiting for the world to serve the mission");
+            said = true;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    }
+}
+
 /// Milliseconds since the Unix epoch (event timestamps; the only wall-clock read of the
 /// network layer).
 pub fn unix_ms() -> u64 {
@@ -402,31 +296,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn keys_and_ids() {
-        let k = Keys::new("t1");
-        assert_eq!(k.pose(3), "deformo/t1/pose/3");
-        assert_eq!(Keys::id_of(&k.cmd(12)), Some(12));
-        assert_eq!(Keys::id_of(&k.alive_world()), None);
-        assert_eq!(k.parse_token(&k.alive(4, "ab12")), Some(Token::Robot { id: 4, zid: "ab12".into() }));
-        assert_eq!(k.parse_token(&k.claim(2, "ff")), Some(Token::Claim { id: 2, zid: "ff".into() }));
-        assert_eq!(k.parse_token(&k.alive_world()), Some(Token::World));
-        assert_eq!(Keys::new("other").parse_token(&k.alive(4, "ab12")), None);
-    }
-
-    #[test]
-    fn token_table_counts_holders() {
-        let mut t = TokenTable::default();
-        assert_eq!(t.apply(1, "a", true), Some(true));
-        assert_eq!(t.apply(1, "b", true), None);
-        assert_eq!(t.apply(1, "a", false), None);
-        assert_eq!(t.apply(1, "b", false), Some(false));
-    }
-
-    #[test]
     fn malformed_endpoint_is_bad_input() {
         let a = ZenohArgs { connect: vec!["nonsense".into()], ..Default::default() };
         let e = a.to_config().unwrap_err();
-        assert!(e.downcast_ref::<BadZenohArgs>().is_some(), "{e}");
+        assert!(matches!(e, NetError::Bad(_)), "{e}");
+        assert_eq!(mission::exit::status_of(&e), 2);
         let ok = ZenohArgs {
             connect: vec!["tcp/127.0.0.1:7447".into()],
             listen: vec!["tcp/127.0.0.1:0".into()],

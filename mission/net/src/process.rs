@@ -5,19 +5,7 @@
 use std::future::Future;
 use std::process::ExitCode;
 
-use crate::BadZenohArgs;
-
-/// An error the user must fix (exit status 2).
-#[derive(Debug)]
-pub struct BadInput(pub String);
-
-impl std::fmt::Display for BadInput {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for BadInput {}
+pub use mission::exit::BadInput;
 
 /// Parses the command line; on `--help`/`--version` or an error, the exit code to return.
 pub fn parse_args<A: clap::Parser>() -> Result<A, ExitCode> {
@@ -55,14 +43,7 @@ pub fn block_on(main: impl Future<Output = anyhow::Result<ExitCode>>) -> ExitCod
     };
     match rt.block_on(main) {
         Ok(code) => code,
-        Err(e) if e.downcast_ref::<BadInput>().is_some() || e.downcast_ref::<BadZenohArgs>().is_some() => {
-            eprintln!("error: {e}");
-            ExitCode::from(2)
-        }
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(1)
-        }
+        Err(e) => exit_with(&e),
     }
 }
 
@@ -83,4 +64,16 @@ pub fn exit_with_parent() {
     if let Err(e) = spawned {
         eprintln!("warning: cannot watch the parent process: {e}");
     }
+}
+
+/// Prints an error on one line and returns its exit status ([`mission::exit::status_of`]: 2
+/// when the user must fix something, else 1).
+pub fn exit_with(e: &anyhow::Error) -> ExitCode {
+    let status = mission::exit::status_of(e.as_ref());
+    if status == 2 {
+        eprintln!("error: {e}");
+    } else {
+        eprintln!("error: {e:#}");
+    }
+    ExitCode::from(status)
 }

@@ -12,7 +12,7 @@ use anyhow::Result;
 use mission::law::{Gains, Law, Vec3};
 use mission::Mission;
 use serde::Serialize;
-use sim_world::rng::Rng;
+use mission::rng::Rng;
 
 use super::plot::{self, Item, Panel, Scene, Series};
 use super::polygon::self_intersects;

@@ -16,7 +16,7 @@ pub fn run_with(
     object: Option<ElasticObject>,
     mut each: impl FnMut(&Simulation, &Sample) -> bool,
 ) -> bool {
-    let mut sim = Simulation::new(mission);
+    let mut sim = Simulation::new(mission).expect("experiment missions schedule no fault");
     if object.is_some() {
         sim.set_object(object);
     }

@@ -8,7 +8,7 @@ use anyhow::Result;
 use mission::law::{Gains, Law, Vec3};
 use mission::{Mission, ObjectKind, ObjectSpec, WorldSpec};
 use serde::Serialize;
-use sim_world::rng::Rng;
+use mission::rng::Rng;
 
 use super::plot::{self, Item, Panel, Scene, Series};
 use super::run::{xy, MissionText, Trace};

@@ -7,6 +7,20 @@
 
 use serde::{Deserialize, Serialize};
 
+/// The random streams of a run, one per purpose, so that e.g. adding sensing noise does not
+/// change which messages are lost. One definition for the world and the agents: the
+/// simulator and the processes must draw alike.
+pub mod stream {
+    /// Per-robot actuation parameters (gains, speed limits).
+    pub const PARAMS: u64 = 1;
+    /// Motion and sensing noise, direction errors.
+    pub const MOTION: u64 = 2;
+    /// The world's emulated links (sensing out, commands in).
+    pub const NET: u64 = 3;
+    /// Agent i's emulated link on the poses it receives: stream `AGENT_NET + i`.
+    pub const AGENT_NET: u64 = 1000;
+}
+
 /// xoshiro256** with its full state exposed for checkpoints.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Rng {

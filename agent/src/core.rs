@@ -1,0 +1,333 @@
+//! The controller of one robot, sans I/O: [`AgentCore`] takes events ([`Input`]) with the
+//! time they happened and returns what to publish ([`Output`]). [`crate::AgentNode`] wraps it
+//! with the protocol (decoding, timers, emulated link).
+//!
+//! The agent computes only its own column u_i of the global controller, from its own sensed
+//! position and the latest positions its peers broadcast. It never sees another robot's
+//! position from the world.
+//!
+//! Membership: a peer is live while its liveliness token exists and its last position is
+//! fresher than `stale_after`. The controller runs on the live sub-team (see
+//! [`mission::Formation::sub_team`]): each survivor heads for its own place in the full target.
+//! In lockstep the world's member list is used instead, so that every agent computes with
+//! exactly the same sub-team at tick k.
+
+use std::collections::BTreeSet;
+
+use mission::event::Event;
+use mission::law::{Formation, KrickSums, Vec3};
+use mission::Mission;
+
+/// What happened.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Input {
+    /// The world sensed this robot at tick `tick`.
+    Sensed { tick: u64, pos: Vec3, target: usize, lockstep: bool, members: Vec<u32> },
+    /// Peer `id` broadcast its position of tick `tick`.
+    Pose { id: u32, tick: u64, pos: Vec3 },
+    /// Peer `id`'s liveliness token appeared.
+    PeerUp(u32),
+    /// Peer `id`'s liveliness token vanished.
+    PeerDown(u32),
+    /// The world's liveliness token appeared or vanished.
+    World(bool),
+    /// The control timer fired (at the mission rate): check staleness.
+    Tick,
+}
+
+/// What to do.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Output {
+    /// Broadcast our position (sensed at world tick `tick`) to the team.
+    Pose { tick: u64, pos: Vec3 },
+    /// Send our velocity command, computed from our sensing of tick `tick`, to the world.
+    Command { tick: u64, vel: Vec3 },
+    /// Something worth recording.
+    Event(Event),
+}
+
+/// Tuning of an agent.
+#[derive(Clone, Copy, Debug)]
+pub struct AgentConfig {
+    /// A peer (or our own sensing) older than this (s) is stale.
+    pub stale_after: f64,
+}
+
+impl AgentConfig {
+    /// The default staleness timeout: 10 control periods but at least 250 ms. A few periods
+    /// per the design; the floor keeps a 100 Hz team from dropping peers on the tens-of-ms
+    /// scheduling stalls these shared machines show.
+    pub fn for_mission(m: &Mission) -> AgentConfig {
+        AgentConfig { stale_after: (10.0 * m.dt()).max(0.25) }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Entry {
+    tick: u64,
+    pos: Vec3,
+    /// When we received it (driver time, s).
+    at: f64,
+}
+
+#[derive(Clone, Debug)]
+struct Own {
+    tick: u64,
+    pos: Vec3,
+    target: usize,
+    at: f64,
+}
+
+/// Why the agent is not moving its robot.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Hold {
+    None,
+    NoSensing,
+    TooFewLive,
+    BadShape,
+}
+
+/// One robot's controller state.
+pub struct AgentCore {
+    mission: Mission,
+    id: u32,
+    cfg: AgentConfig,
+    tokens: BTreeSet<u32>,
+    table: Vec<Option<Entry>>,
+    own: Option<Own>,
+    members: Vec<u32>,
+    /// is_member[j]: j is in `members` (a pose is checked in O(1): a 1 000-robot team
+    /// delivers a million poses per tick).
+    is_member: Vec<bool>,
+    formation: Option<Formation>,
+    lockstep: bool,
+    /// Lockstep: the tick we sensed and still owe a command for.
+    pending: Option<u64>,
+    /// Lockstep: how many members (other than us) have no pose of the pending tick yet.
+    missing: usize,
+    hold: Hold,
+    affine_dropped: bool,
+    world_up: bool,
+}
+
+impl AgentCore {
+    /// A core for robot `id` of `mission` (the id was validated by the caller).
+    pub fn new(mission: Mission, id: u32, cfg: AgentConfig) -> AgentCore {
+        let n = mission.n();
+        assert!((id as usize) < n, "agent id {id} outside 0..{n}");
+        AgentCore {
+            mission,
+            id,
+            cfg,
+            tokens: BTreeSet::new(),
+            table: vec![None; n],
+            own: None,
+            members: Vec::new(),
+            is_member: vec![false; n],
+            formation: None,
+            lockstep: false,
+            pending: None,
+            missing: 0,
+            hold: Hold::NoSensing,
+            affine_dropped: false,
+            world_up: false,
+        }
+    }
+
+    pub fn id(&self) -> u32 {
+        self.id
+    }
+
+    /// The live sub-team this agent computes with (sorted ids, itself included).
+    pub fn members(&self) -> &[u32] {
+        &self.members
+    }
+
+    pub fn mission(&self) -> &Mission {
+        &self.mission
+    }
+
+    /// Feeds one event that happened at `now` (s, any monotonic origin) and appends what to
+    /// publish to `out`.
+    pub fn handle(&mut self, now: f64, input: Input, out: &mut Vec<Output>) {
+        match input {
+            Input::Sensed { tick, pos, target, lockstep, members } => {
+                if target >= self.mission.targets.len() {
+                    return; // the driver validated ids; a bad target index is dropped too
+                }
+                if self.own.as_ref().is_some_and(|o| tick < o.tick) {
+                    return; // an older sample overtaken by a newer one
+                }
+                self.lockstep = lockstep;
+                self.own = Some(Own { tick, pos, target, at: now });
+                out.push(Output::Pose { tick, pos });
+                if lockstep {
+                    let members: Vec<u32> = members.into_iter().filter(|&m| (m as usize) < self.table.len()).collect();
+                    self.set_members(now, members, out);
+                    self.pending = Some(tick);
+                    self.missing = self
+                        .members
+                        .iter()
+                        .filter(|&&j| j != self.id && !self.table[j as usize].is_some_and(|e| e.tick == tick))
+                        .count();
+                    self.try_lockstep(out);
+                } else {
+                    self.refresh_members(now, out);
+                    self.command(tick, out);
+                }
+            }
+            Input::Pose { id, tick, pos } => {
+                if id == self.id || id as usize >= self.table.len() {
+                    return;
+                }
+                let slot = &mut self.table[id as usize];
+                let old = slot.map(|e| e.tick);
+                if old.is_none_or(|o| tick >= o) {
+                    *slot = Some(Entry { tick, pos, at: now });
+                    if let (Some(k), true) = (self.pending, self.is_member[id as usize]) {
+                        // Keep the count of members still missing tick k's pose.
+                        match (old == Some(k), tick == k) {
+                            (false, true) => self.missing -= 1,
+                            (true, false) => self.missing += 1,
+                            _ => {}
+                        }
+                    }
+                }
+                // Free-running, a peer that (re)appears is taken in at the next control tick,
+                // not on its first pose: one membership change per tick, not one per peer
+                // (a robot joining a 1 000-robot team would otherwise see 999 changes).
+                if self.lockstep {
+                    self.try_lockstep(out);
+                }
+            }
+            Input::PeerUp(id) => {
+                if id != self.id && (id as usize) < self.table.len() {
+                    self.tokens.insert(id);
+                    // Only a peer with a fresh position can change the membership.
+                    let fresh = self.table[id as usize].is_some_and(|e| now - e.at <= self.cfg.stale_after);
+                    if !self.lockstep && fresh {
+                        self.refresh_members(now, out);
+                    }
+                }
+            }
+            Input::PeerDown(id) => {
+                if self.tokens.remove(&id) && !self.lockstep && self.is_member[id as usize] {
+                    self.refresh_members(now, out);
+                }
+            }
+            Input::World(up) => {
+                if up != self.world_up {
+                    self.world_up = up;
+                    out.push(Output::Event(if up { Event::WorldUp {} } else { Event::WorldDown {} }));
+                }
+            }
+            Input::Tick => {
+                if !self.lockstep {
+                    self.refresh_members(now, out);
+                }
+                let fresh = self.own.as_ref().is_some_and(|o| now - o.at <= self.cfg.stale_after);
+                if !fresh && !self.lockstep {
+                    self.set_hold(Hold::NoSensing, out);
+                }
+            }
+        }
+    }
+
+    /// Free-running membership: ourselves plus every peer with a token and a fresh position.
+    fn refresh_members(&mut self, now: f64, out: &mut Vec<Output>) {
+        let stale = self.cfg.stale_after;
+        let mut m: Vec<u32> = self
+            .tokens
+            .iter()
+            .copied()
+            .filter(|&j| self.table[j as usize].is_some_and(|e| now - e.at <= stale))
+            .collect();
+        m.push(self.id);
+        m.sort_unstable();
+        self.set_members(now, m, out);
+    }
+
+    fn set_members(&mut self, now: f64, members: Vec<u32>, out: &mut Vec<Output>) {
+        if members == self.members {
+            return;
+        }
+        let old: BTreeSet<u32> = self.members.iter().copied().collect();
+        let new: BTreeSet<u32> = members.iter().copied().collect();
+        let joined: Vec<u32> = new.difference(&old).copied().collect();
+        let left: Vec<u32> = old.difference(&new).copied().collect();
+        out.push(Output::Event(Event::Membership { members: members.clone(), joined, left, t_agent: now }));
+        for &j in &self.members {
+            self.is_member[j as usize] = false;
+        }
+        for &j in &members {
+            self.is_member[j as usize] = true;
+        }
+        self.members = members;
+        // C_b⁺ and c_s of the sub-team are recomputed here, on a membership change only.
+        let ids: Vec<usize> = self.members.iter().map(|&j| j as usize).collect();
+        self.formation =
+            if ids.len() >= 2 { Formation::sub_team(self.mission.dim, &self.mission.shape, &ids).ok() } else { None };
+        if let Some(f) = &self.formation {
+            let wants_affine = self.mission.controller.gains.alpha_g > 0.0;
+            if wants_affine && !f.has_affine() && !self.affine_dropped {
+                self.affine_dropped = true;
+                out.push(Output::Event(Event::AffineDropped {
+                    members: self.members.clone(),
+                    why: "live sub-shape is not of full rank".into(),
+                }));
+            } else if f.has_affine() {
+                self.affine_dropped = false;
+            }
+        }
+    }
+
+    fn try_lockstep(&mut self, out: &mut Vec<Output>) {
+        let Some(k) = self.pending else { return };
+        if self.missing == 0 {
+            self.pending = None;
+            self.command(k, out);
+        }
+    }
+
+    /// Computes and emits our column u_i for the sensing of `tick`.
+    fn command(&mut self, tick: u64, out: &mut Vec<Output>) {
+        let Some(own) = self.own.clone() else { return };
+        if self.members.len() < 2 || !self.members.contains(&self.id) {
+            self.set_hold(Hold::TooFewLive, out);
+            out.push(Output::Command { tick, vel: Vec3::zeros() });
+            return;
+        }
+        let Some(f) = &self.formation else {
+            self.set_hold(Hold::BadShape, out);
+            out.push(Output::Command { tick, vel: Vec3::zeros() });
+            return;
+        };
+        let q: Vec<Vec3> = self
+            .members
+            .iter()
+            .map(|&j| if j == self.id { own.pos } else { self.table[j as usize].map(|e| e.pos).unwrap_or(own.pos) })
+            .collect();
+        let me = self.members.iter().position(|&j| j == self.id).expect("self is a member");
+        let target = self.mission.targets[own.target].target;
+        let ctl = &self.mission.controller;
+        let s = f.snapshot(&q, &target);
+        let ks = ctl.needs_krick_sums().then(|| KrickSums::new(f, &s, &q));
+        let vel = ctl.command(&s, ks.as_ref(), me, q[me]);
+        self.set_hold(Hold::None, out);
+        out.push(Output::Command { tick, vel });
+    }
+
+    fn set_hold(&mut self, h: Hold, out: &mut Vec<Output>) {
+        if h == self.hold {
+            return;
+        }
+        let members = self.members.clone();
+        self.hold = h;
+        out.push(Output::Event(match h {
+            Hold::None => Event::Moving { members },
+            Hold::NoSensing => Event::HoldNoSensing { members },
+            Hold::TooFewLive => Event::HoldTooFewLive { members },
+            Hold::BadShape => Event::HoldDegenerateSubShape { members },
+        }));
+    }
+}

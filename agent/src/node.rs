@@ -1,0 +1,329 @@
+//! The agent node, sans I/O: one robot's whole protocol as a state machine in the shape of
+//! quinn-proto's `Connection`, around the controller core ([`crate::AgentCore`]). The `agent`
+//! binary's driver and the simulator's in-process network run this same code.
+//!
+//! The contract:
+//! - feed it with [`AgentNode::handle`] (bytes received on a key, a liveliness change, or a
+//!   message already typed by an in-process network) and [`AgentNode::handle_timeout`];
+//! - then drain [`AgentNode::poll_transmit`] until `None` (what to publish, on which topic);
+//! - then sleep until [`AgentNode::poll_timeout`] or the next input. Only `handle` and
+//!   `handle_timeout` change that answer; spurious wake-ups are harmless.
+//!
+//! What lives here: decoding and validation of what arrives (dropped and counted), the
+//! mission's emulated link on received poses (delay, jitter, loss), the control timer, the
+//! counters and their report to the world, and the events kept while the world is down (sent,
+//! with their own timestamps, when it is back).
+
+use std::collections::VecDeque;
+
+use mission::keys::{Keys, Token, TokenTable, Topic};
+use mission::law::Vec3;
+use mission::link::{DelayQueue, LinkModel};
+use mission::rng::{stream, Rng};
+use mission::wire::{self, Body, Counters};
+use mission::Mission;
+
+use crate::core::{AgentConfig, AgentCore, Input as CoreInput, Output as CoreOutput};
+
+/// Events kept while the world is down (a few per second at most: membership and holds).
+pub const MAX_UNSENT_EVENTS: usize = 10_000;
+/// Seconds between two reports of the counters to the world.
+pub const STATS_EVERY_S: f64 = 1.0;
+
+/// What the agent is told.
+#[derive(Clone, Debug)]
+pub enum Input<'a> {
+    /// `payload` arrived on `key` (our `sense/<id>` or a peer's `pose/<j>`).
+    Message { key: &'a str, payload: &'a [u8] },
+    /// A liveliness token under `alive/**` appeared (`up`) or vanished.
+    Liveliness { key: &'a str, up: bool },
+    /// A message from an in-process network whose peers are our own nodes (the simulator):
+    /// already typed, so it is not decoded again.
+    Typed { topic: Topic, body: Body },
+}
+
+/// Something to publish.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Transmit {
+    pub topic: Topic,
+    pub body: Body,
+}
+
+/// One robot's agent.
+pub struct AgentNode {
+    core: AgentCore,
+    keys: Keys,
+    id: u32,
+    link: LinkModel,
+    net_rng: Rng,
+    delayed: DelayQueue<(u32, u64, Vec3)>,
+    tokens: TokenTable,
+    counters: Counters,
+    world_up: bool,
+    unsent: Vec<Body>,
+    period: f64,
+    next_tick: f64,
+    next_stats: f64,
+    unix_origin_ms: u64,
+    out: Vec<CoreOutput>,
+    transmits: VecDeque<Transmit>,
+}
+
+impl AgentNode {
+    /// Robot `id`'s agent (the id was validated against the mission), started at `now`;
+    /// its events are stamped `unix_origin_ms + 1000 · now`.
+    pub fn new(mission: Mission, id: u32, cfg: AgentConfig, now: f64, unix_origin_ms: u64) -> AgentNode {
+        let link = LinkModel::from_spec(&mission.world);
+        let net_rng = Rng::stream(mission.world.seed, stream::AGENT_NET + id as u64);
+        let period = mission.dt();
+        AgentNode {
+            keys: Keys::new(&mission.name),
+            core: AgentCore::new(mission, id, cfg),
+            id,
+            link,
+            net_rng,
+            delayed: DelayQueue::default(),
+            tokens: TokenTable::default(),
+            counters: Counters::default(),
+            world_up: false,
+            unsent: Vec::new(),
+            period,
+            next_tick: now,
+            next_stats: now + STATS_EVERY_S,
+            unix_origin_ms,
+            out: Vec::new(),
+            transmits: VecDeque::new(),
+        }
+    }
+
+    pub fn id(&self) -> u32 {
+        self.id
+    }
+
+    /// The controller core (membership, formation).
+    pub fn core(&self) -> &AgentCore {
+        &self.core
+    }
+
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// Events waiting for the world.
+    pub fn unsent_events(&self) -> usize {
+        self.unsent.len()
+    }
+
+    /// Feeds one input received at `now`.
+    pub fn handle(&mut self, now: f64, input: Input<'_>) {
+        self.counters.received += 1;
+        match input {
+            Input::Liveliness { key, up } => match self.keys.parse_token(key) {
+                Some(Token::World) => {
+                    self.world_up = up;
+                    self.core.handle(now, CoreInput::World(up), &mut self.out);
+                }
+                Some(Token::Robot { id, zid }) if (id as usize) < self.core.mission().n() => {
+                    if let Some(live) = self.tokens.apply(id, &zid, up) {
+                        let i = if live { CoreInput::PeerUp(id) } else { CoreInput::PeerDown(id) };
+                        self.core.handle(now, i, &mut self.out);
+                    }
+                }
+                _ => {}
+            },
+            Input::Message { key, payload } => {
+                let n = self.core.mission().n();
+                let decoded = match self.keys.parse_topic(key) {
+                    Some(topic) => wire::decode_for_key(payload, &self.core.mission().name, n, topic.id())
+                        .map(|b| (topic, b))
+                        .map_err(|e| e.to_string()),
+                    None => Err(format!("not a key of team {}", self.keys.team())),
+                };
+                match decoded {
+                    Ok((topic, body)) => self.body(now, topic, body),
+                    Err(e) => {
+                        tracing::debug!(%key, error = %e, "dropped message");
+                        self.counters.dropped += 1;
+                    }
+                }
+            }
+            Input::Typed { topic, body } => self.body(now, topic, body),
+        }
+        self.flush(now);
+    }
+
+    /// The time has come (see [`AgentNode::poll_timeout`]).
+    pub fn handle_timeout(&mut self, now: f64) {
+        while let Some((id, tick, pos)) = self.delayed.pop_due(now) {
+            self.core.handle(now, CoreInput::Pose { id, tick, pos }, &mut self.out);
+        }
+        if now >= self.next_tick {
+            self.core.handle(now, CoreInput::Tick, &mut self.out);
+            // Missed ticks are skipped, not made up (tokio's `MissedTickBehavior::Skip`).
+            let behind = ((now - self.next_tick) / self.period).floor() + 1.0;
+            self.next_tick += behind * self.period;
+        }
+        if now >= self.next_stats {
+            self.transmits.push_back(self.stats());
+            self.next_stats = now + STATS_EVERY_S;
+        }
+        self.flush(now);
+    }
+
+    /// The counters' last report, for a clean stop.
+    pub fn shutdown(&mut self) -> Transmit {
+        self.stats()
+    }
+
+    /// The next message to publish.
+    pub fn poll_transmit(&mut self) -> Option<Transmit> {
+        self.transmits.pop_front()
+    }
+
+    /// When [`AgentNode::handle_timeout`] is next due.
+    pub fn poll_timeout(&self) -> Option<f64> {
+        let t = self.next_tick.min(self.next_stats);
+        Some(self.delayed.next_due().map_or(t, |d| d.min(t)))
+    }
+
+    fn stats(&self) -> Transmit {
+        Transmit { topic: Topic::Stats(self.id), body: Body::Stats { id: self.id, counters: self.counters } }
+    }
+
+    fn body(&mut self, now: f64, topic: Topic, body: Body) {
+        match (topic, body) {
+            (Topic::Sense(i), Body::Sensed { tick, pos, target, lockstep, members, .. }) if i == self.id => {
+                let input = CoreInput::Sensed { tick, pos: wire::from_wire(pos), target: target as usize, lockstep, members };
+                self.core.handle(now, input, &mut self.out);
+            }
+            (Topic::Pose(_), Body::Pose { id, tick, pos }) if id != self.id => {
+                // The team link's emulated delay and loss, applied on reception.
+                match self.link.draw_s(&mut self.net_rng) {
+                    None => self.counters.dropped += 1,
+                    Some(d) if d > 0.0 => {
+                        self.counters.delayed += 1;
+                        self.delayed.push(now + d, (id, tick, wire::from_wire(pos)));
+                    }
+                    Some(_) => self.core.handle(now, CoreInput::Pose { id, tick, pos: wire::from_wire(pos) }, &mut self.out),
+                }
+            }
+            _ => self.counters.dropped += 1,
+        }
+    }
+
+    /// Turns the core's outputs into transmits.
+    fn flush(&mut self, now: f64) {
+        let id = self.id;
+        for o in std::mem::take(&mut self.out) {
+            let t = match o {
+                CoreOutput::Pose { tick, pos } => {
+                    Transmit { topic: Topic::Pose(id), body: Body::Pose { id, tick, pos: wire::to_wire(pos) } }
+                }
+                CoreOutput::Command { tick, vel } => {
+                    Transmit { topic: Topic::Cmd(id), body: Body::Command { id, tick, vel: wire::to_wire(vel) } }
+                }
+                CoreOutput::Event(event) => {
+                    tracing::info!(?event, "event");
+                    let unix_ms = self.unix_origin_ms + (now * 1000.0).round().max(0.0) as u64;
+                    let body = Body::Event { id, unix_ms, event };
+                    // Events go to the world's records: while it is down they wait here, with
+                    // their original timestamps, and follow it when it comes back.
+                    if !self.world_up {
+                        if self.unsent.len() < MAX_UNSENT_EVENTS {
+                            self.unsent.push(body);
+                        }
+                        continue;
+                    }
+                    for b in self.unsent.drain(..) {
+                        self.counters.sent += 1;
+                        self.transmits.push_back(Transmit { topic: Topic::Event(id), body: b });
+                    }
+                    Transmit { topic: Topic::Event(id), body }
+                }
+            };
+            self.counters.sent += 1;
+            self.transmits.push_back(t);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mission::event::Event;
+
+    fn mission(world: &str) -> Mission {
+        let text = format!(
+            "name = \"t\"\n[shape]\npoints = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]\n[[target]]\ncentroid = [0.0, 0.0]\n\
+             [control]\nlaw = \"decoupled\"\n[world]\n{world}\n"
+        );
+        Mission::parse("t.toml", &text).unwrap()
+    }
+
+    fn drain(a: &mut AgentNode) -> Vec<Transmit> {
+        std::iter::from_fn(|| a.poll_transmit()).collect()
+    }
+
+    fn sensed(tick: u64) -> Body {
+        Body::Sensed { id: 0, tick, t: 0.0, pos: [0.0; 3], target: 0, lockstep: false, members: vec![] }
+    }
+
+    #[test]
+    fn events_wait_while_the_world_is_down_and_follow_it_with_their_own_stamps() {
+        let m = mission("");
+        let keys = Keys::new("t");
+        let mut a = AgentNode::new(m.clone(), 0, AgentConfig::for_mission(&m), 0.0, 1_000_000);
+        a.handle(0.0, Input::Liveliness { key: &keys.alive_world(), up: true });
+        a.handle(0.1, Input::Liveliness { key: &keys.alive(1, "z1"), up: true });
+        drain(&mut a);
+        a.handle(0.5, Input::Liveliness { key: &keys.alive_world(), up: false });
+        // While the world is down, the agent holds still and keeps what it observes.
+        a.handle(0.6, Input::Typed { topic: Topic::Sense(0), body: sensed(1) });
+        let out = drain(&mut a);
+        assert!(out.iter().all(|t| !matches!(t.body, Body::Event { .. })), "an event was sent to a world that is down");
+        assert!(a.unsent_events() >= 2, "world-down and the hold were not kept");
+        a.handle(2.0, Input::Liveliness { key: &keys.alive_world(), up: true });
+        let sent: Vec<(u64, Event)> = drain(&mut a)
+            .into_iter()
+            .filter_map(|t| match t.body {
+                Body::Event { unix_ms, event, .. } => Some((unix_ms, event)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(sent.first().map(|e| (e.0, e.1.clone())), Some((1_000_500, Event::WorldDown {})));
+        assert!(sent.iter().any(|(ms, e)| *ms == 1_000_600 && matches!(e, Event::Membership { .. })), "{sent:?}");
+        assert_eq!(sent.last().map(|e| e.1.clone()), Some(Event::WorldUp {}));
+        assert_eq!(a.unsent_events(), 0);
+    }
+
+    #[test]
+    fn received_poses_go_through_the_missions_link_and_wake_the_driver_when_due() {
+        let m = mission("delay_ms = 40.0");
+        let mut a = AgentNode::new(m.clone(), 0, AgentConfig::for_mission(&m), 0.0, 0);
+        a.handle_timeout(0.0);
+        drain(&mut a);
+        let pose = Body::Pose { id: 1, tick: 3, pos: [1.0, 0.0, 0.0] };
+        a.handle(1.0, Input::Typed { topic: Topic::Pose(1), body: pose.clone() });
+        assert_eq!(a.counters().delayed, 1);
+        let due = a.poll_timeout().unwrap();
+        // The control timer (every 10 ms) comes first; the pose is released 40 ms after arrival.
+        assert!(due <= 1.04 + 1e-9);
+        let mut t = 1.0;
+        while t < 1.04 - 1e-9 {
+            t = a.poll_timeout().unwrap().max(t);
+            a.handle_timeout(t.min(1.039));
+            if t >= 1.039 {
+                break;
+            }
+        }
+        assert_eq!(a.core().members(), [0], "the pose arrived before its delay");
+        a.handle(1.04, Input::Liveliness { key: &Keys::new("t").alive(1, "z"), up: true });
+        a.handle_timeout(1.05);
+        assert_eq!(a.core().members(), [0, 1], "the delayed pose never arrived");
+        // Garbage on a pose key is dropped and counted, never panics.
+        let before = a.counters().dropped;
+        a.handle(1.06, Input::Message { key: "deformo/t/pose/1", payload: &[1, 2, 3] });
+        a.handle(1.06, Input::Message { key: "deformo/t/pose/zz", payload: &wire::encode("t", &pose) });
+        assert_eq!(a.counters().dropped, before + 2);
+    }
+}

@@ -1,0 +1,226 @@
+//! The team's key expressions, all under the team's namespace `deformo/<team>`, and their
+//! parsing. Pure string work: the nodes parse what they receive here, the drivers only declare.
+//!
+//! | key                         | from → to       | body                 |
+//! |-----------------------------|-----------------|----------------------|
+//! | `deformo/<team>/mission`    | world queryable | `Mission`            |
+//! | `deformo/<team>/sense/<i>`  | world → robot i | `Sensed`             |
+//! | `deformo/<team>/pose/<i>`   | robot i → team  | `Pose`               |
+//! | `deformo/<team>/cmd/<i>`    | robot i → world | `Command`            |
+//! | `deformo/<team>/event/<i>`  | robot i → world | `Event`              |
+//! | `deformo/<team>/stats/<i>`  | robot i → world | `Stats`              |
+//! | `deformo/<team>/alive/<i>/<zid>` | liveliness | robot i's token, held by session zid |
+//! | `deformo/<team>/alive/world`| liveliness      | token of the world   |
+//! | `deformo/<team>/claim/<i>/<zid>` | liveliness | session zid is claiming id i (settling) |
+
+/// The root of every key.
+pub const ROOT: &str = "deformo";
+
+/// Key expressions of one team.
+#[derive(Clone, Debug)]
+pub struct Keys {
+    team: String,
+}
+
+impl Keys {
+    pub fn new(team: &str) -> Keys {
+        Keys { team: team.to_string() }
+    }
+
+    pub fn team(&self) -> &str {
+        &self.team
+    }
+
+    fn k(&self, rest: &str) -> String {
+        format!("{ROOT}/{}/{rest}", self.team)
+    }
+
+    pub fn mission(&self) -> String {
+        self.k("mission")
+    }
+    pub fn sense(&self, id: u32) -> String {
+        self.k(&format!("sense/{id}"))
+    }
+    pub fn pose(&self, id: u32) -> String {
+        self.k(&format!("pose/{id}"))
+    }
+    pub fn poses(&self) -> String {
+        self.k("pose/*")
+    }
+    pub fn cmd(&self, id: u32) -> String {
+        self.k(&format!("cmd/{id}"))
+    }
+    pub fn cmds(&self) -> String {
+        self.k("cmd/*")
+    }
+    pub fn event(&self, id: u32) -> String {
+        self.k(&format!("event/{id}"))
+    }
+    pub fn events(&self) -> String {
+        self.k("event/*")
+    }
+    pub fn stats(&self, id: u32) -> String {
+        self.k(&format!("stats/{id}"))
+    }
+    pub fn all_stats(&self) -> String {
+        self.k("stats/*")
+    }
+    /// Robot `id`'s liveliness token, held by the session `zid` (the zid in the key lets a
+    /// second claimant of the same id name the holder).
+    pub fn alive(&self, id: u32, zid: &str) -> String {
+        self.k(&format!("alive/{id}/{zid}"))
+    }
+    pub fn alive_world(&self) -> String {
+        self.k("alive/world")
+    }
+    /// Every liveliness token of the team (robots and world).
+    pub fn alive_all(&self) -> String {
+        self.k("alive/**")
+    }
+    /// Every robot token for one id.
+    pub fn alive_id(&self, id: u32) -> String {
+        self.k(&format!("alive/{id}/*"))
+    }
+    pub fn claim(&self, id: u32, zid: &str) -> String {
+        self.k(&format!("claim/{id}/{zid}"))
+    }
+    pub fn claims(&self) -> String {
+        self.k("claim/**")
+    }
+    /// Every claim token for one id.
+    pub fn claims_id(&self, id: u32) -> String {
+        self.k(&format!("claim/{id}/*"))
+    }
+
+    /// The key of a data topic.
+    pub fn topic(&self, t: Topic) -> String {
+        match t {
+            Topic::Sense(i) => self.sense(i),
+            Topic::Pose(i) => self.pose(i),
+            Topic::Cmd(i) => self.cmd(i),
+            Topic::Event(i) => self.event(i),
+            Topic::Stats(i) => self.stats(i),
+        }
+    }
+
+    /// Parses a data key of this team (`deformo/<team>/pose/3` → `Pose(3)`).
+    pub fn parse_topic(&self, key: &str) -> Option<Topic> {
+        let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?.strip_prefix(self.team.as_str())?.strip_prefix('/')?;
+        let (kind, id) = rest.split_once('/')?;
+        let id: u32 = id.parse().ok()?;
+        Some(match kind {
+            "sense" => Topic::Sense(id),
+            "pose" => Topic::Pose(id),
+            "cmd" => Topic::Cmd(id),
+            "event" => Topic::Event(id),
+            "stats" => Topic::Stats(id),
+            _ => return None,
+        })
+    }
+
+    /// Parses a liveliness key of this team.
+    pub fn parse_token(&self, key: &str) -> Option<Token> {
+        let rest = key.strip_prefix(&format!("{ROOT}/{}/", self.team))?;
+        let mut seg = rest.split('/');
+        let kind = seg.next()?;
+        let first = seg.next()?;
+        match (kind, first) {
+            ("alive", "world") => Some(Token::World),
+            ("alive", id) => Some(Token::Robot { id: id.parse().ok()?, zid: seg.next()?.to_string() }),
+            ("claim", id) => Some(Token::Claim { id: id.parse().ok()?, zid: seg.next()?.to_string() }),
+            _ => None,
+        }
+    }
+
+    /// The robot id at the end of `key` (`…/pose/3` → 3), if it is one.
+    pub fn id_of(key: &str) -> Option<u32> {
+        key.rsplit('/').next()?.parse().ok()
+    }
+}
+
+/// A parsed liveliness key.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Token {
+    World,
+    Robot { id: u32, zid: String },
+    Claim { id: u32, zid: String },
+}
+
+/// Which sessions hold each robot id's token. Two sessions may hold the same id for a moment
+/// (a refused duplicate); an id is live while at least one token for it exists.
+#[derive(Clone, Debug, Default)]
+pub struct TokenTable {
+    holders: std::collections::BTreeMap<u32, std::collections::BTreeSet<String>>,
+}
+
+impl TokenTable {
+    /// Applies a Put (`up`) or Delete of robot `id`'s token held by `zid`. Returns
+    /// `Some(true)` when the id became live, `Some(false)` when it stopped being live.
+    pub fn apply(&mut self, id: u32, zid: &str, up: bool) -> Option<bool> {
+        let set = self.holders.entry(id).or_default();
+        let was = !set.is_empty();
+        if up {
+            set.insert(zid.to_string());
+        } else {
+            set.remove(zid);
+        }
+        let is = !set.is_empty();
+        (was != is).then_some(is)
+    }
+}
+
+/// A data topic of the team: what a node publishes on, and what it receives from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Topic {
+    /// World → robot i.
+    Sense(u32),
+    /// Robot i → team.
+    Pose(u32),
+    /// Robot i → world.
+    Cmd(u32),
+    /// Robot i → world.
+    Event(u32),
+    /// Robot i → world.
+    Stats(u32),
+}
+
+impl Topic {
+    /// The robot id in the key.
+    pub fn id(self) -> u32 {
+        match self {
+            Topic::Sense(i) | Topic::Pose(i) | Topic::Cmd(i) | Topic::Event(i) | Topic::Stats(i) => i,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_and_ids() {
+        let k = Keys::new("t1");
+        assert_eq!(k.pose(3), "deformo/t1/pose/3");
+        assert_eq!(Keys::id_of(&k.cmd(12)), Some(12));
+        assert_eq!(Keys::id_of(&k.alive_world()), None);
+        assert_eq!(k.parse_token(&k.alive(4, "ab12")), Some(Token::Robot { id: 4, zid: "ab12".into() }));
+        assert_eq!(k.parse_token(&k.claim(2, "ff")), Some(Token::Claim { id: 2, zid: "ff".into() }));
+        assert_eq!(k.parse_token(&k.alive_world()), Some(Token::World));
+        assert_eq!(Keys::new("other").parse_token(&k.alive(4, "ab12")), None);
+        for t in [Topic::Sense(0), Topic::Pose(3), Topic::Cmd(12), Topic::Event(1), Topic::Stats(7)] {
+            assert_eq!(k.parse_topic(&k.topic(t)), Some(t));
+        }
+        assert_eq!(k.parse_topic("deformo/t1/pose/x"), None);
+        assert_eq!(k.parse_topic("deformo/t10/pose/1"), None);
+        assert_eq!(k.parse_topic("deformo/t1/alive/1/zz"), None);
+    }
+
+    #[test]
+    fn token_table_counts_holders() {
+        let mut t = TokenTable::default();
+        assert_eq!(t.apply(1, "a", true), Some(true));
+        assert_eq!(t.apply(1, "b", true), None);
+        assert_eq!(t.apply(1, "a", false), None);
+        assert_eq!(t.apply(1, "b", false), Some(false));
+    }
+}

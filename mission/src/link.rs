@@ -1,0 +1,164 @@
+//! What the network does to a message: a delay with jitter, or its loss — the `[world]`
+//! section's `delay_ms`, `jitter_ms` and `dropout`.
+//!
+//! The networked world applies it to the messages it sends and receives, each agent to the
+//! poses it receives; the simulator runs those same nodes on a virtual clock, so a perturbed
+//! link means the same thing in `mission simulate` and in `mission run`. Pure: times are
+//! seconds on whatever monotonic clock the caller uses.
+
+use std::cmp::{Ordering, Reverse};
+use std::collections::BinaryHeap;
+
+use crate::rng::Rng;
+use crate::WorldSpec;
+
+/// Delay and loss of one message class, from the `[world]` section.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LinkModel {
+    /// Mean one-way delay, ms.
+    pub delay_ms: f64,
+    /// Uniform jitter ± ms around the mean (the delay never goes below 0).
+    pub jitter_ms: f64,
+    /// Probability of loss.
+    pub dropout: f64,
+}
+
+impl LinkModel {
+    pub fn from_spec(w: &WorldSpec) -> LinkModel {
+        LinkModel { delay_ms: w.delay_ms, jitter_ms: w.jitter_ms, dropout: w.dropout }
+    }
+
+    /// A perfect link.
+    pub fn ideal() -> LinkModel {
+        LinkModel { delay_ms: 0.0, jitter_ms: 0.0, dropout: 0.0 }
+    }
+
+    pub fn is_ideal(&self) -> bool {
+        self.delay_ms == 0.0 && self.jitter_ms == 0.0 && self.dropout == 0.0
+    }
+
+    /// The fate of one message: `None` if lost, else its delay in seconds. Draws nothing from
+    /// `rng` for a perfect link, so an ideal run consumes no random numbers here.
+    pub fn draw_s(&self, rng: &mut Rng) -> Option<f64> {
+        if self.is_ideal() {
+            return Some(0.0);
+        }
+        if rng.chance(self.dropout) {
+            return None;
+        }
+        let jitter = if self.jitter_ms > 0.0 { rng.range(-self.jitter_ms, self.jitter_ms) } else { 0.0 };
+        Some((self.delay_ms + jitter).max(0.0) / 1000.0)
+    }
+}
+
+/// Messages held back until a time (s): the emulation of delay. A binary heap, so that a
+/// robot of a 1 000-robot team holding a thousand poses in flight pays O(log n) per message
+/// (the simulator delivers ~10⁶ poses per tick at that size).
+#[derive(Debug)]
+pub struct DelayQueue<T> {
+    heap: BinaryHeap<Reverse<Due<T>>>,
+    seq: u64,
+}
+
+#[derive(Debug)]
+struct Due<T> {
+    at: f64,
+    seq: u64,
+    msg: T,
+}
+
+impl<T> PartialEq for Due<T> {
+    fn eq(&self, o: &Self) -> bool {
+        self.cmp(o) == Ordering::Equal
+    }
+}
+impl<T> Eq for Due<T> {}
+impl<T> PartialOrd for Due<T> {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl<T> Ord for Due<T> {
+    /// Earliest first; equal times in the order they were pushed (deterministic).
+    fn cmp(&self, o: &Self) -> Ordering {
+        self.at.total_cmp(&o.at).then(self.seq.cmp(&o.seq))
+    }
+}
+
+impl<T> Default for DelayQueue<T> {
+    fn default() -> Self {
+        DelayQueue { heap: BinaryHeap::new(), seq: 0 }
+    }
+}
+
+impl<T> DelayQueue<T> {
+    /// Holds `msg` until `due`.
+    pub fn push(&mut self, due: f64, msg: T) {
+        self.seq += 1;
+        self.heap.push(Reverse(Due { at: due, seq: self.seq, msg }));
+    }
+
+    /// The earliest due time, if any.
+    pub fn next_due(&self) -> Option<f64> {
+        self.heap.peek().map(|Reverse(d)| d.at)
+    }
+
+    /// Removes and returns the earliest message if it is due at or before `now`.
+    pub fn pop_due(&mut self, now: f64) -> Option<T> {
+        if self.next_due()? <= now {
+            self.heap.pop().map(|Reverse(d)| d.msg)
+        } else {
+            None
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.heap.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.heap.is_empty()
+    }
+
+    pub fn clear(&mut self) {
+        self.heap.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dropout_rate_and_delay_range() {
+        let link = LinkModel { delay_ms: 20.0, jitter_ms: 10.0, dropout: 0.1 };
+        let mut rng = Rng::new(5);
+        let n = 100_000;
+        let mut lost = 0;
+        for _ in 0..n {
+            match link.draw_s(&mut rng) {
+                None => lost += 1,
+                Some(d) => assert!((0.010..=0.030).contains(&d)),
+            }
+        }
+        let rate = lost as f64 / n as f64;
+        assert!((rate - 0.1).abs() < 0.005, "loss rate {rate}");
+    }
+
+    #[test]
+    fn delay_queue_releases_in_due_order_then_push_order() {
+        let mut q = DelayQueue::default();
+        q.push(0.3, "c");
+        q.push(0.1, "a");
+        q.push(0.3, "d");
+        q.push(0.2, "b");
+        assert_eq!(q.next_due(), Some(0.1));
+        assert_eq!(q.pop_due(0.05), None);
+        let mut got = Vec::new();
+        while let Some(m) = q.pop_due(0.3) {
+            got.push(m);
+        }
+        assert_eq!(got, ["a", "b", "c", "d"]);
+        assert!(q.is_empty());
+    }
+}

@@ -1,0 +1,197 @@
+//! `sim-world`: the networked world process. A driver that only moves bytes, timers and files
+//! around [`sim_world::node::WorldNode`], which owns the whole protocol: it opens the run
+//! directory, the Zenoh session, the subscribers and publishers, feeds the node what arrives,
+//! publishes what it hands back, writes its records and sleeps until it asks to be woken.
+//!
+//! Exit status: 0 every target reached, 2 bad input, 1 anything else (including a run that
+//! ended without reaching every target).
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Parser;
+use mission::exit::BadInput;
+use mission::wire::{self, Body};
+use mission_net::{process, Keys, ZenohArgs};
+use sim_world::node::{Input, Output, WorldConfig, WorldNode};
+use sim_world::rundir::RunDir;
+use tokio::sync::mpsc;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::SampleKind;
+
+/// The world of a deformo team: true positions, kinematics, perturbations, records.
+#[derive(Parser, Debug)]
+#[command(name = "sim-world", version, about)]
+struct Args {
+    /// The mission file (TOML). Not needed with --resume (the run directory keeps a copy).
+    #[arg(required_unless_present = "resume")]
+    mission: Option<PathBuf>,
+    /// Directory for trajectory.csv, metrics.csv, events.jsonl, summary.json and checkpoints.
+    #[arg(long, required_unless_present = "resume")]
+    out: Option<PathBuf>,
+    /// Continue the run recorded in DIR from its last checkpoint, appending to its records.
+    /// Given with a mission and `--out DIR` (the same DIR), a DIR without a checkpoint starts
+    /// the mission afresh there: one command line for a container's first start and restarts.
+    #[arg(long, value_name = "DIR")]
+    resume: Option<PathBuf>,
+    /// Simulated seconds between checkpoints (each one syncs the records to disk first).
+    #[arg(long, default_value_t = 0.25)]
+    checkpoint_every_s: f64,
+    /// Deterministic mode: integrate tick k only once every live robot's tick-k command is in.
+    #[arg(long)]
+    lockstep: bool,
+    /// Seconds to wait for every robot's agent before starting with those present.
+    #[arg(long, default_value_t = 30.0)]
+    wait_agents_s: f64,
+    /// Keep running until the mission's duration even after every target is reached.
+    #[arg(long)]
+    full_duration: bool,
+    /// Print a JSON status line (prefixed `STATUS `) on stdout twice a second.
+    #[arg(long)]
+    status: bool,
+    /// Exit when the process that started this one exits (used by `mission run`).
+    #[arg(long)]
+    exit_with_parent: bool,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+fn main() -> ExitCode {
+    let args = match process::parse_args::<Args>() {
+        Ok(a) => a,
+        Err(code) => return code,
+    };
+    process::init_tracing();
+    if args.exit_with_parent {
+        process::exit_with_parent();
+    }
+    process::block_on(run(args))
+}
+
+/// What the Zenoh callbacks hand to the loop.
+enum Net {
+    Msg { key: String, bytes: Vec<u8> },
+    Alive { key: String, up: bool },
+}
+
+fn open(args: &Args) -> anyhow::Result<RunDir> {
+    if !(args.checkpoint_every_s.is_finite() && args.checkpoint_every_s > 0.0) {
+        return Err(BadInput(format!("--checkpoint-every-s {}: must be a positive number", args.checkpoint_every_s)).into());
+    }
+    match (&args.mission, &args.out, &args.resume) {
+        (Some(_), out, Some(dir)) if out.as_ref() != Some(dir) => {
+            Err(BadInput("--resume DIR with a mission file needs --out DIR, the same DIR".into()).into())
+        }
+        (Some(file), Some(out), resume) if resume.is_none() || !RunDir::has_checkpoint(out) => {
+            Ok(RunDir::create(file, out)?)
+        }
+        (_, _, Some(dir)) => Ok(RunDir::resume(dir)?),
+        _ => Err(BadInput("give a mission file and --out DIR, or --resume DIR".into()).into()),
+    }
+}
+
+async fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let mut dir = open(&args)?;
+    let mission = dir.mission.clone();
+    let clock = Instant::now();
+    let now = || clock.elapsed().as_secs_f64();
+    let cfg = WorldConfig {
+        lockstep: args.lockstep,
+        paced: false,
+        full_duration: args.full_duration,
+        wait_agents_s: args.wait_agents_s,
+        checkpoint_every_s: Some(args.checkpoint_every_s),
+        status_every_s: args.status.then_some(0.5),
+        unix_origin_ms: mission_net::unix_ms(),
+    };
+    let mut node = match &dir.checkpoint {
+        Some(ck) => WorldNode::resume(mission.clone(), cfg, ck, now()),
+        None => WorldNode::new(mission.clone(), cfg, now()),
+    }
+    .map_err(|e| BadInput(e.to_string()))?;
+
+    let keys = Keys::new(&mission.name);
+    let session = args.zenoh.open().await?;
+    tracing::info!(team = %mission.name, zid = %session.zid(), "world session open");
+    let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
+    let _token = session.liveliness().declare_token(keys.alive_world()).await.map_err(z)?;
+    let queryable = session.declare_queryable(keys.mission()).await.map_err(z)?;
+    let mission_reply = wire::encode(&mission.name, &Body::Mission { toml: dir.text.clone() });
+    let (tx, mut rx) = mpsc::channel::<Net>(8192);
+    let mut subs = Vec::new();
+    for key in [keys.cmds(), keys.events(), keys.all_stats()] {
+        let tx = tx.clone();
+        let callback = move |s: zenoh::sample::Sample| {
+            // Never block a zenoh thread: a full queue drops.
+            let _ = tx.try_send(Net::Msg { key: s.key_expr().as_str().into(), bytes: s.payload().to_bytes().into_owned() });
+        };
+        subs.push(session.declare_subscriber(key).callback(callback).await.map_err(z)?);
+    }
+    let _alive = session
+        .liveliness()
+        .declare_subscriber(keys.alive_all())
+        .history(true)
+        .callback(move |s| {
+            let _ = tx.try_send(Net::Alive { key: s.key_expr().as_str().into(), up: s.kind() == SampleKind::Put });
+        })
+        .await
+        .map_err(z)?;
+    let mut pubs = Vec::with_capacity(mission.n());
+    for i in 0..mission.n() as u32 {
+        let p = session.declare_publisher(keys.sense(i)).congestion_control(CongestionControl::Drop);
+        pubs.push(p.priority(Priority::RealTime).express(true).await.map_err(z)?);
+    }
+    let mut sigterm =
+        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("SIGTERM handler")?;
+    let parent = std::os::unix::process::parent_id();
+    let mut parent_check = tokio::time::interval(Duration::from_millis(100));
+
+    loop {
+        while let Some(t) = node.poll_transmit() {
+            if let Err(e) = pubs[t.topic.id() as usize].put(wire::encode(&mission.name, &t.body)).await {
+                tracing::warn!(topic = ?t.topic, error = %e, "publishing failed");
+            }
+        }
+        while let Some(o) = node.poll_output() {
+            match o {
+                Output::Record(r) => dir.records.write(&r).context("writing the records")?,
+                Output::Event(e) => dir.records.event(&e).context("writing events.jsonl")?,
+                Output::Checkpoint(mut ck) => dir.checkpoint(&mut ck).context("writing checkpoint.json")?,
+                Output::Status(s) => {
+                    let mut out = std::io::stdout().lock();
+                    let _ = writeln!(out, "STATUS {}", serde_json::to_string(&s)?);
+                    let _ = out.flush();
+                }
+                Output::Done(s) => {
+                    dir.records.finish(&s).context("writing summary.json")?;
+                    tracing::info!(converged = s.converged, "world done");
+                    let _ = session.close().await;
+                    return Ok(if s.converged { ExitCode::SUCCESS } else { ExitCode::from(1) });
+                }
+            }
+        }
+        let wake = node.poll_timeout().map_or(clock + Duration::from_secs(3600), |t| clock + Duration::from_secs_f64(t));
+        tokio::select! {
+            Some(m) = rx.recv() => match m {
+                Net::Msg { key, bytes } => node.handle(now(), Input::Message { key: &key, payload: &bytes }),
+                Net::Alive { key, up } => node.handle(now(), Input::Liveliness { key: &key, up }),
+            },
+            Ok(q) = queryable.recv_async() => {
+                if let Err(e) = q.reply(keys.mission(), mission_reply.clone()).await {
+                    tracing::warn!(error = %e, "answering a mission query failed");
+                }
+            }
+            _ = tokio::time::sleep_until(wake.into()) => node.handle_timeout(now()),
+            _ = parent_check.tick(), if args.exit_with_parent => {
+                if mission_net::parent_gone(parent) {
+                    node.interrupt(now());
+                }
+            }
+            _ = tokio::signal::ctrl_c() => node.interrupt(now()),
+            _ = sigterm.recv() => node.interrupt(now()),
+        }
+    }
+}

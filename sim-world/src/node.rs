@@ -1,0 +1,774 @@
+//! The world node, sans I/O: the whole protocol of the world process as a state machine in
+//! the shape of quinn-proto's `Connection`. The `sim-world` binary's driver and the
+//! simulator's in-process network ([`crate::team`]) run this same code.
+//!
+//! The contract:
+//! - feed it with [`WorldNode::handle`] (bytes received on a key, a liveliness change, or a
+//!   message already typed by an in-process network) and [`WorldNode::handle_timeout`];
+//! - then drain [`WorldNode::poll_transmit`] (what to publish, on which topic) and
+//!   [`WorldNode::poll_output`] (records, events, checkpoints, status lines, the summary)
+//!   until both say `None`;
+//! - then sleep until [`WorldNode::poll_timeout`] or the next input. Only `handle`,
+//!   `handle_timeout` and [`WorldNode::interrupt`] change that answer; spurious wake-ups
+//!   are harmless.
+//!
+//! Time is seconds on the driver's monotonic clock (`now`); wall-clock stamps of events are
+//! `unix_origin_ms + 1000 · now`. Everything a test would want to check lives here: decoding
+//! and validation, the emulated link, tick pacing, lockstep resends on membership changes,
+//! the watchdog, live-set and formation events, checkpoint timing, outages and the summary.
+
+use std::collections::{BTreeSet, VecDeque};
+
+use mission::event::{Event, EventRecord, Source};
+use mission::keys::{Keys, Token, TokenTable, Topic};
+use mission::law::Vec3;
+use mission::link::{DelayQueue, LinkModel};
+use mission::rng::{stream, Rng};
+use mission::wire::{self, Body, Counters};
+use mission::Mission;
+use serde::{Deserialize, Serialize};
+
+use crate::reach::{Progress, Reach, Sample};
+use crate::record::{ObjectSample, Record, RecordLengths};
+use crate::summary::{FinalErrors, Latency, Mode, Outage, Status, Summary, WorldStats};
+use crate::world::{watchdog_s, World, WorldState};
+
+/// How many recent sensing publications per robot are remembered for latency matching.
+const LATENCY_WINDOW: usize = 64;
+/// At most this many latency samples are kept (a 100 Hz, 20-robot run of 10 min is 1.2 M).
+const LATENCY_CAP: usize = 1 << 20;
+/// How often a lockstep world says it is still waiting, and a waiting world how many are in.
+const WAIT_LOG_S: f64 = 5.0;
+/// A lockstep world still missing commands this long after it sent tick k's sensing sends it
+/// again: an agent that subscribed after the last sending (a restarted one declares its token
+/// before its subscribers) would otherwise never hear of tick k, and the team would stall.
+/// Resending is harmless: the same tick's sensing is the same measurement.
+const LOCKSTEP_RESEND_S: f64 = 0.2;
+
+/// How a world runs.
+#[derive(Clone, Debug)]
+pub struct WorldConfig {
+    /// Integrate tick k only once every live robot's tick-k command is in.
+    pub lockstep: bool,
+    /// Lockstep ticks no faster than the control rate. The simulator's virtual clock sets it
+    /// (so simulated and virtual time agree and faults land on their tick); the process
+    /// runs lockstep as fast as its team answers.
+    pub paced: bool,
+    /// Keep running for the whole duration after every target is reached.
+    pub full_duration: bool,
+    /// Seconds to wait for every robot's agent before starting with those present.
+    pub wait_agents_s: f64,
+    /// Simulated seconds between checkpoints; `None` writes none.
+    pub checkpoint_every_s: Option<f64>,
+    /// Wall seconds between status lines; `None` prints none.
+    pub status_every_s: Option<f64>,
+    /// ms since the Unix epoch at `now = 0`.
+    pub unix_origin_ms: u64,
+}
+
+impl WorldConfig {
+    /// The world of `mission run` and of the `sim-world` binary's defaults.
+    pub fn process(lockstep: bool, full_duration: bool, unix_origin_ms: u64) -> WorldConfig {
+        WorldConfig {
+            lockstep,
+            paced: false,
+            full_duration,
+            wait_agents_s: 30.0,
+            checkpoint_every_s: Some(0.25),
+            status_every_s: None,
+            unix_origin_ms,
+        }
+    }
+}
+
+/// What the world is told.
+#[derive(Clone, Debug)]
+pub enum Input<'a> {
+    /// `payload` arrived on `key` (a `cmd/*`, `event/*` or `stats/*` key of the team).
+    Message { key: &'a str, payload: &'a [u8] },
+    /// A liveliness token under `alive/**` appeared (`up`) or vanished.
+    Liveliness { key: &'a str, up: bool },
+    /// A message from an in-process network whose peers are our own nodes (the simulator):
+    /// already typed, so it is not decoded again.
+    Typed { topic: Topic, body: Body },
+}
+
+/// Something to publish.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Transmit {
+    pub topic: Topic,
+    pub body: Body,
+}
+
+/// Something for the driver's files and terminal.
+#[derive(Clone, Debug)]
+pub enum Output {
+    /// Append one sample to the records.
+    Record(Box<Record>),
+    /// Append one line to `events.jsonl`.
+    Event(EventRecord),
+    /// Sync the records, fill in their lengths, write `checkpoint.json` atomically. Comes
+    /// before the record of its tick: a checkpoint never points past what is on disk.
+    Checkpoint(Box<Checkpoint>),
+    /// Print a status line.
+    Status(Status),
+    /// The run is over: write `summary.json` and exit (0 if `converged`).
+    Done(Box<Summary>),
+}
+
+/// Everything the world needs to continue a run after a crash.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// The tick whose sample has NOT been recorded yet, the positions, the object.
+    #[serde(flatten)]
+    pub world: WorldState,
+    pub progress: Progress,
+    pub net_rng: Rng,
+    pub counters: Counters,
+    pub dropped_by_reason: std::collections::BTreeMap<String, u64>,
+    /// Robots live when the checkpoint was taken.
+    pub live: Vec<u32>,
+    /// Filled by the driver after syncing the records.
+    #[serde(flatten)]
+    pub lengths: RecordLengths,
+    pub unix_ms: u64,
+    pub lockstep: bool,
+    pub full_duration: bool,
+    /// The world outages so far.
+    #[serde(default)]
+    pub outages: Vec<Outage>,
+}
+
+impl Checkpoint {
+    /// Whether this checkpoint fits `mission` (robots, targets, object, finite numbers).
+    pub fn check(&self, mission: &Mission) -> Result<(), String> {
+        World::new(mission).check(&self.world)?;
+        let p = &self.progress;
+        if p.reached_at.len() != mission.targets.len() || p.active >= mission.targets.len() {
+            return Err("its targets do not match the mission's".into());
+        }
+        if let Some(&i) = self.live.iter().find(|&&i| i as usize >= mission.n()) {
+            return Err(format!("robot {i} is live in it but outside the mission"));
+        }
+        if self.world.k > mission.steps() {
+            return Err(format!("its tick {} is past the mission's last, {}", self.world.k, mission.steps()));
+        }
+        Ok(())
+    }
+}
+
+/// Why a world cannot start.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WorldError {
+    #[error(
+        "lockstep cannot emulate the mission's delay_ms/jitter_ms/dropout (a lost command would stall it \
+         for ever); run it free-running, or in `mission simulate`"
+    )]
+    LockstepLink,
+    #[error("the checkpoint does not fit the mission: {0}")]
+    Checkpoint(String),
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Cmd {
+    tick: u64,
+    vel: Vec3,
+    at: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Phase {
+    /// Waiting for the team until `deadline`.
+    Waiting { deadline: f64 },
+    /// Stepping since `t0` (from tick `k0`).
+    Stepping { t0: f64, k0: u64 },
+    Done,
+}
+
+/// The networked world.
+pub struct WorldNode {
+    mission: Mission,
+    keys: Keys,
+    cfg: WorldConfig,
+    world: World,
+    reach: Reach,
+    link: LinkModel,
+    net_rng: Rng,
+    tokens: TokenTable,
+    /// Robots whose liveliness token exists.
+    alive: BTreeSet<u32>,
+    cmds: Vec<Option<Cmd>>,
+    stopped: Vec<bool>,
+    watchdog: f64,
+    sent_at: Vec<VecDeque<(u64, f64)>>,
+    latency: Vec<f64>,
+    stats: WorldStats,
+    delayed_cmds: DelayQueue<(u32, u64, Vec3)>,
+    delayed_sense: DelayQueue<Transmit>,
+    phase: Phase,
+    /// How many tokens to wait for before stepping.
+    wait_for: usize,
+    /// Lockstep: the members tick k's sensing was sent with.
+    members: Vec<u32>,
+    /// Tick k's sensed positions: measured once, whoever asks again gets the same.
+    sensed: Vec<Vec3>,
+    /// When tick k's sensing was last sent.
+    sent: f64,
+    prev_live: Vec<u32>,
+    prev_inside: bool,
+    last_sample: Option<Sample>,
+    outages: Vec<Outage>,
+    created: f64,
+    next_status: f64,
+    next_log: f64,
+    transmits: VecDeque<Transmit>,
+    outputs: VecDeque<Output>,
+}
+
+impl WorldNode {
+    /// A fresh world at `now`, waiting for its team.
+    pub fn new(mission: Mission, cfg: WorldConfig, now: f64) -> Result<WorldNode, WorldError> {
+        if cfg.lockstep && !mission.world.is_link_ideal() {
+            return Err(WorldError::LockstepLink);
+        }
+        let n = mission.n();
+        let w = &mission.world;
+        let mut node = WorldNode {
+            keys: Keys::new(&mission.name),
+            world: World::new(&mission),
+            reach: Reach::new(&mission),
+            link: LinkModel::from_spec(w),
+            net_rng: Rng::stream(w.seed, stream::NET),
+            tokens: TokenTable::default(),
+            alive: BTreeSet::new(),
+            cmds: vec![None; n],
+            stopped: vec![false; n],
+            watchdog: watchdog_s(&mission),
+            sent_at: vec![VecDeque::new(); n],
+            latency: Vec::new(),
+            stats: WorldStats::default(),
+            delayed_cmds: DelayQueue::default(),
+            delayed_sense: DelayQueue::default(),
+            phase: Phase::Waiting { deadline: now + cfg.wait_agents_s },
+            wait_for: n,
+            members: Vec::new(),
+            sensed: Vec::new(),
+            sent: now,
+            prev_live: Vec::new(),
+            prev_inside: false,
+            last_sample: None,
+            outages: Vec::new(),
+            created: now,
+            next_status: now,
+            next_log: now,
+            transmits: VecDeque::new(),
+            outputs: VecDeque::new(),
+            cfg,
+            mission,
+        };
+        node.event(now, None, Event::WorldStart { lockstep: node.cfg.lockstep });
+        Ok(node)
+    }
+
+    /// A world continuing the run of checkpoint `ck` at `now`: it waits for the robots that
+    /// were live then, and records the outage since the checkpoint.
+    pub fn resume(mission: Mission, mut cfg: WorldConfig, ck: &Checkpoint, now: f64) -> Result<WorldNode, WorldError> {
+        cfg.lockstep = ck.lockstep;
+        cfg.full_duration = ck.full_duration;
+        let mut node = WorldNode::new(mission, cfg, now)?;
+        ck.check(&node.mission).map_err(WorldError::Checkpoint)?;
+        node.world.restore(&ck.world);
+        node.reach.restore(ck.progress.clone());
+        node.net_rng = ck.net_rng.clone();
+        node.stats.counters = ck.counters;
+        node.stats.dropped_by_reason = ck.dropped_by_reason.clone();
+        node.wait_for = ck.live.len();
+        let resumed = node.unix_ms(now);
+        node.outages = ck.outages.clone();
+        let duration_s = resumed.saturating_sub(ck.unix_ms) as f64 / 1000.0;
+        node.outages.push(Outage {
+            last_checkpoint_unix_ms: ck.unix_ms,
+            resumed_unix_ms: resumed,
+            duration_s,
+            resumed_at_k: ck.world.k,
+        });
+        node.event(now, None, Event::WorldResumed { k: ck.world.k, outage_upper_bound_s: duration_s });
+        Ok(node)
+    }
+
+    pub fn mission(&self) -> &Mission {
+        &self.mission
+    }
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+    /// Replaces the elastic object (before the run: experiments that build their own).
+    pub fn set_object(&mut self, object: Option<crate::object::ElasticObject>) {
+        self.world.set_object(object);
+    }
+    pub fn k(&self) -> u64 {
+        self.world.k()
+    }
+    pub fn progress(&self) -> &Progress {
+        self.reach.progress()
+    }
+    pub fn stats(&self) -> &WorldStats {
+        &self.stats
+    }
+    /// Whether the world is stepping (its team is in, or the wait is over).
+    pub fn is_stepping(&self) -> bool {
+        matches!(self.phase, Phase::Stepping { .. })
+    }
+    pub fn is_done(&self) -> bool {
+        self.phase == Phase::Done
+    }
+
+    /// The robots the world counts as live: a token, and not stopped by the watchdog.
+    pub fn live(&self) -> Vec<u32> {
+        self.alive.iter().copied().filter(|&i| !self.stopped[i as usize]).collect()
+    }
+
+    /// Feeds one input received at `now`.
+    pub fn handle(&mut self, now: f64, input: Input<'_>) {
+        match input {
+            Input::Liveliness { key, up } => {
+                if let Some(Token::Robot { id, zid }) = self.keys.parse_token(key) {
+                    if (id as usize) < self.mission.n() {
+                        if let Some(live) = self.tokens.apply(id, &zid, up) {
+                            self.token(now, id, live);
+                        }
+                    }
+                }
+            }
+            Input::Message { key, payload } => match self.keys.parse_topic(key) {
+                None => self.drop_msg("bad-key"),
+                Some(topic) => match wire::decode_for_key(payload, &self.mission.name, self.mission.n(), topic.id()) {
+                    Err(e) => {
+                        tracing::debug!(%key, error = %e, "dropped message");
+                        self.drop_msg(e.reason());
+                    }
+                    Ok(body) => self.body(now, topic, body),
+                },
+            },
+            Input::Typed { topic, body } => self.body(now, topic, body),
+        }
+        self.drive(now);
+    }
+
+    /// The time has come (see [`WorldNode::poll_timeout`]).
+    pub fn handle_timeout(&mut self, now: f64) {
+        self.drive(now);
+    }
+
+    /// Ends the run now (Ctrl-C, SIGTERM, parent gone): the summary says `interrupted`.
+    pub fn interrupt(&mut self, now: f64) {
+        if self.phase != Phase::Done {
+            self.finish(now, true);
+        }
+    }
+
+    /// The next message to publish.
+    pub fn poll_transmit(&mut self) -> Option<Transmit> {
+        self.transmits.pop_front()
+    }
+
+    /// The next record, event, checkpoint, status line or summary.
+    pub fn poll_output(&mut self) -> Option<Output> {
+        self.outputs.pop_front()
+    }
+
+    /// When [`WorldNode::handle_timeout`] is next due (`None`: only an input can wake it).
+    pub fn poll_timeout(&self) -> Option<f64> {
+        let due = [self.delayed_sense.next_due(), self.delayed_cmds.next_due()];
+        let phase = match self.phase {
+            Phase::Waiting { deadline } => Some(deadline.min(self.next_log)),
+            Phase::Stepping { .. } if self.cfg.lockstep && self.lockstep_ready() && self.cfg.paced => {
+                Some(self.tick_time(self.k() + 1))
+            }
+            Phase::Stepping { .. } if self.cfg.lockstep => Some(self.next_log.min(self.sent + LOCKSTEP_RESEND_S)),
+            Phase::Stepping { .. } => Some(self.tick_time(self.k() + 1)),
+            Phase::Done => return None,
+        };
+        due.into_iter().chain([phase]).flatten().min_by(f64::total_cmp)
+    }
+
+    // ---- inputs
+
+    fn body(&mut self, now: f64, topic: Topic, body: Body) {
+        match (topic, body) {
+            (Topic::Cmd(_), Body::Command { id, tick, vel }) => self.command_in(now, id, tick, wire::from_wire(vel)),
+            (Topic::Event(_), Body::Event { id, unix_ms, event }) => {
+                let t = Some(self.world.time());
+                self.outputs.push_back(Output::Event(EventRecord { t, unix_ms, source: Source::Agent, id: Some(id), event }));
+            }
+            (Topic::Stats(_), Body::Stats { id, counters }) => {
+                self.stats.agents.insert(id, counters);
+            }
+            _ => self.drop_msg("wrong-body-for-key"),
+        }
+    }
+
+    fn token(&mut self, now: f64, id: u32, up: bool) {
+        let changed = if up { self.alive.insert(id) } else { self.alive.remove(&id) };
+        if changed {
+            self.event(now, Some(id), if up { Event::AgentUp {} } else { Event::AgentDown {} });
+        }
+    }
+
+    fn drop_msg(&mut self, reason: &str) {
+        self.stats.counters.dropped += 1;
+        *self.stats.dropped_by_reason.entry(reason.to_string()).or_default() += 1;
+    }
+
+    /// A command arrived from robot `id`: through the emulated link (loss, delay).
+    fn command_in(&mut self, now: f64, id: u32, tick: u64, vel: Vec3) {
+        self.stats.counters.received += 1;
+        match self.link.draw_s(&mut self.net_rng) {
+            None => self.drop_msg("emulated-loss"),
+            Some(d) if d > 0.0 => {
+                self.stats.counters.delayed += 1;
+                self.delayed_cmds.push(now + d, (id, tick, vel));
+            }
+            Some(_) => self.apply_command(now, id, tick, vel),
+        }
+    }
+
+    fn apply_command(&mut self, now: f64, id: u32, tick: u64, vel: Vec3) {
+        let i = id as usize;
+        if self.cmds[i].is_some_and(|c| c.tick > tick) {
+            return; // overtaken by a newer command
+        }
+        self.cmds[i] = Some(Cmd { tick, vel, at: now });
+        if let Some(&(_, at)) = self.sent_at[i].iter().find(|(t, _)| *t == tick) {
+            if self.latency.len() < LATENCY_CAP {
+                self.latency.push(now - at);
+            }
+        }
+    }
+
+    // ---- the loop
+
+    /// Releases what is due, then advances the phase as far as `now` allows.
+    fn drive(&mut self, now: f64) {
+        while let Some(t) = self.delayed_sense.pop_due(now) {
+            self.transmits.push_back(t);
+        }
+        while let Some((id, tick, vel)) = self.delayed_cmds.pop_due(now) {
+            self.apply_command(now, id, tick, vel);
+        }
+        if let Phase::Waiting { deadline } = self.phase {
+            if self.alive.len() >= self.wait_for || now >= deadline {
+                tracing::info!("starting with {}/{} agents live", self.alive.len(), self.mission.n());
+                self.phase = Phase::Stepping { t0: now, k0: self.k() };
+                self.begin_tick(now);
+            } else if now >= self.next_log {
+                tracing::info!("waiting for agents: {}/{} live", self.alive.len(), self.mission.n());
+                self.next_log = now + 2.0;
+            }
+        }
+        while let Phase::Stepping { .. } = self.phase {
+            let due = now >= self.tick_time(self.k() + 1);
+            if self.cfg.lockstep {
+                let live = self.live();
+                if live != self.members {
+                    // A robot came or went while we waited: ask again with the new team.
+                    self.members = live;
+                    self.sensing(now);
+                } else if !self.lockstep_ready() && now >= self.sent + LOCKSTEP_RESEND_S {
+                    self.sensing(now);
+                }
+                if !self.lockstep_ready() || (self.cfg.paced && !due) {
+                    if now >= self.next_log {
+                        tracing::warn!(tick = self.k(), members = ?self.members, "lockstep: still waiting for commands");
+                        self.next_log = now + WAIT_LOG_S;
+                    }
+                    break;
+                }
+            } else if !due {
+                break;
+            }
+            self.end_tick(now);
+        }
+    }
+
+    /// The wall (driver) time at which tick `k` starts.
+    fn tick_time(&self, k: u64) -> f64 {
+        match self.phase {
+            Phase::Stepping { t0, k0 } => t0 + (k - k0) as f64 * self.mission.dt(),
+            _ => f64::INFINITY,
+        }
+    }
+
+    /// Lockstep: whether every member's command for tick k is in.
+    fn lockstep_ready(&self) -> bool {
+        let k = self.k();
+        !self.members.is_empty() && self.members.iter().all(|&i| self.cmds[i as usize].is_some_and(|c| c.tick == k))
+    }
+
+    /// Tick k begins: checkpoint, sample and record Q_k, events, then hand out tick k's sensing
+    /// (or finish).
+    fn begin_tick(&mut self, now: f64) {
+        let Phase::Stepping { k0, .. } = self.phase else { return };
+        let k = self.k();
+        if let Some(every_s) = self.cfg.checkpoint_every_s {
+            let every = ((every_s / self.mission.dt()).round() as u64).max(1);
+            if (k - k0).is_multiple_of(every) {
+                let ck = self.checkpoint(now);
+                self.outputs.push_back(Output::Checkpoint(Box::new(ck)));
+            }
+        }
+        let live = self.live();
+        let sample = self.reach.sample(k, self.world.time(), self.world.positions(), &live);
+        if sample.live != self.prev_live {
+            self.event(now, None, Event::LiveSet { live: sample.live.clone() });
+        }
+        let formation = (sample.live.clone(), sample.target);
+        if sample.inside && (!self.prev_inside || sample.live != self.prev_live) {
+            self.event(now, None, Event::FormationIn { live: formation.0, target: formation.1 });
+        } else if !sample.inside && self.prev_inside {
+            self.event(now, None, Event::FormationOut { live: formation.0, target: formation.1 });
+        }
+        self.prev_inside = sample.inside;
+        self.prev_live = sample.live.clone();
+        let object = self.world.object().map(|o| ObjectSample { x: o.positions().to_vec(), deformation: o.deformation() });
+        self.outputs.push_back(Output::Record(Box::new(Record {
+            sample: sample.clone(),
+            q: self.world.positions().to_vec(),
+            object,
+        })));
+        if let Some(j) = sample.reached {
+            self.event(now, None, Event::TargetReached { target: j });
+        }
+        if let Some(every) = self.cfg.status_every_s.filter(|_| now >= self.next_status) {
+            self.outputs.push_back(Output::Status(Status::of(&sample, self.mission.n())));
+            self.next_status = now + every;
+        }
+        let done = self.reach.progress().done() && !self.cfg.full_duration;
+        self.last_sample = Some(sample);
+        if done || k >= self.mission.steps() {
+            self.finish(now, false);
+            return;
+        }
+        self.members = live;
+        self.sensed = (0..self.mission.n()).map(|i| self.world.sense(i)).collect();
+        self.sensing(now);
+    }
+
+    /// The sensing of tick k for every robot, through the emulated link (lost ones are counted
+    /// and left out).
+    fn sensing(&mut self, now: f64) {
+        let n = self.mission.n();
+        let k = self.k();
+        let members = self.live();
+        let mut sent = 0;
+        self.sent = now;
+        for i in 0..n {
+            let pos = self.sensed[i];
+            let Some(d) = self.link.draw_s(&mut self.net_rng) else {
+                self.drop_msg("emulated-loss");
+                continue;
+            };
+            let s = &mut self.sent_at[i];
+            s.push_back((k, now + d));
+            if s.len() > LATENCY_WINDOW {
+                s.pop_front();
+            }
+            let t = Transmit {
+                topic: Topic::Sense(i as u32),
+                body: Body::Sensed {
+                    id: i as u32,
+                    tick: k,
+                    t: self.world.time(),
+                    pos: wire::to_wire(pos),
+                    target: self.reach.progress().active as u32,
+                    lockstep: self.cfg.lockstep,
+                    members: members.clone(),
+                },
+            };
+            sent += 1;
+            if d > 0.0 {
+                self.stats.counters.delayed += 1;
+                self.delayed_sense.push(now + d, t);
+            } else {
+                self.transmits.push_back(t);
+            }
+        }
+        self.stats.counters.sent += sent;
+    }
+
+    /// Tick k ends: the watchdog, then Q_{k+1} from each robot's last command (ZOH).
+    fn end_tick(&mut self, now: f64) {
+        let n = self.mission.n();
+        let mut u = vec![Vec3::zeros(); n];
+        for (i, ui) in u.iter_mut().enumerate() {
+            // In lockstep the world waits for commands, so wall-clock staleness means nothing.
+            let fresh = self.cmds[i].filter(|c| self.cfg.lockstep || now - c.at <= self.watchdog);
+            match fresh {
+                Some(c) => {
+                    *ui = c.vel;
+                    if self.stopped[i] {
+                        self.stopped[i] = false;
+                        self.event(now, Some(i as u32), Event::WatchdogResume {});
+                    }
+                }
+                None => {
+                    if let Some(c) = self.cmds[i].filter(|_| !self.stopped[i]) {
+                        self.stopped[i] = true;
+                        self.event(now, Some(i as u32), Event::WatchdogStop { command_age_s: now - c.at });
+                    }
+                }
+            }
+        }
+        self.world.step(&u);
+        self.begin_tick(now);
+    }
+
+    fn checkpoint(&self, now: f64) -> Checkpoint {
+        Checkpoint {
+            world: self.world.state(),
+            progress: self.reach.progress().clone(),
+            net_rng: self.net_rng.clone(),
+            counters: self.stats.counters,
+            dropped_by_reason: self.stats.dropped_by_reason.clone(),
+            live: self.live(),
+            lengths: RecordLengths::default(),
+            unix_ms: self.unix_ms(now),
+            lockstep: self.cfg.lockstep,
+            full_duration: self.cfg.full_duration,
+            outages: self.outages.clone(),
+        }
+    }
+
+    fn finish(&mut self, now: f64, interrupted: bool) {
+        let last = match self.last_sample.take() {
+            Some(s) => s,
+            None => {
+                let live = self.live();
+                self.reach.sample(self.k(), self.world.time(), self.world.positions(), &live)
+            }
+        };
+        if self.cfg.status_every_s.is_some() {
+            self.outputs.push_back(Output::Status(Status::of(&last, self.mission.n())));
+        }
+        let converged = self.reach.progress().done();
+        let summary = Summary {
+            mission: self.mission.name.clone(),
+            law: self.mission.controller.law.name().into(),
+            n: self.mission.n(),
+            dim: self.mission.dim.n(),
+            mode: if self.cfg.lockstep { Mode::Lockstep } else { Mode::FreeRunning },
+            converged,
+            interrupted,
+            targets: self.reach.progress().outcomes(),
+            final_errors: FinalErrors::from(&last.metrics),
+            final_live: last.live.clone(),
+            steps: last.k,
+            dt: self.mission.dt(),
+            sim_time_s: last.t,
+            wall_time_s: now - self.created,
+            messages: self.stats.clone(),
+            outages: self.outages.clone(),
+            loop_latency_ms: Some(Latency::of(&self.latency)),
+            faults: Vec::new(),
+        };
+        self.event(now, None, Event::WorldEnd { converged, interrupted });
+        self.outputs.push_back(Output::Done(Box::new(summary)));
+        self.phase = Phase::Done;
+        self.transmits.clear();
+        self.delayed_sense.clear();
+    }
+
+    fn unix_ms(&self, now: f64) -> u64 {
+        self.cfg.unix_origin_ms + (now * 1000.0).round().max(0.0) as u64
+    }
+
+    fn event(&mut self, now: f64, id: Option<u32>, event: Event) {
+        tracing::info!(?id, ?event, "event");
+        let rec = EventRecord { t: Some(self.world.time()), unix_ms: self.unix_ms(now), source: Source::World, id, event };
+        self.outputs.push_back(Output::Event(rec));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mission(world: &str) -> Mission {
+        let text = format!(
+            "name = \"t\"\n[shape]\npoints = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]\n[[target]]\ncentroid = [2.0, 0.0]\n\
+             [control]\nlaw = \"decoupled\"\nrate_hz = 100.0\n[world]\n{world}\n"
+        );
+        Mission::parse("t.toml", &text).unwrap()
+    }
+
+    fn cfg(lockstep: bool) -> WorldConfig {
+        WorldConfig { wait_agents_s: 0.0, ..WorldConfig::process(lockstep, true, 0) }
+    }
+
+    fn outputs(w: &mut WorldNode) -> Vec<Output> {
+        std::iter::from_fn(|| w.poll_output()).collect()
+    }
+
+    #[test]
+    fn a_checkpoint_comes_every_quarter_second_of_simulated_time_before_its_ticks_record() {
+        let mut w = WorldNode::new(mission("duration_s = 1.0"), cfg(false), 0.0).unwrap();
+        let mut seen = Vec::new();
+        let mut now = 0.0;
+        while !w.is_done() {
+            w.handle_timeout(now);
+            for o in outputs(&mut w) {
+                match o {
+                    Output::Checkpoint(ck) => seen.push(format!("ck{}", ck.world.k)),
+                    Output::Record(r) if r.sample.k % 25 == 0 => seen.push(format!("rec{}", r.sample.k)),
+                    _ => {}
+                }
+            }
+            while w.poll_transmit().is_some() {}
+            now = w.poll_timeout().unwrap_or(now);
+        }
+        assert_eq!(seen, ["ck0", "rec0", "ck25", "rec25", "ck50", "rec50", "ck75", "rec75", "ck100", "rec100"]);
+    }
+
+    #[test]
+    fn what_cannot_be_trusted_is_dropped_and_counted_by_reason() {
+        let m = mission("");
+        let mut w = WorldNode::new(m.clone(), cfg(false), 0.0).unwrap();
+        let cmd = |id, tick| wire::encode("t", &Body::Command { id, tick, vel: [0.1, 0.0, 0.0] });
+        w.handle(0.0, Input::Message { key: "deformo/t/cmd/1", payload: &[0xff; 9] });
+        w.handle(0.0, Input::Message { key: "deformo/t/cmd/2", payload: &cmd(1, 0) });
+        w.handle(0.0, Input::Message { key: "deformo/t/stats/1", payload: &cmd(1, 0) });
+        w.handle(0.0, Input::Message { key: "deformo/t/nonsense", payload: &cmd(1, 0) });
+        w.handle(0.0, Input::Message { key: "deformo/t/cmd/1", payload: &wire::encode("other", &Body::Command { id: 1, tick: 0, vel: [0.0; 3] }) });
+        let r = &w.stats().dropped_by_reason;
+        assert_eq!(r.get("key-mismatch"), Some(&1));
+        assert_eq!(r.get("wrong-body-for-key"), Some(&1));
+        assert_eq!(r.get("bad-key"), Some(&1));
+        assert_eq!(r.get("team"), Some(&1));
+        assert_eq!(w.stats().counters.dropped, 5);
+        assert!(matches!(WorldNode::new(mission("dropout = 0.1"), cfg(true), 0.0), Err(WorldError::LockstepLink)));
+    }
+
+    #[test]
+    fn lockstep_waits_for_every_members_command_and_resends_to_latecomers() {
+        let m = mission("");
+        let keys = Keys::new("t");
+        let mut w = WorldNode::new(m, WorldConfig { wait_agents_s: 30.0, ..cfg(true) }, 0.0).unwrap();
+        for i in 0..3 {
+            w.handle(0.0, Input::Liveliness { key: &keys.alive(i, "z"), up: true });
+        }
+        assert!(w.is_stepping());
+        let sense = |w: &mut WorldNode| std::iter::from_fn(|| w.poll_transmit()).count();
+        assert_eq!(sense(&mut w), 3);
+        let cmd = |id| Input::Typed { topic: Topic::Cmd(id), body: Body::Command { id, tick: 0, vel: [0.0; 3] } };
+        w.handle(0.01, cmd(0));
+        w.handle(0.01, cmd(1));
+        assert_eq!(w.k(), 0, "stepped without robot 2's command");
+        // Nobody answers for a while: tick 0's sensing goes out again (a latecomer hears it).
+        let due = w.poll_timeout().unwrap();
+        assert!(due <= LOCKSTEP_RESEND_S + 1e-9, "{due}");
+        w.handle_timeout(due);
+        assert_eq!(sense(&mut w), 3);
+        w.handle(0.3, cmd(2));
+        assert_eq!(w.k(), 1);
+    }
+}

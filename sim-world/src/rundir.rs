@@ -1,0 +1,98 @@
+//! A run directory of the world process: a fresh run creates its records, a resumed one
+//! checks its checkpoint against the mission, then cuts the records back to it and appends.
+
+use std::path::{Path, PathBuf};
+
+use mission::exit::BadInput;
+use mission::Mission;
+
+use crate::node::Checkpoint;
+use crate::record::{self, Records};
+
+/// Why a run directory cannot be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum RunDirError {
+    /// Something the user must fix: a missing or invalid mission, checkpoint or directory.
+    #[error("{0}")]
+    Bad(#[source] BadInput),
+    #[error("{what} in {}: {source}", .dir.display())]
+    Io {
+        what: &'static str,
+        dir: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+fn bad(msg: String) -> RunDirError {
+    RunDirError::Bad(BadInput(msg))
+}
+
+/// An opened run directory.
+pub struct RunDir {
+    pub mission: Mission,
+    /// The mission file's text (served to the agents).
+    pub text: String,
+    pub dir: PathBuf,
+    pub records: Records,
+    /// The checkpoint to continue from, for a resumed run.
+    pub checkpoint: Option<Checkpoint>,
+}
+
+impl RunDir {
+    /// A fresh run of the mission in `file`, recorded into `out` (created; earlier records,
+    /// checkpoint and summary there are replaced).
+    pub fn create(file: &Path, out: &Path) -> Result<RunDir, RunDirError> {
+        let mission = Mission::load(file).map_err(|e| bad(e.to_string()))?;
+        let io = |what| move |source| RunDirError::Io { what, dir: out.to_path_buf(), source };
+        let text = std::fs::read_to_string(file).map_err(io("reading the mission"))?;
+        std::fs::create_dir_all(out).map_err(io("creating the directory"))?;
+        std::fs::write(out.join("mission.toml"), &text).map_err(io("copying the mission"))?;
+        let _ = std::fs::remove_file(out.join("checkpoint.json"));
+        let _ = std::fs::remove_file(out.join("summary.json"));
+        let records = Records::create(out, mission.dim, mission.object.is_some(), true).map_err(io("creating the records"))?;
+        Ok(RunDir { mission, text, dir: out.to_path_buf(), records, checkpoint: None })
+    }
+
+    /// Whether `dir` holds a checkpoint to resume from.
+    pub fn has_checkpoint(dir: &Path) -> bool {
+        dir.join("checkpoint.json").exists()
+    }
+
+    /// Continues the run recorded in `dir` from its last checkpoint. The checkpoint is checked
+    /// against the mission first; only then are the records cut back to it (rows after it
+    /// describe a state the crash lost, and a torn last line is cut too).
+    pub fn resume(dir: &Path) -> Result<RunDir, RunDirError> {
+        let mission_path = dir.join("mission.toml");
+        let text = std::fs::read_to_string(&mission_path)
+            .map_err(|e| bad(format!("--resume {}: cannot read {}: {e}", dir.display(), mission_path.display())))?;
+        let mission = Mission::parse(&mission_path.display().to_string(), &text).map_err(|e| bad(e.to_string()))?;
+        let ck_path = dir.join("checkpoint.json");
+        let ck: Checkpoint = std::fs::read_to_string(&ck_path)
+            .map_err(|e| bad(format!("--resume {}: cannot read {}: {e}", dir.display(), ck_path.display())))
+            .and_then(|t| serde_json::from_str(&t).map_err(|e| bad(format!("{}: {e}", ck_path.display()))))?;
+        ck.check(&mission).map_err(|e| bad(format!("{}: {e}", ck_path.display())))?;
+        let io = |what| move |source| RunDirError::Io { what, dir: dir.to_path_buf(), source };
+        let l = ck.lengths;
+        record::truncate(&dir.join("trajectory.csv"), l.trajectory_bytes).map_err(io("cutting trajectory.csv"))?;
+        record::truncate(&dir.join("metrics.csv"), l.metrics_bytes).map_err(io("cutting metrics.csv"))?;
+        if let Some((pb, mb)) = l.object_bytes {
+            record::truncate(&dir.join("object.csv"), pb).map_err(io("cutting object.csv"))?;
+            record::truncate(&dir.join("object_metrics.csv"), mb).map_err(io("cutting object_metrics.csv"))?;
+        }
+        let torn = record::cut_torn_line(&dir.join("events.jsonl")).unwrap_or(0);
+        if torn > 0 {
+            tracing::warn!(bytes = torn, "cut a torn last line off events.jsonl");
+        }
+        let records =
+            Records::append(dir, mission.dim, l.object_bytes.is_some()).map_err(io("reopening the records"))?;
+        Ok(RunDir { mission, text, dir: dir.to_path_buf(), records, checkpoint: Some(ck) })
+    }
+
+    /// Writes a checkpoint: the records are synced first and their lengths put in it, then it
+    /// is written by rename, so it never points past what is on disk.
+    pub fn checkpoint(&mut self, ck: &mut Checkpoint) -> std::io::Result<()> {
+        ck.lengths = self.records.sync_lengths()?;
+        record::write_json_atomic(&self.dir.join("checkpoint.json"), ck)
+    }
+}

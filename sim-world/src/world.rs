@@ -1,0 +1,195 @@
+//! The world model: true positions Q_k, the robots' kinematics with the `[world]`
+//! perturbations, sensing, and the elastic object they carry. One implementation, stepped by
+//! the centralized simulator's closed form and by the world node alike (rapier's
+//! `PhysicsPipeline::step` is the model: every input in the signature).
+
+use mission::law::Vec3;
+use mission::rng::{stream, Rng};
+use mission::Mission;
+use serde::{Deserialize, Serialize};
+
+use crate::object::ElasticObject;
+use crate::physics::Physics;
+
+/// The default command watchdog: 5 control periods, but at least 100 ms (a robot on a 1 kHz
+/// loop must not be stopped by one scheduling hiccup of a shared machine).
+pub fn watchdog_s(mission: &Mission) -> f64 {
+    match mission.world.watchdog_ms {
+        Some(ms) => ms / 1000.0,
+        None => (5.0 * mission.dt()).max(0.1),
+    }
+}
+
+/// True positions and everything that moves them.
+#[derive(Clone, Debug)]
+pub struct World {
+    physics: Physics,
+    motion_rng: Rng,
+    q: Vec<Vec3>,
+    /// Control tick k: `q` is the sample Q_k.
+    k: u64,
+    dt: f64,
+    /// Physics steps per control tick.
+    substeps: u32,
+    /// Motion and sensing are exact: Q_{k+1} = Q_k + dt · U is computed as written.
+    exact: bool,
+    /// The mission's elastic object, stepped after the robots every tick (its grasped
+    /// particles follow their robots).
+    object: Option<ElasticObject>,
+}
+
+/// The world's state in a checkpoint (per-robot parameters follow from the seed).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WorldState {
+    pub k: u64,
+    pub q: Vec<[f64; 3]>,
+    pub motion_rng: Rng,
+    /// The elastic object's particle positions and velocities, if the mission has one.
+    #[serde(default)]
+    pub object: Option<ObjectState>,
+}
+
+/// The elastic object's state in a checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObjectState {
+    /// Particle positions.
+    pub x: Vec<[f64; 3]>,
+    /// Particle velocities.
+    pub v: Vec<[f64; 3]>,
+}
+
+impl World {
+    /// The world at Q(0) = the mission's start, per-robot parameters drawn from the seed.
+    pub fn new(mission: &Mission) -> World {
+        let w = &mission.world;
+        let mut params_rng = Rng::stream(w.seed, stream::PARAMS);
+        let physics = Physics::new(w, mission.dim, mission.n(), &mut params_rng);
+        let substeps = match w.physics_hz {
+            Some(hz) => ((hz / mission.rate_hz).round() as u32).max(1),
+            None => 1,
+        };
+        World {
+            physics,
+            motion_rng: Rng::stream(w.seed, stream::MOTION),
+            q: mission.start.clone(),
+            k: 0,
+            dt: mission.dt(),
+            substeps,
+            exact: substeps == 1 && w.is_physically_ideal(),
+            object: mission.object.as_ref().map(|o| ElasticObject::from_spec(o, &mission.start)),
+        }
+    }
+
+    /// True positions Q_k.
+    pub fn positions(&self) -> &[Vec3] {
+        &self.q
+    }
+
+    /// Overwrites the true positions (experiments that script the robots, e.g. bending a bar).
+    pub fn set_positions(&mut self, q: &[Vec3]) {
+        self.q.copy_from_slice(q);
+    }
+
+    /// The control tick k.
+    pub fn k(&self) -> u64 {
+        self.k
+    }
+
+    /// Simulated time t = k · dt.
+    pub fn time(&self) -> f64 {
+        self.k as f64 * self.dt
+    }
+
+    pub fn physics(&self) -> &Physics {
+        &self.physics
+    }
+
+    /// Physics steps per control tick.
+    pub fn substeps(&self) -> u32 {
+        self.substeps
+    }
+
+    /// The elastic object, if there is one.
+    pub fn object(&self) -> Option<&ElasticObject> {
+        self.object.as_ref()
+    }
+
+    /// Replaces (or removes) the elastic object, e.g. one built by an experiment.
+    pub fn set_object(&mut self, object: Option<ElasticObject>) {
+        self.object = object;
+    }
+
+    /// Robot i's sensed position: the true one through the sensing noise.
+    pub fn sense(&mut self, i: usize) -> Vec3 {
+        self.physics.sense(self.q[i], &mut self.motion_rng)
+    }
+
+    /// Integrates one control tick with the commands `u` held (zero-order hold) and advances k.
+    ///
+    /// Exact world: `Q_{k+1} = Q_k + dt · U`, the paper's sampled-data system. Otherwise
+    /// q̇_i = physics_i(u_i) (gain, saturation, dead zone, direction error, noise) integrated
+    /// in `substeps` equal Euler steps. The object moves after the robots: its grasped
+    /// particles take the robots' new positions, the free ones follow by shape matching.
+    pub fn step(&mut self, u: &[Vec3]) {
+        if self.exact {
+            for (q, ui) in self.q.iter_mut().zip(u) {
+                *q += *ui * self.dt;
+            }
+        } else {
+            let h = self.dt / self.substeps as f64;
+            for _ in 0..self.substeps {
+                for (i, (q, ui)) in self.q.iter_mut().zip(u).enumerate() {
+                    *q += self.physics.velocity(i, *ui, &mut self.motion_rng) * h;
+                }
+            }
+        }
+        if let Some(obj) = self.object.as_mut() {
+            obj.step(&self.q, self.dt);
+        }
+        self.k += 1;
+    }
+
+    /// The state a checkpoint keeps.
+    pub fn state(&self) -> WorldState {
+        WorldState {
+            k: self.k,
+            q: self.q.iter().map(|p| mission::wire::to_wire(*p)).collect(),
+            motion_rng: self.motion_rng.clone(),
+            object: self.object.as_ref().map(|o| ObjectState {
+                x: o.positions().iter().map(|p| mission::wire::to_wire(*p)).collect(),
+                v: o.velocities().iter().map(|p| mission::wire::to_wire(*p)).collect(),
+            }),
+        }
+    }
+
+    /// Continues from a checkpoint's state; the caller checked it against the mission.
+    pub fn restore(&mut self, s: &WorldState) {
+        self.k = s.k;
+        self.q = s.q.iter().map(|p| mission::wire::from_wire(*p)).collect();
+        self.motion_rng = s.motion_rng.clone();
+        if let (Some(obj), Some(ObjectState { x, v })) = (self.object.as_mut(), &s.object) {
+            let x: Vec<Vec3> = x.iter().map(|p| mission::wire::from_wire(*p)).collect();
+            let v: Vec<Vec3> = v.iter().map(|p| mission::wire::from_wire(*p)).collect();
+            obj.set_state(&x, &v);
+        }
+    }
+
+    /// Whether a checkpointed state fits this world (robot and particle counts, finite).
+    pub fn check(&self, s: &WorldState) -> Result<(), String> {
+        if s.q.len() != self.q.len() {
+            return Err(format!("it has {} robots, the mission {}", s.q.len(), self.q.len()));
+        }
+        if s.q.iter().flatten().any(|x| !x.is_finite()) {
+            return Err("it holds a non-finite position".into());
+        }
+        match (&self.object, &s.object) {
+            (Some(obj), Some(o)) if o.x.len() != obj.positions().len() || o.v.len() != o.x.len() => {
+                Err("its object does not match the mission's".into())
+            }
+            (Some(_), Some(o)) if o.x.iter().chain(&o.v).flatten().any(|x| !x.is_finite()) => {
+                Err("its object holds a non-finite number".into())
+            }
+            _ => Ok(()),
+        }
+    }
+}

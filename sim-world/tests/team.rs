@@ -1,0 +1,233 @@
+//! The world node and the agent nodes stepped in memory on the in-process network
+//! (`sim_world::team`), on a virtual clock: fast, deterministic tests of the distributed
+//! algorithm — the same code the processes run — without processes or sockets.
+
+use mission::event::{Event, EventRecord, Source};
+use mission::{FaultSpec, Mission};
+use sim_world::node::Output;
+use sim_world::team::{Team, TeamError};
+use sim_world::Simulation;
+
+fn mission(file: &str, duration_s: f64) -> Mission {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../missions").join(file);
+    let mut m = Mission::load(&path).unwrap();
+    m.world = mission::WorldSpec { duration_s, ..Default::default() };
+    m.faults.clear();
+    m
+}
+
+fn faults(specs: &[&str]) -> Vec<FaultSpec> {
+    specs.iter().map(|s| FaultSpec::parse(s).unwrap()).collect()
+}
+
+/// Runs `team` to its end; returns every event it recorded.
+fn run(team: &mut Team) -> Vec<EventRecord> {
+    let mut events = Vec::new();
+    loop {
+        while let Some(o) = team.poll_output() {
+            if let Output::Event(e) = o {
+                events.push(e);
+            }
+        }
+        if team.world().is_done() {
+            return events;
+        }
+        team.step();
+    }
+}
+
+/// Agent `id`'s membership events: the member lists it computed with, in order.
+fn memberships(events: &[EventRecord], id: u32) -> Vec<Vec<u32>> {
+    events
+        .iter()
+        .filter(|e| e.source == Source::Agent && e.id == Some(id))
+        .filter_map(|e| match &e.event {
+            Event::Membership { members, .. } => Some(members.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_lockstep_team_on_a_reordering_network_is_exactly_the_closed_form() {
+    // Messages take 3 ± 2 ms, so they overtake each other; lockstep must not care. With
+    // perfect links and an ideal world both paths compute Q_{k+1} = Q_k + dt·U(Q_k) with the
+    // same arithmetic: equal bit for bit (a fortiori to the 1e-12 the issue asks).
+    for file in ["hexagon.toml", "fingertips-3d-similarity.toml", "bar8.toml"] {
+        let m = mission(file, 2.0);
+        let mut team = Team::with_bus_delay(&m, true, 0.003, 0.002, 1).unwrap();
+        let mut sim = Simulation::closed_form(&m);
+        for k in 0..=m.steps() {
+            let expected = sim.observe();
+            assert_eq!(team.world().world().positions(), sim.positions(), "{file}: positions differ at step {k}");
+            let mut got = None;
+            while let Some(o) = team.poll_output() {
+                if let Output::Record(r) = o {
+                    got = Some(r.sample);
+                }
+            }
+            let got = got.unwrap_or_else(|| panic!("{file}: no record of step {k}"));
+            assert_eq!(got.metrics.gamma, expected.metrics.gamma, "{file}: γ differs at step {k}");
+            if k == m.steps() {
+                break;
+            }
+            assert!(team.step(), "{file}: lockstep stalled at tick {k}");
+            sim.step();
+        }
+    }
+}
+
+#[test]
+fn the_simulator_runs_perturbed_missions_through_the_nodes_in_lockstep() {
+    let mut m = mission("hexagon.toml", 3.0);
+    m.world.gain_spread = 0.2;
+    m.world.velocity_noise = 0.01;
+    m.world.sensing_noise = 0.005;
+    let a = sim_world::simulate(&m, None).unwrap();
+    assert_eq!(a.mode, sim_world::summary::Mode::Lockstep);
+    // A seed is a run: the same mission gives the same numbers.
+    let b = sim_world::simulate(&m, None).unwrap();
+    assert_eq!(a.final_errors, b.final_errors);
+    m.world.seed = 7;
+    assert_ne!(sim_world::simulate(&m, None).unwrap().final_errors, a.final_errors);
+}
+
+#[test]
+fn free_running_team_converges_with_emulated_latency_and_loss() {
+    let mut m = mission("hexagon.toml", 30.0);
+    m.world.delay_ms = 20.0;
+    m.world.jitter_ms = 10.0;
+    m.world.dropout = 0.1;
+    let mut sim = Simulation::new(&m).unwrap();
+    assert_eq!(sim.mode(), sim_world::summary::Mode::FreeRunning);
+    let mut reached = None;
+    for _ in 0..m.steps() {
+        let s = sim.observe();
+        if s.reached.is_some() {
+            reached = Some(s.t);
+            break;
+        }
+        sim.step();
+    }
+    let t = reached.expect("the hexagon was not reached with 20 ± 10 ms latency and 10 % loss");
+    // The ideal system reaches it at ~5.6 s; a couple of control periods of delay must not
+    // cost much.
+    assert!(t < 15.0, "reached only at t = {t}");
+    let team = sim.team_mut().expect("a team");
+    let c = team.agent(0).unwrap().counters();
+    assert!(c.dropped > 0 && c.delayed > 0, "agent 0's link emulation did nothing: {c:?}");
+    assert!(team.world().stats().counters.delayed > 0);
+}
+
+#[test]
+fn survivors_drop_a_dead_robot_and_reach_their_own_places() {
+    let mut m = mission("hexagon.toml", 40.0);
+    m.faults = faults(&["kill:2@2s", "kill:4@2s"]);
+    let mut team = Team::with_bus_delay(&m, false, 0.005, 0.002, 3).unwrap();
+    // Membership: every survivor must have dropped both within a second.
+    let mut dropped_at = None;
+    while !team.world().is_done() {
+        team.step();
+        let all = [0u32, 1, 3, 5].iter().all(|&i| team.agent(i).unwrap().core().members() == [0, 1, 3, 5]);
+        if all && dropped_at.is_none() && team.now() >= 2.0 {
+            dropped_at = Some(team.now());
+        }
+        if team.world().progress().done() {
+            break;
+        }
+    }
+    let dropped_at = dropped_at.expect("survivors never agreed on the new membership");
+    assert!(dropped_at - 2.0 < 1.0, "membership took {} s", dropped_at - 2.0);
+    assert!(team.world().progress().done(), "the sub-team did not reach its part of the target");
+    // Each survivor sits at its own place of the full target (the object's contact points do
+    // not move when a robot is lost).
+    let f = m.formation();
+    let target = m.targets[0].target;
+    let size = f.rms_radius() * target.scale;
+    for i in [0usize, 1, 3, 5] {
+        let err = (team.world().world().positions()[i] - f.target_position(&target, i)).norm();
+        assert!(err < 0.05 * size, "robot {i} is {err} m from its place in the full target");
+    }
+}
+
+#[test]
+fn lockstep_resends_the_tick_to_a_restarted_agent_and_never_stalls() {
+    let mut m = mission("hexagon.toml", 4.0);
+    m.faults = faults(&["kill:2@1s", "restart:2@2s"]);
+    let mut team = Team::new(&m, true).unwrap();
+    let events = run(&mut team);
+    assert_eq!(team.world().k(), m.steps(), "the lockstep world stopped early");
+    let all: Vec<u32> = (0..6).collect();
+    let survivors: Vec<u32> = vec![0, 1, 3, 4, 5];
+    for i in survivors.iter().copied() {
+        assert_eq!(memberships(&events, i), vec![all.clone(), survivors.clone(), all.clone()], "agent {i}");
+    }
+    // Robot 2's first agent, then its restarted one, each computed with the whole team.
+    assert_eq!(memberships(&events, 2), vec![all.clone(), all.clone()]);
+    let done = events.iter().any(|e| matches!(&e.event, Event::WorldEnd { .. }));
+    assert!(done);
+    let live_sets: Vec<&Vec<u32>> = events
+        .iter()
+        .filter_map(|e| match &e.event {
+            Event::LiveSet { live } => Some(live),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(live_sets, vec![&all, &survivors, &all]);
+}
+
+#[test]
+fn a_hung_agent_is_dropped_stopped_by_the_watchdog_and_taken_back() {
+    let mut m = mission("hexagon.toml", 12.0);
+    m.faults = faults(&["stop:3@2s", "cont:3@4s"]);
+    let mut team = Team::new(&m, false).unwrap();
+    let events = run(&mut team);
+    let stop = events
+        .iter()
+        .find(|e| matches!(e.event, Event::WatchdogStop { .. }) && e.id == Some(3))
+        .expect("the watchdog never stopped robot 3");
+    let t = stop.unix_ms as f64 / 1000.0 - 2.0;
+    assert!(t > 0.0 && t < 0.5, "watchdog stop {t} s after the hang");
+    let back = events.iter().find(|e| matches!(e.event, Event::WatchdogResume {}) && e.id == Some(3));
+    assert!(back.is_some_and(|e| e.unix_ms >= 4000), "robot 3 never moved again after cont");
+    for i in [0u32, 1, 2, 4, 5] {
+        let m = memberships(&events, i);
+        assert!(m.iter().any(|x| !x.contains(&3)), "agent {i} never dropped the hung robot: {m:?}");
+        assert!(m.last().is_some_and(|x| x.contains(&3)), "agent {i} never took it back: {m:?}");
+    }
+    assert!(team.world().progress().done(), "the team did not re-form");
+}
+
+#[test]
+fn a_fault_schedule_the_simulator_cannot_run_is_refused() {
+    let mut m = mission("hexagon.toml", 2.0);
+    m.faults = faults(&["kill-world@1s", "resume-world@2s"]);
+    assert!(matches!(Team::new(&m, true), Err(TeamError::WorldFault("kill-world", _))));
+    m.faults = faults(&["cont:1@1s", "kill:9@2s"]);
+    assert!(matches!(Team::new(&m, true), Err(TeamError::Schedule(_))));
+    let mut m = mission("hexagon.toml", 2.0);
+    m.world.delay_ms = 5.0;
+    assert!(matches!(Team::new(&m, true), Err(TeamError::World(_))), "lockstep must refuse emulated delay");
+}
+
+#[test]
+fn simulate_writes_events_and_fault_reports_for_a_fault_schedule() {
+    let mut m = mission("hexagon.toml", 15.0);
+    m.faults = faults(&["kill:2@3s"]);
+    let dir = std::env::temp_dir().join(format!("sim-world-team-faults-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let s = sim_world::simulate(&m, Some(&dir)).unwrap();
+    assert_eq!(s.faults.len(), 1);
+    let f = &s.faults[0];
+    // Lockstep (perfect links): the survivors learn of the kill at the next tick's sensing.
+    assert!(f.detection_s.is_some_and(|d| d <= 0.011), "{f:?}");
+    assert!(f.reformation_s.is_some(), "{f:?}");
+    let text = std::fs::read_to_string(dir.join("events.jsonl")).unwrap();
+    let (events, bad) = EventRecord::parse_lines(&text);
+    assert_eq!(bad, 0);
+    assert!(events.iter().any(|e| matches!(e.event, Event::Fault { .. })));
+    let back: sim_world::summary::Summary =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(back, s);
+    std::fs::remove_dir_all(&dir).ok();
+}
