@@ -11,4 +11,6 @@ pub mod spec;
 pub mod wire;
 
 pub use law::{Controller, Dim, Formation, Gains, Law, Metrics, Snapshot, Target, Vec3};
-pub use spec::{Mission, ObjectKind, ObjectSpec, SpecError, TargetSpec, Tolerance, WorldSpec};
+pub use spec::{
+    FaultSpec, Mission, MissionBuilder, ObjectKind, ObjectSpec, SpecError, TargetKeys, TargetSpec, Tolerance, WorldSpec,
+};

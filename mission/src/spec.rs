@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::law::{Controller, Dim, Formation, Gains, Law, ShapeError, Target, Vec3};
 
@@ -176,83 +176,75 @@ impl Mission {
         Formation::new(self.dim, &self.shape).expect("validated shape")
     }
 
-    /// The mission as mission-file text that parses back to the same mission (floats are
-    /// written in their shortest round-trip form; angles go through degrees, so they come back
-    /// within an ulp). Used to hand a programmatically built mission to the runtime.
+    /// The mission as mission-file text that parses back to the same mission: the validated
+    /// mission turned back into the file's raw shape and written by `toml` (floats in their
+    /// shortest round-trip form; angles go through degrees, so they come back within an ulp).
+    /// Used to hand a programmatically built mission to the runtime.
     pub fn to_toml(&self) -> String {
-        use std::fmt::Write as _;
-        let d3 = self.dim == Dim::D3;
-        let pt = |p: &Vec3| {
-            if d3 {
-                format!("[{:?}, {:?}, {:?}]", p.x, p.y, p.z)
-            } else {
-                format!("[{:?}, {:?}]", p.x, p.y)
+        // Every value of a validated mission is one a file can hold (finite floats, a seed
+        // within TOML's integers), so writing it cannot fail.
+        toml::to_string(&self.to_raw()).expect("a validated mission serialises as TOML")
+    }
+
+    /// The same mission with another team name, checked as a file's `name` is.
+    pub fn with_name(&self, name: &str) -> Result<Mission, SpecError> {
+        validate_name(&Ctx { file: &self.label() }, name)?;
+        Ok(Mission { name: name.to_string(), ..self.clone() })
+    }
+
+    /// The same mission with its `[world]` replaced by `world`, checked as a file's `[world]` is.
+    pub fn with_world(&self, world: &WorldSpec) -> Result<Mission, SpecError> {
+        let world = validate_world(&Ctx { file: &self.label() }, &raw_world(world))?;
+        Ok(Mission { world, ..self.clone() })
+    }
+
+    /// The same mission with its `[world]` replaced by the keys of `snippet`, the body of a
+    /// `[world]` table (`"duration_s = 3.0\ndelay_ms = 5"`). Keys it does not set take their
+    /// defaults; unknown keys are refused. Errors name the field as in a file (`world.delay_ms`)
+    /// and the line within the snippet.
+    pub fn with_world_toml(&self, snippet: &str) -> Result<Mission, SpecError> {
+        let file = self.label();
+        let raw: RawWorld = toml::from_str(snippet).map_err(|e| {
+            let mut err = toml_error(&file, snippet, &e);
+            if err.field != "-" {
+                err.field = format!("world.{}", err.field);
             }
-        };
-        let pts = |ps: &[Vec3]| ps.iter().map(pt).collect::<Vec<_>>().join(", ");
-        let mut t = String::new();
-        let _ = writeln!(
-            t,
-            "name = {:?}\n[shape]\npoints = [{}]\n[start]\npoints = [{}]",
-            self.name,
-            pts(&self.shape),
-            pts(&self.start)
-        );
-        for ts in &self.targets {
-            let tg = &ts.target;
-            let _ =
-                writeln!(t, "[[target]]\ncentroid = {}\nrotation_deg = {:?}", pt(&tg.centroid), tg.theta.to_degrees());
-            if d3 {
-                let _ = writeln!(t, "axis = {}", pt(&tg.axis));
-            }
-            let _ = writeln!(t, "scale = {:?}\nhold_s = {:?}", tg.scale, ts.hold_s);
+            err
+        })?;
+        let world = validate_world(&Ctx { file: &file }, &raw)?;
+        Ok(Mission { world, ..self.clone() })
+    }
+
+    /// What errors about this mission call it in place of a file name.
+    fn label(&self) -> String {
+        format!("mission {:?}", self.name)
+    }
+
+    /// The validated mission back in the file's raw shape, every key written out.
+    fn to_raw(&self) -> RawMission {
+        let row = |p: &Vec3| raw_point(self.dim, p);
+        let rows = |ps: &[Vec3]| RawPoints { points: ps.iter().map(row).collect() };
+        RawMission {
+            name: self.name.clone(),
+            shape: rows(&self.shape),
+            start: Some(rows(&self.start)),
+            target: self
+                .targets
+                .iter()
+                .map(|t| RawTarget {
+                    centroid: row(&t.target.centroid),
+                    rotation_deg: t.target.theta.to_degrees(),
+                    axis: (self.dim == Dim::D3).then(|| row(&t.target.axis)),
+                    scale: t.target.scale,
+                    hold_s: t.hold_s,
+                })
+                .collect(),
+            control: raw_control(self.controller.law, Some(&self.controller.gains), self.rate_hz),
+            tolerance: Some(raw_tolerance(&self.tolerance)),
+            world: Some(raw_world(&self.world)),
+            object: self.object.as_ref().map(raw_object),
+            fault: self.faults.iter().map(raw_fault).collect(),
         }
-        let g = &self.controller.gains;
-        let _ = writeln!(
-            t,
-            "[control]\nlaw = {:?}\nalpha_h = {:?}\nalpha_g = {:?}\nalpha_0 = {:?}\nalpha_theta = {:?}\nalpha_s = {:?}\nalpha_hd = {:?}\nrate_hz = {:?}",
-            self.controller.law.name(), g.alpha_h, g.alpha_g, g.alpha_0, g.alpha_theta, g.alpha_s, g.alpha_hd, self.rate_hz
-        );
-        let tol = &self.tolerance;
-        let _ = writeln!(
-            t,
-            "[tolerance]\nshape = {:?}\ncentroid = {:?}\nrotation_deg = {:?}\nscale = {:?}",
-            tol.shape,
-            tol.centroid,
-            tol.rotation.to_degrees(),
-            tol.scale
-        );
-        let w = &self.world;
-        let _ = writeln!(
-            t,
-            "[world]\nduration_s = {:?}\nseed = {}\ngain_spread = {:?}\nspeed_limit_spread = {:?}\nvelocity_noise = {:?}\nsensing_noise = {:?}\ndead_zone = {:?}\ndirection_error_deg = {:?}\ndelay_ms = {:?}\njitter_ms = {:?}\ndropout = {:?}",
-            w.duration_s, w.seed, w.gain_spread, w.speed_limit_spread, w.velocity_noise, w.sensing_noise, w.dead_zone,
-            w.direction_error_deg, w.delay_ms, w.jitter_ms, w.dropout
-        );
-        for (k, v) in [("physics_hz", w.physics_hz), ("speed_limit", w.speed_limit), ("watchdog_ms", w.watchdog_ms)] {
-            if let Some(v) = v {
-                let _ = writeln!(t, "{k} = {v:?}");
-            }
-        }
-        if let Some(o) = &self.object {
-            let kind = match o.kind {
-                ObjectKind::Sheet => "sheet",
-                ObjectKind::Bar => "bar",
-            };
-            let _ = writeln!(
-                t,
-                "[object]\nkind = {kind:?}\ncenter = [{:?}, {:?}]\nsize = [{:?}, {:?}]\nrotation_deg = {:?}\nparticles = [{}, {}]\nmass = {:?}\nstiffness = {:?}\nbeta = {:?}\ndamping = {:?}\ncluster_radius = {:?}\ngrasp = {:?}",
-                o.center.x, o.center.y, o.size[0], o.size[1], o.rotation.to_degrees(), o.particles[0], o.particles[1],
-                o.mass, o.stiffness, o.beta, o.damping, o.cluster_radius, o.grasp
-            );
-        }
-        for f in &self.faults {
-            let _ = writeln!(t, "[[fault]]\nat_s = {:?}\naction = {:?}", f.at_s, f.action);
-            if let Some(r) = f.robot {
-                let _ = writeln!(t, "robot = {r}");
-            }
-        }
-        t
     }
 
     /// Reads and validates a mission file.
@@ -287,9 +279,11 @@ pub struct FaultSpec {
 pub const FAULT_ACTIONS: [&str; 6] = ["kill", "restart", "stop", "cont", "kill-world", "resume-world"];
 
 // ---------------------------------------------------------------------------------------------
-// Raw serde shapes of the file. Only these derive `Deserialize`.
+// Raw serde shapes of the file. Only these derive serde's traits: files parse into them,
+// `MissionBuilder` assembles them, and `Mission::to_toml` writes them back (toml leaves a `None`
+// field out of the table it writes, so an absent key stays absent).
 
-#[derive(Deserialize)]
+#[derive(Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct RawMission {
     name: String,
@@ -301,11 +295,11 @@ struct RawMission {
     tolerance: Option<RawTolerance>,
     world: Option<RawWorld>,
     object: Option<RawObject>,
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     fault: Vec<RawFault>,
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct RawFault {
     at_s: f64,
@@ -313,13 +307,13 @@ struct RawFault {
     robot: Option<u32>,
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct RawPoints {
     points: Vec<Vec<f64>>,
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct RawTarget {
     centroid: Vec<f64>,
@@ -336,7 +330,7 @@ fn one() -> f64 {
     1.0
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct RawControl {
     law: String,
@@ -354,7 +348,7 @@ fn default_rate() -> f64 {
     100.0
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct RawTolerance {
     shape: Option<f64>,
@@ -363,7 +357,7 @@ struct RawTolerance {
     scale: Option<f64>,
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct RawWorld {
     duration_s: Option<f64>,
@@ -380,6 +374,252 @@ struct RawWorld {
     jitter_ms: Option<f64>,
     dropout: Option<f64>,
     watchdog_ms: Option<f64>,
+}
+
+/// A point as a file row: two coordinates in 2D, three in 3D.
+fn raw_point(dim: Dim, p: &Vec3) -> Vec<f64> {
+    match dim {
+        Dim::D2 => vec![p.x, p.y],
+        Dim::D3 => vec![p.x, p.y, p.z],
+    }
+}
+
+/// `[control]`; `None` gains leave every gain key out (their defaults).
+fn raw_control(law: Law, gains: Option<&Gains>, rate_hz: f64) -> RawControl {
+    RawControl {
+        law: law.name().to_string(),
+        alpha_h: gains.map(|g| g.alpha_h),
+        alpha_g: gains.map(|g| g.alpha_g),
+        alpha_0: gains.map(|g| g.alpha_0),
+        alpha_theta: gains.map(|g| g.alpha_theta),
+        alpha_s: gains.map(|g| g.alpha_s),
+        alpha_hd: gains.map(|g| g.alpha_hd),
+        rate_hz,
+    }
+}
+
+fn raw_tolerance(t: &Tolerance) -> RawTolerance {
+    RawTolerance {
+        shape: Some(t.shape),
+        centroid: Some(t.centroid),
+        rotation_deg: Some(t.rotation.to_degrees()),
+        scale: Some(t.scale),
+    }
+}
+
+fn raw_world(w: &WorldSpec) -> RawWorld {
+    RawWorld {
+        duration_s: Some(w.duration_s),
+        seed: Some(w.seed),
+        physics_hz: w.physics_hz,
+        gain_spread: Some(w.gain_spread),
+        speed_limit: w.speed_limit,
+        speed_limit_spread: Some(w.speed_limit_spread),
+        velocity_noise: Some(w.velocity_noise),
+        sensing_noise: Some(w.sensing_noise),
+        dead_zone: Some(w.dead_zone),
+        direction_error_deg: Some(w.direction_error_deg),
+        delay_ms: Some(w.delay_ms),
+        jitter_ms: Some(w.jitter_ms),
+        dropout: Some(w.dropout),
+        watchdog_ms: w.watchdog_ms,
+    }
+}
+
+fn raw_fault(f: &FaultSpec) -> RawFault {
+    RawFault { at_s: f.at_s, action: f.action.clone(), robot: f.robot }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Missions built by programs (the experiments, `mission bench`, tests).
+
+/// One `[[target]]` as a program writes it: the file's keys, in the file's units.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TargetKeys {
+    /// q_0d, the target's centroid.
+    pub centroid: Vec3,
+    /// θ_d in degrees; in 3D the angle about `axis`.
+    pub rotation_deg: f64,
+    /// The rotation axis, 3D only; `None` is z.
+    pub axis: Option<Vec3>,
+    /// s_d > 0.
+    pub scale: f64,
+    /// Seconds to stay within tolerance before the next target.
+    pub hold_s: f64,
+}
+
+impl TargetKeys {
+    /// Q_T = s_d R_d C_b + q_0d with q_0d = `centroid`, θ_d = `rotation_deg` (about z), s_d =
+    /// `scale`; not held.
+    pub fn new(centroid: Vec3, rotation_deg: f64, scale: f64) -> TargetKeys {
+        TargetKeys { centroid, rotation_deg, axis: None, scale, hold_s: 0.0 }
+    }
+}
+
+/// A mission assembled by a program instead of read from a file. It fills the file's raw shape
+/// and [`build`](MissionBuilder::build) runs the very validation [`Mission::parse`] runs, so a
+/// built mission obeys every rule a file does and a bad value is reported under the file's
+/// field name (`target[0].scale`, `control.alpha_h`).
+///
+/// What is not set takes the file's default: start = shape, the default gains, 100 Hz, the
+/// default tolerances, the ideal world.
+///
+/// ```
+/// use mission::spec::{MissionBuilder, TargetKeys};
+/// use mission::{Dim, Law, Vec3};
+///
+/// let square = [(1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)].map(|(x, y)| Vec3::new(x, y, 0.0));
+/// let m = MissionBuilder::new("square", Dim::D2, Law::Decoupled)
+///     .shape(&square)
+///     .target(TargetKeys::new(Vec3::new(3.0, 1.0, 0.0), 45.0, 1.5))
+///     .duration_s(10.0)
+///     .build()?;
+/// assert_eq!((m.n(), m.steps()), (4, 1000));
+/// # Ok::<(), mission::SpecError>(())
+/// ```
+#[derive(Clone, Debug)]
+pub struct MissionBuilder {
+    name: String,
+    dim: Dim,
+    law: Law,
+    shape: Vec<Vec3>,
+    start: Option<Vec<Vec3>>,
+    targets: Vec<TargetKeys>,
+    gains: Option<Gains>,
+    rate_hz: Option<f64>,
+    tolerance: Option<Tolerance>,
+    world: WorldSpec,
+    object: Option<ObjectSpec>,
+    faults: Vec<FaultSpec>,
+}
+
+impl MissionBuilder {
+    /// A mission of team `name` in `dim` dimensions, driven by `law`.
+    pub fn new(name: impl Into<String>, dim: Dim, law: Law) -> MissionBuilder {
+        MissionBuilder {
+            name: name.into(),
+            dim,
+            law,
+            shape: Vec::new(),
+            start: None,
+            targets: Vec::new(),
+            gains: None,
+            rate_hz: None,
+            tolerance: None,
+            world: WorldSpec::default(),
+            object: None,
+            faults: Vec::new(),
+        }
+    }
+
+    /// C, robot i's desired shape point (`[shape] points`; z = 0 in 2D).
+    pub fn shape(mut self, points: &[Vec3]) -> MissionBuilder {
+        self.shape = points.to_vec();
+        self
+    }
+
+    /// Q(0) (`[start] points`); without it the robots start on the shape.
+    pub fn start(mut self, points: &[Vec3]) -> MissionBuilder {
+        self.start = Some(points.to_vec());
+        self
+    }
+
+    /// Appends a `[[target]]`; targets are reached in the order they are added.
+    pub fn target(mut self, target: TargetKeys) -> MissionBuilder {
+        self.targets.push(target);
+        self
+    }
+
+    /// Every gain of `[control]`.
+    pub fn gains(mut self, gains: Gains) -> MissionBuilder {
+        self.gains = Some(gains);
+        self
+    }
+
+    /// `control.rate_hz`.
+    pub fn rate_hz(mut self, rate_hz: f64) -> MissionBuilder {
+        self.rate_hz = Some(rate_hz);
+        self
+    }
+
+    /// `[tolerance]` (the rotation goes through degrees, as in a file).
+    pub fn tolerance(mut self, tolerance: Tolerance) -> MissionBuilder {
+        self.tolerance = Some(tolerance);
+        self
+    }
+
+    /// `world.duration_s`.
+    pub fn duration_s(mut self, duration_s: f64) -> MissionBuilder {
+        self.world.duration_s = duration_s;
+        self
+    }
+
+    /// The whole `[world]`, its `duration_s` included (it replaces an earlier
+    /// [`duration_s`](MissionBuilder::duration_s)).
+    pub fn world(mut self, world: WorldSpec) -> MissionBuilder {
+        self.world = world;
+        self
+    }
+
+    /// `[object]`, every key given (the rotation goes through degrees, as in a file).
+    pub fn object(mut self, object: ObjectSpec) -> MissionBuilder {
+        self.object = Some(object);
+        self
+    }
+
+    /// Appends a `[[fault]]`.
+    pub fn fault(mut self, fault: FaultSpec) -> MissionBuilder {
+        self.faults.push(fault);
+        self
+    }
+
+    /// Validates the mission, exactly as [`Mission::parse`] validates a file. Errors name the
+    /// mission (`mission "NAME"`) where a file's would name the file.
+    pub fn build(self) -> Result<Mission, SpecError> {
+        let file = format!("mission {:?}", self.name);
+        let cx = Ctx { file: &file };
+        // A 2D row is [x, y]: a z it cannot carry is refused rather than dropped.
+        if self.dim == Dim::D2 {
+            let mut points: Vec<(String, &Vec3)> = Vec::new();
+            points.extend(self.shape.iter().enumerate().map(|(i, p)| (format!("shape.points[{i}]"), p)));
+            for (i, p) in self.start.iter().flatten().enumerate() {
+                points.push((format!("start.points[{i}]"), p));
+            }
+            for (k, t) in self.targets.iter().enumerate() {
+                points.push((format!("target[{k}].centroid"), &t.centroid));
+            }
+            if let Some(o) = &self.object {
+                points.push(("object.center".to_string(), &o.center));
+            }
+            if let Some((field, p)) = points.into_iter().find(|(_, p)| p.z != 0.0) {
+                return Err(cx.err(field, format!("must have 2 coordinates in a 2D mission, got z = {}", p.z)));
+            }
+        }
+        let row = |p: &Vec3| raw_point(self.dim, p);
+        let raw = RawMission {
+            shape: RawPoints { points: self.shape.iter().map(row).collect() },
+            start: self.start.as_ref().map(|ps| RawPoints { points: ps.iter().map(row).collect() }),
+            target: self
+                .targets
+                .iter()
+                .map(|t| RawTarget {
+                    centroid: row(&t.centroid),
+                    rotation_deg: t.rotation_deg,
+                    // Written with three coordinates even in 2D, so validation refuses it there.
+                    axis: t.axis.map(|a| raw_point(Dim::D3, &a)),
+                    scale: t.scale,
+                    hold_s: t.hold_s,
+                })
+                .collect(),
+            control: raw_control(self.law, self.gains.as_ref(), self.rate_hz.unwrap_or_else(default_rate)),
+            tolerance: self.tolerance.as_ref().map(raw_tolerance),
+            world: Some(raw_world(&self.world)),
+            object: self.object.as_ref().map(raw_object),
+            fault: self.faults.iter().map(raw_fault).collect(),
+            name: self.name,
+        };
+        validate(&file, raw)
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -617,9 +857,15 @@ fn validate_world(cx: &Ctx<'_>, w: &RawWorld) -> Result<WorldSpec, SpecError> {
     if direction_error_deg > 180.0 {
         return Err(cx.err("world.direction_error_deg", format!("must be ≤ 180, got {direction_error_deg}")));
     }
+    // A TOML integer is an i64: a larger seed (possible only in a built mission) could not be
+    // written back into a mission file for the runtime.
+    let seed = w.seed.unwrap_or(0);
+    if i64::try_from(seed).is_err() {
+        return Err(cx.err("world.seed", format!("must be at most {}, got {seed}", i64::MAX)));
+    }
     Ok(WorldSpec {
         duration_s: cx.positive("world.duration_s", w.duration_s.unwrap_or(d.duration_s))?,
-        seed: w.seed.unwrap_or(0),
+        seed,
         physics_hz: opt_pos("physics_hz", w.physics_hz)?,
         gain_spread: frac("gain_spread", w.gain_spread)?,
         speed_limit: opt_pos("speed_limit", w.speed_limit)?,
@@ -647,6 +893,16 @@ pub enum ObjectKind {
     Sheet,
     /// A long strip: 29 × 3 particles, overlapping clusters so that it can bend (Sec. VI-C).
     Bar,
+}
+
+impl ObjectKind {
+    /// The file's spelling (`object.kind`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ObjectKind::Sheet => "sheet",
+            ObjectKind::Bar => "bar",
+        }
+    }
 }
 
 /// A validated `[object]`: a rest grid of particles, the shape-matching parameters of Müller et
@@ -727,7 +983,7 @@ fn grid_step(size: [f64; 2], n: [usize; 2]) -> f64 {
     (size[0] / (n[0] - 1) as f64).max(size[1] / (n[1] - 1) as f64)
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct RawObject {
     kind: String,
@@ -741,6 +997,22 @@ struct RawObject {
     damping: Option<f64>,
     cluster_radius: Option<f64>,
     grasp: Option<Vec<usize>>,
+}
+
+fn raw_object(o: &ObjectSpec) -> RawObject {
+    RawObject {
+        kind: o.kind.name().to_string(),
+        center: Some(vec![o.center.x, o.center.y]),
+        size: Some(o.size.to_vec()),
+        rotation_deg: Some(o.rotation.to_degrees()),
+        particles: Some(o.particles.to_vec()),
+        mass: Some(o.mass),
+        stiffness: Some(o.stiffness),
+        beta: Some(o.beta),
+        damping: Some(o.damping),
+        cluster_radius: Some(o.cluster_radius),
+        grasp: Some(o.grasp.clone()),
+    }
 }
 
 /// The most particles an object may have: shape matching is O(particles · cluster size) per
@@ -1010,5 +1282,148 @@ mod to_toml_tests {
             seen += 1;
         }
         assert!(seen >= 5, "only {seen} missions shipped");
+    }
+}
+
+#[cfg(test)]
+mod builder_tests {
+    use super::*;
+
+    fn shipped(name: &str) -> (std::path::PathBuf, String) {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../missions").join(name);
+        let text = std::fs::read_to_string(&path).unwrap();
+        (path, text)
+    }
+
+    fn v2(p: &[(f64, f64)]) -> Vec<Vec3> {
+        p.iter().map(|&(x, y)| Vec3::new(x, y, 0.0)).collect()
+    }
+
+    /// hexagon.toml's only target.
+    fn hexagon_target() -> TargetKeys {
+        TargetKeys::new(Vec3::new(4.0, 2.0, 0.0), 30.0, 1.5)
+    }
+
+    /// `missions/hexagon.toml` key for key, named `name`, with `target` as its only target.
+    fn hexagon_named(name: &str, target: TargetKeys) -> MissionBuilder {
+        let h = 0.8660254037844386;
+        MissionBuilder::new(name, Dim::D2, Law::Decoupled)
+            .shape(&v2(&[(1.0, 0.0), (0.5, h), (-0.5, h), (-1.0, 0.0), (-0.5, -h), (0.5, -h)]))
+            .start(&v2(&[(-2.0, -1.0), (3.0, 2.5), (-0.5, 3.0), (2.5, -1.5), (-3.0, 1.5), (1.0, -3.0)]))
+            .target(target)
+            .gains(Gains { alpha_g: 10.0, ..Gains::default() })
+            .rate_hz(100.0)
+            .duration_s(12.0)
+    }
+
+    fn hexagon() -> MissionBuilder {
+        hexagon_named("hexagon", hexagon_target())
+    }
+
+    #[test]
+    fn a_built_mission_equals_the_file_it_spells_out() {
+        let (path, _) = shipped("hexagon.toml");
+        let file = Mission::load(&path).unwrap();
+        let built = hexagon().build().unwrap();
+        assert_eq!(built.name, file.name);
+        assert_eq!(built.dim, file.dim);
+        assert_eq!(built.shape, file.shape);
+        assert_eq!(built.start, file.start);
+        assert_eq!(built.targets, file.targets);
+        assert_eq!(built.controller.law, file.controller.law);
+        assert_eq!(built.controller.gains, file.controller.gains);
+        assert_eq!(built.rate_hz, file.rate_hz);
+        assert_eq!(built.tolerance, file.tolerance);
+        assert_eq!(built.world, file.world);
+        assert_eq!(built.object, file.object);
+        assert_eq!(built.faults, file.faults);
+    }
+
+    #[test]
+    fn a_built_mission_round_trips_through_to_toml() {
+        let m = hexagon()
+            .target(TargetKeys { hold_s: 0.5, ..TargetKeys::new(Vec3::new(-1.0, 0.5, 0.0), -20.0, 0.7) })
+            .world(WorldSpec { seed: 7, delay_ms: 5.0, watchdog_ms: Some(800.0), ..WorldSpec::default() })
+            .fault(FaultSpec { at_s: 1.0, action: "kill".into(), robot: Some(2) })
+            .build()
+            .unwrap();
+        let back = Mission::parse("round trip", &m.to_toml()).unwrap();
+        assert_eq!(back.targets.len(), 2);
+        assert_eq!(back.targets[1].hold_s, 0.5);
+        assert_eq!(back.world, m.world);
+        assert_eq!(back.faults, m.faults);
+        assert_eq!(back.start, m.start);
+    }
+
+    /// The builder and the parser report a bad value under the same field: each case changes
+    /// one key of hexagon.toml's text and the same key of the builder.
+    #[test]
+    fn an_invalid_field_is_named_as_the_parser_names_it() {
+        let (_, text) = shipped("hexagon.toml");
+        let t0 = hexagon_target();
+        let hexagon_to = |t: TargetKeys| hexagon_named("hexagon", t);
+        let cases: Vec<(&str, &str, &str, MissionBuilder)> = vec![
+            ("target[0].scale", "scale = 1.5", "scale = 0.0", hexagon_to(TargetKeys { scale: 0.0, ..t0 })),
+            (
+                "target[0].axis",
+                "scale = 1.5",
+                "scale = 1.5\naxis = [0.0, 0.0, 1.0]",
+                hexagon_to(TargetKeys { axis: Some(Vec3::z()), ..t0 }),
+            ),
+            (
+                "control.alpha_h",
+                "alpha_h = 1.0",
+                "alpha_h = -1.0",
+                hexagon().gains(Gains { alpha_h: -1.0, alpha_g: 10.0, ..Gains::default() }),
+            ),
+            ("control.rate_hz", "rate_hz = 100.0", "rate_hz = 0.0", hexagon().rate_hz(0.0)),
+            ("world.duration_s", "duration_s = 12.0", "duration_s = -1.0", hexagon().duration_s(-1.0)),
+            (
+                "world.dropout",
+                "duration_s = 12.0",
+                "duration_s = 12.0\ndropout = 1.0",
+                hexagon().world(WorldSpec { duration_s: 12.0, dropout: 1.0, ..WorldSpec::default() }),
+            ),
+            ("name", "name = \"hexagon\"", "name = \"hex/agon\"", hexagon_named("hex/agon", t0)),
+        ];
+        for (field, from, to, builder) in cases {
+            assert!(text.contains(from), "{field}: hexagon.toml has no {from:?}");
+            let parsed = Mission::parse("hexagon.toml", &text.replacen(from, to, 1)).unwrap_err();
+            let built = builder.build().map(|_| ()).unwrap_err();
+            assert_eq!(parsed.field, field, "parser: {parsed}");
+            assert_eq!(built.field, field, "builder: {built}");
+            assert_eq!(built.msg, parsed.msg, "{field}");
+        }
+    }
+
+    #[test]
+    fn a_2d_point_off_the_plane_is_refused_not_dropped() {
+        let mut start = hexagon().build().unwrap().start;
+        start[3].z = 0.5;
+        let e = hexagon().start(&start).build().map(|_| ()).unwrap_err();
+        assert_eq!(e.field, "start.points[3]", "{e}");
+    }
+
+    #[test]
+    fn the_world_and_the_name_are_replaced_through_validation() {
+        let (path, text) = shipped("hexagon.toml");
+        let m = Mission::load(&path).unwrap();
+        let w = m.with_name("hexagon-7").unwrap().with_world_toml("duration_s = 3.0\ndelay_ms = 5").unwrap();
+        assert_eq!(w.name, "hexagon-7");
+        assert_eq!(w.world, WorldSpec { duration_s: 3.0, delay_ms: 5.0, ..WorldSpec::default() });
+        assert_eq!((w.shape, w.targets), (m.shape.clone(), m.targets.clone()));
+
+        assert_eq!(m.with_name("hex agon").unwrap_err().field, "name");
+        // An unknown key and an out-of-range value carry the names a file's error would.
+        let file_err = |world: &str| {
+            Mission::parse("f", &text.replacen("duration_s = 12.0", world, 1)).map(|_| ()).unwrap_err().field
+        };
+        for snippet in ["duration_s = 3.0\ndelay = 5", "dropout = 1.5", "seed = \"x\""] {
+            let e = m.with_world_toml(snippet).map(|_| ()).unwrap_err();
+            assert_eq!(e.field, file_err(snippet), "{snippet}: {e}");
+        }
+        assert_eq!(m.with_world_toml("delay = 5").unwrap_err().field, "world.delay");
+        let huge = WorldSpec { seed: u64::MAX, ..WorldSpec::default() };
+        assert_eq!(m.with_world(&huge).unwrap_err().field, "world.seed");
     }
 }

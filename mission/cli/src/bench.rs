@@ -14,6 +14,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
+use mission::{Dim, Gains, Law, Mission, MissionBuilder, SpecError, TargetKeys, Vec3};
 use serde_json::json;
 
 /// Options of `mission bench`.
@@ -46,23 +47,23 @@ fn exe_dir() -> anyhow::Result<PathBuf> {
 }
 
 /// A ring of `n` robots at 100 Hz, started off its shape, long enough to be measured.
-fn ring_mission(name: &str, n: usize, seconds: f64) -> String {
-    let pts = |r: f64, phase: f64| -> String {
+fn ring_mission(name: &str, n: usize, seconds: f64) -> Result<Mission, SpecError> {
+    let ring = |r: f64, phase: f64| -> Vec<Vec3> {
         (0..n)
             .map(|i| {
                 let a = std::f64::consts::TAU * i as f64 / n as f64 + phase;
-                format!("[{:.6}, {:.6}]", r * a.cos(), r * a.sin())
+                Vec3::new(r * a.cos(), r * a.sin(), 0.0)
             })
-            .collect::<Vec<_>>()
-            .join(", ")
+            .collect()
     };
-    format!(
-        "name = \"{name}\"\n[shape]\npoints = [{}]\n[start]\npoints = [{}]\n[[target]]\ncentroid = [3.0, 1.0]\n\
-         rotation_deg = 40.0\nscale = 1.2\n[control]\nlaw = \"decoupled\"\nalpha_g = 2.0\nrate_hz = 100.0\n\
-         [world]\nduration_s = {seconds}\n",
-        pts(1.0, 0.0),
-        pts(1.6, 0.3)
-    )
+    MissionBuilder::new(name, Dim::D2, Law::Decoupled)
+        .shape(&ring(1.0, 0.0))
+        .start(&ring(1.6, 0.3))
+        .target(TargetKeys::new(Vec3::new(3.0, 1.0, 0.0), 40.0, 1.2))
+        .gains(Gains { alpha_g: 2.0, ..Gains::default() })
+        .rate_hz(100.0)
+        .duration_s(seconds)
+        .build()
 }
 
 /// Resident memory (kB) of every process whose command line mentions `needle`, by role.
@@ -186,7 +187,9 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     for &n in &args.sizes {
         let name = format!("bench{n}-{}", std::process::id());
         let file = args.out.join(format!("{name}.toml"));
-        std::fs::write(&file, ring_mission(&name, n, args.seconds))?;
+        // A bad team size or duration is the user's to fix.
+        let mission = ring_mission(&name, n, args.seconds).map_err(|e| crate::BadInput(e.to_string()))?;
+        std::fs::write(&file, mission.to_toml()).with_context(|| format!("writing {}", file.display()))?;
         let run_dir = args.out.join(format!("n{n}"));
         eprintln!("team of {n} agents for {} s…", args.seconds);
         let mut child = Command::new(dir.join("mission"))
