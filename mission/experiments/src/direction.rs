@@ -12,15 +12,14 @@
 
 use std::path::Path;
 
-use anyhow::Result;
 use mission::law::{Gains, Law};
-use mission::Mission;
+use mission::{Mission, SpecError};
 use serde::Serialize;
 
 use super::large_deformation::{self, figure_start, Variant as Fig4};
 use super::plot::{self, Panel, Series};
 use super::run::Trace;
-use super::Options;
+use super::{ExperimentError, Options, Runner};
 
 /// γ must fall to this fraction of γ(0) for "converged".
 const CONVERGED: f64 = 1e-3;
@@ -45,8 +44,8 @@ impl Controller {
     }
 }
 
-pub fn mission(c: Controller, bound_deg: f64, seed: u64, duration_s: f64) -> Mission {
-    let mut m = large_deformation::mission(Fig4::Ours, &figure_start(), duration_s);
+pub fn mission(c: Controller, bound_deg: f64, seed: u64, duration_s: f64) -> Result<Mission, SpecError> {
+    let mut m = large_deformation::mission(Fig4::Ours, &figure_start(), duration_s)?;
     if c == Controller::Gradient {
         // Validation asks for positive gains; the experiment zeroes them on purpose to isolate
         // the gradient term.
@@ -56,7 +55,7 @@ pub fn mission(c: Controller, bound_deg: f64, seed: u64, duration_s: f64) -> Mis
     }
     m.world.direction_error_deg = bound_deg;
     m.world.seed = seed;
-    m
+    Ok(m)
 }
 
 /// One run's γ record, reduced.
@@ -70,9 +69,9 @@ pub struct RunStats {
     pub converge_s: Option<f64>,
 }
 
-pub fn stats(m: &Mission) -> RunStats {
-    // Through `Trace::record`, so that `--distributed` runs these through the runtime too.
-    let tr = Trace::record(m, None);
+pub fn stats(runner: &Runner, m: &Mission) -> Result<RunStats, ExperimentError> {
+    // Through `Trace::record`, so that these could run through the runtime too.
+    let tr = Trace::record(runner, m)?;
     let mut prev: Option<f64> = None;
     let mut g0 = 0.0;
     let mut increases = 0;
@@ -94,7 +93,7 @@ pub fn stats(m: &Mission) -> RunStats {
         }
         prev = Some(g);
     }
-    RunStats { increases, max_rise, converge_s }
+    Ok(RunStats { increases, max_rise, converge_s })
 }
 
 /// One bound, one controller, over the seeds.
@@ -154,7 +153,7 @@ pub fn bounds(quick: bool) -> Vec<f64> {
     }
 }
 
-pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
+pub fn run(opts: &Options, dir: &Path) -> Result<Results, ExperimentError> {
     let duration_s = if opts.quick { 12.0 } else { 30.0 };
     let seeds = if opts.quick { 2 } else { 10 };
     let mut rows = Vec::new();
@@ -162,8 +161,8 @@ pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
         let mut base_time = None;
         for b in bounds(opts.quick) {
             let all: Vec<RunStats> = (0..seeds)
-                .map(|k| stats(&mission(c, b, opts.seed.wrapping_mul(100).wrapping_add(k), duration_s)))
-                .collect();
+                .map(|k| stats(&opts.runner, &mission(c, b, opts.seed.wrapping_mul(100).wrapping_add(k), duration_s)?))
+                .collect::<Result<_, _>>()?;
             let times: Vec<f64> = all.iter().filter_map(|s| s.converge_s).collect();
             let mean = (!times.is_empty()).then(|| times.iter().sum::<f64>() / times.len() as f64);
             if b == 0.0 {
@@ -190,14 +189,14 @@ pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
     Ok(results)
 }
 
-fn draw(dir: &Path, opts: &Options, duration_s: f64, rows: &[Row]) -> Result<()> {
+fn draw(dir: &Path, opts: &Options, duration_s: f64, rows: &[Row]) -> Result<(), ExperimentError> {
     // γ(t) of one seed for a few bounds, for each controller.
     let shown = if opts.quick { vec![0.0, 85.0, 120.0] } else { vec![0.0, 45.0, 85.0, 105.0, 120.0] };
     let mut panels = Vec::new();
     for c in [Controller::Gradient, Controller::Full] {
         let mut p = Panel::new(format!("γ(t), {}", c.label()), "t (s)", "γ (m²)").log();
         for (j, &b) in shown.iter().enumerate() {
-            let tr = Trace::record(&mission(c, b, opts.seed.wrapping_mul(100), duration_s), None);
+            let tr = Trace::record(&opts.runner, &mission(c, b, opts.seed.wrapping_mul(100), duration_s)?)?;
             p = p.with(Series::new(format!("b = {b}°"), plot::robot_color(j), tr.series(|m| m.gamma)));
         }
         panels.push(p);
@@ -237,7 +236,7 @@ mod tests {
     fn the_gradient_keeps_gamma_decreasing_under_direction_errors_below_90_degrees() {
         for b in [30.0, 60.0, 85.0] {
             for seed in 0..2 {
-                let s = stats(&mission(Controller::Gradient, b, seed, 6.0));
+                let s = stats(&Runner::Centralized, &mission(Controller::Gradient, b, seed, 6.0).unwrap()).unwrap();
                 assert_eq!(s.increases, 0, "b = {b}°, seed {seed}: {s:?}");
             }
         }
@@ -246,7 +245,7 @@ mod tests {
     #[test]
     fn beyond_90_degrees_gamma_does_rise() {
         // The test of the test: the monotonicity check can fail.
-        let s = stats(&mission(Controller::Gradient, 150.0, 0, 3.0));
+        let s = stats(&Runner::Centralized, &mission(Controller::Gradient, 150.0, 0, 3.0).unwrap()).unwrap();
         assert!(s.increases > 0, "{s:?}");
     }
 

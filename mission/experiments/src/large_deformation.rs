@@ -8,16 +8,15 @@
 use std::f64::consts::PI;
 use std::path::Path;
 
-use anyhow::Result;
 use mission::law::{Gains, Law, Vec3};
-use mission::Mission;
+use mission::{Dim, Formation, Mission, MissionBuilder, SpecError, TargetKeys};
 use serde::Serialize;
 use sim_world::rng::Rng;
 
 use super::plot::{self, Item, Panel, Scene, Series};
 use super::polygon::self_intersects;
-use super::run::{xy, MissionText, Trace};
-use super::Options;
+use super::run::{xy, Trace};
+use super::{ExperimentError, Options};
 
 /// The target of Fig. 4's setup (as `missions/hexagon.toml`): centroid (4, 2), θ_d = 30°,
 /// s_d = 1.5.
@@ -110,24 +109,18 @@ pub fn figure_start() -> Vec<Vec3> {
 }
 
 /// The mission of one controller from `start`.
-pub fn mission(v: Variant, start: &[Vec3], duration_s: f64) -> Mission {
+pub fn mission(v: Variant, start: &[Vec3], duration_s: f64) -> Result<Mission, SpecError> {
     let shape = hexagon();
+    let rho = Formation::new(Dim::D2, &shape).expect("a regular hexagon is not degenerate").rms_radius();
+    let (law, gains) = v.controller(shape.len(), rho);
     let target = Vec3::new(TARGET_CENTROID.0, TARGET_CENTROID.1, 0.0);
-    let mut m = MissionText {
-        name: "large-deformation",
-        shape: &shape,
-        start,
-        targets: &[(target, TARGET_DEG, TARGET_SCALE, 0.0)],
-        axis: None,
-        law: "decoupled",
-        duration_s,
-    }
-    .mission();
-    let rho = m.formation().rms_radius();
-    let (law, gains) = v.controller(m.n(), rho);
-    m.controller.law = law;
-    m.controller.gains = gains;
-    m
+    MissionBuilder::new("large-deformation", Dim::D2, law)
+        .shape(&shape)
+        .start(start)
+        .target(TargetKeys::new(target, TARGET_DEG, TARGET_SCALE))
+        .gains(gains)
+        .duration_s(duration_s)
+        .build()
 }
 
 /// What one controller did from one start.
@@ -242,15 +235,15 @@ impl Results {
     }
 }
 
-pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
+pub fn run(opts: &Options, dir: &Path) -> Result<Results, ExperimentError> {
     let duration_s = if opts.quick { 8.0 } else { 20.0 };
     let start = figure_start();
     let snapshot_times_s = vec![0.0, 0.4, 1.5, duration_s];
     let mut figure = Vec::new();
     let mut traces = Vec::new();
     for v in Variant::ALL {
-        let m = mission(v, &start, duration_s);
-        let tr = Trace::record(&m, None);
+        let m = mission(v, &start, duration_s)?;
+        let tr = Trace::record(&opts.runner, &m)?;
         figure.push(outcome(v, &m, &tr));
         traces.push((v, m, tr));
     }
@@ -264,33 +257,31 @@ pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
             star(&radii, &jitter, rng.range(-180.0, 180.0), Vec3::new(-1.0, -0.5, 0.0))
         })
         .collect();
-    let batch = Variant::ALL
-        .iter()
-        .map(|&v| {
-            let mut crossing = 0;
-            let mut reached = 0;
-            let mut shape_reached = 0;
-            let mut finals = Vec::new();
-            for s in &starts {
-                let m = mission(v, s, duration_s);
-                let tr = Trace::record(&m, None);
-                let o = outcome(v, &m, &tr);
-                crossing += o.self_intersects as usize;
-                reached += o.reached as usize;
-                shape_reached += o.shape_reached as usize;
-                finals.push(o.final_gamma);
-            }
-            finals.sort_by(f64::total_cmp);
-            BatchOutcome {
-                controller: v,
-                runs: starts.len(),
-                self_intersecting_runs: crossing,
-                shape_reached_runs: shape_reached,
-                reached_runs: reached,
-                median_final_gamma: finals[finals.len() / 2],
-            }
-        })
-        .collect();
+    let mut batch = Vec::new();
+    for v in Variant::ALL {
+        let mut crossing = 0;
+        let mut reached = 0;
+        let mut shape_reached = 0;
+        let mut finals = Vec::new();
+        for s in &starts {
+            let m = mission(v, s, duration_s)?;
+            let tr = Trace::record(&opts.runner, &m)?;
+            let o = outcome(v, &m, &tr);
+            crossing += o.self_intersects as usize;
+            reached += o.reached as usize;
+            shape_reached += o.shape_reached as usize;
+            finals.push(o.final_gamma);
+        }
+        finals.sort_by(f64::total_cmp);
+        batch.push(BatchOutcome {
+            controller: v,
+            runs: starts.len(),
+            self_intersecting_runs: crossing,
+            shape_reached_runs: shape_reached,
+            reached_runs: reached,
+            median_final_gamma: finals[finals.len() / 2],
+        });
+    }
 
     let results = Results {
         seed: opts.seed,
@@ -307,7 +298,7 @@ pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
     Ok(results)
 }
 
-fn draw(dir: &Path, traces: &[(Variant, Mission, Trace)], times: &[f64]) -> Result<()> {
+fn draw(dir: &Path, traces: &[(Variant, Mission, Trace)], times: &[f64]) -> Result<(), ExperimentError> {
     let mut scenes = Vec::new();
     for (v, m, tr) in traces {
         let f = m.formation();

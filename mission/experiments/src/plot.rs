@@ -3,9 +3,13 @@
 
 use std::path::Path;
 
-use anyhow::{anyhow, Context, Result};
 use plotters::coord::ranged1d::SegmentValue;
 use plotters::prelude::*;
+
+use crate::ExperimentError;
+
+/// Drawing inside one figure: plotters' error, as text (its types are generic over the backend).
+type Drawn = Result<(), String>;
 
 /// Colours of the controllers, the same in every figure: ours black, [23] red, [26] blue, ours
 /// without the affine term green.
@@ -98,23 +102,23 @@ fn thin(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
     out
 }
 
-fn dbg<E: std::fmt::Debug>(e: E) -> anyhow::Error {
-    anyhow!("{e:?}")
+fn dbg<E: std::fmt::Debug>(e: E) -> String {
+    format!("{e:?}")
 }
 
-fn svg_err<E: std::fmt::Debug>(path: &Path) -> impl FnOnce(E) -> anyhow::Error + '_ {
-    move |e| anyhow!("drawing {}: {e:?}", path.display())
+fn svg_err<E: std::fmt::Debug>(path: &Path) -> impl FnOnce(E) -> ExperimentError + '_ {
+    move |e| ExperimentError::Plot { path: path.to_path_buf(), msg: format!("{e:?}") }
 }
 
 /// Time-series panels in a grid of `cols` columns, under a common title.
-pub fn panels(path: &Path, title: &str, cols: usize, panels: &[Panel]) -> Result<()> {
+pub fn panels(path: &Path, title: &str, cols: usize, panels: &[Panel]) -> Result<(), ExperimentError> {
     let rows = panels.len().div_ceil(cols);
     let size = (460 * cols as u32, 320 * rows as u32 + 40);
     let root = SVGBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE).map_err(svg_err(path))?;
     let root = root.titled(title, ("sans-serif", 20)).map_err(svg_err(path))?;
     for (area, p) in root.split_evenly((rows, cols)).iter().zip(panels) {
-        draw_panel(area, p).map_err(svg_err(path))?;
+        draw_panel(area, p).map_err(|msg| ExperimentError::Plot { path: path.to_path_buf(), msg })?;
     }
     root.present().map_err(svg_err(path))?;
     Ok(())
@@ -156,7 +160,7 @@ fn ranges(p: &Panel) -> ((f64, f64), (f64, f64)) {
 
 type Area<'a> = DrawingArea<SVGBackend<'a>, plotters::coord::Shift>;
 
-fn draw_panel(area: &Area<'_>, p: &Panel) -> Result<()> {
+fn draw_panel(area: &Area<'_>, p: &Panel) -> Drawn {
     let ((x0, x1), (y0, y1)) = ranges(p);
     let mut b = ChartBuilder::on(area);
     b.caption(&p.title, ("sans-serif", 16)).margin(10).x_label_area_size(36).y_label_area_size(64);
@@ -189,7 +193,7 @@ fn series_into<'a, X, Y>(
     chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<X, Y>>,
     s: &Series,
     pts: Vec<(f64, f64)>,
-) -> Result<()>
+) -> Drawn
 where
     X: Ranged<ValueType = f64>,
     Y: Ranged<ValueType = f64>,
@@ -207,7 +211,7 @@ where
     Ok(())
 }
 
-fn legend<'a, X, Y>(chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<X, Y>>, p: &Panel) -> Result<()>
+fn legend<'a, X, Y>(chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<X, Y>>, p: &Panel) -> Drawn
 where
     X: Ranged<ValueType = f64>,
     Y: Ranged<ValueType = f64>,
@@ -269,7 +273,13 @@ pub struct Scene {
 
 /// A grid of scenes with equal axis scales (1 m is as long in x as in y). Each row shares one
 /// view box (`shared_rows`) or each scene has its own.
-pub fn scenes(path: &Path, title: &str, cols: usize, scenes: &[Scene], shared_rows: bool) -> Result<()> {
+pub fn scenes(
+    path: &Path,
+    title: &str,
+    cols: usize,
+    scenes: &[Scene],
+    shared_rows: bool,
+) -> Result<(), ExperimentError> {
     let rows = scenes.len().div_ceil(cols);
     let (pw, ph) = (330u32, 330u32);
     let root = SVGBackend::new(path, (pw * cols as u32, ph * rows as u32 + 40)).into_drawing_area();
@@ -281,7 +291,8 @@ pub fn scenes(path: &Path, title: &str, cols: usize, scenes: &[Scene], shared_ro
         let shared = shared_rows.then(|| bounds(row.iter().flat_map(|s| &s.items)));
         for (c, s) in row.iter().enumerate() {
             let b = s.view.or(shared).unwrap_or_else(|| bounds(s.items.iter()));
-            draw_scene(&areas[r * cols + c], s, b).map_err(svg_err(path))?;
+            draw_scene(&areas[r * cols + c], s, b)
+                .map_err(|msg| ExperimentError::Plot { path: path.to_path_buf(), msg })?;
         }
     }
     root.present().map_err(svg_err(path))?;
@@ -307,7 +318,7 @@ fn bounds<'a>(items: impl Iterator<Item = &'a Item>) -> (f64, f64, f64) {
     ((lo.0 + hi.0) / 2.0, (lo.1 + hi.1) / 2.0, half)
 }
 
-fn draw_scene(area: &Area<'_>, s: &Scene, (cx, cy, half): (f64, f64, f64)) -> Result<()> {
+fn draw_scene(area: &Area<'_>, s: &Scene, (cx, cy, half): (f64, f64, f64)) -> Drawn {
     // The label areas are equal in x and y, so a square panel keeps the plot square.
     let mut chart = ChartBuilder::on(area)
         .caption(&s.title, ("sans-serif", 14))
@@ -356,7 +367,7 @@ pub fn heatmap(
     y_labels: &[String],
     values: &[Vec<Option<f64>>],
     text: &dyn Fn(Option<f64>) -> String,
-) -> Result<()> {
+) -> Result<(), ExperimentError> {
     let nx = x_labels.len() as i32;
     let ny = y_labels.len() as i32;
     let root = SVGBackend::new(path, (90 * nx as u32 + 140, 60 * ny as u32 + 130)).into_drawing_area();
@@ -372,7 +383,7 @@ pub fn heatmap(
         SegmentValue::CenterOf(j) if (0..ny).contains(j) => y_labels[*j as usize].clone(),
         _ => String::new(),
     };
-    let draw = || -> Result<()> {
+    let draw = || -> Drawn {
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 16))
             .margin(12)
@@ -426,7 +437,7 @@ pub fn heatmap(
         }
         Ok(())
     };
-    draw().with_context(|| format!("drawing {}", path.display()))?;
+    draw().map_err(|msg| ExperimentError::Plot { path: path.to_path_buf(), msg })?;
     root.present().map_err(svg_err(path))?;
     Ok(())
 }
@@ -444,8 +455,9 @@ fn ramp(f: f64) -> RGBColor {
 }
 
 /// Writes pretty JSON with a trailing newline.
-pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
-    let mut text = serde_json::to_string_pretty(value).context("serialising results")?;
+pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), ExperimentError> {
+    let mut text = serde_json::to_string_pretty(value)
+        .map_err(|source| ExperimentError::Json { path: path.to_path_buf(), source })?;
     text.push('\n');
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+    std::fs::write(path, text).map_err(ExperimentError::io("writing", path))
 }

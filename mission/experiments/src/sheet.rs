@@ -4,15 +4,14 @@
 
 use std::path::Path;
 
-use anyhow::Result;
 use mission::law::{Gains, Law, Vec3};
-use mission::{Mission, ObjectKind, ObjectSpec, WorldSpec};
+use mission::{Dim, Mission, MissionBuilder, ObjectKind, ObjectSpec, SpecError, TargetKeys, Tolerance, WorldSpec};
 use serde::Serialize;
 use sim_world::rng::Rng;
 
 use super::plot::{self, Item, Panel, Scene, Series};
-use super::run::{xy, MissionText, Trace};
-use super::Options;
+use super::run::{xy, Trace};
+use super::{ExperimentError, Options, Runner};
 
 /// Particles per side of the sheet: 9 × 9 as the mission default; 5 × 5 in the quick form.
 fn side(quick: bool) -> usize {
@@ -100,33 +99,24 @@ pub fn sheet(n: usize) -> ObjectSpec {
 }
 
 /// The mission: `missions/square-two-targets.toml` with the sheet, for one controller.
-pub fn mission(v: Variant, p: &Perturbation, duration_s: f64, sheet_side: usize) -> Mission {
+pub fn mission(v: Variant, p: &Perturbation, duration_s: f64, sheet_side: usize) -> Result<Mission, SpecError> {
     let shape = [(0.5, 0.5), (-0.5, 0.5), (-0.5, -0.5), (0.5, -0.5)].map(|(x, y)| Vec3::new(x, y, 0.0));
     let start = [(0.6, 0.4), (-0.4, 0.6), (-0.6, -0.3), (0.3, -0.6)].map(|(x, y)| Vec3::new(x, y, 0.0));
-    let mut m = MissionText {
-        name: "sheet",
-        shape: &shape,
-        start: &start,
-        targets: &[(Vec3::new(3.0, 1.0, 0.0), 45.0, 1.5, 0.5), (Vec3::new(5.0, 4.0, 0.0), 90.0, 1.2, 0.0)],
-        axis: None,
-        law: "decoupled",
-        duration_s,
-    }
-    .mission();
-    // The tolerances of square-two-targets.toml: 2 % and 2°, which a perturbed team can hold.
-    m.tolerance.shape = 0.02;
-    m.tolerance.centroid = 0.02;
-    m.tolerance.rotation = 2f64.to_radians();
-    m.tolerance.scale = 0.02;
-    let base = Gains { alpha_h: 1.0, alpha_g: 2.0, alpha_0: 0.8, alpha_theta: 1.0, alpha_s: 1.0, alpha_hd: 1.0 };
-    m.controller.law = match v {
+    let law = match v {
         Variant::Ours => Law::Decoupled,
         Variant::Dimarogonas => Law::Dimarogonas,
     };
-    m.controller.gains = base;
-    m.world = p.world(duration_s);
-    m.object = Some(sheet(sheet_side));
-    m
+    MissionBuilder::new("sheet", Dim::D2, law)
+        .shape(&shape)
+        .start(&start)
+        .target(TargetKeys { hold_s: 0.5, ..TargetKeys::new(Vec3::new(3.0, 1.0, 0.0), 45.0, 1.5) })
+        .target(TargetKeys::new(Vec3::new(5.0, 4.0, 0.0), 90.0, 1.2))
+        // The tolerances of square-two-targets.toml: 2 % and 2°, which a perturbed team can hold.
+        .tolerance(Tolerance { shape: 0.02, centroid: 0.02, rotation: 2f64.to_radians(), scale: 0.02 })
+        .gains(Gains { alpha_h: 1.0, alpha_g: 2.0, alpha_0: 0.8, alpha_theta: 1.0, alpha_s: 1.0, alpha_hd: 1.0 })
+        .world(p.world(duration_s))
+        .object(sheet(sheet_side))
+        .build()
 }
 
 /// γ_obj statistics of one run over the samples kept.
@@ -250,16 +240,16 @@ fn summarize(v: Variant, tr: &Trace) -> Run {
 }
 
 /// Runs one trial of the table.
-pub fn trial(p: Perturbation, duration_s: f64, sheet_side: usize) -> Trial {
-    let ours = Trace::record(&mission(Variant::Ours, &p, duration_s, sheet_side), None);
-    let dim = Trace::record(&mission(Variant::Dimarogonas, &p, duration_s, sheet_side), None);
+pub fn trial(runner: &Runner, p: Perturbation, duration_s: f64, sheet_side: usize) -> Result<Trial, ExperimentError> {
+    let ours = Trace::record(runner, &mission(Variant::Ours, &p, duration_s, sheet_side)?)?;
+    let dim = Trace::record(runner, &mission(Variant::Dimarogonas, &p, duration_s, sheet_side)?)?;
     let sim = |t: &Trace| t.object_def.iter().map(|d| d.gamma).collect::<Vec<_>>();
     let rot = |t: &Trace| t.object_def.iter().map(|d| d.gamma_rot).collect::<Vec<_>>();
     let peak = |a: &[f64], b: &[f64]| a.iter().chain(b).copied().fold(0.0, f64::max);
     let (os, ds, or, dr) = (sim(&ours), sim(&dim), rot(&ours), rot(&dim));
     let threshold_sim = 0.01 * peak(&os, &ds);
     let threshold_rot = 0.01 * peak(&or, &dr);
-    Trial {
+    Ok(Trial {
         perturbation: p,
         threshold_sim,
         threshold_rot,
@@ -269,17 +259,17 @@ pub fn trial(p: Perturbation, duration_s: f64, sheet_side: usize) -> Trial {
         dimarogonas_rot: stats(&dr, threshold_rot),
         ours_reached: ours.converged(),
         dimarogonas_reached: dim.converged(),
-    }
+    })
 }
 
-pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
+pub fn run(opts: &Options, dir: &Path) -> Result<Results, ExperimentError> {
     let duration_s = if opts.quick { 18.0 } else { 25.0 };
     let n_side = side(opts.quick);
     let fig_p = Perturbation::figure(opts.seed);
-    let traces: Vec<(Variant, Trace)> = [Variant::Ours, Variant::Dimarogonas]
-        .into_iter()
-        .map(|v| (v, Trace::record(&mission(v, &fig_p, duration_s, n_side), None)))
-        .collect();
+    let mut traces: Vec<(Variant, Trace)> = Vec::new();
+    for v in [Variant::Ours, Variant::Dimarogonas] {
+        traces.push((v, Trace::record(&opts.runner, &mission(v, &fig_p, duration_s, n_side)?)?));
+    }
 
     let n_trials = if opts.quick { 2 } else { 10 };
     let mut rng = Rng::stream(opts.seed, 0x5b);
@@ -291,9 +281,9 @@ pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
                 velocity_noise: rng.range(0.02, 0.1),
                 gain_spread: 0.3,
             };
-            trial(p, duration_s, n_side)
+            trial(&opts.runner, p, duration_s, n_side)
         })
-        .collect();
+        .collect::<Result<_, _>>()?;
     let ratio = |f: &dyn Fn(&Trial) -> (f64, f64)| {
         trials.iter().map(f).map(|(d, o)| d / o - 1.0).sum::<f64>() / trials.len() as f64
     };
@@ -315,7 +305,7 @@ pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
         trials,
         table,
     };
-    let m = mission(Variant::Ours, &fig_p, duration_s, n_side);
+    let m = mission(Variant::Ours, &fig_p, duration_s, n_side)?;
     draw(dir, &m, &traces)?;
     plot::write_json(&dir.join("results.json"), &results)?;
     Ok(results)
@@ -345,7 +335,7 @@ fn instants(tr: &Trace) -> Vec<(String, usize)> {
     ]
 }
 
-fn draw(dir: &Path, m: &Mission, traces: &[(Variant, Trace)]) -> Result<()> {
+fn draw(dir: &Path, m: &Mission, traces: &[(Variant, Trace)]) -> Result<(), ExperimentError> {
     let deg = 180.0 / std::f64::consts::PI;
     let panels = [
         ("γ (5)", "γ (m²)", true, &(|x: &mission::Metrics| x.gamma) as &dyn Fn(&mission::Metrics) -> f64),

@@ -1,9 +1,14 @@
-//! Running a mission in the centralized simulator and keeping what the figures need.
+//! Running a mission — in the centralized simulator or through the runtime, as the [`Runner`]
+//! says — and keeping what the figures need.
+
+use std::path::{Path, PathBuf};
 
 use mission::law::{Metrics, Vec3};
-use mission::{Dim, Mission};
+use mission::Mission;
 use sim_world::object::{ElasticObject, ObjectDeformation};
 use sim_world::{Sample, Simulation};
+
+use crate::{ExperimentError, Runner};
 
 /// Positions beyond this many metres from the origin mean the closed loop went unstable (e.g.
 /// under long delays); the run stops there instead of filling the records with infinities.
@@ -11,15 +16,8 @@ pub const DIVERGED_M: f64 = 1e4;
 
 /// Steps `mission` for `mission.steps()` ticks (or until `each` returns false), calling `each`
 /// on every sample, before the step that follows it. Returns whether the run diverged.
-pub fn run_with(
-    mission: &Mission,
-    object: Option<ElasticObject>,
-    mut each: impl FnMut(&Simulation, &Sample) -> bool,
-) -> bool {
+pub fn run_with(mission: &Mission, mut each: impl FnMut(&Simulation, &Sample) -> bool) -> bool {
     let mut sim = Simulation::new(mission);
-    if object.is_some() {
-        sim.set_object(object);
-    }
     let steps = mission.steps();
     for k in 0..=steps {
         let sample = sim.observe();
@@ -55,29 +53,18 @@ pub struct Trace {
     pub diverged: bool,
 }
 
-/// Where [`Trace::record`] runs missions: unset, the centralized simulator; set (by
-/// `--distributed`), a scratch directory for `mission run --lockstep` runs of real processes.
-static RUNTIME_SCRATCH: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
-
-/// Makes every [`Trace::record`] of this process go through the networked runtime.
-pub fn use_runtime(scratch: std::path::PathBuf) {
-    let _ = RUNTIME_SCRATCH.set(scratch);
-}
-
 impl Trace {
-    /// Runs `mission` (with `object`, or the mission's own) and keeps every sample.
-    pub fn record(mission: &Mission, object: Option<ElasticObject>) -> Trace {
-        if let Some(scratch) = RUNTIME_SCRATCH.get() {
-            assert!(object.is_none(), "the runtime builds the object from the mission's [object]");
-            return Trace::record_distributed(mission, scratch).unwrap_or_else(|e| {
-                // Deep inside an experiment there is no error path to return through: stop the
-                // command with a one-line message rather than a panic.
-                eprintln!("error: running mission {:?} through the runtime: {e:#}", mission.name);
-                std::process::exit(1)
-            });
+    /// Runs `mission` (with its `[object]`, if any) where `runner` says and keeps every sample.
+    pub fn record(runner: &Runner, mission: &Mission) -> Result<Trace, ExperimentError> {
+        match runner {
+            Runner::Centralized => Ok(Trace::record_centralized(mission)),
+            Runner::Runtime { mission_bin, scratch } => Trace::record_distributed(mission, mission_bin, scratch),
         }
+    }
+
+    fn record_centralized(mission: &Mission) -> Trace {
         let mut tr = Trace { dt: mission.dt(), reached: vec![None; mission.targets.len()], ..Trace::default() };
-        tr.diverged = run_with(mission, object, |sim, s| {
+        tr.diverged = run_with(mission, |sim, s| {
             tr.t.push(s.t);
             tr.q.push(sim.positions().to_vec());
             tr.metrics.push(s.metrics);
@@ -95,22 +82,22 @@ impl Trace {
     }
 
     /// The same run through the runtime: `mission run --lockstep --full-duration` (one world and
-    /// N agent processes over Zenoh), read back from its records. Lockstep makes it the same
-    /// sampled-data system as the simulator, so the figures can be compared one for one.
-    fn record_distributed(mission: &Mission, scratch: &std::path::Path) -> anyhow::Result<Trace> {
-        use anyhow::Context;
-        static RUNS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-        let k = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let dir = scratch.join(format!("{}-{k}", mission.name));
-        std::fs::create_dir_all(&dir)?;
+    /// N agent processes over Zenoh) in the first free `scratch/NAME-k/`, read back from its
+    /// records. Lockstep makes it the same sampled-data system as the simulator, so the figures
+    /// can be compared one for one.
+    fn record_distributed(mission: &Mission, mission_bin: &Path, scratch: &Path) -> Result<Trace, ExperimentError> {
+        std::fs::create_dir_all(scratch).map_err(ExperimentError::io("creating", scratch))?;
+        let dir = free_dir(scratch, &mission.name)?;
         let file = dir.join("mission.toml");
         let text = mission.to_toml();
-        Mission::parse(&file.display().to_string(), &text)
-            .map_err(|e| anyhow::anyhow!("the experiment's mission cannot be written as a mission file: {e}"))?;
-        std::fs::write(&file, text)?;
+        // What the runtime will read must be a mission file it accepts (an experiment may have
+        // set a field after validation): say so here rather than through a failed run.
+        Mission::parse(&file.display().to_string(), &text)?;
+        std::fs::write(&file, text).map_err(ExperimentError::io("writing", &file))?;
         let out = dir.join("run");
-        let exe = std::env::current_exe().context("locating the mission binary")?;
-        let st = std::process::Command::new(exe)
+        let failed =
+            |problem: String| ExperimentError::Runtime { mission: mission.name.clone(), dir: out.clone(), problem };
+        let st = std::process::Command::new(mission_bin)
             .arg("run")
             .arg(&file)
             .arg("--out")
@@ -118,13 +105,22 @@ impl Trace {
             .args(["--lockstep", "--full-duration", "-q"])
             .stdout(std::process::Stdio::null())
             .status()
-            .context("starting mission run")?;
-        anyhow::ensure!(matches!(st.code(), Some(0 | 1)), "mission run failed ({st}); see {}", out.display());
-        let read = |name: &str| -> anyhow::Result<Vec<Vec<f64>>> {
-            let text = std::fs::read_to_string(out.join(name)).with_context(|| format!("reading {name}"))?;
-            text.lines()
+            .map_err(ExperimentError::io("starting", mission_bin))?;
+        // 1 is "a target was not reached": the run itself is complete and its records count.
+        if !matches!(st.code(), Some(0 | 1)) {
+            return Err(failed(format!("mission run failed ({st})")));
+        }
+        let read_text = |name: &str| {
+            let path = out.join(name);
+            std::fs::read_to_string(&path).map_err(ExperimentError::io("reading", &path))
+        };
+        let read = |name: &str| -> Result<Vec<Vec<f64>>, ExperimentError> {
+            read_text(name)?
+                .lines()
                 .skip(1)
-                .map(|l| l.split(',').map(|x| x.parse::<f64>().with_context(|| format!("{name}: {l}"))).collect())
+                .map(|l| {
+                    l.split(',').map(|x| x.parse::<f64>().map_err(|e| failed(format!("{name}: {l}: {e}")))).collect()
+                })
                 .collect()
         };
         let n = mission.n();
@@ -141,7 +137,8 @@ impl Trace {
             tr.target.push(target);
             tr.q.push(q);
         }
-        let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?;
+        let summary: serde_json::Value =
+            serde_json::from_str(&read_text("summary.json")?).map_err(|e| failed(format!("summary.json: {e}")))?;
         for (k, t) in summary["targets"].as_array().into_iter().flatten().enumerate() {
             if k < tr.reached.len() {
                 tr.reached[k] = t["time_s"].as_f64();
@@ -161,8 +158,14 @@ impl Trace {
         Ok(tr)
     }
 
+    /// Number of samples.
     pub fn len(&self) -> usize {
         self.t.len()
+    }
+
+    /// Whether there is no sample at all (the run diverged before its first).
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
     }
 
     /// Index of the sample nearest time `t` (clamped to the run).
@@ -204,45 +207,16 @@ pub fn xy(p: &Vec3) -> (f64, f64) {
     (p.x, p.y)
 }
 
-/// The mission text of an experiment: a shape, start, targets and law, everything else at its
-/// default. Experiments then set gains, world and object on the validated [`Mission`], so a
-/// field added to the mission later keeps its default here.
-pub struct MissionText<'a> {
-    pub name: &'a str,
-    pub shape: &'a [Vec3],
-    pub start: &'a [Vec3],
-    /// (centroid, rotation in degrees, scale, hold in s).
-    pub targets: &'a [(Vec3, f64, f64, f64)],
-    /// Rotation axis for 3D targets.
-    pub axis: Option<Vec3>,
-    pub law: &'a str,
-    pub duration_s: f64,
-}
-
-impl MissionText<'_> {
-    pub fn mission(&self) -> Mission {
-        let dim = if self.shape.iter().chain(self.start).any(|p| p.z != 0.0) { Dim::D3 } else { Dim::D2 };
-        let pt = |p: &Vec3| match dim {
-            Dim::D2 => format!("[{:?}, {:?}]", p.x, p.y),
-            Dim::D3 => format!("[{:?}, {:?}, {:?}]", p.x, p.y, p.z),
-        };
-        let pts = |ps: &[Vec3]| ps.iter().map(pt).collect::<Vec<_>>().join(", ");
-        let mut text = format!(
-            "name = {:?}\n[shape]\npoints = [{}]\n[start]\npoints = [{}]\n",
-            self.name,
-            pts(self.shape),
-            pts(self.start)
-        );
-        for (c, rot, scale, hold) in self.targets {
-            text += &format!(
-                "[[target]]\ncentroid = {}\nrotation_deg = {rot:?}\nscale = {scale:?}\nhold_s = {hold:?}\n",
-                pt(c)
-            );
-            if let (Some(a), Dim::D3) = (self.axis, dim) {
-                text += &format!("axis = [{:?}, {:?}, {:?}]\n", a.x, a.y, a.z);
-            }
+/// Creates and returns the first `scratch/NAME-k` (k = 0, 1, …) that does not exist yet, so that
+/// every run of one command keeps its own records.
+fn free_dir(scratch: &Path, name: &str) -> Result<PathBuf, ExperimentError> {
+    let mut k = 0usize;
+    loop {
+        let dir = scratch.join(format!("{name}-{k}"));
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => k += 1,
+            Err(e) => return Err(ExperimentError::io("creating", &dir)(e)),
         }
-        text += &format!("[control]\nlaw = {:?}\n[world]\nduration_s = {:?}\n", self.law, self.duration_s);
-        Mission::parse(self.name, &text).unwrap_or_else(|e| panic!("experiment mission {} is invalid: {e}", self.name))
     }
 }

@@ -4,17 +4,16 @@
 
 use std::path::Path;
 
-use anyhow::Result;
 use mission::law::Vec3;
-use mission::{Mission, WorldSpec};
+use mission::{Mission, SpecError, WorldSpec};
 use serde::Serialize;
 
 use super::plot::{self, Item, Panel, Scene, Series};
 use super::run::Trace;
-use super::Options;
+use super::{ExperimentError, Options};
 
-const CURRENT_SHAPE: &str = include_str!("../../../../missions/fingertips-3d.toml");
-const SIMILARITY: &str = include_str!("../../../../missions/fingertips-3d-similarity.toml");
+const CURRENT_SHAPE: &str = include_str!("../../../missions/fingertips-3d.toml");
+const SIMILARITY: &str = include_str!("../../../missions/fingertips-3d-similarity.toml");
 
 /// Commands below 3 mm/s are not executed: with gains of 1/s this leaves errors of a few mm on
 /// a 3 cm hand shape — the "noticeable steady-state errors" the paper reports.
@@ -27,18 +26,23 @@ const SPEED_SPREAD: f64 = 0.5;
 const LAWS: [(&str, &str, &str); 2] =
     [("current-shape", CURRENT_SHAPE, "U_γ + U_0 + U_sq"), ("similarity", SIMILARITY, "U_γ + U_0 + U_Hd")];
 
-fn mission(text: &str, limited: bool, seed: u64) -> Mission {
-    let mut m = Mission::parse("fingertips", text).expect("the fingertip missions are valid");
+/// The shipped mission `text`, shortened to `duration_s` if given, and with the limits.
+fn mission(text: &str, limited: bool, seed: u64, duration_s: Option<f64>) -> Result<Mission, SpecError> {
+    let m = Mission::parse("fingertips", text)?;
+    let mut world = m.world.clone();
     if limited {
-        m.world = WorldSpec {
+        world = WorldSpec {
             seed,
             dead_zone: DEAD_ZONE,
             speed_limit: Some(SPEED_LIMIT),
             speed_limit_spread: SPEED_SPREAD,
-            ..m.world.clone()
+            ..world
         };
     }
-    m
+    if let Some(d) = duration_s {
+        world.duration_s = d;
+    }
+    m.with_world(&world)
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -88,16 +92,13 @@ impl Results {
     }
 }
 
-pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
+pub fn run(opts: &Options, dir: &Path) -> Result<Results, ExperimentError> {
     let mut runs = Vec::new();
     let mut traces = Vec::new();
     for (name, text, label) in LAWS {
         for limited in [false, true] {
-            let mut m = mission(text, limited, opts.seed);
-            if opts.quick {
-                m.world.duration_s = 6.0;
-            }
-            let tr = Trace::record(&m, None);
+            let m = mission(text, limited, opts.seed, opts.quick.then_some(6.0))?;
+            let tr = Trace::record(&opts.runner, &m)?;
             let last = tr.metrics.last().expect("samples");
             let gamma0 = tr.metrics[0].gamma;
             runs.push(Outcome {
@@ -121,7 +122,7 @@ pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
     Ok(results)
 }
 
-fn draw(dir: &Path, traces: &[(&str, bool, Mission, Trace)]) -> Result<()> {
+fn draw(dir: &Path, traces: &[(&str, bool, Mission, Trace)]) -> Result<(), ExperimentError> {
     let color = |label: &str| if label.contains("U_sq") { plot::KRICK } else { plot::DIMAROGONAS };
     let mut g = Panel::new("γ (5)", "t (s)", "γ (m²)").log();
     let mut e0 = Panel::new("centroid error ‖e_0‖", "t (s)", "‖e_0‖ (m)");

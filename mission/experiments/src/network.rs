@@ -7,16 +7,15 @@
 
 use std::path::Path;
 
-use anyhow::Result;
 use mission::law::DistanceBounds;
-use mission::Mission;
+use mission::{Mission, SpecError};
 use serde::Serialize;
 
 use super::large_deformation::{self, figure_start, Variant as Fig4};
 use super::plot;
 use super::run::run_with;
 use super::sheet::{self, Perturbation, Variant as Sheet};
-use super::Options;
+use super::{ExperimentError, Options};
 
 /// The command watchdog of the sweep (ms). The default (5 control periods, ≥ 100 ms) stops
 /// every robot once the command loop's age passes it — at 100 ms one-way delay nothing would
@@ -38,16 +37,17 @@ impl Scenario {
         }
     }
 
-    fn mission(self, quick: bool, seed: u64) -> Mission {
+    fn mission(self, quick: bool, seed: u64) -> Result<Mission, SpecError> {
         let mut m = match self {
             Scenario::Hexagon => {
-                large_deformation::mission(Fig4::Ours, &figure_start(), if quick { 10.0 } else { 20.0 })
+                large_deformation::mission(Fig4::Ours, &figure_start(), if quick { 10.0 } else { 20.0 })?
             }
             Scenario::Sheet => {
                 // The sheet mission without its actuation perturbations: this sweep isolates the
                 // network.
                 let p = Perturbation { seed, speed_limit: 1.2, velocity_noise: 0.0, gain_spread: 0.0 };
-                let mut m = sheet::mission(Sheet::Ours, &p, if quick { 16.0 } else { 30.0 }, if quick { 5 } else { 9 });
+                let mut m =
+                    sheet::mission(Sheet::Ours, &p, if quick { 16.0 } else { 30.0 }, if quick { 5 } else { 9 })?;
                 m.world.speed_limit = None;
                 m.world.speed_limit_spread = 0.0;
                 m
@@ -55,7 +55,7 @@ impl Scenario {
         };
         m.world.seed = seed;
         m.world.watchdog_ms = Some(WATCHDOG_MS);
-        m
+        Ok(m)
     }
 }
 
@@ -86,7 +86,7 @@ fn cell(m: &Mission) -> Cell {
     let mut min_d = f64::INFINITY;
     let mut max_obj: f64 = 0.0;
     let mut reached_at = vec![None; m.targets.len()];
-    let diverged = run_with(m, None, |sim, s| {
+    let diverged = run_with(m, |sim, s| {
         if bounds.as_ref().is_none_or(|(k, _)| *k != s.target) {
             let s_d = m.targets[s.target].target.scale;
             bounds = Some((s.target, DistanceBounds::new(m.n(), &s.metrics, s_d)));
@@ -166,12 +166,12 @@ impl Results {
     }
 }
 
-pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
+pub fn run(opts: &Options, dir: &Path) -> Result<Results, ExperimentError> {
     let delays: Vec<f64> = if opts.quick { vec![0.0, 100.0] } else { vec![0.0, 25.0, 50.0, 100.0, 150.0, 200.0] };
     let dropouts: Vec<f64> = if opts.quick { vec![0.0, 0.3] } else { vec![0.0, 0.1, 0.2, 0.3, 0.4, 0.5] };
     let mut sweeps = Vec::new();
     for sc in [Scenario::Hexagon, Scenario::Sheet] {
-        let base = sc.mission(opts.quick, opts.seed);
+        let base = sc.mission(opts.quick, opts.seed)?;
         let cells: Vec<Vec<Cell>> = dropouts
             .iter()
             .map(|&p| {
@@ -204,7 +204,7 @@ pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
     Ok(results)
 }
 
-fn draw(dir: &Path, s: &Sweep) -> Result<()> {
+fn draw(dir: &Path, s: &Sweep) -> Result<(), ExperimentError> {
     let xl: Vec<String> = s.delays_ms.iter().map(|d| format!("{d} ms")).collect();
     let yl: Vec<String> = s.dropouts.iter().map(|p| format!("{:.0} %", 100.0 * p)).collect();
     let grid = |f: &dyn Fn(&Cell) -> Option<f64>| -> Vec<Vec<Option<f64>>> {

@@ -5,16 +5,15 @@
 
 use std::path::Path;
 
-use anyhow::Result;
 use mission::law::{Gains, Law, Vec3};
-use mission::{Mission, ObjectKind, ObjectSpec, WorldSpec};
+use mission::{Dim, Mission, MissionBuilder, ObjectKind, ObjectSpec, SpecError, TargetKeys, WorldSpec};
 use serde::Serialize;
 use sim_world::object::{ElasticObject, ShapeMeasure};
 
 use super::plot::{self, Item, Panel, Scene, Series};
-use super::run::{xy, MissionText, Trace};
+use super::run::{xy, Trace};
 use super::sheet::grid_boundary;
-use super::Options;
+use super::{ExperimentError, Options};
 
 const ROBOTS: usize = 8;
 /// Robot spacing along the bar at rest (m).
@@ -84,35 +83,30 @@ pub fn bend(spec: &ObjectSpec, t_move: f64, t_hold: f64) -> (Vec<Vec3>, Vec<Vec3
 /// Where the target puts the desired shape: 1 m right and 0.5 m up, unrotated, same size.
 const TARGET_OFFSET: (f64, f64) = (1.0, 0.5);
 
-pub fn mission(shape: &[Vec3], duration_s: f64, seed: u64) -> Mission {
+/// The mission: C = `shape`, the robots start at rest on the unbent `bar` (which the mission
+/// carries, so that the centralized simulator and the runtime build the same object).
+pub fn mission(shape: &[Vec3], bar: &ObjectSpec, duration_s: f64, seed: u64) -> Result<Mission, SpecError> {
     let start: Vec<Vec3> = (0..ROBOTS).map(rest_robot).collect();
     let c0 = shape.iter().sum::<Vec3>() / shape.len() as f64;
     let target = c0 + Vec3::new(TARGET_OFFSET.0, TARGET_OFFSET.1, 0.0);
-    let mut m = MissionText {
-        name: "bar",
-        shape,
-        start: &start,
-        targets: &[(target, 0.0, 1.0, 0.0)],
-        axis: None,
-        law: "similarity",
-        duration_s,
-    }
-    .mission();
-    m.controller.law = Law::Similarity;
-    m.controller.gains =
-        Gains { alpha_h: 1.0, alpha_g: 1.0, alpha_0: 1.0, alpha_theta: 1.0, alpha_s: 1.0, alpha_hd: 1.0 };
-    // "Motion disturbances similarly to Sec. VI-B": gains ±30 %, speed limits in [0.36, 0.6]
-    // m/s, velocity noise 0.03 m/s — scaled down from the sheet's to this slower task.
-    m.world = WorldSpec {
-        duration_s,
-        seed,
-        gain_spread: 0.3,
-        speed_limit: Some(0.6),
-        speed_limit_spread: 0.4,
-        velocity_noise: 0.03,
-        ..WorldSpec::default()
-    };
-    m
+    MissionBuilder::new("bar", Dim::D2, Law::Similarity)
+        .shape(shape)
+        .start(&start)
+        .target(TargetKeys::new(target, 0.0, 1.0))
+        .gains(Gains { alpha_h: 1.0, alpha_g: 1.0, alpha_0: 1.0, alpha_theta: 1.0, alpha_s: 1.0, alpha_hd: 1.0 })
+        // "Motion disturbances similarly to Sec. VI-B": gains ±30 %, speed limits in [0.36, 0.6]
+        // m/s, velocity noise 0.03 m/s — scaled down from the sheet's to this slower task.
+        .world(WorldSpec {
+            duration_s,
+            seed,
+            gain_spread: 0.3,
+            speed_limit: Some(0.6),
+            speed_limit_spread: 0.4,
+            velocity_noise: 0.03,
+            ..WorldSpec::default()
+        })
+        .object(bar.clone())
+        .build()
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -158,15 +152,12 @@ impl Results {
     }
 }
 
-pub fn run(opts: &Options, dir: &Path) -> Result<Results> {
+pub fn run(opts: &Options, dir: &Path) -> Result<Results, ExperimentError> {
     let duration_s = if opts.quick { 10.0 } else { 15.0 };
     let spec = bar(opts.quick);
     let (shape, desired) = bend(&spec, 3.0, 2.0);
-    // The mission carries the bar (built on the mission's start, the rest robots), so the
-    // centralized simulator and the runtime (`--distributed`) build the same object.
-    let mut m = mission(&shape, duration_s, opts.seed);
-    m.object = Some(spec.clone());
-    let tr = Trace::record(&m, None);
+    let m = mission(&shape, &spec, duration_s, opts.seed)?;
+    let tr = Trace::record(&opts.runner, &m)?;
 
     let vs_desired = ShapeMeasure::new(&desired);
     let shift = Vec3::new(TARGET_OFFSET.0, TARGET_OFFSET.1, 0.0);
@@ -203,7 +194,7 @@ fn draw(
     tr: &Trace,
     vs_desired: &ShapeMeasure,
     desired_at_target: &[Vec3],
-) -> Result<()> {
+) -> Result<(), ExperimentError> {
     let boundary = grid_boundary(spec.particles[0], spec.particles[1]);
     let end = tr.len() - 1;
     let ks = [0, tr.at(1.0), tr.at(3.0), end];
