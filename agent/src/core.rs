@@ -168,7 +168,7 @@ impl AgentCore {
                     self.missing = self
                         .members
                         .iter()
-                        .filter(|&&j| j != self.id && !self.table[j as usize].is_some_and(|e| e.tick == tick))
+                        .filter(|&&j| j != self.id && self.table[j as usize].is_none_or(|e| e.tick != tick))
                         .count();
                     self.try_lockstep(out);
                 } else {

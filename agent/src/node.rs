@@ -193,7 +193,8 @@ impl AgentNode {
     fn body(&mut self, now: f64, topic: Topic, body: Body) {
         match (topic, body) {
             (Topic::Sense(i), Body::Sensed { tick, pos, target, lockstep, members, .. }) if i == self.id => {
-                let input = CoreInput::Sensed { tick, pos: wire::from_wire(pos), target: target as usize, lockstep, members };
+                let input =
+                    CoreInput::Sensed { tick, pos: wire::from_wire(pos), target: target as usize, lockstep, members };
                 self.core.handle(now, input, &mut self.out);
             }
             (Topic::Pose(_), Body::Pose { id, tick, pos }) if id != self.id => {
@@ -204,7 +205,9 @@ impl AgentNode {
                         self.counters.delayed += 1;
                         self.delayed.push(now + d, (id, tick, wire::from_wire(pos)));
                     }
-                    Some(_) => self.core.handle(now, CoreInput::Pose { id, tick, pos: wire::from_wire(pos) }, &mut self.out),
+                    Some(_) => {
+                        self.core.handle(now, CoreInput::Pose { id, tick, pos: wire::from_wire(pos) }, &mut self.out)
+                    }
                 }
             }
             _ => self.counters.dropped += 1,

@@ -21,5 +21,6 @@ pub mod wire;
 
 pub use law::{Controller, Dim, Formation, Gains, Law, Metrics, Snapshot, Target, Vec3};
 pub use spec::{
-    FaultAction, FaultKind, FaultSpec, Mission, ObjectKind, ObjectSpec, SpecError, TargetSpec, Tolerance, WorldSpec,
+    FaultAction, FaultKind, FaultSpec, Mission, MissionBuilder, ObjectKind, ObjectSpec, SpecError, TargetKeys,
+    TargetSpec, Tolerance, WorldSpec,
 };

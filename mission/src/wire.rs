@@ -301,7 +301,10 @@ mod tests {
         assert!(matches!(decode(&fast, "team", 3), Err(WireError::Implausible(_))));
         assert!(matches!(decode_for_key(&good, "team", 3, 1), Err(WireError::KeyMismatch { key: 1, body: 2 })));
         assert!(decode(&[], "team", 3).is_err());
-        let forged = encode("team", &Body::Event { id: 1, unix_ms: 0, event: Event::WorldEnd { converged: true, interrupted: false } });
+        let forged = encode(
+            "team",
+            &Body::Event { id: 1, unix_ms: 0, event: Event::WorldEnd { converged: true, interrupted: false } },
+        );
         assert!(matches!(decode(&forged, "team", 3), Err(WireError::Implausible(_))));
     }
 

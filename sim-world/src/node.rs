@@ -179,9 +179,14 @@ struct Cmd {
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Phase {
     /// Waiting for the team until `deadline`.
-    Waiting { deadline: f64 },
+    Waiting {
+        deadline: f64,
+    },
     /// Stepping since `t0` (from tick `k0`).
-    Stepping { t0: f64, k0: u64 },
+    Stepping {
+        t0: f64,
+        k0: u64,
+    },
     Done,
 }
 
@@ -399,7 +404,13 @@ impl WorldNode {
             (Topic::Cmd(_), Body::Command { id, tick, vel }) => self.command_in(now, id, tick, wire::from_wire(vel)),
             (Topic::Event(_), Body::Event { id, unix_ms, event }) => {
                 let t = Some(self.world.time());
-                self.outputs.push_back(Output::Event(EventRecord { t, unix_ms, source: Source::Agent, id: Some(id), event }));
+                self.outputs.push_back(Output::Event(EventRecord {
+                    t,
+                    unix_ms,
+                    source: Source::Agent,
+                    id: Some(id),
+                    event,
+                }));
             }
             (Topic::Stats(_), Body::Stats { id, counters }) => {
                 self.stats.agents.insert(id, counters);
@@ -530,7 +541,8 @@ impl WorldNode {
         }
         self.prev_inside = sample.inside;
         self.prev_live = sample.live.clone();
-        let object = self.world.object().map(|o| ObjectSample { x: o.positions().to_vec(), deformation: o.deformation() });
+        let object =
+            self.world.object().map(|o| ObjectSample { x: o.positions().to_vec(), deformation: o.deformation() });
         self.outputs.push_back(Output::Record(Box::new(Record {
             sample: sample.clone(),
             q: self.world.positions().to_vec(),
@@ -684,7 +696,8 @@ impl WorldNode {
 
     fn event(&mut self, now: f64, id: Option<u32>, event: Event) {
         tracing::info!(?id, ?event, "event");
-        let rec = EventRecord { t: Some(self.world.time()), unix_ms: self.unix_ms(now), source: Source::World, id, event };
+        let rec =
+            EventRecord { t: Some(self.world.time()), unix_ms: self.unix_ms(now), source: Source::World, id, event };
         self.outputs.push_back(Output::Event(rec));
     }
 }
@@ -738,7 +751,13 @@ mod tests {
         w.handle(0.0, Input::Message { key: "deformo/t/cmd/2", payload: &cmd(1, 0) });
         w.handle(0.0, Input::Message { key: "deformo/t/stats/1", payload: &cmd(1, 0) });
         w.handle(0.0, Input::Message { key: "deformo/t/nonsense", payload: &cmd(1, 0) });
-        w.handle(0.0, Input::Message { key: "deformo/t/cmd/1", payload: &wire::encode("other", &Body::Command { id: 1, tick: 0, vel: [0.0; 3] }) });
+        w.handle(
+            0.0,
+            Input::Message {
+                key: "deformo/t/cmd/1",
+                payload: &wire::encode("other", &Body::Command { id: 1, tick: 0, vel: [0.0; 3] }),
+            },
+        );
         let r = &w.stats().dropped_by_reason;
         assert_eq!(r.get("key-mismatch"), Some(&1));
         assert_eq!(r.get("wrong-body-for-key"), Some(&1));

@@ -50,7 +50,8 @@ impl RunDir {
         std::fs::write(out.join("mission.toml"), &text).map_err(io("copying the mission"))?;
         let _ = std::fs::remove_file(out.join("checkpoint.json"));
         let _ = std::fs::remove_file(out.join("summary.json"));
-        let records = Records::create(out, mission.dim, mission.object.is_some(), true).map_err(io("creating the records"))?;
+        let records =
+            Records::create(out, mission.dim, mission.object.is_some(), true).map_err(io("creating the records"))?;
         Ok(RunDir { mission, text, dir: out.to_path_buf(), records, checkpoint: None })
     }
 

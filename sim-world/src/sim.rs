@@ -37,7 +37,7 @@ struct Closed {
 
 enum Engine {
     Closed(Box<Closed>),
-    Team { team: Box<Team>, lockstep: bool, last: Option<Record> },
+    Team { team: Box<Team>, lockstep: bool, last: Option<Box<Record>> },
 }
 
 /// A simulation, stepped one control tick at a time.
@@ -161,7 +161,7 @@ impl Simulation {
                 // Stepping, only the records matter: events and the summary are for `simulate`.
                 while let Some(o) = team.poll_output() {
                     match o {
-                        Output::Record(r) if r.sample.k == k => *last = Some(*r),
+                        Output::Record(r) if r.sample.k == k => *last = Some(r),
                         _ => {}
                     }
                 }
@@ -192,7 +192,9 @@ pub fn simulate(mission: &Mission, out: Option<&Path>) -> Result<Summary, Simula
     let mut sim = Simulation::new(mission)?;
     let io = |source| SimulateError::Io { dir: out.map(Path::to_path_buf).unwrap_or_default(), source };
     let mut records = match out {
-        Some(d) => Some(Records::create(d, mission.dim, mission.object.is_some(), sim.mode() != Mode::Ideal).map_err(io)?),
+        Some(d) => {
+            Some(Records::create(d, mission.dim, mission.object.is_some(), sim.mode() != Mode::Ideal).map_err(io)?)
+        }
         None => None,
     };
     let mode = sim.mode();

@@ -126,7 +126,16 @@ pub struct Status {
 impl Status {
     pub fn of(s: &Sample, n: usize) -> Status {
         let m = &s.metrics;
-        Status { t: s.t, gamma: m.gamma, e0: m.e_0.norm(), e_theta: m.e_theta, e_s: m.e_s, live: s.live.len(), n, target: s.target }
+        Status {
+            t: s.t,
+            gamma: m.gamma,
+            e0: m.e_0.norm(),
+            e_theta: m.e_theta,
+            e_s: m.e_s,
+            live: s.live.len(),
+            n,
+            target: s.target,
+        }
     }
 }
 
@@ -231,7 +240,12 @@ mod tests {
     fn report_reads_detection_and_reformation_from_events() {
         let evs = [
             ev(900, Source::World, None, Event::FormationIn { live: vec![0, 1, 2], target: 0 }),
-            ev(1200, Source::Agent, Some(0), Event::Membership { members: vec![0, 1], joined: vec![], left: vec![2], t_agent: 0.0 }),
+            ev(
+                1200,
+                Source::Agent,
+                Some(0),
+                Event::Membership { members: vec![0, 1], joined: vec![], left: vec![2], t_agent: 0.0 },
+            ),
             ev(1150, Source::World, Some(2), Event::WatchdogStop { command_age_s: 0.1 }),
             ev(2500, Source::World, None, Event::FormationIn { live: vec![0, 1], target: 0 }),
         ];

@@ -168,7 +168,13 @@ impl Team {
     /// The same team on a network whose every message takes `latency` ± `jitter` seconds
     /// (uniform, from `seed`), so messages overtake each other as on a real one. For tests of
     /// what must not depend on delivery order (lockstep's exactness).
-    pub fn with_bus_delay(mission: &Mission, lockstep: bool, latency: f64, jitter: f64, seed: u64) -> Result<Team, TeamError> {
+    pub fn with_bus_delay(
+        mission: &Mission,
+        lockstep: bool,
+        latency: f64,
+        jitter: f64,
+        seed: u64,
+    ) -> Result<Team, TeamError> {
         Team::new_inner(mission, lockstep, Some((latency, jitter, Rng::new(seed))))
     }
 

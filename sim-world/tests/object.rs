@@ -2,9 +2,9 @@
 //! bars, and its place in the centralized simulator.
 
 use mission::law::Vec3;
+use mission::rng::Rng;
 use mission::Mission;
 use sim_world::object::{ElasticObject, Grasp, MsmParams};
-use mission::rng::Rng;
 use sim_world::Simulation;
 
 const H: f64 = 0.01;

@@ -72,34 +72,22 @@ pub fn ports(count: usize) -> Vec<u16> {
     ls.iter().map(|l| l.local_addr().expect("bound").port()).collect()
 }
 
-/// A mission file for a test: `base` (a file under `missions/`) with its name replaced by
-/// `team`, its `[world]` table replaced by `world`, written into `dir`.
+/// A shipped mission (a file under `missions/`) named `team`, its `[world]` replaced by the
+/// keys of `world` (the body of a `[world]` table), its `[[fault]]` list kept.
+pub fn mission_for(base: &str, team: &str, world: &str) -> mission::Mission {
+    let m = mission::Mission::load(&workspace().join("missions").join(base)).expect("shipped mission");
+    m.with_name(team).and_then(|m| m.with_world_toml(world)).unwrap_or_else(|e| panic!("test mission: {e}"))
+}
+
+/// A mission file for a test: [`mission_for`] written into `dir`.
 pub fn mission_file(dir: &Path, base: &str, team: &str, world: &str) -> PathBuf {
-    let text = std::fs::read_to_string(workspace().join("missions").join(base)).expect("mission file");
-    let mut out = String::new();
-    let mut skipping = false;
-    for line in text.lines() {
-        let l = line.trim();
-        if l.starts_with("name = ") && !skipping && out.lines().all(|x| !x.starts_with("name = ")) {
-            out.push_str(&format!("name = \"{team}\"\n"));
-            continue;
-        }
-        if l.starts_with('[') {
-            skipping = l == "[world]";
-            if skipping {
-                continue;
-            }
-        }
-        if !skipping {
-            out.push_str(line);
-            out.push('\n');
-        }
-    }
-    out.push_str("\n[world]\n");
-    out.push_str(world);
-    out.push('\n');
-    let path = dir.join(format!("{team}.toml"));
-    std::fs::write(&path, out).expect("writing the mission");
+    write_mission(dir, &mission_for(base, team, world))
+}
+
+/// Writes `m` as `DIR/<name>.toml`.
+pub fn write_mission(dir: &Path, m: &mission::Mission) -> PathBuf {
+    let path = dir.join(format!("{}.toml", m.name));
+    std::fs::write(&path, m.to_toml()).expect("writing the mission");
     path
 }
 

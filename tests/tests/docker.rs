@@ -138,9 +138,13 @@ static SERIAL: Mutex<()> = Mutex::new(());
 /// is on its way when a test strikes, right after the first one is reached), and a duration
 /// long enough for every scenario.
 fn mission_text(team: &str) -> String {
-    let dir = test_dir("docker-mission");
-    let base = std::fs::read_to_string(mission_file(&dir, "hexagon.toml", team, "duration_s = 600.0")).unwrap();
-    format!("{base}\n[[target]]\ncentroid = [1.0, -1.0]\nrotation_deg = -30.0\nscale = 1.2\n")
+    let mut m = mission_for("hexagon.toml", team, "duration_s = 600.0");
+    let second =
+        mission::Target::new(mission::Vec3::new(1.0, -1.0, 0.0), (-30f64).to_radians(), mission::Vec3::z(), 1.2);
+    m.targets.push(mission::TargetSpec { target: second, hold_s: 0.0 });
+    let text = m.to_toml();
+    mission::Mission::parse("docker test mission", &text).expect("the test mission is valid");
+    text
 }
 
 /// A running compose project: one world and its agents.

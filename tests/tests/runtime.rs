@@ -14,9 +14,14 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
 /// `mission run --lockstep` must record exactly the trajectory `mission simulate` computes:
 /// the distributed team computes the paper's centralized controller.
 fn lockstep_equals_simulate(base: &str, name: &str) {
+    lockstep_equals_simulate_in(base, name, "duration_s = 3.0");
+}
+
+/// [`lockstep_equals_simulate`] with the `[world]` keys `world`.
+fn lockstep_equals_simulate_in(base: &str, name: &str, world: &str) {
     let dir = test_dir(name);
     let team = team(name);
-    let file = mission_file(&dir, base, &team, "duration_s = 3.0");
+    let file = mission_file(&dir, base, &team, world);
     let sim_out = dir.join("sim");
     let (st, out) = run_to_end(
         "simulate",
@@ -65,6 +70,96 @@ fn lockstep_equals_simulate(base: &str, name: &str) {
 #[test]
 fn lockstep_equals_simulate_hexagon_2d() {
     lockstep_equals_simulate("hexagon.toml", "ls-hex");
+}
+
+/// The simulator runs a perturbed mission through the same world and agent nodes as the
+/// processes, in lockstep: every physical perturbation gives the same trajectory both ways.
+#[test]
+fn lockstep_equals_simulate_under_every_physical_perturbation() {
+    lockstep_equals_simulate_in(
+        "hexagon.toml",
+        "ls-perturbed",
+        "duration_s = 3.0\nseed = 11\nphysics_hz = 200.0\ngain_spread = 0.2\nspeed_limit = 0.8\n\
+         speed_limit_spread = 0.3\nvelocity_noise = 0.01\nsensing_noise = 0.005\ndead_zone = 0.002\n\
+         direction_error_deg = 10.0",
+    );
+}
+
+/// Lockstep cannot emulate a lossy or slow link in wall-clock time (a lost command would stall
+/// it): it refuses, it does not ignore.
+#[test]
+fn lockstep_refuses_emulated_delay_and_dropout_with_exit_2() {
+    let dir = test_dir("ls-refuse");
+    let file = mission_file(&dir, "hexagon.toml", &team("ls-refuse"), "duration_s = 1.0\ndelay_ms = 20.0");
+    let args = [
+        "run".into(),
+        file.display().to_string(),
+        "--out".into(),
+        dir.join("run").display().to_string(),
+        "--lockstep".into(),
+    ];
+    let (st, out) = run_to_end("run", &bin("mission"), &args, &dir, Duration::from_secs(30));
+    assert_eq!(st.code(), Some(2), "{out}");
+    assert!(out.contains("lockstep cannot emulate"), "{out}");
+    let (st, out) = run_to_end(
+        "world",
+        &bin("sim-world"),
+        &[file.display().to_string(), "--out".into(), dir.join("w").display().to_string(), "--lockstep".into()],
+        &dir,
+        Duration::from_secs(30),
+    );
+    assert_eq!(st.code(), Some(2), "{out}");
+}
+
+/// Membership as each agent saw it: agent id → the member lists it computed with, in order.
+fn memberships(events: &Path) -> std::collections::BTreeMap<u32, Vec<Vec<u32>>> {
+    let text = std::fs::read_to_string(events).unwrap_or_default();
+    let (events, _) = mission::event::EventRecord::parse_lines(&text);
+    let mut m: std::collections::BTreeMap<u32, Vec<Vec<u32>>> = Default::default();
+    for e in events {
+        if let (Some(id), mission::event::Event::Membership { members, .. }) = (e.id, e.event) {
+            m.entry(id).or_default().push(members);
+        }
+    }
+    m
+}
+
+/// A fault schedule tried in `mission simulate` gives the same membership changes, agent by
+/// agent, as the same schedule on real processes in lockstep.
+#[test]
+fn a_kill_and_restart_schedule_gives_the_same_membership_events_in_simulate_and_run() {
+    let dir = test_dir("faults-sim-run");
+    let team = team("faults-sim-run");
+    // Lockstep runs a tick in a few ms of wall time, so the run lasts long enough (simulated
+    // 40 s) for the restart, which takes the agent process about a second to come up.
+    let mut m = mission_for("hexagon.toml", &team, "duration_s = 40.0");
+    m.faults = ["kill:2@0.5s", "restart:2@1.5s"].iter().map(|f| mission::FaultSpec::parse(f).unwrap()).collect();
+    let file = write_mission(&dir, &m);
+    let sim_out = dir.join("sim");
+    let (st, out) = run_to_end(
+        "simulate",
+        &bin("mission"),
+        &["simulate".into(), file.display().to_string(), "--out".into(), sim_out.display().to_string()],
+        &dir,
+        Duration::from_secs(120),
+    );
+    assert!(st.code().is_some(), "simulate crashed: {out}");
+    let run_out = dir.join("run");
+    let args = [
+        "run".into(),
+        file.display().to_string(),
+        "--out".into(),
+        run_out.display().to_string(),
+        "--lockstep".into(),
+        "--full-duration".into(),
+        "--quiet".into(),
+    ];
+    let (st, out) = run_to_end("run", &bin("mission"), &args, &dir, Duration::from_secs(180));
+    assert!(st.code().is_some(), "mission run crashed: {out}");
+    let (a, b) = (memberships(&sim_out.join("events.jsonl")), memberships(&run_out.join("events.jsonl")));
+    let all: Vec<u32> = (0..6).collect();
+    assert_eq!(a[&0], vec![all.clone(), vec![0, 1, 3, 4, 5], all.clone()], "simulate: {a:?}");
+    assert_eq!(a, b, "membership differs: simulate {a:?}\nrun {b:?}\n{out}");
 }
 
 #[test]

@@ -132,7 +132,8 @@ async fn run(args: Args) -> anyhow::Result<()> {
     let forward = |tx: mpsc::Sender<Net>| {
         move |s: zenoh::sample::Sample| {
             // Never block a zenoh thread: a full queue drops.
-            let _ = tx.try_send(Net::Msg { key: s.key_expr().as_str().into(), bytes: s.payload().to_bytes().into_owned() });
+            let _ =
+                tx.try_send(Net::Msg { key: s.key_expr().as_str().into(), bytes: s.payload().to_bytes().into_owned() });
         }
     };
     let _sense = session.declare_subscriber(keys.sense(id)).callback(forward(tx.clone())).await.map_err(z)?;
@@ -175,7 +176,8 @@ async fn run(args: Args) -> anyhow::Result<()> {
                 tracing::warn!(topic = ?t.topic, error = %e, "publish failed");
             }
         }
-        let wake = node.poll_timeout().map_or(clock + Duration::from_secs(3600), |t| clock + Duration::from_secs_f64(t));
+        let wake =
+            node.poll_timeout().map_or(clock + Duration::from_secs(3600), |t| clock + Duration::from_secs_f64(t));
         tokio::select! {
             Some(m) = rx.recv() => match m {
                 Net::Msg { key, bytes } => node.handle(now(), Input::Message { key: &key, payload: &bytes }),

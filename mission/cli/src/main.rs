@@ -93,7 +93,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Simulate { file, out } => {
             let m = load(&file)?;
             let s = match sim_world::simulate(&m, Some(&out)) {
-                Err(sim_world::SimulateError::Mission(e)) => return Err(BadInput(format!("{}: {e}", file.display())).into()),
+                Err(sim_world::SimulateError::Mission(e)) => {
+                    return Err(BadInput(format!("{}: {e}", file.display())).into())
+                }
                 r => r?,
             };
             for t in &s.targets {

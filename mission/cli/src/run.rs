@@ -408,7 +408,10 @@ fn print_summary(s: &Summary, out: &Path) {
         s.final_live.len()
     );
     let m = &s.messages.counters;
-    println!("  world messages: sent {}, received {}, dropped {}, delayed {}", m.sent, m.received, m.dropped, m.delayed);
+    println!(
+        "  world messages: sent {}, received {}, dropped {}, delayed {}",
+        m.sent, m.received, m.dropped, m.delayed
+    );
     if let Some(l) = &s.loop_latency_ms {
         let ms = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
         println!("  loop latency: p50 {} ms, p99 {} ms ({} samples)", ms(l.p50), ms(l.p99), l.samples);

@@ -71,8 +71,7 @@ impl ZenohArgs {
                 if !path.exists() {
                     return Err(bad(format!("zenoh config {}: no such file", path.display())));
                 }
-                zenoh::Config::from_file(path)
-                    .map_err(|e| bad(format!("zenoh config {}: {e}", path.display())))?
+                zenoh::Config::from_file(path).map_err(|e| bad(format!("zenoh config {}: {e}", path.display())))?
             }
             None => zenoh::Config::default(),
         };
@@ -97,8 +96,7 @@ impl ZenohArgs {
         }
         for (what, list) in [("connect", &self.connect), ("listen", &listen)] {
             for e in list {
-                EndPoint::from_str(e)
-                    .map_err(|err| bad(format!("--{what} {e:?}: not a Zenoh endpoint: {err}")))?;
+                EndPoint::from_str(e).map_err(|err| bad(format!("--{what} {e:?}: not a Zenoh endpoint: {err}")))?;
             }
             if !list.is_empty() {
                 set(&mut c, &format!("{what}/endpoints"), serde_json::to_string(list).expect("strings serialise"))?;
@@ -243,7 +241,11 @@ pub enum FetchError {
 }
 
 /// Asks the world for the mission until `timeout`, saying in the log that it waits.
-pub async fn fetch_mission(session: &zenoh::Session, keys: &Keys, timeout: std::time::Duration) -> Result<mission::Mission, FetchError> {
+pub async fn fetch_mission(
+    session: &zenoh::Session,
+    keys: &Keys,
+    timeout: std::time::Duration,
+) -> Result<mission::Mission, FetchError> {
     let deadline = std::time::Instant::now() + timeout;
     let mut said = false;
     loop {

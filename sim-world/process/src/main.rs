@@ -79,7 +79,9 @@ enum Net {
 
 fn open(args: &Args) -> anyhow::Result<RunDir> {
     if !(args.checkpoint_every_s.is_finite() && args.checkpoint_every_s > 0.0) {
-        return Err(BadInput(format!("--checkpoint-every-s {}: must be a positive number", args.checkpoint_every_s)).into());
+        return Err(
+            BadInput(format!("--checkpoint-every-s {}: must be a positive number", args.checkpoint_every_s)).into()
+        );
     }
     match (&args.mission, &args.out, &args.resume) {
         (Some(_), out, Some(dir)) if out.as_ref() != Some(dir) => {
@@ -126,7 +128,8 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
         let tx = tx.clone();
         let callback = move |s: zenoh::sample::Sample| {
             // Never block a zenoh thread: a full queue drops.
-            let _ = tx.try_send(Net::Msg { key: s.key_expr().as_str().into(), bytes: s.payload().to_bytes().into_owned() });
+            let _ =
+                tx.try_send(Net::Msg { key: s.key_expr().as_str().into(), bytes: s.payload().to_bytes().into_owned() });
         };
         subs.push(session.declare_subscriber(key).callback(callback).await.map_err(z)?);
     }
@@ -173,7 +176,8 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
                 }
             }
         }
-        let wake = node.poll_timeout().map_or(clock + Duration::from_secs(3600), |t| clock + Duration::from_secs_f64(t));
+        let wake =
+            node.poll_timeout().map_or(clock + Duration::from_secs(3600), |t| clock + Duration::from_secs_f64(t));
         tokio::select! {
             Some(m) = rx.recv() => match m {
                 Net::Msg { key, bytes } => node.handle(now(), Input::Message { key: &key, payload: &bytes }),
