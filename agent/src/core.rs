@@ -235,6 +235,12 @@ impl AgentCore {
 
     /// Free-running membership: ourselves plus every peer with a token and a fresh position.
     fn refresh_members(&mut self, now: f64, out: &mut Vec<Output>) {
+        if self.own.is_none() {
+            // Before its first sensing an agent knows neither the world's mode nor where it
+            // is: it holds still and computes no membership (else a lockstep team's agents
+            // would each first report a team of one, depending on who started first).
+            return;
+        }
         let stale = self.cfg.stale_after;
         let mut m: Vec<u32> = self
             .tokens

@@ -304,6 +304,8 @@ mod tests {
         let m = mission("delay_ms = 40.0");
         let mut a = AgentNode::new(m.clone(), 0, AgentConfig::for_mission(&m), 0.0, 0);
         a.handle_timeout(0.0);
+        a.handle(0.99, Input::Liveliness { key: &Keys::new("t").alive(1, "z"), up: true });
+        a.handle(0.995, Input::Typed { topic: Topic::Sense(0), body: sensed(1) });
         drain(&mut a);
         let pose = Body::Pose { id: 1, tick: 3, pos: [1.0, 0.0, 0.0] };
         a.handle(1.0, Input::Typed { topic: Topic::Pose(1), body: pose.clone() });
@@ -320,7 +322,6 @@ mod tests {
             }
         }
         assert_eq!(a.core().members(), [0], "the pose arrived before its delay");
-        a.handle(1.04, Input::Liveliness { key: &Keys::new("t").alive(1, "z"), up: true });
         a.handle_timeout(1.05);
         assert_eq!(a.core().members(), [0, 1], "the delayed pose never arrived");
         // Garbage on a pose key is dropped and counted, never panics.
