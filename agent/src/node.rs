@@ -19,6 +19,7 @@ use std::collections::VecDeque;
 use mission::keys::{Keys, Token, TokenTable, Topic};
 use mission::law::Vec3;
 use mission::link::{DelayQueue, LinkModel};
+pub use mission::node::{Input, Transmit};
 use mission::rng::{stream, Rng};
 use mission::wire::{self, Body, Counters};
 use mission::Mission;
@@ -29,25 +30,6 @@ use crate::core::{AgentConfig, AgentCore, Input as CoreInput, Output as CoreOutp
 pub const MAX_UNSENT_EVENTS: usize = 10_000;
 /// Seconds between two reports of the counters to the world.
 pub const STATS_EVERY_S: f64 = 1.0;
-
-/// What the agent is told.
-#[derive(Clone, Debug)]
-pub enum Input<'a> {
-    /// `payload` arrived on `key` (our `sense/<id>` or a peer's `pose/<j>`).
-    Message { key: &'a str, payload: &'a [u8] },
-    /// A liveliness token under `alive/**` appeared (`up`) or vanished.
-    Liveliness { key: &'a str, up: bool },
-    /// A message from an in-process network whose peers are our own nodes (the simulator):
-    /// already typed, so it is not decoded again.
-    Typed { topic: Topic, body: Body },
-}
-
-/// Something to publish.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Transmit {
-    pub topic: Topic,
-    pub body: Body,
-}
 
 /// One robot's agent.
 pub struct AgentNode {

@@ -5,6 +5,7 @@
 //! - [`wire`]: the messages robots and the world exchange (versioned, validated on decode);
 //! - [`keys`]: the team's key expressions and their parsing;
 //! - [`event`]: the typed events of a run (`events.jsonl`);
+//! - [`node`]: what the sans-I/O nodes are fed and hand back;
 //! - [`link`]: the emulated network (delay, jitter, loss) and [`rng`]: the seeded generator;
 //! - [`exit`]: the exit statuses every binary uses.
 //!
@@ -15,12 +16,13 @@ pub mod exit;
 pub mod keys;
 pub mod law;
 pub mod link;
+pub mod node;
 pub mod rng;
 pub mod spec;
 pub mod wire;
 
 pub use law::{Controller, Dim, Formation, Gains, Law, Metrics, Snapshot, Target, Vec3};
 pub use spec::{
-    FaultAction, FaultKind, FaultSpec, Mission, MissionBuilder, ObjectKind, ObjectSpec, SpecError, TargetKeys,
-    TargetSpec, Tolerance, WorldSpec,
+    FaultAction, FaultError, FaultKind, FaultSpec, Mission, MissionBuilder, ObjectKind, ObjectSpec, SpecError,
+    TargetKeys, TargetSpec, Tolerance, WorldSpec,
 };

@@ -281,6 +281,12 @@ pub struct FaultSpec {
     pub action: FaultAction,
 }
 
+/// A fault that cannot be: an unknown action, a missing or extra robot, a time that is not
+/// one, a schedule out of order. The message names the fault.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct FaultError(pub String);
+
 /// The name of a fault action, as written in mission files, on `--fault` and in events.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -343,10 +349,10 @@ pub enum FaultAction {
 
 impl FaultAction {
     /// The action `kind` on `robot`; errors say what is missing or extra.
-    pub fn new(kind: FaultKind, robot: Option<u32>) -> Result<FaultAction, String> {
+    pub fn new(kind: FaultKind, robot: Option<u32>) -> Result<FaultAction, FaultError> {
         match (kind.needs_robot(), robot) {
-            (true, None) => return Err(format!("action {:?} needs a robot", kind.name())),
-            (false, Some(r)) => return Err(format!("action {:?} takes no robot, got {r}", kind.name())),
+            (true, None) => return Err(FaultError(format!("action {:?} needs a robot", kind.name()))),
+            (false, Some(r)) => return Err(FaultError(format!("action {:?} takes no robot, got {r}", kind.name()))),
             _ => {}
         }
         let r = robot.unwrap_or(0);
@@ -386,47 +392,49 @@ impl FaultAction {
 impl FaultSpec {
     /// Parses the `--fault` form: `kill:2@5s`, `restart:2@12s`, `stop:4@3s`, `cont:4@7s`,
     /// `kill-world@9s`, `resume-world@11s` (the `s` is optional).
-    pub fn parse(spec: &str) -> Result<FaultSpec, String> {
-        let (what, at) =
-            spec.split_once('@').ok_or_else(|| format!("fault {spec:?}: expected ACTION[:ROBOT]@SECONDS"))?;
+    pub fn parse(spec: &str) -> Result<FaultSpec, FaultError> {
+        let (what, at) = spec
+            .split_once('@')
+            .ok_or_else(|| FaultError(format!("fault {spec:?}: expected ACTION[:ROBOT]@SECONDS")))?;
         let at_s: f64 = at
             .trim_end_matches('s')
             .parse()
             .ok()
             .filter(|x: &f64| x.is_finite() && *x >= 0.0)
-            .ok_or_else(|| format!("fault {spec:?}: {at:?} is not a time in seconds ≥ 0"))?;
+            .ok_or_else(|| FaultError(format!("fault {spec:?}: {at:?} is not a time in seconds ≥ 0")))?;
         let (name, robot) = match what.split_once(':') {
             Some((n, r)) => {
-                (n, Some(r.parse::<u32>().map_err(|_| format!("fault {spec:?}: {r:?} is not a robot id"))?))
+                (n, Some(r.parse::<u32>().map_err(|_| FaultError(format!("fault {spec:?}: {r:?} is not a robot id")))?))
             }
             None => (what, None),
         };
-        let kind = FaultKind::from_name(name).ok_or_else(|| format!("fault {spec:?}: {}", unknown_fault(name)))?;
-        let action = FaultAction::new(kind, robot).map_err(|e| format!("fault {spec:?}: {e}"))?;
+        let kind =
+            FaultKind::from_name(name).ok_or_else(|| FaultError(format!("fault {spec:?}: {}", unknown_fault(name))))?;
+        let action = FaultAction::new(kind, robot).map_err(|e| FaultError(format!("fault {spec:?}: {e}")))?;
         Ok(FaultSpec { at_s, action })
     }
 
     /// Checks robot ids against a team of `n` and that a schedule (sorted by time) makes sense
     /// in order: the world is killed only while up, resumed only while down.
-    pub fn validate_schedule(faults: &[FaultSpec], n: usize) -> Result<(), String> {
+    pub fn validate_schedule(faults: &[FaultSpec], n: usize) -> Result<(), FaultError> {
         let mut world_dead = false;
         for f in faults {
             if let Some(i) = f.action.robot() {
                 if i as usize >= n {
-                    return Err(format!(
+                    return Err(FaultError(format!(
                         "fault {}:{i}@{}s: robot {i} is outside the mission's 0..{}",
                         f.action.name(),
                         f.at_s,
                         n - 1
-                    ));
+                    )));
                 }
             }
             match f.action {
                 FaultAction::KillWorld if world_dead => {
-                    return Err(format!("kill-world@{}s: the world is already down", f.at_s))
+                    return Err(FaultError(format!("kill-world@{}s: the world is already down", f.at_s)))
                 }
                 FaultAction::ResumeWorld if !world_dead => {
-                    return Err(format!("resume-world@{}s: the world is not down", f.at_s))
+                    return Err(FaultError(format!("resume-world@{}s: the world is not down", f.at_s)))
                 }
                 FaultAction::KillWorld => world_dead = true,
                 FaultAction::ResumeWorld => world_dead = false,
@@ -972,7 +980,7 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
         if let Some(r) = f.robot.filter(|&r| kind.needs_robot() && r as usize >= shape.len()) {
             return Err(cx.err(format!("fault[{k}].robot"), format!("robot {r} is outside 0..{}", shape.len() - 1)));
         }
-        let action = FaultAction::new(kind, f.robot).map_err(|e| cx.err(format!("fault[{k}].robot"), e))?;
+        let action = FaultAction::new(kind, f.robot).map_err(|e| cx.err(format!("fault[{k}].robot"), e.0))?;
         faults.push(FaultSpec { at_s, action });
     }
 

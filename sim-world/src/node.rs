@@ -23,6 +23,7 @@ use mission::event::{Event, EventRecord, Source};
 use mission::keys::{Keys, Token, TokenTable, Topic};
 use mission::law::Vec3;
 use mission::link::{DelayQueue, LinkModel};
+pub use mission::node::{Input, Transmit};
 use mission::rng::{stream, Rng};
 use mission::wire::{self, Body, Counters};
 use mission::Mission;
@@ -31,7 +32,7 @@ use serde::{Deserialize, Serialize};
 use crate::reach::{Progress, Reach, Sample};
 use crate::record::{ObjectSample, Record, RecordLengths};
 use crate::summary::{FinalErrors, Latency, Mode, Outage, Status, Summary, WorldStats};
-use crate::world::{watchdog_s, World, WorldState};
+use crate::world::{watchdog_s, Mismatch, World, WorldState};
 
 /// How many recent sensing publications per robot are remembered for latency matching.
 const LATENCY_WINDOW: usize = 64;
@@ -81,25 +82,6 @@ impl WorldConfig {
     }
 }
 
-/// What the world is told.
-#[derive(Clone, Debug)]
-pub enum Input<'a> {
-    /// `payload` arrived on `key` (a `cmd/*`, `event/*` or `stats/*` key of the team).
-    Message { key: &'a str, payload: &'a [u8] },
-    /// A liveliness token under `alive/**` appeared (`up`) or vanished.
-    Liveliness { key: &'a str, up: bool },
-    /// A message from an in-process network whose peers are our own nodes (the simulator):
-    /// already typed, so it is not decoded again.
-    Typed { topic: Topic, body: Body },
-}
-
-/// Something to publish.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Transmit {
-    pub topic: Topic,
-    pub body: Body,
-}
-
 /// Something for the driver's files and terminal.
 #[derive(Clone, Debug)]
 pub enum Output {
@@ -141,17 +123,17 @@ pub struct Checkpoint {
 
 impl Checkpoint {
     /// Whether this checkpoint fits `mission` (robots, targets, object, finite numbers).
-    pub fn check(&self, mission: &Mission) -> Result<(), String> {
+    pub fn check(&self, mission: &Mission) -> Result<(), Mismatch> {
         World::new(mission).check(&self.world)?;
         let p = &self.progress;
         if p.reached_at.len() != mission.targets.len() || p.active >= mission.targets.len() {
-            return Err("its targets do not match the mission's".into());
+            return Err(Mismatch("its targets do not match the mission's".into()));
         }
         if let Some(&i) = self.live.iter().find(|&&i| i as usize >= mission.n()) {
-            return Err(format!("robot {i} is live in it but outside the mission"));
+            return Err(Mismatch(format!("robot {i} is live in it but outside the mission")));
         }
         if self.world.k > mission.steps() {
-            return Err(format!("its tick {} is past the mission's last, {}", self.world.k, mission.steps()));
+            return Err(Mismatch(format!("its tick {} is past the mission's last, {}", self.world.k, mission.steps())));
         }
         Ok(())
     }
@@ -166,7 +148,7 @@ pub enum WorldError {
     )]
     LockstepLink,
     #[error("the checkpoint does not fit the mission: {0}")]
-    Checkpoint(String),
+    Checkpoint(#[from] Mismatch),
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -281,7 +263,7 @@ impl WorldNode {
         cfg.lockstep = ck.lockstep;
         cfg.full_duration = ck.full_duration;
         let mut node = WorldNode::new(mission, cfg, now)?;
-        ck.check(&node.mission).map_err(WorldError::Checkpoint)?;
+        ck.check(&node.mission)?;
         node.world.restore(&ck.world);
         node.reach.restore(ck.progress.clone());
         node.net_rng = ck.net_rng.clone();

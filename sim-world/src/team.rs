@@ -14,7 +14,7 @@
 use std::cmp::{Ordering, Reverse};
 use std::collections::{BinaryHeap, VecDeque};
 
-use agent::node::{AgentNode, Input as AgentInput, Transmit as AgentTransmit};
+use agent::node::AgentNode;
 use agent::AgentConfig;
 use mission::event::{Event, EventRecord, Source};
 use mission::keys::{Keys, Topic};
@@ -23,7 +23,9 @@ use mission::rng::Rng;
 use mission::wire::Body;
 use mission::{FaultAction, FaultSpec, Mission};
 
-use crate::node::{Input as WorldInput, Output, Transmit as WorldTransmit, WorldConfig, WorldError, WorldNode};
+use mission::node::{Input, Transmit};
+
+use crate::node::{Output, WorldConfig, WorldError, WorldNode};
 use crate::object::ElasticObject;
 use crate::summary::Applied;
 
@@ -38,7 +40,7 @@ pub enum TeamError {
     #[error("fault {0}@{1}s: a world crash is a process fault (run it with `mission run`)")]
     WorldFault(&'static str, f64),
     #[error("fault schedule: {0}")]
-    Schedule(String),
+    Schedule(#[from] mission::FaultError),
 }
 
 /// Who a timer belongs to.
@@ -121,7 +123,7 @@ impl Team {
     fn new_inner(mission: &Mission, lockstep: bool, bus: Option<(f64, f64, Rng)>) -> Result<Team, TeamError> {
         let mut faults: Vec<FaultSpec> = mission.faults.clone();
         faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
-        FaultSpec::validate_schedule(&faults, mission.n()).map_err(TeamError::Schedule)?;
+        FaultSpec::validate_schedule(&faults, mission.n())?;
         if let Some(f) = faults.iter().find(|f| f.action.robot().is_none()) {
             return Err(TeamError::WorldFault(f.action.name(), f.at_s));
         }
@@ -301,7 +303,7 @@ impl Team {
         while let Some(m) = self.fifo.pop_front() {
             match m {
                 Msg::ToWorld(topic, body) => {
-                    self.world.handle(now, WorldInput::Typed { topic, body });
+                    self.world.handle(now, Input::Typed { topic, body });
                     self.after_world();
                 }
                 Msg::ToAgent(i, topic, body) => self.deliver(i, topic, body),
@@ -319,7 +321,7 @@ impl Team {
     fn deliver(&mut self, i: u32, topic: Topic, body: Body) {
         match &mut self.agents[i as usize] {
             Slot::Running(a) => {
-                a.handle(self.now, AgentInput::Typed { topic, body });
+                a.handle(self.now, Input::Typed { topic, body });
                 self.after_agent(i);
             }
             Slot::Stopped(_, inbox) => inbox.push((topic, body)),
@@ -329,7 +331,7 @@ impl Team {
 
     /// Routes the world's transmits, collects its outputs, re-arms its timer.
     fn after_world(&mut self) {
-        while let Some(WorldTransmit { topic, body }) = self.world.poll_transmit() {
+        while let Some(Transmit { topic, body }) = self.world.poll_transmit() {
             if let Topic::Sense(i) = topic {
                 self.send(Msg::ToAgent(i, topic, body));
             }
@@ -349,7 +351,7 @@ impl Team {
     fn after_agent(&mut self, i: u32) {
         let Slot::Running(a) = &mut self.agents[i as usize] else { return };
         let mut sent = Vec::new();
-        while let Some(AgentTransmit { topic, body }) = a.poll_transmit() {
+        while let Some(Transmit { topic, body }) = a.poll_transmit() {
             sent.push(match topic {
                 Topic::Pose(_) => Msg::Broadcast(i, body),
                 _ => Msg::ToWorld(topic, body),
@@ -397,10 +399,10 @@ impl Team {
     fn start_agent(&mut self, i: u32) {
         self.generation[i as usize] += 1;
         let mut a = AgentNode::new(self.mission.clone(), i, self.cfg, self.now, UNIX_ORIGIN_MS);
-        a.handle(self.now, AgentInput::Liveliness { key: &self.keys.alive_world(), up: true });
+        a.handle(self.now, Input::Liveliness { key: &self.keys.alive_world(), up: true });
         for j in 0..self.agents.len() as u32 {
             if j != i && !matches!(self.agents[j as usize], Slot::Dead) {
-                a.handle(self.now, AgentInput::Liveliness { key: &self.keys.alive(j, &self.zid(j)), up: true });
+                a.handle(self.now, Input::Liveliness { key: &self.keys.alive(j, &self.zid(j)), up: true });
             }
         }
         self.agents[i as usize] = Slot::Running(Box::new(a));
@@ -412,7 +414,7 @@ impl Team {
     /// Robot `i`'s token appeared or vanished: tell the world and every other agent.
     fn token(&mut self, i: u32, up: bool) {
         let key = self.keys.alive(i, &self.zid(i));
-        self.world.handle(self.now, WorldInput::Liveliness { key: &key, up });
+        self.world.handle(self.now, Input::Liveliness { key: &key, up });
         self.after_world();
         for j in 0..self.agents.len() as u32 {
             if j == i {
@@ -420,12 +422,12 @@ impl Team {
             }
             match &mut self.agents[j as usize] {
                 Slot::Running(a) => {
-                    a.handle(self.now, AgentInput::Liveliness { key: &key, up });
+                    a.handle(self.now, Input::Liveliness { key: &key, up });
                     self.after_agent(j);
                 }
                 // A frozen process learns of the token when it thaws; what it does with it is
                 // sent then (its transmits wait in its queue until `cont`).
-                Slot::Stopped(a, _) => a.handle(self.now, AgentInput::Liveliness { key: &key, up }),
+                Slot::Stopped(a, _) => a.handle(self.now, Input::Liveliness { key: &key, up }),
                 Slot::Dead => {}
             }
         }

@@ -20,6 +20,11 @@ pub fn watchdog_s(mission: &Mission) -> f64 {
     }
 }
 
+/// Why a checkpointed state does not fit a mission.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct Mismatch(pub String);
+
 /// True positions and everything that moves them.
 #[derive(Clone, Debug)]
 pub struct World {
@@ -175,19 +180,20 @@ impl World {
     }
 
     /// Whether a checkpointed state fits this world (robot and particle counts, finite).
-    pub fn check(&self, s: &WorldState) -> Result<(), String> {
+    pub fn check(&self, s: &WorldState) -> Result<(), Mismatch> {
+        let no = |m: String| Err(Mismatch(m));
         if s.q.len() != self.q.len() {
-            return Err(format!("it has {} robots, the mission {}", s.q.len(), self.q.len()));
+            return no(format!("it has {} robots, the mission {}", s.q.len(), self.q.len()));
         }
         if s.q.iter().flatten().any(|x| !x.is_finite()) {
-            return Err("it holds a non-finite position".into());
+            return no("it holds a non-finite position".into());
         }
         match (&self.object, &s.object) {
             (Some(obj), Some(o)) if o.x.len() != obj.positions().len() || o.v.len() != o.x.len() => {
-                Err("its object does not match the mission's".into())
+                no("its object does not match the mission's".into())
             }
             (Some(_), Some(o)) if o.x.iter().chain(&o.v).flatten().any(|x| !x.is_finite()) => {
-                Err("its object holds a non-finite number".into())
+                no("its object holds a non-finite number".into())
             }
             _ => Ok(()),
         }

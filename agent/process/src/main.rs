@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use agent::node::{AgentNode, Input};
+use agent::node::AgentNode;
 use agent::AgentConfig;
 use anyhow::Context;
 use clap::Parser;
@@ -17,10 +17,9 @@ use mission::exit::BadInput;
 use mission::keys::Topic;
 use mission::wire;
 use mission::Mission;
+use mission_net::driver::{deadline, Inbox, Stop};
 use mission_net::{process, Keys, ZenohArgs};
-use tokio::sync::mpsc;
 use zenoh::qos::{CongestionControl, Priority};
-use zenoh::sample::{Locality, SampleKind};
 
 /// One robot of a deformo team.
 #[derive(Parser, Debug)]
@@ -79,12 +78,6 @@ fn main() -> ExitCode {
     process::block_on(async { run(args).await.map(|()| ExitCode::SUCCESS) })
 }
 
-/// What the Zenoh callbacks hand to the loop.
-enum Net {
-    Msg { key: String, bytes: Vec<u8> },
-    Alive { key: String, up: bool },
-}
-
 async fn run(args: Args) -> anyhow::Result<()> {
     let file_mission = args.mission.as_deref().map(Mission::load).transpose()?;
     let team = match (&args.team, &file_mission) {
@@ -128,26 +121,10 @@ async fn run(args: Args) -> anyhow::Result<()> {
     let mut node = AgentNode::new(mission, id, cfg, now(), mission_net::unix_ms());
 
     let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
-    let (tx, mut rx) = mpsc::channel::<Net>(8192);
-    let forward = |tx: mpsc::Sender<Net>| {
-        move |s: zenoh::sample::Sample| {
-            // Never block a zenoh thread: a full queue drops.
-            let _ =
-                tx.try_send(Net::Msg { key: s.key_expr().as_str().into(), bytes: s.payload().to_bytes().into_owned() });
-        }
-    };
-    let _sense = session.declare_subscriber(keys.sense(id)).callback(forward(tx.clone())).await.map_err(z)?;
-    let poses = session.declare_subscriber(keys.poses()).allowed_origin(Locality::Remote);
-    let _poses = poses.callback(forward(tx.clone())).await.map_err(z)?;
-    let _alive = session
-        .liveliness()
-        .declare_subscriber(keys.alive_all())
-        .history(true)
-        .callback(move |s| {
-            let _ = tx.try_send(Net::Alive { key: s.key_expr().as_str().into(), up: s.kind() == SampleKind::Put });
-        })
-        .await
-        .map_err(z)?;
+    let mut inbox = Inbox::default();
+    let _sense = inbox.subscribe(&session, keys.sense(id), false).await.map_err(z)?;
+    let _poses = inbox.subscribe(&session, keys.poses(), true).await.map_err(z)?;
+    let _alive = inbox.liveliness(&session, keys.alive_all()).await.map_err(z)?;
     let publisher = |key: String, express: bool| {
         let p = session.declare_publisher(key).congestion_control(CongestionControl::Drop);
         p.priority(Priority::RealTime).express(express)
@@ -159,10 +136,7 @@ async fn run(args: Args) -> anyhow::Result<()> {
     let cmd_pub = publisher(keys.cmd(id), true).await.map_err(z)?;
     let event_pub = session.declare_publisher(keys.event(id)).await.map_err(z)?;
     let stats_pub = session.declare_publisher(keys.stats(id)).await.map_err(z)?;
-    let mut sigterm =
-        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("SIGTERM handler")?;
-    let parent = std::os::unix::process::parent_id();
-    let mut parent_check = tokio::time::interval(Duration::from_millis(100));
+    let mut stop = Stop::new(args.exit_with_parent).context("SIGTERM handler")?;
 
     loop {
         while let Some(t) = node.poll_transmit() {
@@ -176,22 +150,10 @@ async fn run(args: Args) -> anyhow::Result<()> {
                 tracing::warn!(topic = ?t.topic, error = %e, "publish failed");
             }
         }
-        let wake =
-            node.poll_timeout().map_or(clock + Duration::from_secs(3600), |t| clock + Duration::from_secs_f64(t));
         tokio::select! {
-            Some(m) = rx.recv() => match m {
-                Net::Msg { key, bytes } => node.handle(now(), Input::Message { key: &key, payload: &bytes }),
-                Net::Alive { key, up } => node.handle(now(), Input::Liveliness { key: &key, up }),
-            },
-            _ = tokio::time::sleep_until(wake.into()) => node.handle_timeout(now()),
-            _ = parent_check.tick(), if args.exit_with_parent => {
-                if mission_net::parent_gone(parent) {
-                    tracing::info!("parent gone: stopping");
-                    break;
-                }
-            }
-            _ = tokio::signal::ctrl_c() => break,
-            _ = sigterm.recv() => break,
+            Some(a) = inbox.recv() => node.handle(now(), a.input()),
+            _ = tokio::time::sleep_until(deadline(clock, node.poll_timeout())) => node.handle_timeout(now()),
+            _ = stop.wait() => break,
         }
     }
     let last = node.shutdown();

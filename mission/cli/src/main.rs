@@ -63,12 +63,8 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(code) => code,
         Err(e) => {
-            let status = mission::exit::status_of(e.as_ref());
-            if status == 2 {
-                eprintln!("error: {e}");
-            } else {
-                eprintln!("error: {e:#}");
-            }
+            let (status, msg) = mission::exit::describe(e.as_ref());
+            eprintln!("error: {msg}");
             ExitCode::from(status)
         }
     }
@@ -113,6 +109,18 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 s.steps,
                 s.wall_time_s
             );
+            for f in &s.faults {
+                let opt = |v: Option<f64>| v.map(|x| format!("{x:.3} s")).unwrap_or_else(|| "-".into());
+                println!(
+                    "fault {}{} @ {} s: detected after {}, watchdog stop after {}, re-formed after {}",
+                    f.action.name(),
+                    f.robot.map(|r| format!(":{r}")).unwrap_or_default(),
+                    f.at_s,
+                    opt(f.detection_s),
+                    opt(f.watchdog_stop_s),
+                    opt(f.reformation_s)
+                );
+            }
             println!("records: {}", out.display());
             Ok(if s.converged { ExitCode::SUCCESS } else { ExitCode::from(1) })
         }

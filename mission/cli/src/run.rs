@@ -199,7 +199,7 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
     let mut faults: Vec<Fault> = mission.faults.clone();
     faults.extend(args.faults.iter().copied());
     faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
-    Fault::validate_schedule(&faults, n).map_err(BadInput)?;
+    Fault::validate_schedule(&faults, n)?;
     if args.lockstep && !mission.world.is_link_ideal() {
         return Err(BadInput(format!("{}: {}", args.file.display(), sim_world::node::WorldError::LockstepLink)).into());
     }

@@ -66,14 +66,9 @@ pub fn exit_with_parent() {
     }
 }
 
-/// Prints an error on one line and returns its exit status ([`mission::exit::status_of`]: 2
-/// when the user must fix something, else 1).
+/// Prints an error on one line and returns its exit status ([`mission::exit::describe`]).
 pub fn exit_with(e: &anyhow::Error) -> ExitCode {
-    let status = mission::exit::status_of(e.as_ref());
-    if status == 2 {
-        eprintln!("error: {e}");
-    } else {
-        eprintln!("error: {e:#}");
-    }
+    let (status, msg) = mission::exit::describe(e.as_ref());
+    eprintln!("error: {msg}");
     ExitCode::from(status)
 }

@@ -9,18 +9,17 @@
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::Context;
 use clap::Parser;
 use mission::exit::BadInput;
 use mission::wire::{self, Body};
+use mission_net::driver::{deadline, Inbox, Stop};
 use mission_net::{process, Keys, ZenohArgs};
-use sim_world::node::{Input, Output, WorldConfig, WorldNode};
+use sim_world::node::{Output, WorldConfig, WorldNode};
 use sim_world::rundir::RunDir;
-use tokio::sync::mpsc;
 use zenoh::qos::{CongestionControl, Priority};
-use zenoh::sample::SampleKind;
 
 /// The world of a deformo team: true positions, kinematics, perturbations, records.
 #[derive(Parser, Debug)]
@@ -71,12 +70,6 @@ fn main() -> ExitCode {
     process::block_on(run(args))
 }
 
-/// What the Zenoh callbacks hand to the loop.
-enum Net {
-    Msg { key: String, bytes: Vec<u8> },
-    Alive { key: String, up: bool },
-}
-
 fn open(args: &Args) -> anyhow::Result<RunDir> {
     if !(args.checkpoint_every_s.is_finite() && args.checkpoint_every_s > 0.0) {
         return Err(
@@ -122,35 +115,18 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
     let _token = session.liveliness().declare_token(keys.alive_world()).await.map_err(z)?;
     let queryable = session.declare_queryable(keys.mission()).await.map_err(z)?;
     let mission_reply = wire::encode(&mission.name, &Body::Mission { toml: dir.text.clone() });
-    let (tx, mut rx) = mpsc::channel::<Net>(8192);
+    let mut inbox = Inbox::default();
     let mut subs = Vec::new();
     for key in [keys.cmds(), keys.events(), keys.all_stats()] {
-        let tx = tx.clone();
-        let callback = move |s: zenoh::sample::Sample| {
-            // Never block a zenoh thread: a full queue drops.
-            let _ =
-                tx.try_send(Net::Msg { key: s.key_expr().as_str().into(), bytes: s.payload().to_bytes().into_owned() });
-        };
-        subs.push(session.declare_subscriber(key).callback(callback).await.map_err(z)?);
+        subs.push(inbox.subscribe(&session, key, false).await.map_err(z)?);
     }
-    let _alive = session
-        .liveliness()
-        .declare_subscriber(keys.alive_all())
-        .history(true)
-        .callback(move |s| {
-            let _ = tx.try_send(Net::Alive { key: s.key_expr().as_str().into(), up: s.kind() == SampleKind::Put });
-        })
-        .await
-        .map_err(z)?;
+    subs.push(inbox.liveliness(&session, keys.alive_all()).await.map_err(z)?);
     let mut pubs = Vec::with_capacity(mission.n());
     for i in 0..mission.n() as u32 {
         let p = session.declare_publisher(keys.sense(i)).congestion_control(CongestionControl::Drop);
         pubs.push(p.priority(Priority::RealTime).express(true).await.map_err(z)?);
     }
-    let mut sigterm =
-        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("SIGTERM handler")?;
-    let parent = std::os::unix::process::parent_id();
-    let mut parent_check = tokio::time::interval(Duration::from_millis(100));
+    let mut stop = Stop::new(args.exit_with_parent).context("SIGTERM handler")?;
 
     loop {
         while let Some(t) = node.poll_transmit() {
@@ -176,26 +152,15 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
                 }
             }
         }
-        let wake =
-            node.poll_timeout().map_or(clock + Duration::from_secs(3600), |t| clock + Duration::from_secs_f64(t));
         tokio::select! {
-            Some(m) = rx.recv() => match m {
-                Net::Msg { key, bytes } => node.handle(now(), Input::Message { key: &key, payload: &bytes }),
-                Net::Alive { key, up } => node.handle(now(), Input::Liveliness { key: &key, up }),
-            },
+            Some(a) = inbox.recv() => node.handle(now(), a.input()),
             Ok(q) = queryable.recv_async() => {
                 if let Err(e) = q.reply(keys.mission(), mission_reply.clone()).await {
                     tracing::warn!(error = %e, "answering a mission query failed");
                 }
             }
-            _ = tokio::time::sleep_until(wake.into()) => node.handle_timeout(now()),
-            _ = parent_check.tick(), if args.exit_with_parent => {
-                if mission_net::parent_gone(parent) {
-                    node.interrupt(now());
-                }
-            }
-            _ = tokio::signal::ctrl_c() => node.interrupt(now()),
-            _ = sigterm.recv() => node.interrupt(now()),
+            _ = tokio::time::sleep_until(deadline(clock, node.poll_timeout())) => node.handle_timeout(now()),
+            _ = stop.wait() => node.interrupt(now()),
         }
     }
 }

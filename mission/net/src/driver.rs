@@ -1,0 +1,128 @@
+//! The plumbing both drivers share: an inbox that Zenoh's callbacks fill without blocking, the
+//! node's timeout as a tokio deadline, and the reasons to stop (Ctrl-C, SIGTERM, the parent
+//! gone). No decision lives here; the nodes make them.
+
+use std::time::{Duration, Instant};
+
+use mission::node::Input;
+use tokio::sync::mpsc;
+use zenoh::sample::{Locality, SampleKind};
+
+/// What arrived: bytes on a key, or a liveliness change.
+pub enum Arrival {
+    Msg { key: String, bytes: Vec<u8> },
+    Alive { key: String, up: bool },
+}
+
+impl Arrival {
+    /// As a node's input.
+    pub fn input(&self) -> Input<'_> {
+        match self {
+            Arrival::Msg { key, bytes } => Input::Message { key, payload: bytes },
+            Arrival::Alive { key, up } => Input::Liveliness { key, up: *up },
+        }
+    }
+}
+
+/// Where the subscribers' callbacks put what arrives, for the driver's loop.
+pub struct Inbox {
+    tx: mpsc::Sender<Arrival>,
+    rx: mpsc::Receiver<Arrival>,
+}
+
+/// How many arrivals may wait for the loop; beyond that a callback drops (it must never
+/// block a Zenoh thread: a blocked callback stalls the whole session).
+const INBOX: usize = 8192;
+
+impl Default for Inbox {
+    fn default() -> Self {
+        let (tx, rx) = mpsc::channel(INBOX);
+        Inbox { tx, rx }
+    }
+}
+
+impl Inbox {
+    /// Subscribes to `key`; with `remote_only`, our own publications are not delivered.
+    pub async fn subscribe(
+        &self,
+        session: &zenoh::Session,
+        key: String,
+        remote_only: bool,
+    ) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
+        let tx = self.tx.clone();
+        let origin = if remote_only { Locality::Remote } else { Locality::Any };
+        session
+            .declare_subscriber(key)
+            .allowed_origin(origin)
+            .callback(move |s| {
+                let bytes = s.payload().to_bytes().into_owned();
+                let _ = tx.try_send(Arrival::Msg { key: s.key_expr().as_str().into(), bytes });
+            })
+            .await
+    }
+
+    /// Subscribes to the liveliness tokens under `key`, those alive now included.
+    pub async fn liveliness(
+        &self,
+        session: &zenoh::Session,
+        key: String,
+    ) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
+        let tx = self.tx.clone();
+        session
+            .liveliness()
+            .declare_subscriber(key)
+            .history(true)
+            .callback(move |s| {
+                let _ =
+                    tx.try_send(Arrival::Alive { key: s.key_expr().as_str().into(), up: s.kind() == SampleKind::Put });
+            })
+            .await
+    }
+
+    pub async fn recv(&mut self) -> Option<Arrival> {
+        self.rx.recv().await
+    }
+}
+
+/// The tokio deadline of a node's `poll_timeout` (seconds since `clock`); none is an hour off.
+pub fn deadline(clock: Instant, timeout: Option<f64>) -> tokio::time::Instant {
+    let at = match timeout {
+        Some(t) => clock + Duration::from_secs_f64(t.max(0.0)),
+        None => Instant::now() + Duration::from_secs(3600),
+    };
+    at.into()
+}
+
+/// The reasons a process stops: Ctrl-C, SIGTERM, and (with `--exit-with-parent`) its parent
+/// gone.
+pub struct Stop {
+    sigterm: tokio::signal::unix::Signal,
+    parent: Option<u32>,
+    check: tokio::time::Interval,
+}
+
+impl Stop {
+    pub fn new(exit_with_parent: bool) -> std::io::Result<Stop> {
+        Ok(Stop {
+            sigterm: tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?,
+            parent: exit_with_parent.then(std::os::unix::process::parent_id),
+            check: tokio::time::interval(Duration::from_millis(100)),
+        })
+    }
+
+    /// Returns when the process should stop.
+    pub async fn wait(&mut self) {
+        loop {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => return,
+                _ = self.sigterm.recv() => return,
+                _ = self.check.tick(), if self.parent.is_some() => {
+                    if self.parent.is_some_and(crate::parent_gone) {
+                        tracing::info!("parent gone: stopping");
+                        return;
+                    }
+                }
+            }
+        }
+    }
+}
