@@ -13,6 +13,7 @@
 //! exactly the same sub-team at tick k.
 
 use std::collections::BTreeSet;
+use std::sync::Arc;
 
 use mission::event::Event;
 use mission::law::{Formation, KrickSums, Vec3};
@@ -89,13 +90,21 @@ enum Hold {
 
 /// One robot's controller state.
 pub struct AgentCore {
-    mission: Mission,
+    /// Shared, not copied: a simulator holds a thousand agents of one mission.
+    mission: Arc<Mission>,
     id: u32,
     cfg: AgentConfig,
-    tokens: BTreeSet<u32>,
+    /// has_token[j]: peer j's liveliness token exists (a flat table: membership is refreshed
+    /// every tick by every agent, over every peer).
+    has_token: Vec<bool>,
     table: Vec<Option<Entry>>,
     own: Option<Own>,
     members: Vec<u32>,
+    /// heard[j]: when peer j's latest pose arrived (−∞ before any): the table's times, kept
+    /// apart so that the membership scan every tick reads 8 bytes a peer, not the whole table.
+    heard: Vec<f64>,
+    /// Scratch: the sub-team's positions of the last command.
+    q: Vec<Vec3>,
     /// is_member[j]: j is in `members` (a pose is checked in O(1): a 1 000-robot team
     /// delivers a million poses per tick).
     is_member: Vec<bool>,
@@ -112,17 +121,20 @@ pub struct AgentCore {
 
 impl AgentCore {
     /// A core for robot `id` of `mission` (the id was validated by the caller).
-    pub fn new(mission: Mission, id: u32, cfg: AgentConfig) -> AgentCore {
+    pub fn new(mission: impl Into<Arc<Mission>>, id: u32, cfg: AgentConfig) -> AgentCore {
+        let mission = mission.into();
         let n = mission.n();
         assert!((id as usize) < n, "agent id {id} outside 0..{n}");
         AgentCore {
             mission,
             id,
             cfg,
-            tokens: BTreeSet::new(),
+            has_token: vec![false; n],
             table: vec![None; n],
             own: None,
             members: Vec::new(),
+            heard: vec![f64::NEG_INFINITY; n],
+            q: Vec::with_capacity(n),
             is_member: vec![false; n],
             formation: None,
             lockstep: false,
@@ -184,6 +196,7 @@ impl AgentCore {
                 let old = slot.map(|e| e.tick);
                 if old.is_none_or(|o| tick >= o) {
                     *slot = Some(Entry { tick, pos, at: now });
+                    self.heard[id as usize] = now;
                     if let (Some(k), true) = (self.pending, self.is_member[id as usize]) {
                         // Keep the count of members still missing tick k's pose.
                         match (old == Some(k), tick == k) {
@@ -202,7 +215,7 @@ impl AgentCore {
             }
             Input::PeerUp(id) => {
                 if id != self.id && (id as usize) < self.table.len() {
-                    self.tokens.insert(id);
+                    self.has_token[id as usize] = true;
                     // Only a peer with a fresh position can change the membership.
                     let fresh = self.table[id as usize].is_some_and(|e| now - e.at <= self.cfg.stale_after);
                     if !self.lockstep && fresh {
@@ -211,7 +224,8 @@ impl AgentCore {
                 }
             }
             Input::PeerDown(id) => {
-                if self.tokens.remove(&id) && !self.lockstep && self.is_member[id as usize] {
+                let had = (id as usize) < self.has_token.len() && std::mem::take(&mut self.has_token[id as usize]);
+                if had && !self.lockstep && self.is_member[id as usize] {
                     self.refresh_members(now, out);
                 }
             }
@@ -242,14 +256,13 @@ impl AgentCore {
             return;
         }
         let stale = self.cfg.stale_after;
-        let mut m: Vec<u32> = self
-            .tokens
-            .iter()
-            .copied()
-            .filter(|&j| self.table[j as usize].is_some_and(|e| now - e.at <= stale))
-            .collect();
-        m.push(self.id);
-        m.sort_unstable();
+        let me = self.id as usize;
+        let live = |j: &usize| *j == me || (self.has_token[*j] && now - self.heard[*j] <= stale);
+        // Every tick, every agent, over every peer: compare in place, allocate only on a change.
+        if (0..self.table.len()).filter(live).eq(self.members.iter().map(|&j| j as usize)) {
+            return;
+        }
+        let m: Vec<u32> = (0..self.table.len()).filter(live).map(|j| j as u32).collect();
         self.set_members(now, m, out);
     }
 
@@ -308,17 +321,24 @@ impl AgentCore {
             out.push(Output::Command { tick, vel: Vec3::zeros() });
             return;
         };
-        let q: Vec<Vec3> = self
-            .members
-            .iter()
-            .map(|&j| if j == self.id { own.pos } else { self.table[j as usize].map(|e| e.pos).unwrap_or(own.pos) })
-            .collect();
+        // The sub-team's positions, in a buffer kept across ticks.
+        let mut q = std::mem::take(&mut self.q);
+        q.clear();
+        q.extend(self.members.iter().map(|&j| {
+            if j == self.id {
+                own.pos
+            } else {
+                self.table[j as usize].map(|e| e.pos).unwrap_or(own.pos)
+            }
+        }));
         let me = self.members.iter().position(|&j| j == self.id).expect("self is a member");
         let target = self.mission.targets[own.target].target;
         let ctl = &self.mission.controller;
         let s = f.snapshot(&q, &target);
         let ks = ctl.needs_krick_sums().then(|| KrickSums::new(f, &s, &q));
         let vel = ctl.command(&s, ks.as_ref(), me, q[me]);
+        drop((s, ks));
+        self.q = q;
         self.set_hold(Hold::None, out);
         out.push(Output::Command { tick, vel });
     }

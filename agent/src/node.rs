@@ -15,6 +15,7 @@
 //! with their own timestamps, when it is back).
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 use mission::keys::{Keys, Token, TokenTable, Topic};
 use mission::law::Vec3;
@@ -54,7 +55,14 @@ pub struct AgentNode {
 impl AgentNode {
     /// Robot `id`'s agent (the id was validated against the mission), started at `now`;
     /// its events are stamped `unix_origin_ms + 1000 · now`.
-    pub fn new(mission: Mission, id: u32, cfg: AgentConfig, now: f64, unix_origin_ms: u64) -> AgentNode {
+    pub fn new(
+        mission: impl Into<Arc<Mission>>,
+        id: u32,
+        cfg: AgentConfig,
+        now: f64,
+        unix_origin_ms: u64,
+    ) -> AgentNode {
+        let mission: Arc<Mission> = mission.into();
         let link = LinkModel::from_spec(&mission.world);
         let net_rng = Rng::stream(mission.world.seed, stream::AGENT_NET + id as u64);
         let period = mission.dt();
@@ -122,14 +130,27 @@ impl AgentNode {
                     None => Err(format!("not a key of team {}", self.keys.team())),
                 };
                 match decoded {
-                    Ok((topic, body)) => self.body(now, topic, body),
+                    Ok((topic, body)) => self.body(now, topic, &body),
                     Err(e) => {
                         tracing::debug!(%key, error = %e, "dropped message");
                         self.counters.dropped += 1;
                     }
                 }
             }
-            Input::Typed { topic, body } => self.body(now, topic, body),
+            Input::Typed { topic, body } => self.body(now, topic, &body),
+        }
+        self.flush(now);
+    }
+
+    /// Feeds messages of an in-process network that all arrived at `now`, as [`Input::Typed`]
+    /// one after the other would (the simulator hands an agent its peers' poses of an instant
+    /// in one call). A pose of our own is skipped: a subscriber never receives its own.
+    pub fn handle_typed(&mut self, now: f64, msgs: &[(Topic, Body)]) {
+        for (topic, body) in msgs {
+            if *topic != Topic::Pose(self.id) {
+                self.counters.received += 1;
+                self.body(now, *topic, body);
+            }
         }
         self.flush(now);
     }
@@ -172,14 +193,15 @@ impl AgentNode {
         Transmit { topic: Topic::Stats(self.id), body: Body::Stats { id: self.id, counters: self.counters } }
     }
 
-    fn body(&mut self, now: f64, topic: Topic, body: Body) {
+    fn body(&mut self, now: f64, topic: Topic, body: &Body) {
         match (topic, body) {
             (Topic::Sense(i), Body::Sensed { tick, pos, target, lockstep, members, .. }) if i == self.id => {
-                let input =
-                    CoreInput::Sensed { tick, pos: wire::from_wire(pos), target: target as usize, lockstep, members };
+                let (tick, pos, target, lockstep, members) =
+                    (*tick, *pos, *target as usize, *lockstep, members.clone());
+                let input = CoreInput::Sensed { tick, pos: wire::from_wire(pos), target, lockstep, members };
                 self.core.handle(now, input, &mut self.out);
             }
-            (Topic::Pose(_), Body::Pose { id, tick, pos }) if id != self.id => {
+            (Topic::Pose(_), &Body::Pose { id, tick, pos }) if id != self.id => {
                 // The team link's emulated delay and loss, applied on reception.
                 match self.link.draw_s(&mut self.net_rng) {
                     None => self.counters.dropped += 1,

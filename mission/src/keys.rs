@@ -148,24 +148,49 @@ pub enum Token {
 
 /// Which sessions hold each robot id's token. Two sessions may hold the same id for a moment
 /// (a refused duplicate); an id is live while at least one token for it exists.
+///
+/// A sorted table of (id, session) pairs, the session as its 128-bit Zenoh id: every agent keeps
+/// one, so a 1 000-robot team in one simulator holds a million entries, 32 bytes each.
 #[derive(Clone, Debug, Default)]
 pub struct TokenTable {
-    holders: std::collections::BTreeMap<u32, std::collections::BTreeSet<String>>,
+    holders: Vec<(u32, u128)>,
 }
 
 impl TokenTable {
     /// Applies a Put (`up`) or Delete of robot `id`'s token held by `zid`. Returns
     /// `Some(true)` when the id became live, `Some(false)` when it stopped being live.
     pub fn apply(&mut self, id: u32, zid: &str, up: bool) -> Option<bool> {
-        let set = self.holders.entry(id).or_default();
-        let was = !set.is_empty();
-        if up {
-            set.insert(zid.to_string());
-        } else {
-            set.remove(zid);
+        let key = (id, session_key(zid));
+        let held = |t: &TokenTable| {
+            let i = t.holders.partition_point(|&(h, _)| h < id);
+            t.holders.get(i).is_some_and(|&(h, _)| h == id)
+        };
+        let was = held(self);
+        match (self.holders.binary_search(&key), up) {
+            (Err(i), true) => self.holders.insert(i, key),
+            (Ok(i), false) => {
+                self.holders.remove(i);
+            }
+            _ => {}
         }
-        let is = !set.is_empty();
+        let is = held(self);
         (was != is).then_some(is)
+    }
+}
+
+/// A session's Zenoh id (lowercase hex, at most 32 digits) as a number; anything else (a test's
+/// or the simulator's name) by its FNV-1a hash, with the top bit set so it cannot meet a real id.
+fn session_key(zid: &str) -> u128 {
+    match u128::from_str_radix(zid, 16) {
+        Ok(x) if zid.len() <= 31 => x,
+        _ => {
+            let mut h: u128 = 0x6c62272e07bb014262b821756295c58d;
+            for b in zid.bytes() {
+                h ^= b as u128;
+                h = h.wrapping_mul(0x0000000001000000000000000000013B);
+            }
+            h | (1 << 127)
+        }
     }
 }
 
@@ -222,5 +247,13 @@ mod tests {
         assert_eq!(t.apply(1, "b", true), None);
         assert_eq!(t.apply(1, "a", false), None);
         assert_eq!(t.apply(1, "b", false), Some(false));
+        // Real Zenoh ids, other ids in between, a Delete of a token never seen.
+        let z = "1f3a9e0c44d2b6e8a0b1c2d3e4f5a6b";
+        assert_eq!(t.apply(4, z, true), Some(true));
+        assert_eq!(t.apply(3, "aa", true), Some(true));
+        assert_eq!(t.apply(5, z, true), Some(true));
+        assert_eq!(t.apply(4, "ffff", false), None);
+        assert_eq!(t.apply(4, z, false), Some(false));
+        assert_eq!(t.apply(3, "aa", false), Some(false));
     }
 }

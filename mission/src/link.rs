@@ -7,7 +7,7 @@
 //! seconds on whatever monotonic clock the caller uses.
 
 use std::cmp::{Ordering, Reverse};
-use std::collections::BinaryHeap;
+use std::collections::{BinaryHeap, VecDeque};
 
 use crate::rng::Rng;
 use crate::WorldSpec;
@@ -51,11 +51,15 @@ impl LinkModel {
     }
 }
 
-/// Messages held back until a time (s): the emulation of delay. A binary heap, so that a
-/// robot of a 1 000-robot team holding a thousand poses in flight pays O(log n) per message
-/// (the simulator delivers ~10⁶ poses per tick at that size).
+/// Messages held back until a time (s): the emulation of delay. Released earliest first, equal
+/// times in the order they were pushed.
+///
+/// A message due no earlier than the last one pushed (every message, on a link without jitter)
+/// goes to a FIFO at O(1); one that overtakes goes to a binary heap at O(log n). A robot of a
+/// 1 000-robot team holds a thousand poses in flight, and the simulator delivers ~10⁶ a tick.
 #[derive(Debug)]
 pub struct DelayQueue<T> {
+    fifo: VecDeque<Due<T>>,
     heap: BinaryHeap<Reverse<Due<T>>>,
     seq: u64,
 }
@@ -87,7 +91,7 @@ impl<T> Ord for Due<T> {
 
 impl<T> Default for DelayQueue<T> {
     fn default() -> Self {
-        DelayQueue { heap: BinaryHeap::new(), seq: 0 }
+        DelayQueue { fifo: VecDeque::new(), heap: BinaryHeap::new(), seq: 0 }
     }
 }
 
@@ -95,32 +99,52 @@ impl<T> DelayQueue<T> {
     /// Holds `msg` until `due`.
     pub fn push(&mut self, due: f64, msg: T) {
         self.seq += 1;
-        self.heap.push(Reverse(Due { at: due, seq: self.seq, msg }));
+        let d = Due { at: due, seq: self.seq, msg };
+        if self.fifo.back().is_none_or(|b| due >= b.at) {
+            self.fifo.push_back(d);
+        } else {
+            self.heap.push(Reverse(d));
+        }
     }
 
     /// The earliest due time, if any.
     pub fn next_due(&self) -> Option<f64> {
-        self.heap.peek().map(|Reverse(d)| d.at)
+        match (self.fifo.front(), self.heap.peek()) {
+            (Some(f), Some(Reverse(h))) => Some(f.at.min(h.at)),
+            (Some(f), None) => Some(f.at),
+            (None, Some(Reverse(h))) => Some(h.at),
+            (None, None) => None,
+        }
     }
 
     /// Removes and returns the earliest message if it is due at or before `now`.
     pub fn pop_due(&mut self, now: f64) -> Option<T> {
-        if self.next_due()? <= now {
-            self.heap.pop().map(|Reverse(d)| d.msg)
-        } else {
-            None
+        let from_fifo = match (self.fifo.front(), self.heap.peek()) {
+            (Some(f), Some(Reverse(h))) => f < h,
+            (Some(_), None) => true,
+            (None, Some(_)) => false,
+            (None, None) => return None,
+        };
+        if from_fifo {
+            if self.fifo.front()?.at <= now {
+                return self.fifo.pop_front().map(|d| d.msg);
+            }
+        } else if self.heap.peek()?.0.at <= now {
+            return self.heap.pop().map(|Reverse(d)| d.msg);
         }
+        None
     }
 
     pub fn len(&self) -> usize {
-        self.heap.len()
+        self.fifo.len() + self.heap.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.heap.is_empty()
+        self.fifo.is_empty() && self.heap.is_empty()
     }
 
     pub fn clear(&mut self) {
+        self.fifo.clear();
         self.heap.clear();
     }
 }
@@ -160,5 +184,30 @@ mod tests {
         }
         assert_eq!(got, ["a", "b", "c", "d"]);
         assert!(q.is_empty());
+    }
+
+    #[test]
+    fn delay_queue_releases_exactly_as_a_sort_by_time_then_push_order() {
+        let mut rng = Rng::new(9);
+        let mut q = DelayQueue::default();
+        let mut all = Vec::new();
+        let mut t = 0.0;
+        for i in 0..2000 {
+            t += 0.001;
+            // Mostly in order (the FIFO), sometimes overtaking (the heap), some ties.
+            let due = if rng.chance(0.3) { t + rng.range(-0.05, 0.05) } else { (t * 100.0).round() / 100.0 };
+            q.push(due, i);
+            all.push((due, i));
+        }
+        all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let mut got = Vec::new();
+        let mut now = -1.0;
+        while !q.is_empty() {
+            now += 0.01;
+            while let Some(m) = q.pop_due(now) {
+                got.push(m);
+            }
+        }
+        assert_eq!(got, all.iter().map(|x| x.1).collect::<Vec<_>>());
     }
 }

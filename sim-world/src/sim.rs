@@ -251,7 +251,10 @@ pub fn simulate(mission: &Mission, out: Option<&Path>) -> Result<Summary, Simula
                             if let Some(w) = records.as_mut() {
                                 w.event(&e).map_err(io)?;
                             }
-                            events.push(e);
+                            // Kept for the fault reports only (a 1 000-robot run has tens of MB).
+                            if !mission.faults.is_empty() {
+                                events.push(e);
+                            }
                         }
                         Output::Done(s) => done = Some(*s),
                         Output::Checkpoint(_) | Output::Status(_) => {}

@@ -93,6 +93,8 @@ enum Msg {
 /// The world and its agents on one virtual clock.
 pub struct Team {
     mission: Mission,
+    /// The mission every agent reads (one copy for the team).
+    shared: std::sync::Arc<Mission>,
     keys: Keys,
     world: WorldNode,
     agents: Vec<Slot>,
@@ -154,6 +156,7 @@ impl Team {
             faults: faults.into(),
             applied: Vec::new(),
             outputs: VecDeque::new(),
+            shared: std::sync::Arc::new(mission.clone()),
             mission: mission.clone(),
         };
         // The world's token first, then every agent's: all up before the world's first tick.
@@ -297,23 +300,41 @@ impl Team {
         }
     }
 
-    /// Delivers every message in flight (and what they cause) at the current instant.
+    /// Delivers every message in flight (and what they cause) at the current instant, in
+    /// rounds: first what was sent to one node, in order, then the round's pose broadcasts
+    /// receiver by receiver (each receiver gets the poses in the order they were sent). Any
+    /// order of messages of one instant is one a network may deliver; this one keeps a
+    /// receiver's state in cache while it takes in its peers' poses (a 1 000-robot team
+    /// delivers a million a tick).
     fn settle(&mut self) {
         let now = self.now;
-        while let Some(m) = self.fifo.pop_front() {
-            match m {
-                Msg::ToWorld(topic, body) => {
-                    self.world.handle(now, Input::Typed { topic, body });
-                    self.after_world();
+        let mut poses: Vec<(Topic, Body)> = Vec::new();
+        while !self.fifo.is_empty() {
+            let round: Vec<Msg> = self.fifo.drain(..).collect();
+            for m in round {
+                match m {
+                    Msg::ToWorld(topic, body) => {
+                        self.world.handle(now, Input::Typed { topic, body });
+                        self.after_world();
+                    }
+                    Msg::ToAgent(i, topic, body) => self.deliver(i, topic, body),
+                    Msg::Broadcast(from, body) => poses.push((Topic::Pose(from), body)),
                 }
-                Msg::ToAgent(i, topic, body) => self.deliver(i, topic, body),
-                Msg::Broadcast(from, body) => {
-                    for j in 0..self.agents.len() as u32 {
-                        if j != from {
-                            self.deliver(j, Topic::Pose(from), body.clone());
+            }
+            if !poses.is_empty() {
+                for j in 0..self.agents.len() as u32 {
+                    match &mut self.agents[j as usize] {
+                        Slot::Running(a) => {
+                            a.handle_typed(now, &poses);
+                            self.after_agent(j);
                         }
+                        Slot::Stopped(_, inbox) => {
+                            inbox.extend(poses.iter().filter(|(t, _)| *t != Topic::Pose(j)).cloned());
+                        }
+                        Slot::Dead => {}
                     }
                 }
+                poses.clear();
             }
         }
     }
@@ -398,7 +419,7 @@ impl Team {
     /// Starts robot `i`'s agent: it sees every token alive (history), everyone sees its token.
     fn start_agent(&mut self, i: u32) {
         self.generation[i as usize] += 1;
-        let mut a = AgentNode::new(self.mission.clone(), i, self.cfg, self.now, UNIX_ORIGIN_MS);
+        let mut a = AgentNode::new(self.shared.clone(), i, self.cfg, self.now, UNIX_ORIGIN_MS);
         a.handle(self.now, Input::Liveliness { key: &self.keys.alive_world(), up: true });
         for j in 0..self.agents.len() as u32 {
             if j != i && !matches!(self.agents[j as usize], Slot::Dead) {
