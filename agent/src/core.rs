@@ -337,7 +337,6 @@ impl AgentCore {
         let s = f.snapshot(&q, &target);
         let ks = ctl.needs_krick_sums().then(|| KrickSums::new(f, &s, &q));
         let vel = ctl.command(&s, ks.as_ref(), me, q[me]);
-        drop((s, ks));
         self.q = q;
         self.set_hold(Hold::None, out);
         out.push(Output::Command { tick, vel });

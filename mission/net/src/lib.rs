@@ -90,7 +90,7 @@ impl ZenohArgs {
         }
         let mut listen = self.listen.clone();
         if !self.listen_subnet.is_empty() {
-            let local = subnet::local_addrs().map_err(bad)?;
+            let local = subnet::local_addrs().map_err(|e| bad(e.to_string()))?;
             for l in &self.listen_subnet {
                 listen.extend(l.endpoints(&local).map_err(|e| bad(format!("--listen-subnet: {e}")))?);
             }

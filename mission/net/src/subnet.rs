@@ -43,9 +43,20 @@ fn prefix_eq(a: &[u8], b: &[u8], len: u8) -> bool {
     }
 }
 
+/// A subnet or `--listen-subnet` value that is not one, or a host with no address in it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct SubnetError(pub String);
+
+impl From<String> for SubnetError {
+    fn from(s: String) -> SubnetError {
+        SubnetError(s)
+    }
+}
+
 impl FromStr for Subnet {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Subnet, String> {
+    type Err = SubnetError;
+    fn from_str(s: &str) -> Result<Subnet, SubnetError> {
         let (addr, len) = s.split_once('/').ok_or_else(|| format!("{s:?} is not ADDR/LEN"))?;
         let addr: IpAddr = addr.parse().map_err(|_| format!("{addr:?} is not an IP address"))?;
         let max = if addr.is_ipv4() { 32 } else { 128 };
@@ -72,10 +83,10 @@ pub struct SubnetListen {
 }
 
 impl FromStr for SubnetListen {
-    type Err = String;
+    type Err = SubnetError;
     /// `CIDR:PORT`, e.g. `10.77.2.0/24:7448` or `fd00:77::/64:7448` (the port follows the last
     /// colon).
-    fn from_str(s: &str) -> Result<SubnetListen, String> {
+    fn from_str(s: &str) -> Result<SubnetListen, SubnetError> {
         let (cidr, port) = s.rsplit_once(':').ok_or_else(|| format!("{s:?} is not CIDR:PORT"))?;
         let port = port.parse().map_err(|_| format!("{port:?} is not a port number"))?;
         Ok(SubnetListen { subnet: cidr.parse()?, port })
@@ -85,7 +96,7 @@ impl FromStr for SubnetListen {
 impl SubnetListen {
     /// The TCP endpoints on every address of `local` inside the subnet, or an error naming the
     /// addresses this host does have when none is inside.
-    pub fn endpoints(&self, local: &[IpAddr]) -> Result<Vec<String>, String> {
+    pub fn endpoints(&self, local: &[IpAddr]) -> Result<Vec<String>, SubnetError> {
         let eps: Vec<String> = local
             .iter()
             .filter(|ip| self.subnet.contains(**ip))
@@ -96,15 +107,19 @@ impl SubnetListen {
             .collect();
         if eps.is_empty() {
             let have: Vec<String> = local.iter().map(ToString::to_string).collect();
-            return Err(format!("this host has no address inside {} (it has {})", self.subnet, have.join(", ")));
+            return Err(SubnetError(format!(
+                "this host has no address inside {} (it has {})",
+                self.subnet,
+                have.join(", ")
+            )));
         }
         Ok(eps)
     }
 }
 
 /// The IP addresses of this host's interfaces, in the order the kernel lists them.
-pub fn local_addrs() -> Result<Vec<IpAddr>, String> {
-    let ifs = nix::ifaddrs::getifaddrs().map_err(|e| format!("listing the network interfaces: {e}"))?;
+pub fn local_addrs() -> Result<Vec<IpAddr>, SubnetError> {
+    let ifs = nix::ifaddrs::getifaddrs().map_err(|e| SubnetError(format!("listing the network interfaces: {e}")))?;
     let mut out = Vec::new();
     for a in ifs {
         let Some(addr) = a.address else { continue };
@@ -160,7 +175,7 @@ mod tests {
         assert_eq!(l6.endpoints(&local).unwrap(), vec!["tcp/[fd00:77::7]:7448".to_string()]);
         let none: SubnetListen = "10.99.0.0/16:1".parse().unwrap();
         let e = none.endpoints(&local).unwrap_err();
-        assert!(e.contains("10.99.0.0/16") && e.contains("10.77.2.7"), "{e}");
+        assert!(e.0.contains("10.99.0.0/16") && e.0.contains("10.77.2.7"), "{e}");
     }
 
     #[test]
