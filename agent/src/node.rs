@@ -230,7 +230,7 @@ impl AgentNode {
                     Transmit { topic: Topic::Cmd(id), body: Body::Command { id, tick, vel: wire::to_wire(vel) } }
                 }
                 CoreOutput::Event(event) => {
-                    tracing::info!(?event, "event");
+                    event.log(mission::event::Source::Agent, Some(id));
                     let unix_ms = self.unix_origin_ms + (now * 1000.0).round().max(0.0) as u64;
                     let body = Body::Event { id, unix_ms, event };
                     // Events go to the world's records: while it is down they wait here, with

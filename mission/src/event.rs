@@ -62,6 +62,22 @@ pub enum Event {
 }
 
 impl Event {
+    /// The event's kind as written in `events.jsonl` (`hold-no-sensing`, …).
+    pub fn kind(&self) -> String {
+        match serde_json::to_value(self) {
+            Ok(serde_json::Value::Object(m)) => m.get("kind").and_then(|k| k.as_str()).unwrap_or("?").to_string(),
+            _ => "?".into(),
+        }
+    }
+
+    /// Logs the event on one line, `kind="…" detail={…}` (the form people grep a log for).
+    pub fn log(&self, source: Source, id: Option<u32>) {
+        let v = serde_json::to_value(self).unwrap_or_default();
+        let kind = v.get("kind").and_then(|k| k.as_str()).unwrap_or("?");
+        let detail = v.get("detail").cloned().unwrap_or_default();
+        tracing::info!(source = ?source, ?id, kind, %detail, "event");
+    }
+
     /// Whether this is an event an agent observes (the only kinds the world takes from the
     /// network: an agent cannot speak for the world).
     pub fn is_agents(&self) -> bool {
@@ -143,6 +159,8 @@ mod tests {
         assert_eq!(v["detail"]["left"], serde_json::json!([1]));
         let w = EventRecord { t: None, unix_ms: 1, source: Source::World, id: None, event: Event::WorldDown {} };
         assert_eq!(serde_json::to_value(&w).unwrap()["detail"], serde_json::json!({}));
+        assert_eq!(r.event.kind(), "membership");
+        assert_eq!(Event::HoldNoSensing { members: vec![] }.kind(), "hold-no-sensing");
         let (back, bad) = EventRecord::parse_lines(&format!("{line}{}{{\"torn", w.to_line()));
         assert_eq!(back, vec![r, w]);
         assert_eq!(bad, 1);

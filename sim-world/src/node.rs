@@ -677,7 +677,7 @@ impl WorldNode {
     }
 
     fn event(&mut self, now: f64, id: Option<u32>, event: Event) {
-        tracing::info!(?id, ?event, "event");
+        event.log(Source::World, id);
         let rec =
             EventRecord { t: Some(self.world.time()), unix_ms: self.unix_ms(now), source: Source::World, id, event };
         self.outputs.push_back(Output::Event(rec));
