@@ -1,7 +1,7 @@
-//! Experiment 6 — beyond the paper: message delay and dropout. The centralized simulator's
-//! network model (`sim_world::link`, the same one the networked world uses) delays every
+//! Experiment 6 — beyond the paper: message delay and dropout. The simulator runs the
+//! runtime's world and agent nodes, whose emulated links (`mission::link`) delay every
 //! message — world → robot sensing, robot → robot broadcasts, robot → world commands — by a
-//! fixed time and drops each with a probability. Swept for the hexagon of Fig. 4 and the sheet
+//! fixed time and drop each with a probability, free-running on a virtual clock. Swept for the hexagon of Fig. 4 and the sheet
 //! of Sec. VI-B; per cell: reached or not, time to the (last) target, the worst excursion of an
 //! inter-robot distance outside the bounds of Prop. 3, and for the sheet the largest γ_obj.
 
