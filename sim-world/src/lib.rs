@@ -23,4 +23,4 @@ pub mod team;
 pub mod world;
 
 pub use reach::Sample;
-pub use sim::{simulate, SimulateError, Simulation};
+pub use sim::{simulate, simulate_as, SimulateError, Simulation};

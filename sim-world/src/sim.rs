@@ -188,8 +188,14 @@ impl Simulation {
 /// Runs a mission for its whole duration, writing the records (and, for the team of nodes,
 /// `events.jsonl`) into `out` when given.
 pub fn simulate(mission: &Mission, out: Option<&Path>) -> Result<Summary, SimulateError> {
+    simulate_as(mission, out, false)
+}
+
+/// [`simulate`], forcing the team of nodes to run free-running (as `mission run` does by
+/// default) when `free_running`, even with perfect links or an ideal world.
+pub fn simulate_as(mission: &Mission, out: Option<&Path>, free_running: bool) -> Result<Summary, SimulateError> {
     let started = Instant::now();
-    let mut sim = Simulation::new(mission)?;
+    let mut sim = if free_running { Simulation::team(mission, false)? } else { Simulation::new(mission)? };
     let io = |source| SimulateError::Io { dir: out.map(Path::to_path_buf).unwrap_or_default(), source };
     let mut records = match out {
         Some(d) => {

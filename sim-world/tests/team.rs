@@ -231,3 +231,18 @@ fn simulate_writes_events_and_fault_reports_for_a_fault_schedule() {
     assert_eq!(back, s);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn free_running_simulate_times_a_hang_as_the_processes_do() {
+    let mut m = mission("hexagon.toml", 8.0);
+    m.faults = faults(&["stop:4@3s", "cont:4@5s"]);
+    let s = sim_world::simulate_as(&m, None, true).unwrap();
+    assert_eq!(s.mode, sim_world::summary::Mode::FreeRunning);
+    let stop = &s.faults[0];
+    // The peers' stale timeout (250 ms) and the world's watchdog (100 ms), as measured on
+    // processes (BENCHMARKS.md), here on the virtual clock.
+    let near = |x: Option<f64>, want: f64| x.is_some_and(|x| (x - want).abs() <= 0.011);
+    assert!(near(stop.detection_s, 0.25), "{stop:?}");
+    assert!(near(stop.watchdog_stop_s, 0.1), "{stop:?}");
+    assert!(s.faults[1].detection_s.is_some_and(|d| d <= 0.011), "{:?}", s.faults[1]);
+}

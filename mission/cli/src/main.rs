@@ -36,6 +36,11 @@ enum Command {
         /// Directory for trajectory.csv, metrics.csv and summary.json.
         #[arg(long)]
         out: PathBuf,
+        /// Run the world and agent nodes free-running on the virtual clock, as `mission run`
+        /// runs processes by default (otherwise a mission with perfect links runs in lockstep,
+        /// as `mission run --lockstep`, where a stopped agent stalls the whole team).
+        #[arg(long)]
+        free_running: bool,
     },
     /// Run the team for real: one sim-world and N agent processes over Zenoh on this machine.
     Run(run::RunArgs),
@@ -86,9 +91,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let m = load(&args.file)?;
             run::run(args, m)
         }
-        Command::Simulate { file, out } => {
+        Command::Simulate { file, out, free_running } => {
             let m = load(&file)?;
-            let s = match sim_world::simulate(&m, Some(&out)) {
+            let s = match sim_world::simulate_as(&m, Some(&out), free_running) {
                 Err(sim_world::SimulateError::Mission(e)) => {
                     return Err(BadInput(format!("{}: {e}", file.display())).into())
                 }
