@@ -1,4 +1,4 @@
-# The deformo image: the three binaries (agent, sim-world, mission) and the shared libraries
+# The deformo image: the binaries (agent, sim-world, mission, deformo-router) and the shared libraries
 # they link, on nothing. There is no registry to pull a base image from, and a runtime that
 # needs only glibc does not need one: `docker/build.sh` lays out `rootfs/` (binaries stripped,
 # the libraries `ldd` lists, the dynamic loader) and this file copies it in.

@@ -22,9 +22,9 @@ while [ $# -gt 0 ]; do
     esac
 done
 case "$bin_dir" in ''|/*) ;; *) bin_dir=$here/$bin_dir ;; esac
-bins=(agent sim-world mission)
+bins=(agent sim-world mission deformo-router)
 if [ -z "$bin_dir" ]; then
-    cargo build --release --bins -p agent-process -p sim-world-process -p mission-cli
+    cargo build --release --bins -p agent-process -p sim-world-process -p mission-cli -p mission-net
     bin_dir=${CARGO_TARGET_DIR:-target}/release
 fi
 for b in "${bins[@]}"; do

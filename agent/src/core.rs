@@ -52,6 +52,14 @@ pub enum Output {
 pub struct AgentConfig {
     /// A peer (or our own sensing) older than this (s) is stale.
     pub stale_after: f64,
+    /// Free-running, how far into the control period (a fraction of it, 0 ≤ φ < 1) the
+    /// robot broadcasts the position it sensed at the period's start. Its command leaves at
+    /// once; the peers use the position at their next tick in any case (their own sensing of
+    /// this tick arrives with ours), so a later broadcast costs them nothing and keeps the
+    /// N·(N − 1) pose deliveries of a tick from competing for the CPU with the N commands the
+    /// world is waiting for (BENCHMARKS.md, issue 10). Lockstep broadcasts at once: the team
+    /// waits for the poses of the tick.
+    pub pose_phase: f64,
 }
 
 impl AgentConfig {
@@ -59,7 +67,7 @@ impl AgentConfig {
     /// per the design; the floor keeps a 100 Hz team from dropping peers on the tens-of-ms
     /// scheduling stalls these shared machines show.
     pub fn for_mission(m: &Mission) -> AgentConfig {
-        AgentConfig { stale_after: (10.0 * m.dt()).max(0.25) }
+        AgentConfig { stale_after: (10.0 * m.dt()).max(0.25), pose_phase: 0.5 }
     }
 }
 
@@ -155,6 +163,11 @@ impl AgentCore {
         &self.members
     }
 
+    /// Whether the last sensing said the world runs in lockstep.
+    pub fn is_lockstep(&self) -> bool {
+        self.lockstep
+    }
+
     pub fn mission(&self) -> &Mission {
         &self.mission
     }
@@ -172,8 +185,9 @@ impl AgentCore {
                 }
                 self.lockstep = lockstep;
                 self.own = Some(Own { tick, pos, target, at: now });
-                out.push(Output::Pose { tick, pos });
                 if lockstep {
+                    // Lockstep: the peers need our tick-k pose before anyone can command.
+                    out.push(Output::Pose { tick, pos });
                     let members: Vec<u32> = members.into_iter().filter(|&m| (m as usize) < self.table.len()).collect();
                     self.set_members(now, members, out);
                     self.pending = Some(tick);
@@ -184,8 +198,11 @@ impl AgentCore {
                         .count();
                     self.try_lockstep(out);
                 } else {
+                    // Free-running: the command first, then the broadcast, so that the loop
+                    // to the world does not wait behind N − 1 pose writes.
                     self.refresh_members(now, out);
                     self.command(tick, out);
+                    out.push(Output::Pose { tick, pos });
                 }
             }
             Input::Pose { id, tick, pos } => {

@@ -45,6 +45,10 @@ pub struct AgentNode {
     world_up: bool,
     unsent: Vec<Body>,
     period: f64,
+    /// Seconds after its sensing that a free-running robot broadcasts its position
+    /// ([`AgentConfig::pose_phase`]), and the broadcast waiting for that moment.
+    pose_delay: f64,
+    deferred_pose: Option<(f64, Transmit)>,
     next_tick: f64,
     next_stats: f64,
     unix_origin_ms: u64,
@@ -66,6 +70,7 @@ impl AgentNode {
         let link = LinkModel::from_spec(&mission.world);
         let net_rng = Rng::stream(mission.world.seed, stream::AGENT_NET + id as u64);
         let period = mission.dt();
+        let pose_delay = cfg.pose_phase.clamp(0.0, 0.99) * period;
         AgentNode {
             keys: Keys::new(&mission.name),
             core: AgentCore::new(mission, id, cfg),
@@ -78,6 +83,8 @@ impl AgentNode {
             world_up: false,
             unsent: Vec::new(),
             period,
+            pose_delay,
+            deferred_pose: None,
             next_tick: now,
             next_stats: now + STATS_EVERY_S,
             unix_origin_ms,
@@ -157,6 +164,10 @@ impl AgentNode {
 
     /// The time has come (see [`AgentNode::poll_timeout`]).
     pub fn handle_timeout(&mut self, now: f64) {
+        if self.deferred_pose.as_ref().is_some_and(|(at, _)| now >= *at) {
+            let (_, t) = self.deferred_pose.take().expect("checked");
+            self.transmits.push_back(t);
+        }
         while let Some((id, tick, pos)) = self.delayed.pop_due(now) {
             self.core.handle(now, CoreInput::Pose { id, tick, pos }, &mut self.out);
         }
@@ -185,7 +196,10 @@ impl AgentNode {
 
     /// When [`AgentNode::handle_timeout`] is next due.
     pub fn poll_timeout(&self) -> Option<f64> {
-        let t = self.next_tick.min(self.next_stats);
+        let mut t = self.next_tick.min(self.next_stats);
+        if let Some((at, _)) = &self.deferred_pose {
+            t = t.min(*at);
+        }
         Some(self.delayed.next_due().map_or(t, |d| d.min(t)))
     }
 
@@ -224,7 +238,17 @@ impl AgentNode {
         for o in std::mem::take(&mut self.out) {
             let t = match o {
                 CoreOutput::Pose { tick, pos } => {
-                    Transmit { topic: Topic::Pose(id), body: Body::Pose { id, tick, pos: wire::to_wire(pos) } }
+                    let t = Transmit { topic: Topic::Pose(id), body: Body::Pose { id, tick, pos: wire::to_wire(pos) } };
+                    if self.core.is_lockstep() || self.pose_delay <= 0.0 {
+                        t
+                    } else {
+                        // A newer sensing replaces a broadcast still waiting (only the
+                        // latest position is worth sending).
+                        if self.deferred_pose.replace((now + self.pose_delay, t)).is_none() {
+                            self.counters.sent += 1;
+                        }
+                        continue;
+                    }
                 }
                 CoreOutput::Command { tick, vel } => {
                     Transmit { topic: Topic::Cmd(id), body: Body::Command { id, tick, vel: wire::to_wire(vel) } }
@@ -301,6 +325,44 @@ mod tests {
         assert!(sent.iter().any(|(ms, e)| *ms == 1_000_600 && matches!(e, Event::Membership { .. })), "{sent:?}");
         assert_eq!(sent.last().map(|e| e.1.clone()), Some(Event::WorldUp {}));
         assert_eq!(a.unsent_events(), 0);
+    }
+
+    #[test]
+    fn free_running_the_command_leaves_at_once_and_the_pose_half_a_period_later() {
+        let m = mission("");
+        let keys = Keys::new("t");
+        let mut a = AgentNode::new(m.clone(), 0, AgentConfig::for_mission(&m), 0.0, 0);
+        a.handle(0.0, Input::Liveliness { key: &keys.alive_world(), up: true });
+        a.handle(0.0, Input::Liveliness { key: &keys.alive(1, "z1"), up: true });
+        a.handle(
+            0.99,
+            Input::Typed { topic: Topic::Pose(1), body: Body::Pose { id: 1, tick: 0, pos: [1.0, 0.0, 0.0] } },
+        );
+        a.handle_timeout(0.995);
+        drain(&mut a);
+        a.handle(1.0, Input::Typed { topic: Topic::Sense(0), body: sensed(7) });
+        let now: Vec<Topic> =
+            drain(&mut a).into_iter().map(|t| t.topic).filter(|t| !matches!(t, Topic::Event(_))).collect();
+        assert_eq!(now, [Topic::Cmd(0)], "the command alone leaves with the sensing");
+        // The broadcast is due half a period (10 ms at 100 Hz) after the sensing.
+        let due = a.poll_timeout().unwrap();
+        assert!(due <= 1.005 + 1e-12, "the node does not ask to be woken for its pose: {due}");
+        a.handle_timeout(1.004);
+        assert!(drain(&mut a).iter().all(|t| t.topic != Topic::Pose(0)), "the pose left early");
+        a.handle_timeout(1.005);
+        let poses: Vec<Body> =
+            drain(&mut a).into_iter().filter(|t| t.topic == Topic::Pose(0)).map(|t| t.body).collect();
+        assert_eq!(poses, [Body::Pose { id: 0, tick: 7, pos: [0.0; 3] }]);
+
+        // Lockstep: the pose goes at once (the team waits for it), with no command yet.
+        let mut b = AgentNode::new(m.clone(), 0, AgentConfig::for_mission(&m), 0.0, 0);
+        b.handle(0.0, Input::Liveliness { key: &keys.alive_world(), up: true });
+        let lock =
+            Body::Sensed { id: 0, tick: 3, t: 0.0, pos: [0.0; 3], target: 0, lockstep: true, members: vec![0, 1] };
+        b.handle(0.5, Input::Typed { topic: Topic::Sense(0), body: lock });
+        let out: Vec<Topic> =
+            drain(&mut b).into_iter().map(|t| t.topic).filter(|t| !matches!(t, Topic::Event(_))).collect();
+        assert_eq!(out, [Topic::Pose(0)]);
     }
 
     #[test]

@@ -81,6 +81,10 @@ impl Keys {
     pub fn alive_id(&self, id: u32) -> String {
         self.k(&format!("alive/{id}/*"))
     }
+    /// Every token, claim or holder, of one id (one query sees both at one instant).
+    pub fn tokens_of_id(&self, id: u32) -> String {
+        self.k(&format!("*/{id}/*"))
+    }
     pub fn claim(&self, id: u32, zid: &str) -> String {
         self.k(&format!("claim/{id}/{zid}"))
     }

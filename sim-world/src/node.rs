@@ -177,6 +177,8 @@ pub struct WorldNode {
     mission: Mission,
     keys: Keys,
     cfg: WorldConfig,
+    /// When the world first stepped.
+    stepping_at: Option<f64>,
     world: World,
     reach: Reach,
     link: LinkModel,
@@ -246,6 +248,7 @@ impl WorldNode {
             last_sample: None,
             outages: Vec::new(),
             created: now,
+            stepping_at: None,
             next_status: now,
             next_log: now,
             transmits: VecDeque::new(),
@@ -453,6 +456,7 @@ impl WorldNode {
             if self.alive.len() >= self.wait_for || now >= deadline {
                 tracing::info!("starting with {}/{} agents live", self.alive.len(), self.mission.n());
                 self.phase = Phase::Stepping { t0: now, k0: self.k() };
+                self.stepping_at.get_or_insert(now);
                 self.begin_tick(now);
             } else if now >= self.next_log {
                 tracing::info!("waiting for agents: {}/{} live", self.alive.len(), self.mission.n());
@@ -660,6 +664,7 @@ impl WorldNode {
             dt: self.mission.dt(),
             sim_time_s: last.t,
             wall_time_s: now - self.created,
+            startup_s: self.stepping_at.map(|t| t - self.created),
             messages: self.stats.clone(),
             outages: self.outages.clone(),
             loop_latency_ms: Some(Latency::of(&self.latency)),

@@ -236,6 +236,7 @@ pub fn simulate_as(mission: &Mission, out: Option<&Path>, free_running: bool) ->
                 dt: mission.dt(),
                 sim_time_s: last.t,
                 wall_time_s: 0.0,
+                startup_s: None,
                 messages: Default::default(),
                 outages: Vec::new(),
                 loop_latency_ms: None,

@@ -99,6 +99,10 @@ pub struct Summary {
     pub dt: f64,
     pub sim_time_s: f64,
     pub wall_time_s: f64,
+    /// Seconds from the world's start to its first step: the team's startup (processes up,
+    /// ids claimed, every robot live), or the wait for them running out.
+    #[serde(default)]
+    pub startup_s: Option<f64>,
     #[serde(default)]
     pub messages: WorldStats,
     /// Periods the world process was down (crash, then `--resume`).

@@ -7,9 +7,10 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use agent::node::AgentNode;
+use agent::node::{AgentNode, Input, Transmit};
 use agent::AgentConfig;
 use anyhow::Context;
 use clap::Parser;
@@ -17,15 +18,18 @@ use mission::exit::BadInput;
 use mission::keys::Topic;
 use mission::wire;
 use mission::Mission;
-use mission_net::driver::{deadline, Inbox, Stop};
+use mission_net::driver::{control_publisher, deadline, declare_incoming, Stop};
 use mission_net::{process, Keys, ZenohArgs};
-use zenoh::qos::{CongestionControl, Priority};
+use zenoh::pubsub::Publisher;
+use zenoh::qos::Priority;
+use zenoh::sample::{Locality, SampleKind};
+use zenoh::Wait;
 
 /// One robot of a deformo team.
 #[derive(Parser, Debug)]
 #[command(name = "agent", version, about)]
 struct Args {
-    /// Robot id: 0..N-1 in the mission's shape order, or `auto` for the lowest free id.
+    /// Robot id: 0..N-1 in the mission's shape order, or `auto` for a free id (claimed on the network).
     #[arg(long, value_parser = parse_id)]
     id: IdChoice,
     /// Team name (the mission's `name`); required unless --mission is given.
@@ -71,6 +75,7 @@ fn main() -> ExitCode {
         Ok(a) => a,
         Err(code) => return code,
     };
+    process::lean_zenoh_runtime();
     process::init_tracing();
     if args.exit_with_parent {
         process::exit_with_parent();
@@ -117,47 +122,140 @@ async fn run(args: Args) -> anyhow::Result<()> {
         cfg.stale_after = ms / 1000.0;
     }
     let clock = Instant::now();
-    let now = || clock.elapsed().as_secs_f64();
-    let mut node = AgentNode::new(mission, id, cfg, now(), mission_net::unix_ms());
+    let node = AgentNode::new(mission, id, cfg, clock.elapsed().as_secs_f64(), mission_net::unix_ms());
 
     let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
-    let mut inbox = Inbox::default();
-    let _sense = inbox.subscribe(&session, keys.sense(id), false).await.map_err(z)?;
-    let _poses = inbox.subscribe(&session, keys.poses(), true).await.map_err(z)?;
-    let _alive = inbox.liveliness(&session, keys.alive_all()).await.map_err(z)?;
-    let publisher = |key: String, express: bool| {
-        let p = session.declare_publisher(key).congestion_control(CongestionControl::Drop);
-        p.priority(Priority::RealTime).express(express)
+    let peers = (0..n as u32).filter(|&j| j != id).map(|j| keys.pose(j));
+    let _incoming = declare_incoming(&session, peers.chain([keys.sense(id)])).await.map_err(z)?;
+    // The command first and at the top priority: the world waits for it; the pose broadcast
+    // is for the peers' next tick.
+    let pubs = Pubs {
+        cmd: control_publisher(&session, keys.cmd(id), Priority::RealTime).await.map_err(z)?,
+        pose: control_publisher(&session, keys.pose(id), Priority::InteractiveHigh).await.map_err(z)?,
+        event: session.declare_publisher(keys.event(id)).await.map_err(z)?,
+        stats: session.declare_publisher(keys.stats(id)).await.map_err(z)?,
     };
-    // Poses go to every peer: N − 1 sends per tick per agent. Letting zenoh batch them (not
-    // express) halved the loop latency of a 20-robot team at 100 Hz on a 2-core machine
-    // (`mission bench`, BENCHMARKS.md); the command to the world stays express.
-    let pose_pub = publisher(keys.pose(id), false).await.map_err(z)?;
-    let cmd_pub = publisher(keys.cmd(id), true).await.map_err(z)?;
-    let event_pub = session.declare_publisher(keys.event(id)).await.map_err(z)?;
-    let stats_pub = session.declare_publisher(keys.stats(id)).await.map_err(z)?;
+    let wake = Arc::new(tokio::sync::Notify::new());
+    let robot = Arc::new(Mutex::new(Robot { node, pubs, team: team.clone(), clock, armed: f64::INFINITY }));
+
+    // What arrives is handled in Zenoh's callback, on Zenoh's thread: no channel, no wake-up
+    // of another thread per message (a 100-robot team receives 99 poses per tick per robot).
+    let on_message = |robot: Arc<Mutex<Robot>>, wake: Arc<tokio::sync::Notify>| {
+        move |s: zenoh::sample::Sample| {
+            let bytes = s.payload().to_bytes();
+            lock(&robot).handle(Input::Message { key: s.key_expr().as_str(), payload: &bytes }, &wake);
+        }
+    };
+    let _sense = session
+        .declare_subscriber(keys.sense(id))
+        .callback(on_message(robot.clone(), wake.clone()))
+        .await
+        .map_err(z)?;
+    let _poses = session
+        .declare_subscriber(keys.poses())
+        .allowed_origin(Locality::Remote)
+        .callback(on_message(robot.clone(), wake.clone()))
+        .await
+        .map_err(z)?;
+    let (r, w) = (robot.clone(), wake.clone());
+    let _alive = session
+        .liveliness()
+        .declare_subscriber(keys.alive_all())
+        .history(true)
+        .callback(move |s| {
+            lock(&r).handle(Input::Liveliness { key: s.key_expr().as_str(), up: s.kind() == SampleKind::Put }, &w)
+        })
+        .await
+        .map_err(z)?;
     let mut stop = Stop::new(args.exit_with_parent).context("SIGTERM handler")?;
 
+    // The timers (control tick, stale peers, delayed poses, counters) run here.
     loop {
-        while let Some(t) = node.poll_transmit() {
-            let publisher = match t.topic {
-                Topic::Pose(_) => &pose_pub,
-                Topic::Cmd(_) => &cmd_pub,
-                Topic::Event(_) => &event_pub,
-                Topic::Stats(_) | Topic::Sense(_) => &stats_pub,
-            };
-            if let Err(e) = publisher.put(wire::encode(&team, &t.body)).await {
-                tracing::warn!(topic = ?t.topic, error = %e, "publish failed");
-            }
-        }
+        let due = {
+            let mut r = lock(&robot);
+            let due = r.node.poll_timeout();
+            r.armed = due.unwrap_or(f64::INFINITY);
+            due
+        };
         tokio::select! {
-            Some(a) = inbox.recv() => node.handle(now(), a.input()),
-            _ = tokio::time::sleep_until(deadline(clock, node.poll_timeout())) => node.handle_timeout(now()),
+            _ = tokio::time::sleep_until(deadline(clock, due)) => lock(&robot).timeout(),
+            _ = wake.notified() => {}
             _ = stop.wait() => break,
         }
     }
-    let last = node.shutdown();
-    let _ = stats_pub.put(wire::encode(&team, &last.body)).await;
+    drop((_sense, _poses, _alive));
+    {
+        let mut r = lock(&robot);
+        let last = r.node.shutdown();
+        r.publish(last);
+    }
     let _ = session.close().await;
     Ok(())
+}
+
+/// The agent's publishers, one per topic it speaks on.
+struct Pubs {
+    cmd: Publisher<'static>,
+    pose: Publisher<'static>,
+    event: Publisher<'static>,
+    stats: Publisher<'static>,
+}
+
+/// What Zenoh's callbacks and the timer loop share: the node, and where what it hands back
+/// goes.
+struct Robot {
+    node: AgentNode,
+    pubs: Pubs,
+    team: String,
+    clock: Instant,
+    /// The deadline the timer loop sleeps until; a callback that makes the node's timeout
+    /// earlier (a delayed pose, say) wakes the loop.
+    armed: f64,
+}
+
+fn lock(robot: &Mutex<Robot>) -> std::sync::MutexGuard<'_, Robot> {
+    // A panic elsewhere must not silence the robot: the state is still consistent between
+    // calls (each call runs to completion or not at all under the lock).
+    robot.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl Robot {
+    fn now(&self) -> f64 {
+        self.clock.elapsed().as_secs_f64()
+    }
+
+    fn handle(&mut self, input: Input<'_>, wake: &tokio::sync::Notify) {
+        let now = self.now();
+        self.node.handle(now, input);
+        self.flush();
+        if self.node.poll_timeout().is_some_and(|t| t < self.armed) {
+            wake.notify_one();
+        }
+    }
+
+    fn timeout(&mut self) {
+        let now = self.now();
+        self.node.handle_timeout(now);
+        self.flush();
+    }
+
+    fn flush(&mut self) {
+        while let Some(t) = self.node.poll_transmit() {
+            self.publish(t);
+        }
+    }
+
+    fn publish(&self, t: Transmit) {
+        let publisher = match t.topic {
+            Topic::Pose(_) => &self.pubs.pose,
+            Topic::Cmd(_) => &self.pubs.cmd,
+            Topic::Event(_) => &self.pubs.event,
+            Topic::Stats(_) | Topic::Sense(_) => &self.pubs.stats,
+        };
+        // A synchronous put: it only queues the bytes for Zenoh's transmit task (dropped,
+        // not waited for, when the link is congested).
+        if let Err(e) = publisher.put(wire::encode(&self.team, &t.body)).wait() {
+            tracing::warn!(topic = ?t.topic, error = %e, "publish failed");
+        }
+    }
 }

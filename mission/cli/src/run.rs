@@ -1,6 +1,7 @@
 //! `mission run`: the main job in one command. Starts one `sim-world` and N `agent` processes
-//! on this machine, each a real Zenoh peer on its own loopback port, shows a live progress
-//! line, and stops them all at the end or on Ctrl-C.
+//! on this machine — by default the Zenoh clients of one `deformo-router` on a loopback port
+//! (`--topology router`), or each a Zenoh peer on its own port (`--topology mesh`) — shows a
+//! live progress line, and stops them all at the end or on Ctrl-C.
 //!
 //! No orphans, ever: children are killed when their handle drops (`kill_on_drop`), are stopped
 //! by pid with SIGTERM (then SIGKILL after a grace period) at the end, and watch their parent
@@ -55,6 +56,23 @@ pub struct RunArgs {
     /// repeatable; added to the mission file's `[[fault]]` list).
     #[arg(long = "fault", value_name = "SPEC", value_parser = Fault::parse)]
     pub faults: Vec<Fault>,
+    /// How the processes are linked. `router`: one `deformo-router` on this host, the world and
+    /// the agents its Zenoh clients (each pose is written once, to the router, which batches
+    /// what it forwards; the default, it scales to 100 agents). `mesh`: every process a Zenoh
+    /// peer linked to every other (N − 1 writes per pose).
+    #[arg(long, value_enum, default_value_t = Topology::Router)]
+    pub topology: Topology,
+    /// Start the agents with `--id auto`: they claim their ids on the network, as replicas of
+    /// a container deployment do, instead of being given 0..N-1.
+    #[arg(long)]
+    pub auto_ids: bool,
+}
+
+/// How `mission run` links its processes (see [`RunArgs::topology`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Topology {
+    Router,
+    Mesh,
 }
 
 /// A child process with its role, for messages.
@@ -117,7 +135,10 @@ struct Launcher {
     world_bin: PathBuf,
     agent_bin: PathBuf,
     logs: PathBuf,
-    world_ep: String,
+    topology: Topology,
+    auto_ids: bool,
+    /// The world's endpoint in a mesh, the router's with a router.
+    hub_ep: String,
     ports: Vec<u16>,
     team: String,
     starts: Vec<u32>,
@@ -137,7 +158,8 @@ impl Launcher {
                 cmd.arg("--full-duration");
             }
         }
-        cmd.args(["--listen", &self.world_ep, "--no-multicast-scouting", "--status", "--exit-with-parent"]);
+        self.link(cmd.as_std_mut(), None);
+        cmd.args(["--status", "--exit-with-parent"]);
         let log = self.logs.join(if resume { "world-resumed.log" } else { "world.log" });
         let file = std::fs::OpenOptions::new().create(true).append(true).open(&log).context("opening the world log")?;
         cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(file).kill_on_drop(true);
@@ -155,11 +177,12 @@ impl Launcher {
             .append(true)
             .open(&log)
             .with_context(|| format!("opening {}", log.display()))?;
-        let child = Command::new(&self.agent_bin)
-            .args(["--team", &self.team, "--id", &i.to_string()])
-            .args(["--connect", &self.world_ep])
-            .args(["--listen", &format!("tcp/127.0.0.1:{}", self.ports[i + 1])])
-            .args(["--no-multicast-scouting", "--exit-with-parent"])
+        let mut cmd = Command::new(&self.agent_bin);
+        let id = if self.auto_ids { "auto".to_string() } else { i.to_string() };
+        cmd.args(["--team", &self.team, "--id", &id]);
+        self.link(cmd.as_std_mut(), Some(self.ports[i + 1]));
+        let child = cmd
+            .arg("--exit-with-parent")
             .stdin(Stdio::null())
             .stdout(file.try_clone()?)
             .stderr(file)
@@ -167,6 +190,41 @@ impl Launcher {
             .spawn()
             .with_context(|| format!("starting {}", self.agent_bin.display()))?;
         Ok(Proc { name: format!("agent {i}"), child, log })
+    }
+}
+
+impl Launcher {
+    /// The Zenoh arguments of a process: a client of the router, or a peer of the mesh that
+    /// listens on its own port (`None`: the world, which listens on the hub's).
+    fn link(&self, cmd: &mut std::process::Command, port: Option<u16>) {
+        cmd.arg("--no-multicast-scouting");
+        match (self.topology, port) {
+            (Topology::Router, _) => cmd.args(["--mode", "client", "--connect", &self.hub_ep]),
+            (Topology::Mesh, None) => cmd.args(["--listen", &self.hub_ep]),
+            (Topology::Mesh, Some(p)) => {
+                cmd.args(["--connect", &self.hub_ep]).args(["--listen", &format!("tcp/127.0.0.1:{p}")])
+            }
+        };
+    }
+
+    /// Starts the host's router and waits until it listens.
+    async fn router(&self, dir: &Path) -> anyhow::Result<Proc> {
+        let bin = binary(dir, "deformo-router")?;
+        let log = self.logs.join("router.log");
+        let file = std::fs::File::create(&log).context("opening the router log")?;
+        let mut child = Command::new(&bin)
+            .args(["--listen", &self.hub_ep, "--no-multicast-scouting", "--exit-with-parent"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(file)
+            .kill_on_drop(true)
+            .spawn()
+            .with_context(|| format!("starting {}", bin.display()))?;
+        let mut lines = BufReader::new(child.stdout.take().context("router stdout")?).lines();
+        match tokio::time::timeout(Duration::from_secs(10), lines.next_line()).await {
+            Ok(Ok(Some(l))) if l == "ready" => Ok(Proc { name: "deformo-router".into(), child, log }),
+            _ => bail!("the router did not start; see {}:\n{}", log.display(), tail(&log, 10)),
+        }
     }
 }
 
@@ -214,13 +272,20 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
         world_bin: binary(&dir, "sim-world")?,
         agent_bin: binary(&dir, "agent")?,
         logs,
-        world_ep: format!("tcp/127.0.0.1:{}", ports[0]),
+        topology: args.topology,
+        auto_ids: args.auto_ids,
+        hub_ep: format!("tcp/127.0.0.1:{}", ports[0]),
         ports,
         team: mission.name.clone(),
         starts: vec![0; n],
     };
 
-    // The world first, so agents find it at once (they would wait for it anyway).
+    // The router first (everyone connects to it), then the world, so agents find it at once
+    // (they would wait for it anyway).
+    let mut router = match args.topology {
+        Topology::Router => Some(launch.router(&dir).await?),
+        Topology::Mesh => None,
+    };
     let (mut world, l) = launch.world(&args, false)?;
     let mut lines = Some(l);
     let mut agents: Vec<Option<Proc>> = Vec::with_capacity(n);
@@ -321,6 +386,9 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
     }
     let mut live_agents: Vec<Proc> = agents.into_iter().flatten().collect();
     stop_all(&mut live_agents).await;
+    if let Some(r) = router.as_mut() {
+        stop_all(std::slice::from_mut(r)).await;
+    }
 
     let summary_path = args.out.join("summary.json");
     let summary: Option<Summary> =

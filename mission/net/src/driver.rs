@@ -84,6 +84,45 @@ impl Inbox {
     }
 }
 
+/// A publisher for control traffic (sensing, poses, commands): dropped rather than queued
+/// when the link is congested (a newer value is coming), and batched by Zenoh rather than
+/// written one message per syscall (`express` off: a router forwarding N poses then writes
+/// them to each robot in one batch; express messages each take a batch of the link's small
+/// queue and are dropped in bursts).
+///
+/// The key expression is declared to the network first, so that messages carry a numeric id
+/// and every receiver resolves its subscribers once, not by matching the key's text on every
+/// message.
+pub async fn control_publisher(
+    session: &zenoh::Session,
+    key: String,
+    priority: zenoh::qos::Priority,
+) -> zenoh::Result<zenoh::pubsub::Publisher<'static>> {
+    let ke = session.declare_keyexpr(key).await?;
+    session
+        .declare_publisher(ke)
+        .congestion_control(zenoh::qos::CongestionControl::Drop)
+        .priority(priority)
+        .express(false)
+        .await
+}
+
+/// Declares to the network the keys this process will receive on (each peer's pose, each
+/// robot's command), kept for the session's life. Zenoh then delivers each message under a
+/// numeric id this process chose, and resolves its route and subscribers once per key, not by
+/// matching the key's text against every subscription on every message — the largest single
+/// cost of a received pose before (perf, BENCHMARKS.md issue 10).
+pub async fn declare_incoming(
+    session: &zenoh::Session,
+    keys: impl IntoIterator<Item = String>,
+) -> zenoh::Result<Vec<zenoh::key_expr::KeyExpr<'static>>> {
+    let mut out = Vec::new();
+    for k in keys {
+        out.push(session.declare_keyexpr(k).await?);
+    }
+    Ok(out)
+}
+
 /// The tokio deadline of a node's `poll_timeout` (seconds since `clock`); none is an hour off.
 pub fn deadline(clock: Instant, timeout: Option<f64>) -> tokio::time::Instant {
     let at = match timeout {
@@ -96,6 +135,7 @@ pub fn deadline(clock: Instant, timeout: Option<f64>) -> tokio::time::Instant {
 /// The reasons a process stops: Ctrl-C, SIGTERM, and (with `--exit-with-parent`) its parent
 /// gone.
 pub struct Stop {
+    sigint: tokio::signal::unix::Signal,
     sigterm: tokio::signal::unix::Signal,
     parent: Option<u32>,
     check: tokio::time::Interval,
@@ -103,7 +143,10 @@ pub struct Stop {
 
 impl Stop {
     pub fn new(exit_with_parent: bool) -> std::io::Result<Stop> {
+        // The streams are made once: a loop that waits on a fresh `ctrl_c()` future every
+        // iteration registers a signal listener per message.
         Ok(Stop {
+            sigint: tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())?,
             sigterm: tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?,
             parent: exit_with_parent.then(std::os::unix::process::parent_id),
             check: tokio::time::interval(Duration::from_millis(100)),
@@ -114,7 +157,7 @@ impl Stop {
     pub async fn wait(&mut self) {
         loop {
             tokio::select! {
-                _ = tokio::signal::ctrl_c() => return,
+                _ = self.sigint.recv() => return,
                 _ = self.sigterm.recv() => return,
                 _ = self.check.tick(), if self.parent.is_some() => {
                     if self.parent.is_some_and(crate::parent_gone) {

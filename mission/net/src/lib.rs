@@ -162,11 +162,19 @@ async fn tokens_now(session: &zenoh::Session, keys: &Keys, key: String) -> Resul
 
 /// Claims a robot id for this session and returns it with its liveliness token.
 ///
-/// `want = Some(i)` claims id i or fails with [`ClaimError::Taken`]; `None` claims the lowest
-/// free id. The protocol: look at the live tokens; declare a `claim/<i>/<zid>` token; wait
-/// `settle` (long enough for the gossip of a fresh peer to reach everyone); then look again.
-/// A live holder of i always wins (so a running agent is never disturbed by a newcomer); between
-/// two claimants settling at once, the lower zid wins. The winner declares `alive/<i>/<zid>`.
+/// `want = Some(i)` claims id i or fails with [`ClaimError::Taken`]; `None` claims a free id:
+/// each claimant starts from a different free id (chosen by its Zenoh id), so that a hundred
+/// agents started at once settle in a round or two instead of all claiming the lowest free id
+/// and winning it one per round; with one id free, that is the one claimed.
+///
+/// The protocol: look at the live tokens; declare a `claim/<i>/<zid>` token; wait `settle`
+/// (long enough for the gossip of a fresh peer to reach everyone); then look again, at the
+/// claims and holders of i **in one query** (a winner declares its holder token before it
+/// drops its claim, so one snapshot always shows it one way or the other; two queries in a row
+/// could miss both). A live holder of i always wins (so a running agent is never disturbed by
+/// a newcomer); between two claimants settling at once, the lower zid wins. The winner
+/// declares `alive/<i>/<zid>`, and looks once more after a short while: should another
+/// claimant have won i at the same moment, the higher zid yields and claims again.
 pub async fn claim_id(
     session: &zenoh::Session,
     keys: &Keys,
@@ -175,7 +183,10 @@ pub async fn claim_id(
     settle: std::time::Duration,
 ) -> Result<(u32, zenoh::liveliness::LivelinessToken), ClaimError> {
     let me = session.zid().to_string();
+    // Where in the free ids this claimant starts: its zid is random, so claimants spread.
+    let spread = u64::from_str_radix(&me[..me.len().min(15)], 16).unwrap_or(0);
     let mut lost: std::collections::BTreeSet<u32> = std::collections::BTreeSet::new();
+    let z = |e: zenoh::Error| ClaimError::Zenoh(e.to_string());
     loop {
         let live = tokens_now(session, keys, keys.alive_all()).await?;
         let held = |id: u32| {
@@ -191,21 +202,23 @@ pub async fn claim_id(
                 }
                 i
             }
-            None => (0..n as u32).find(|&i| held(i).is_none() && !lost.contains(&i)).ok_or(ClaimError::Full { n })?,
+            None => {
+                let free: Vec<u32> = (0..n as u32).filter(|&i| held(i).is_none() && !lost.contains(&i)).collect();
+                if free.is_empty() {
+                    return Err(ClaimError::Full { n });
+                }
+                free[(spread % free.len() as u64) as usize]
+            }
         };
-        let claim = session
-            .liveliness()
-            .declare_token(keys.claim(id, &me))
-            .await
-            .map_err(|e| ClaimError::Zenoh(e.to_string()))?;
+        let claim = session.liveliness().declare_token(keys.claim(id, &me)).await.map_err(z)?;
         tokio::time::sleep(settle).await;
-        let alive = tokens_now(session, keys, keys.alive_id(id)).await?;
-        let claims = tokens_now(session, keys, keys.claims_id(id)).await?;
-        let holder = alive.iter().find_map(|t| match t {
+        let seen = tokens_now(session, keys, keys.tokens_of_id(id)).await?;
+        tracing::debug!(id, ?seen, me = %me, "claim settled");
+        let holder = seen.iter().find_map(|t| match t {
             Token::Robot { zid, .. } if *zid != me => Some(zid.clone()),
             _ => None,
         });
-        let rival = claims.iter().find_map(|t| match t {
+        let rival = seen.iter().find_map(|t| match t {
             Token::Claim { zid, .. } if *zid < me => Some(zid.clone()),
             _ => None,
         });
@@ -219,12 +232,26 @@ pub async fn claim_id(
                 }
             }
         }
-        let token = session
-            .liveliness()
-            .declare_token(keys.alive(id, &me))
-            .await
-            .map_err(|e| ClaimError::Zenoh(e.to_string()))?;
+        let token = session.liveliness().declare_token(keys.alive(id, &me)).await.map_err(z)?;
         drop(claim);
+        // The safety net: two winners of one id at the same moment see each other's holder
+        // token now; the higher zid yields.
+        tokio::time::sleep(settle / 4).await;
+        let twin = tokens_now(session, keys, keys.alive_id(id)).await?.into_iter().find_map(|t| match t {
+            Token::Robot { zid, .. } if zid < me => Some(zid),
+            _ => None,
+        });
+        if let Some(other) = twin {
+            tracing::info!(id, other = %other, "another agent won id {id} at the same moment: claiming again");
+            drop(token);
+            match want {
+                Some(_) => return Err(ClaimError::Taken { id, holder: other }),
+                None => {
+                    lost.insert(id);
+                    continue;
+                }
+            }
+        }
         return Ok((id, token));
     }
 }

@@ -31,10 +31,26 @@ pub fn init_tracing() {
         .try_init();
 }
 
-/// Runs `main` on a two-worker tokio runtime (zenoh refuses the current-thread one) and turns
+/// The Zenoh runtime this process uses unless `ZENOH_RUNTIME` says otherwise: one worker
+/// thread for all of zenoh's pools (application, accept, transmit, receive, network) instead
+/// of six. A team of many processes on a few cores spends its time switching between threads,
+/// not in any of them: with 100 agents on 2 cores every extra thread is a context switch per
+/// message (BENCHMARKS.md, issue 10). Call before the first Zenoh call.
+pub const LEAN_ZENOH_RUNTIME: &str =
+    "(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), rx: (handover: app), net: (handover: app))";
+
+/// Sets `ZENOH_RUNTIME` to [`LEAN_ZENOH_RUNTIME`] unless the user set it. Must run while the
+/// process has one thread (first thing in `main`).
+pub fn lean_zenoh_runtime() {
+    if std::env::var_os("ZENOH_RUNTIME").is_none() {
+        std::env::set_var("ZENOH_RUNTIME", LEAN_ZENOH_RUNTIME);
+    }
+}
+
+/// Runs `main` on a one-worker tokio runtime (zenoh refuses the current-thread one) and turns
 /// its error into a one-line message and an exit status.
 pub fn block_on(main: impl Future<Output = anyhow::Result<ExitCode>>) -> ExitCode {
-    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
+    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("error: starting the runtime: {e}");

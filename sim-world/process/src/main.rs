@@ -15,11 +15,11 @@ use anyhow::Context;
 use clap::Parser;
 use mission::exit::BadInput;
 use mission::wire::{self, Body};
-use mission_net::driver::{deadline, Inbox, Stop};
+use mission_net::driver::{control_publisher, deadline, declare_incoming, Inbox, Stop};
 use mission_net::{process, Keys, ZenohArgs};
 use sim_world::node::{Output, WorldConfig, WorldNode};
 use sim_world::rundir::RunDir;
-use zenoh::qos::{CongestionControl, Priority};
+use zenoh::qos::Priority;
 
 /// The world of a deformo team: true positions, kinematics, perturbations, records.
 #[derive(Parser, Debug)]
@@ -63,6 +63,7 @@ fn main() -> ExitCode {
         Ok(a) => a,
         Err(code) => return code,
     };
+    process::lean_zenoh_runtime();
     process::init_tracing();
     if args.exit_with_parent {
         process::exit_with_parent();
@@ -112,7 +113,6 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
     let session = args.zenoh.open().await?;
     tracing::info!(team = %mission.name, zid = %session.zid(), "world session open");
     let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
-    let _token = session.liveliness().declare_token(keys.alive_world()).await.map_err(z)?;
     let queryable = session.declare_queryable(keys.mission()).await.map_err(z)?;
     let mission_reply = wire::encode(&mission.name, &Body::Mission { toml: dir.text.clone() });
     let mut inbox = Inbox::default();
@@ -121,11 +121,15 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
         subs.push(inbox.subscribe(&session, key, false).await.map_err(z)?);
     }
     subs.push(inbox.liveliness(&session, keys.alive_all()).await.map_err(z)?);
+    let _incoming = declare_incoming(&session, (0..mission.n() as u32).map(|i| keys.cmd(i))).await.map_err(z)?;
     let mut pubs = Vec::with_capacity(mission.n());
     for i in 0..mission.n() as u32 {
-        let p = session.declare_publisher(keys.sense(i)).congestion_control(CongestionControl::Drop);
-        pubs.push(p.priority(Priority::RealTime).express(true).await.map_err(z)?);
+        pubs.push(control_publisher(&session, keys.sense(i), Priority::RealTime).await.map_err(z)?);
     }
+    // The token last: it tells the agents the world is up, and they answer at once (the events
+    // they kept while it was down among the first), so everything that receives must be
+    // declared before it.
+    let _token = session.liveliness().declare_token(keys.alive_world()).await.map_err(z)?;
     let mut stop = Stop::new(args.exit_with_parent).context("SIGTERM handler")?;
 
     loop {

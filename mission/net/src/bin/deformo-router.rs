@@ -1,0 +1,51 @@
+//! `deformo-router`: one Zenoh router for the agents of one host (and the world, if it runs
+//! there). Agents and world connect to it as Zenoh clients; it forwards the team's traffic and
+//! batches what it sends each of them: a robot's pose reaches its N − 1 peers in one write by
+//! each robot to the router and about one write by the router to each robot per tick, instead
+//! of N − 1 writes by every robot in a peer mesh (BENCHMARKS.md, issue 10). Routers of several
+//! hosts connect to each other with `--connect`.
+//!
+//! It carries no team logic and no state of its own: it can be restarted and the clients
+//! reconnect to it. Exit status: 0 on SIGTERM / Ctrl-C / parent gone, 2 bad input, 1 otherwise.
+
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Parser;
+use mission_net::driver::Stop;
+use mission_net::{process, Mode, ZenohArgs};
+
+/// A Zenoh router for a deformo team.
+#[derive(Parser, Debug)]
+#[command(name = "deformo-router", version, about)]
+struct Args {
+    /// Exit when the process that started this one exits (used by `mission run`).
+    #[arg(long)]
+    exit_with_parent: bool,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+fn main() -> ExitCode {
+    let mut args = match process::parse_args::<Args>() {
+        Ok(a) => a,
+        Err(code) => return code,
+    };
+    process::init_tracing();
+    if args.exit_with_parent {
+        process::exit_with_parent();
+    }
+    if args.zenoh.mode.is_some_and(|m| m != Mode::Router) {
+        return process::exit_with(&process::BadInput("deformo-router runs in --mode router only".into()).into());
+    }
+    args.zenoh.mode = Some(Mode::Router);
+    process::block_on(async move {
+        let session = args.zenoh.open().await?;
+        tracing::info!(zid = %session.zid(), listen = ?args.zenoh.listen, "router up");
+        // One line on stdout once the router listens: whoever started it may connect now.
+        println!("ready");
+        Stop::new(args.exit_with_parent).context("SIGTERM handler")?.wait().await;
+        let _ = session.close().await;
+        Ok(ExitCode::SUCCESS)
+    })
+}

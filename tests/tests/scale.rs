@@ -1,0 +1,71 @@
+//! A 50-robot team of real processes on loopback, through `mission run` and its default
+//! topology (one `deformo-router`, the world and the agents its clients), at a rate this
+//! 2-core machine carries with room to spare. Not timed: it checks that the team converges
+//! and that every sensing the world sent came back as a command. The 100-robot team and the
+//! rates are `mission bench`'s (BENCHMARKS.md).
+
+use std::time::Duration;
+
+use deformo_tests::{bin, team, test_dir, write_mission, Proc};
+use mission::{Dim, Gains, Law, MissionBuilder, TargetKeys, Vec3};
+
+fn ring(r: f64, phase: f64, n: usize) -> Vec<Vec3> {
+    (0..n)
+        .map(|i| {
+            let a = std::f64::consts::TAU * i as f64 / n as f64 + phase;
+            Vec3::new(r * a.cos(), r * a.sin(), 0.0)
+        })
+        .collect()
+}
+
+#[test]
+fn a_fifty_robot_team_converges_with_every_command_accounted_for() {
+    const N: usize = 50;
+    let dir = test_dir("fifty");
+    let m = MissionBuilder::new(team("fifty"), Dim::D2, Law::Decoupled)
+        .shape(&ring(1.0, 0.0, N))
+        .start(&ring(1.6, 0.3, N))
+        .target(TargetKeys::new(Vec3::new(3.0, 1.0, 0.0), 40.0, 1.2))
+        .gains(Gains { alpha_g: 2.0, ..Gains::default() })
+        .rate_hz(5.0)
+        .duration_s(60.0)
+        .build()
+        .expect("a valid mission");
+    let file = write_mission(&dir, &m);
+    let out = dir.join("run");
+    let args: Vec<String> =
+        vec!["run".into(), file.display().to_string(), "--out".into(), out.display().to_string(), "-q".into()];
+    let mut run = Proc::spawn("mission run", &bin("mission"), &args, dir.join("run.log"));
+    let status = run.wait_timeout(Duration::from_secs(150));
+    let report = || {
+        let logs = out.join("logs");
+        let tail = |f: &str| std::fs::read_to_string(logs.join(f)).unwrap_or_default();
+        format!("{}\n--- world.log\n{}\n--- router.log\n{}", run.output(), tail("world.log"), tail("router.log"))
+    };
+    let status = status.unwrap_or_else(|| panic!("mission run did not end within 150 s:\n{}", report()));
+    assert!(status.success(), "mission run exited with {status}:\n{}", report());
+
+    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    let s: serde_json::Value = serde_json::from_str(&text).expect("summary.json is JSON");
+    assert_eq!(s["n"], N, "{s}");
+    assert_eq!(s["converged"], true, "{s}");
+    assert_eq!(s["final_live"].as_array().map(Vec::len), Some(N), "not every robot live at the end: {s}");
+    let c = &s["messages"]["counters"];
+    let sent = c["sent"].as_u64().expect("sensing sent");
+    let received = c["received"].as_u64().expect("commands received");
+    assert_eq!(c["dropped"], 0, "the world dropped messages: {}", s["messages"]);
+    // One command per sensing: only the last tick's, in flight when the world stopped, may
+    // be missing.
+    assert!(sent >= 10 * N as u64, "too few ticks to tell anything: {c}");
+    assert!(received <= sent && received + N as u64 >= sent, "commands lost: {received} of {sent} sensings: {c}");
+    // Every agent ran and reported its counters; none dropped anything it received.
+    let agents = s["messages"]["agents"].as_object().expect("agents' counters");
+    assert_eq!(agents.len(), N, "not every agent reported: {}", s["messages"]);
+    for (id, a) in agents {
+        assert_eq!(a["dropped"], 0, "agent {id} dropped messages: {a}");
+        assert!(a["received"].as_u64().unwrap_or(0) > 0, "agent {id} received nothing: {a}");
+    }
+    // The startup of the team is measured, and it is the team's, not the wait running out.
+    let startup = s["startup_s"].as_f64().expect("startup_s");
+    assert!(startup < 30.0, "the world started stepping only when its wait for the team ran out: {startup} s");
+}
