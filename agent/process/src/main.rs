@@ -110,33 +110,95 @@ async fn run(args: Args) -> anyhow::Result<()> {
         IdChoice::Auto => None,
     };
     let settle = Duration::from_millis(args.claim_settle_ms);
-    let (id, _token) = match mission_net::claim_id(&session, &keys, n, want, settle).await {
-        Ok(x) => x,
-        Err(e @ mission_net::ClaimError::Taken { .. }) => return Err(BadInput(e.to_string()).into()),
-        Err(e) => return Err(e.into()),
-    };
-    tracing::info!(team = %team, id, zid = %session.zid(), "agent up");
-
     let mut cfg = AgentConfig::for_mission(&mission);
     if let Some(ms) = args.stale_ms {
         cfg.stale_after = ms / 1000.0;
     }
-    let clock = Instant::now();
-    let node = AgentNode::new(mission, id, cfg, clock.elapsed().as_secs_f64(), mission_net::unix_ms());
+    let mission = Arc::new(mission);
+    // The node's clock and the wall-clock time of its origin, read together: events are
+    // stamped origin + node time.
+    let clock = (Instant::now(), mission_net::unix_ms());
+    // Claim an id, declare everything the robot receives on, and only then tell the team it is
+    // up: the world sends sensing to a robot from the moment it sees its token.
+    let (id, _token, live) = loop {
+        let claim = match mission_net::claim_id(&session, &keys, n, want, settle).await {
+            Ok(c) => c,
+            Err(e @ mission_net::ClaimError::Taken { .. }) => return Err(BadInput(e.to_string()).into()),
+            Err(e) => return Err(e.into()),
+        };
+        let id = claim.id();
+        let live = declare(&session, &keys, &team, mission.clone(), id, cfg, clock).await?;
+        match claim.go_live(&session, &keys, settle).await {
+            Ok(token) => break (id, token, live),
+            Err(e @ mission_net::ClaimError::Twin { .. }) if want.is_none() => {
+                tracing::info!(error = %e, "claiming again");
+            }
+            Err(e @ mission_net::ClaimError::Twin { .. }) => return Err(BadInput(e.to_string()).into()),
+            Err(e) => return Err(e.into()),
+        }
+    };
+    tracing::info!(team = %team, id, zid = %session.zid(), "agent up");
+    let Live { robot, wake, subs } = live;
+    let mut stop = Stop::new(args.exit_with_parent).context("SIGTERM handler")?;
+
+    // The timers (control tick, stale peers, delayed poses, counters) run here.
+    loop {
+        let due = {
+            let mut r = lock(&robot);
+            let due = r.node.poll_timeout();
+            r.armed = due.unwrap_or(f64::INFINITY);
+            due
+        };
+        tokio::select! {
+            _ = tokio::time::sleep_until(deadline(clock.0, due)) => lock(&robot).timeout(),
+            _ = wake.notified() => {}
+            _ = stop.wait() => break,
+        }
+    }
+    drop(subs);
+    {
+        let mut r = lock(&robot);
+        let last = r.node.shutdown();
+        r.publish(last);
+    }
+    let _ = session.close().await;
+    Ok(())
+}
+
+/// What a robot's session declared, kept while it runs: the node behind the callbacks, the
+/// timer loop's wake-up, and the subscribers and keys (dropping them undeclares them).
+struct Live {
+    robot: Arc<Mutex<Robot>>,
+    wake: Arc<tokio::sync::Notify>,
+    subs: Vec<Box<dyn std::any::Any + Send>>,
+}
+
+/// Creates robot `id`'s node and declares its publishers and subscribers.
+async fn declare(
+    session: &zenoh::Session,
+    keys: &Keys,
+    team: &str,
+    mission: Arc<Mission>,
+    id: u32,
+    cfg: AgentConfig,
+    (clock, unix_origin_ms): (Instant, u64),
+) -> anyhow::Result<Live> {
+    let n = mission.n() as u32;
+    let node = AgentNode::new(mission, id, cfg, clock.elapsed().as_secs_f64(), unix_origin_ms);
 
     let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
-    let peers = (0..n as u32).filter(|&j| j != id).map(|j| keys.pose(j));
-    let _incoming = declare_incoming(&session, peers.chain([keys.sense(id)])).await.map_err(z)?;
+    let peers = (0..n).filter(|&j| j != id).map(|j| keys.pose(j));
+    let _incoming = declare_incoming(session, peers.chain([keys.sense(id)])).await.map_err(z)?;
     // The command first and at the top priority: the world waits for it; the pose broadcast
     // is for the peers' next tick.
     let pubs = Pubs {
-        cmd: control_publisher(&session, keys.cmd(id), Priority::RealTime).await.map_err(z)?,
-        pose: control_publisher(&session, keys.pose(id), Priority::InteractiveHigh).await.map_err(z)?,
+        cmd: control_publisher(session, keys.cmd(id), Priority::RealTime).await.map_err(z)?,
+        pose: control_publisher(session, keys.pose(id), Priority::InteractiveHigh).await.map_err(z)?,
         event: session.declare_publisher(keys.event(id)).await.map_err(z)?,
         stats: session.declare_publisher(keys.stats(id)).await.map_err(z)?,
     };
     let wake = Arc::new(tokio::sync::Notify::new());
-    let robot = Arc::new(Mutex::new(Robot { node, pubs, team: team.clone(), clock, armed: f64::INFINITY }));
+    let robot = Arc::new(Mutex::new(Robot { node, pubs, team: team.to_string(), clock, armed: f64::INFINITY }));
 
     // What arrives is handled in Zenoh's callback, on Zenoh's thread: no channel, no wake-up
     // of another thread per message (a 100-robot team receives 99 poses per tick per robot).
@@ -167,30 +229,9 @@ async fn run(args: Args) -> anyhow::Result<()> {
         })
         .await
         .map_err(z)?;
-    let mut stop = Stop::new(args.exit_with_parent).context("SIGTERM handler")?;
-
-    // The timers (control tick, stale peers, delayed poses, counters) run here.
-    loop {
-        let due = {
-            let mut r = lock(&robot);
-            let due = r.node.poll_timeout();
-            r.armed = due.unwrap_or(f64::INFINITY);
-            due
-        };
-        tokio::select! {
-            _ = tokio::time::sleep_until(deadline(clock, due)) => lock(&robot).timeout(),
-            _ = wake.notified() => {}
-            _ = stop.wait() => break,
-        }
-    }
-    drop((_sense, _poses, _alive));
-    {
-        let mut r = lock(&robot);
-        let last = r.node.shutdown();
-        r.publish(last);
-    }
-    let _ = session.close().await;
-    Ok(())
+    let subs: Vec<Box<dyn std::any::Any + Send>> =
+        vec![Box::new(_sense), Box::new(_poses), Box::new(_alive), Box::new(_incoming)];
+    Ok(Live { robot, wake, subs })
 }
 
 /// The agent's publishers, one per topic it speaks on.

@@ -88,79 +88,52 @@ struct ProcSample {
     rss_kb: u64,
 }
 
-/// Every process of the run whose command line mentions `needle` (the team's name), by role.
-fn sample_team(needle: &str) -> Vec<ProcSample> {
+/// What /proc says of one process: (its command name, parent pid, user + system CPU ticks,
+/// threads, resident kB).
+fn read_proc(dir: &Path) -> Option<(String, u64, u64, u64, u64)> {
+    // /proc/PID/stat: the command in parentheses, then the state (field 3), the parent (4),
+    // … utime (14) and stime (15).
+    let stat = std::fs::read_to_string(dir.join("stat")).ok()?;
+    let (head, rest) = stat.rsplit_once(')')?;
+    let comm = head.split_once('(')?.1.to_string();
+    let f: Vec<u64> = rest.split_whitespace().map(|x| x.parse().unwrap_or(0)).collect();
+    let status = std::fs::read_to_string(dir.join("status")).ok()?;
+    let field = |name: &str| -> Option<u64> {
+        status
+            .lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|x| x.parse().ok())
+    };
+    Some((comm, *f.get(1)?, f.get(11)? + f.get(12)?, field("Threads:")?, field("VmRSS:")?))
+}
+
+/// The processes of one run: its world and agents (their command lines name the team) and the
+/// router that `mission run` (pid `run_pid`) started.
+fn sample_team(needle: &str, run_pid: u32) -> Vec<ProcSample> {
     let mut out = Vec::new();
     let Ok(dir) = std::fs::read_dir("/proc") else { return out };
     for e in dir.flatten() {
         let p = e.path();
         let Some(pid) = e.file_name().to_str().and_then(|s| s.parse().ok()) else { continue };
-        let Ok(cmd) = std::fs::read(p.join("cmdline")) else { continue };
-        let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
-        if !cmd.contains(needle) {
+        let Some((comm, ppid, cpu_ticks, threads, rss_kb)) = read_proc(&p) else { continue };
+        let cmd = std::fs::read(p.join("cmdline"))
+            .map(|c| String::from_utf8_lossy(&c).replace('\0', " "))
+            .unwrap_or_default();
+        let role = if comm == "deformo-router" && ppid == run_pid as u64 {
+            "router"
+        } else if !cmd.contains(needle) {
             continue;
-        }
-        let role = if cmd.contains("--team") {
+        } else if cmd.contains("--team") {
             "agent"
         } else if cmd.contains("--status") {
             "world"
         } else {
             continue;
         };
-        let status = std::fs::read_to_string(p.join("status")).unwrap_or_default();
-        let field = |name: &str| -> Option<u64> {
-            status
-                .lines()
-                .find(|l| l.starts_with(name))
-                .and_then(|l| l.split_whitespace().nth(1))
-                .and_then(|x| x.parse().ok())
-        };
-        // /proc/PID/stat: fields 14 and 15 (utime, stime) follow the parenthesised command.
-        let stat = std::fs::read_to_string(p.join("stat")).unwrap_or_default();
-        let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
-        let f: Vec<u64> = rest.split_whitespace().map(|x| x.parse().unwrap_or(0)).collect();
-        let cpu_ticks = f.get(11).copied().unwrap_or(0) + f.get(12).copied().unwrap_or(0);
-        if let (Some(threads), Some(rss_kb)) = (field("Threads:"), field("VmRSS:")) {
-            out.push(ProcSample { pid, role, cpu_ticks, threads, rss_kb });
-        }
+        out.push(ProcSample { pid, role, cpu_ticks, threads, rss_kb });
     }
     out
-}
-
-/// The router of a run (its command line names no team): the one child of `mission run`
-/// named deformo-router.
-fn sample_router(run_pid: u32) -> Option<ProcSample> {
-    let dir = std::fs::read_dir("/proc").ok()?;
-    for e in dir.flatten() {
-        let p = e.path();
-        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else { continue };
-        let stat = std::fs::read_to_string(p.join("stat")).unwrap_or_default();
-        if !stat.contains("(deformo-router)") {
-            continue;
-        }
-        let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
-        let f: Vec<u64> = rest.split_whitespace().map(|x| x.parse().unwrap_or(0)).collect();
-        if f.get(1).copied() != Some(run_pid as u64) {
-            continue;
-        }
-        let status = std::fs::read_to_string(p.join("status")).unwrap_or_default();
-        let field = |name: &str| -> u64 {
-            status
-                .lines()
-                .find(|l| l.starts_with(name))
-                .and_then(|l| l.split_whitespace().nth(1))
-                .and_then(|x| x.parse().ok())
-                .unwrap_or(0)
-        };
-        return Some(ProcSample {
-            pid,
-            role: "router",
-            cpu_ticks: f.get(11).copied().unwrap_or(0) + f.get(12).copied().unwrap_or(0),
-            threads: field("Threads:"),
-            rss_kb: field("VmRSS:"),
-        });
-    }
-    None
 }
 
 /// CPU use (% of one core) of each process between two samples `secs` apart.
@@ -174,26 +147,58 @@ fn cpu_percent(a: &[ProcSample], b: &[ProcSample], secs: f64) -> Vec<(&'static s
         .collect()
 }
 
-fn raw_round_trip(dir: &Path, out: &Path, pings: usize) -> anyhow::Result<serde_json::Value> {
+/// The raw round trip between two `deformo-zping` processes: peer to peer, or (`via_router`)
+/// both Zenoh clients of one `deformo-router`, as the world and the agents of `mission run`'s
+/// default topology are — the floor of a loop that crosses the router on the way out and back.
+fn raw_round_trip(dir: &Path, out: &Path, pings: usize, via_router: bool) -> anyhow::Result<serde_json::Value> {
     let zping = dir.join("deformo-zping");
-    let ports = crate::run::free_ports(2)?;
-    let key = format!("deformo/zping-{}", std::process::id());
+    let ports = crate::run::free_ports(3)?;
+    let key = format!("deformo/zping-{}-{via_router}", std::process::id());
+    let tag = if via_router { "-router" } else { "" };
+    let mut router = None;
+    let link = |listen: u16, connect: Option<u16>| -> Vec<String> {
+        let mut a = vec!["--no-multicast-scouting".to_string()];
+        if via_router {
+            a.extend(["--mode".into(), "client".into(), "--connect".into(), format!("tcp/127.0.0.1:{}", ports[2])]);
+        } else {
+            a.extend(["--listen".into(), format!("tcp/127.0.0.1:{listen}")]);
+            if let Some(c) = connect {
+                a.extend(["--connect".into(), format!("tcp/127.0.0.1:{c}")]);
+            }
+        }
+        a
+    };
+    if via_router {
+        let mut r = Command::new(dir.join("deformo-router"))
+            .args(["--listen", &format!("tcp/127.0.0.1:{}", ports[2]), "--no-multicast-scouting"])
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(out.join("router-zping.log"))?)
+            .spawn()
+            .context("starting deformo-router")?;
+        let mut line = String::new();
+        BufReader::new(r.stdout.take().context("router stdout")?).read_line(&mut line)?;
+        router = Some(r);
+    }
     let mut pong = Command::new(&zping)
-        .args(["--key", &key, "--listen", &format!("tcp/127.0.0.1:{}", ports[0]), "--no-multicast-scouting", "pong"])
+        .args(["--key", &key])
+        .args(link(ports[0], None))
+        .arg("pong")
         .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(out.join("pong.log"))?)
+        .stderr(std::fs::File::create(out.join(format!("pong{tag}.log")))?)
         .spawn()
         .with_context(|| format!("starting {}", zping.display()))?;
     let mut line = String::new();
     BufReader::new(pong.stdout.take().context("pong stdout")?).read_line(&mut line)?;
     let ping = Command::new(&zping)
-        .args(["--key", &key, "--listen", &format!("tcp/127.0.0.1:{}", ports[1])])
-        .args(["--connect", &format!("tcp/127.0.0.1:{}", ports[0]), "--no-multicast-scouting"])
+        .args(["--key", &key])
+        .args(link(ports[1], Some(ports[0])))
         .args(["ping", "--count", &pings.to_string()])
         .output()
         .context("running the ping")?;
-    let _ = pong.kill();
-    let _ = pong.wait();
+    for c in std::iter::once(&mut pong).chain(router.as_mut()) {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
     if !ping.status.success() {
         bail!("ping failed: {}", String::from_utf8_lossy(&ping.stderr));
     }
@@ -258,7 +263,9 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     }
     std::fs::create_dir_all(&args.out)?;
     eprintln!("raw zenoh round trip ({} pings)…", args.pings);
-    let raw = raw_round_trip(&dir, &args.out, args.pings)?;
+    let raw = raw_round_trip(&dir, &args.out, args.pings, false)?;
+    eprintln!("raw zenoh round trip through a router ({} pings)…", args.pings);
+    let raw_router = raw_round_trip(&dir, &args.out, args.pings, true)?;
     let mut teams = Vec::new();
     for &n in &args.sizes {
         let name = format!("bench{n}-{}", std::process::id());
@@ -292,9 +299,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             if let Some(st) = child.try_wait()? {
                 break st;
             }
-            let mut v = sample_team(&name);
-            v.extend(sample_router(run_pid));
-            samples.push((Instant::now(), v));
+            samples.push((Instant::now(), sample_team(&name, run_pid)));
             std::thread::park_timeout(Duration::from_secs(1));
         };
         let end = Instant::now();
@@ -357,7 +362,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             "messages": counters,
         }));
     }
-    let report = json!({ "raw_zenoh_round_trip": raw, "teams": teams });
+    let report = json!({ "raw_zenoh_round_trip": raw, "raw_zenoh_round_trip_via_router": raw_router, "teams": teams });
     std::fs::write(args.out.join("bench.json"), serde_json::to_string_pretty(&report)? + "\n")?;
     let mut o = std::io::stdout().lock();
     let rp50 = raw["p50_ms"].as_f64().unwrap_or(f64::NAN);
@@ -368,6 +373,14 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         o,
         "| raw zenoh round trip, {} B | {rp50:.3} | {rp99:.3} | 1 | 1 | – | – | – | – | – | – |",
         raw["payload_bytes"]
+    )?;
+    let q50 = raw_router["p50_ms"].as_f64().unwrap_or(f64::NAN);
+    let q99 = raw_router["p99_ms"].as_f64().unwrap_or(f64::NAN);
+    writeln!(
+        o,
+        "| raw zenoh round trip through a router | {q50:.3} | {q99:.3} | {:.1} | {:.1} | – | – | – | – | – | – |",
+        q50 / rp50,
+        q99 / rp99
     )?;
     for t in &teams {
         let l = &t["loop_latency_ms"];

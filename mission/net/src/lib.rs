@@ -137,6 +137,9 @@ pub enum ClaimError {
     /// `--id auto` found no free id.
     #[error("no free robot id: all {n} ids of the mission are taken")]
     Full { n: usize },
+    /// Another agent won the same id at the same moment and has the lower zid.
+    #[error("robot id {id} was won at the same moment by the agent with zenoh id {holder}")]
+    Twin { id: u32, holder: String },
     #[error("zenoh: {0}")]
     Zenoh(String),
 }
@@ -160,7 +163,49 @@ async fn tokens_now(session: &zenoh::Session, keys: &Keys, key: String) -> Resul
     Ok(out)
 }
 
-/// Claims a robot id for this session and returns it with its liveliness token.
+/// A robot id this session won, still held by its claim token: the caller declares what it
+/// receives on, then [`Claim::go_live`] declares the holder token, which the world and the
+/// peers act on at once.
+pub struct Claim {
+    id: u32,
+    token: zenoh::liveliness::LivelinessToken,
+}
+
+impl Claim {
+    pub fn id(&self) -> u32 {
+        self.id
+    }
+
+    /// Declares `alive/<id>/<zid>`, drops the claim, and looks once more after a short while:
+    /// should another claimant have won the id at the same moment, the higher zid yields
+    /// ([`ClaimError::Twin`]; an `--id auto` agent claims again).
+    pub async fn go_live(
+        self,
+        session: &zenoh::Session,
+        keys: &Keys,
+        settle: std::time::Duration,
+    ) -> Result<zenoh::liveliness::LivelinessToken, ClaimError> {
+        let me = session.zid().to_string();
+        let id = self.id;
+        let token = session
+            .liveliness()
+            .declare_token(keys.alive(id, &me))
+            .await
+            .map_err(|e| ClaimError::Zenoh(e.to_string()))?;
+        drop(self.token);
+        tokio::time::sleep(settle / 4).await;
+        let twin = tokens_now(session, keys, keys.alive_id(id)).await?.into_iter().find_map(|t| match t {
+            Token::Robot { zid, .. } if zid < me => Some(zid),
+            _ => None,
+        });
+        match twin {
+            Some(holder) => Err(ClaimError::Twin { id, holder }),
+            None => Ok(token),
+        }
+    }
+}
+
+/// Claims a robot id for this session (see [`Claim`]).
 ///
 /// `want = Some(i)` claims id i or fails with [`ClaimError::Taken`]; `None` claims a free id:
 /// each claimant starts from a different free id (chosen by its Zenoh id), so that a hundred
@@ -172,16 +217,15 @@ async fn tokens_now(session: &zenoh::Session, keys: &Keys, key: String) -> Resul
 /// claims and holders of i **in one query** (a winner declares its holder token before it
 /// drops its claim, so one snapshot always shows it one way or the other; two queries in a row
 /// could miss both). A live holder of i always wins (so a running agent is never disturbed by
-/// a newcomer); between two claimants settling at once, the lower zid wins. The winner
-/// declares `alive/<i>/<zid>`, and looks once more after a short while: should another
-/// claimant have won i at the same moment, the higher zid yields and claims again.
+/// a newcomer); between two claimants settling at once, the lower zid wins. The winner then
+/// declares `alive/<i>/<zid>` with [`Claim::go_live`].
 pub async fn claim_id(
     session: &zenoh::Session,
     keys: &Keys,
     n: usize,
     want: Option<u32>,
     settle: std::time::Duration,
-) -> Result<(u32, zenoh::liveliness::LivelinessToken), ClaimError> {
+) -> Result<Claim, ClaimError> {
     let me = session.zid().to_string();
     // Where in the free ids this claimant starts: its zid is random, so claimants spread.
     let spread = u64::from_str_radix(&me[..me.len().min(15)], 16).unwrap_or(0);
@@ -232,27 +276,7 @@ pub async fn claim_id(
                 }
             }
         }
-        let token = session.liveliness().declare_token(keys.alive(id, &me)).await.map_err(z)?;
-        drop(claim);
-        // The safety net: two winners of one id at the same moment see each other's holder
-        // token now; the higher zid yields.
-        tokio::time::sleep(settle / 4).await;
-        let twin = tokens_now(session, keys, keys.alive_id(id)).await?.into_iter().find_map(|t| match t {
-            Token::Robot { zid, .. } if zid < me => Some(zid),
-            _ => None,
-        });
-        if let Some(other) = twin {
-            tracing::info!(id, other = %other, "another agent won id {id} at the same moment: claiming again");
-            drop(token);
-            match want {
-                Some(_) => return Err(ClaimError::Taken { id, holder: other }),
-                None => {
-                    lost.insert(id);
-                    continue;
-                }
-            }
-        }
-        return Ok((id, token));
+        return Ok(Claim { id, token: claim });
     }
 }
 
