@@ -185,6 +185,12 @@ impl AgentCore {
                 }
                 self.lockstep = lockstep;
                 self.own = Some(Own { tick, pos, target, at: now });
+                if lockstep && !members.contains(&self.id) {
+                    // The world does not count us in this tick's team yet (a robot whose
+                    // token it has not seen): nothing to compute, no membership to report —
+                    // our first tick is the one whose member list includes us.
+                    return;
+                }
                 if lockstep {
                     // Lockstep: the peers need our tick-k pose before anyone can command.
                     out.push(Output::Pose { tick, pos });

@@ -363,6 +363,17 @@ mod tests {
         let out: Vec<Topic> =
             drain(&mut b).into_iter().map(|t| t.topic).filter(|t| !matches!(t, Topic::Event(_))).collect();
         assert_eq!(out, [Topic::Pose(0)]);
+
+        // A lockstep tick whose member list leaves us out (the world has not seen our token
+        // yet, as after a restart): nothing to compute and no membership to report.
+        let mut c = AgentNode::new(m.clone(), 2, AgentConfig::for_mission(&m), 0.0, 0);
+        c.handle(0.0, Input::Liveliness { key: &keys.alive_world(), up: true });
+        drain(&mut c);
+        let early =
+            Body::Sensed { id: 2, tick: 9, t: 0.0, pos: [0.0; 3], target: 0, lockstep: true, members: vec![0, 1] };
+        c.handle(0.5, Input::Typed { topic: Topic::Sense(2), body: early });
+        assert!(drain(&mut c).is_empty(), "an agent outside the world's team spoke");
+        assert!(c.core().members().is_empty(), "{:?}", c.core().members());
     }
 
     #[test]

@@ -984,7 +984,7 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
         faults.push(FaultSpec { at_s, action });
     }
 
-    Ok(Mission {
+    let m = Mission {
         name: raw.name,
         dim,
         shape,
@@ -996,7 +996,114 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
         world,
         object,
         faults,
-    })
+    };
+    check_upper_bounds(&cx, &m)?;
+    Ok(m)
+}
+
+/// Upper bounds on a mission's numbers. Beyond them a file describes no robot team but an
+/// overflow: a period of zero, a substep count that saturates, a delay past what a clock can
+/// hold, a mission too large for one message (`wire::MAX_MESSAGE_BYTES`).
+pub mod limits {
+    /// Robots in one mission (its text must fit in one 1 MiB message to the agents).
+    pub const MAX_ROBOTS: usize = 10_000;
+    /// Control rate (Hz).
+    pub const MAX_RATE_HZ: f64 = 10_000.0;
+    /// The world's physics rate (Hz).
+    pub const MAX_PHYSICS_HZ: f64 = 100_000.0;
+    /// A run's duration, a target's hold and a fault's time (s).
+    pub const MAX_DURATION_S: f64 = 1.0e6;
+    /// Control steps of one run (duration · rate).
+    pub const MAX_STEPS: f64 = 1.0e9;
+    /// Emulated delay, jitter and the watchdog's timeout (ms).
+    pub const MAX_DELAY_MS: f64 = 60_000.0;
+    /// Any gain α.
+    pub const MAX_GAIN: f64 = 1.0e6;
+    /// A target's scale and the tolerances.
+    pub const MAX_SCALE: f64 = 1.0e6;
+    /// Coordinates (m): the wire's plausibility bound, so that every position a mission can
+    /// start from is one the agents accept.
+    pub const MAX_COORD_M: f64 = crate::wire::MAX_PLAUSIBLE_COORD;
+    /// Speeds (m/s): the speed limit, the velocity noise, the dead zone.
+    pub const MAX_SPEED: f64 = crate::wire::MAX_PLAUSIBLE_SPEED;
+    /// Particles of an elastic object.
+    pub const MAX_PARTICLES: usize = 100_000;
+}
+
+fn check_upper_bounds(cx: &Ctx<'_>, m: &Mission) -> Result<(), SpecError> {
+    use limits::*;
+    let at_most = |field: &str, x: f64, max: f64| -> Result<(), SpecError> {
+        if x <= max {
+            Ok(())
+        } else {
+            Err(cx.err(field, format!("must be ≤ {max}, got {x}")))
+        }
+    };
+    if m.n() > MAX_ROBOTS {
+        return Err(cx.err("shape.points", format!("must have at most {MAX_ROBOTS} robots, got {}", m.n())));
+    }
+    for (what, pts) in [("shape.points", &m.shape), ("start.points", &m.start)] {
+        for (i, p) in pts.iter().enumerate() {
+            at_most(&format!("{what}[{i}]"), p.amax(), MAX_COORD_M)?;
+        }
+    }
+    let g = &m.controller.gains;
+    for (name, x) in [
+        ("alpha_h", g.alpha_h),
+        ("alpha_g", g.alpha_g),
+        ("alpha_0", g.alpha_0),
+        ("alpha_theta", g.alpha_theta),
+        ("alpha_s", g.alpha_s),
+        ("alpha_hd", g.alpha_hd),
+    ] {
+        at_most(&format!("control.{name}"), x, MAX_GAIN)?;
+    }
+    at_most("control.rate_hz", m.rate_hz, MAX_RATE_HZ)?;
+    for (k, t) in m.targets.iter().enumerate() {
+        at_most(&format!("target[{k}].centroid"), t.target.centroid.amax(), MAX_COORD_M)?;
+        at_most(&format!("target[{k}].scale"), t.target.scale, MAX_SCALE)?;
+        at_most(&format!("target[{k}].hold_s"), t.hold_s, MAX_DURATION_S)?;
+    }
+    let tol = &m.tolerance;
+    at_most("tolerance.shape", tol.shape, MAX_SCALE)?;
+    at_most("tolerance.centroid", tol.centroid, MAX_COORD_M)?;
+    at_most("tolerance.rotation_deg", tol.rotation.to_degrees(), 180.0)?;
+    at_most("tolerance.scale", tol.scale, MAX_SCALE)?;
+    let w = &m.world;
+    at_most("world.duration_s", w.duration_s, MAX_DURATION_S)?;
+    if w.duration_s * m.rate_hz > MAX_STEPS {
+        return Err(cx.err(
+            "world.duration_s",
+            format!("duration_s · rate_hz must be ≤ {MAX_STEPS} control steps, got {}", w.duration_s * m.rate_hz),
+        ));
+    }
+    if let Some(hz) = w.physics_hz {
+        at_most("world.physics_hz", hz, MAX_PHYSICS_HZ)?;
+    }
+    if let Some(v) = w.speed_limit {
+        at_most("world.speed_limit", v, MAX_SPEED)?;
+    }
+    at_most("world.velocity_noise", w.velocity_noise, MAX_SPEED)?;
+    at_most("world.sensing_noise", w.sensing_noise, MAX_COORD_M)?;
+    at_most("world.dead_zone", w.dead_zone, MAX_SPEED)?;
+    at_most("world.delay_ms", w.delay_ms, MAX_DELAY_MS)?;
+    at_most("world.jitter_ms", w.jitter_ms, MAX_DELAY_MS)?;
+    if let Some(ms) = w.watchdog_ms {
+        at_most("world.watchdog_ms", ms, MAX_DELAY_MS)?;
+    }
+    if let Some(o) = &m.object {
+        if o.particles[0].saturating_mul(o.particles[1]) > MAX_PARTICLES {
+            return Err(
+                cx.err("object.particles", format!("must be at most {MAX_PARTICLES} particles, got {:?}", o.particles))
+            );
+        }
+        at_most("object.center", o.center.amax(), MAX_COORD_M)?;
+        at_most("object.size", o.size[0].max(o.size[1]), MAX_COORD_M)?;
+    }
+    for (k, f) in m.faults.iter().enumerate() {
+        at_most(&format!("fault[{k}].at_s"), f.at_s, MAX_DURATION_S)?;
+    }
+    Ok(())
 }
 
 fn validate_world(cx: &Ctx<'_>, w: &RawWorld) -> Result<WorldSpec, SpecError> {

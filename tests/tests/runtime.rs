@@ -255,6 +255,36 @@ fn an_unreachable_mission_fails_with_the_key_it_asked() {
 }
 
 #[test]
+fn durations_on_the_command_line_are_bounded_and_a_bad_one_is_exit_2() {
+    let dir = test_dir("bad-durations");
+    let team = team("bad-durations");
+    let file = mission_file(&dir, "hexagon.toml", &team, "duration_s = 1.0");
+    let world = |extra: &[&str]| -> Vec<String> {
+        let mut a = vec![file.display().to_string(), "--out".into(), dir.join("o").display().to_string()];
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    let agent = |extra: &[&str]| -> Vec<String> {
+        let mut a = vec!["--team".to_string(), team.clone(), "--id".into(), "0".into()];
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    let cases: Vec<(&str, Vec<String>, &str)> = vec![
+        ("sim-world", world(&["--wait-agents-s=-1"]), "--wait-agents-s"),
+        ("sim-world", world(&["--wait-agents-s", "inf"]), "--wait-agents-s"),
+        ("sim-world", world(&["--checkpoint-every-s", "1e30"]), "--checkpoint-every-s"),
+        ("agent", agent(&["--mission-timeout-s=-5"]), "--mission-timeout-s"),
+        ("agent", agent(&["--stale-ms", "NaN"]), "--stale-ms"),
+        ("agent", agent(&["--stale-ms", "0"]), "--stale-ms"),
+    ];
+    for (program, args, flag) in cases {
+        let (st, out) = run_to_end(program, &bin(program), &args, &dir, Duration::from_secs(30));
+        assert_eq!(st.code(), Some(2), "{program} {args:?}: {out}");
+        assert!(out.contains(flag) && !out.contains("panicked"), "{program} {args:?}: {out}");
+    }
+}
+
+#[test]
 fn a_malformed_endpoint_is_bad_input() {
     let dir = test_dir("bad-endpoint");
     let team = team("bad-endpoint");

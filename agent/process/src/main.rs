@@ -39,11 +39,11 @@ struct Args {
     #[arg(long, value_name = "FILE")]
     mission: Option<PathBuf>,
     /// Seconds to keep asking the network for the mission before giving up.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, value_parser = process::seconds_arg)]
     mission_timeout_s: f64,
     /// A peer or our own sensing older than this many ms counts as stale (default: 10 control
     /// periods, at least 250 ms).
-    #[arg(long)]
+    #[arg(long, value_parser = process::millis_arg)]
     stale_ms: Option<f64>,
     /// How long (ms) a claim of an id settles before it counts: long enough for a new peer's
     /// gossip to reach the team, so two agents claiming one id at once see each other.

@@ -37,13 +37,13 @@ struct Args {
     #[arg(long, value_name = "DIR")]
     resume: Option<PathBuf>,
     /// Simulated seconds between checkpoints (each one syncs the records to disk first).
-    #[arg(long, default_value_t = 0.25)]
+    #[arg(long, default_value_t = 0.25, value_parser = process::seconds_arg)]
     checkpoint_every_s: f64,
     /// Deterministic mode: integrate tick k only once every live robot's tick-k command is in.
     #[arg(long)]
     lockstep: bool,
     /// Seconds to wait for every robot's agent before starting with those present.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, value_parser = process::seconds_arg)]
     wait_agents_s: f64,
     /// Keep running until the mission's duration even after every target is reached.
     #[arg(long)]
