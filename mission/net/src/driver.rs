@@ -1,6 +1,8 @@
-//! The plumbing both drivers share: an inbox that Zenoh's callbacks fill without blocking, the
-//! node's timeout as a tokio deadline, and the reasons to stop (Ctrl-C, SIGTERM, the parent
-//! gone). No decision lives here; the nodes make them.
+//! The plumbing the drivers share: the inbox the world's loop reads (Zenoh's callbacks fill it
+//! without blocking; the agent's driver handles messages in the callbacks instead), the
+//! publishers of control traffic, the declared incoming keys, the node's timeout as a tokio
+//! deadline, and the reasons to stop (Ctrl-C, SIGTERM, the parent gone). No decision lives
+//! here; the nodes make them.
 
 use std::time::{Duration, Instant};
 
