@@ -88,13 +88,6 @@ impl Keys {
     pub fn claim(&self, id: u32, zid: &str) -> String {
         self.k(&format!("claim/{id}/{zid}"))
     }
-    pub fn claims(&self) -> String {
-        self.k("claim/**")
-    }
-    /// Every claim token for one id.
-    pub fn claims_id(&self, id: u32) -> String {
-        self.k(&format!("claim/{id}/*"))
-    }
 
     /// The key of a data topic.
     pub fn topic(&self, t: Topic) -> String {

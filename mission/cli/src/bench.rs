@@ -330,7 +330,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             .values()
             .map(|c| c.received as f64 / (s.wall_time_s - s.startup_s.unwrap_or(0.0)).max(1e-9))
             .collect();
-        let us_per_msg = match (median_f(&agent_cpu), median_f(&recv_per_s)) {
+        let us_per_msg = match (median(&agent_cpu), median(&recv_per_s)) {
             (Some(c), Some(r)) if r > 0.0 => Some(c / 100.0 / r * 1e6),
             _ => None,
         };
@@ -349,12 +349,12 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             },
             "agent": {
                 "sampled": agents.len(),
-                "cpu_percent_median": median_f(&agent_cpu),
+                "cpu_percent_median": median(&agent_cpu),
                 "cpu_percent_max": agent_cpu.iter().copied().reduce(f64::max),
                 "threads_max": agents.iter().map(|p| p.threads).max(),
                 "rss_kb_median": median(&agents.iter().map(|p| p.rss_kb).collect::<Vec<_>>()),
                 "rss_kb_max": agents.iter().map(|p| p.rss_kb).max(),
-                "received_per_s_median": median_f(&recv_per_s),
+                "received_per_s_median": median(&recv_per_s),
                 "cpu_us_per_received_message": us_per_msg,
             },
             "world": { "cpu_percent": role_cpu("world"), "threads": world.first().map(|p| p.threads), "rss_kb": world.first().map(|p| p.rss_kb) },
@@ -409,15 +409,10 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn median_f(xs: &[f64]) -> Option<f64> {
+/// The median (the upper one of an even count) of `xs`.
+fn median<T: Copy + PartialOrd>(xs: &[T]) -> Option<T> {
     let mut v = xs.to_vec();
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied()
-}
-
-fn median(xs: &[u64]) -> Option<u64> {
-    let mut v = xs.to_vec();
-    v.sort_unstable();
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
     v.get(v.len() / 2).copied()
 }
 
