@@ -58,6 +58,10 @@ services:
       - --listen-subnet
       - ${DEFORMO_TEAM_SUBNET:-10.77.2.0/24}:7448
       - --no-multicast-scouting
+      # A 3 s lease: a cut longer than that closes the team links, and the agents re-dial
+      # their peers as soon as the network is back (from a new address too): README, "Healing".
+      - --lease-ms
+      - "3000"
     networks:
       - physics
       - team

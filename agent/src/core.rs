@@ -22,10 +22,10 @@ use mission::Mission;
 /// What happened.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Input {
-    /// The world sensed this robot at tick `tick`.
-    Sensed { tick: u64, pos: Vec3, target: usize, lockstep: bool, members: Vec<u32> },
-    /// Peer `id` broadcast its position of tick `tick`.
-    Pose { id: u32, tick: u64, pos: Vec3 },
+    /// The world (incarnation `epoch`) sensed this robot at tick `tick`.
+    Sensed { epoch: u64, tick: u64, pos: Vec3, target: usize, lockstep: bool, members: Vec<u32> },
+    /// Peer `id` broadcast its position of tick `tick` of world epoch `epoch`.
+    Pose { id: u32, epoch: u64, tick: u64, pos: Vec3 },
     /// Peer `id`'s liveliness token appeared.
     PeerUp(u32),
     /// Peer `id`'s liveliness token vanished.
@@ -39,10 +39,11 @@ pub enum Input {
 /// What to do.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Output {
-    /// Broadcast our position (sensed at world tick `tick`) to the team.
-    Pose { tick: u64, pos: Vec3 },
-    /// Send our velocity command, computed from our sensing of tick `tick`, to the world.
-    Command { tick: u64, vel: Vec3 },
+    /// Broadcast our position (sensed at world tick `tick` of `epoch`) to the team.
+    Pose { epoch: u64, tick: u64, pos: Vec3 },
+    /// Send our velocity command, computed from our sensing of tick `tick` of `epoch`, to the
+    /// world.
+    Command { epoch: u64, tick: u64, vel: Vec3 },
     /// Something worth recording.
     Event(Event),
 }
@@ -73,7 +74,10 @@ impl AgentConfig {
 
 #[derive(Clone, Copy, Debug)]
 struct Entry {
-    tick: u64,
+    epoch: u64,
+    /// `None`: kept from an earlier epoch of the world (its position is still the peer's
+    /// latest, its tick compares with nothing, so any pose of the current epoch replaces it).
+    tick: Option<u64>,
     pos: Vec3,
     /// When we received it (driver time, s).
     at: f64,
@@ -81,6 +85,7 @@ struct Entry {
 
 #[derive(Clone, Debug)]
 struct Own {
+    epoch: u64,
     tick: u64,
     pos: Vec3,
     target: usize,
@@ -106,6 +111,15 @@ pub struct AgentCore {
     /// every tick by every agent, over every peer).
     has_token: Vec<bool>,
     table: Vec<Option<Entry>>,
+    /// early[j]: peer j's latest pose of an epoch not ours (yet): the world resumed and j
+    /// heard it first, or a forgery. Taken into the table if our next epoch is that one.
+    early: Vec<Option<Entry>>,
+    /// How many ticks ahead of our own sensing a peer's pose may be: peers hear the world's
+    /// tick before us by at most the sensing link's spread (lockstep: one tick). A later tick
+    /// is a forgery and refused, so it cannot hold back the peer's real poses.
+    pose_slack: u64,
+    /// Messages refused here, by reason.
+    refused: std::collections::BTreeMap<&'static str, u64>,
     own: Option<Own>,
     members: Vec<u32>,
     /// heard[j]: when peer j's latest pose arrived (−∞ before any): the table's times, kept
@@ -133,12 +147,16 @@ impl AgentCore {
         let mission = mission.into();
         let n = mission.n();
         assert!((id as usize) < n, "agent id {id} outside 0..{n}");
+        let pose_slack = pose_slack(&mission);
         AgentCore {
             mission,
             id,
             cfg,
             has_token: vec![false; n],
             table: vec![None; n],
+            early: vec![None; n],
+            pose_slack,
+            refused: Default::default(),
             own: None,
             members: Vec::new(),
             heard: vec![f64::NEG_INFINITY; n],
@@ -172,19 +190,64 @@ impl AgentCore {
         &self.mission
     }
 
+    /// The messages this core refused, by reason.
+    pub fn refused(&self) -> &std::collections::BTreeMap<&'static str, u64> {
+        &self.refused
+    }
+
+    fn refuse(&mut self, reason: &'static str) {
+        *self.refused.entry(reason).or_default() += 1;
+    }
+
+    /// A new epoch of the world (it resumed from a checkpoint, or this is the first sensing):
+    /// the peers' ticks of the old one compare with nothing any more, and the poses that came
+    /// early for this one are taken in if their ticks are plausible.
+    fn new_epoch(&mut self, epoch: u64, tick: u64) {
+        let slack = self.pose_slack;
+        let mut refused = 0;
+        for (j, (slot, early)) in self.table.iter_mut().zip(self.early.iter_mut()).enumerate() {
+            if let Some(e) = slot.as_mut().filter(|e| e.epoch != epoch) {
+                e.epoch = epoch;
+                e.tick = None;
+            }
+            if let Some(e) = early.take() {
+                match e.tick {
+                    Some(t) if e.epoch == epoch && t <= tick + slack => {
+                        *slot = Some(e);
+                        self.heard[j] = self.heard[j].max(e.at);
+                    }
+                    _ => refused += 1,
+                }
+            }
+        }
+        if refused > 0 {
+            *self.refused.entry("epoch").or_default() += refused;
+        }
+    }
+
     /// Feeds one event that happened at `now` (s, any monotonic origin) and appends what to
     /// publish to `out`.
     pub fn handle(&mut self, now: f64, input: Input, out: &mut Vec<Output>) {
         match input {
-            Input::Sensed { tick, pos, target, lockstep, members } => {
+            Input::Sensed { epoch, tick, pos, target, lockstep, members } => {
                 if target >= self.mission.targets.len() {
-                    return; // the driver validated ids; a bad target index is dropped too
+                    self.refuse("bad-target");
+                    return;
                 }
-                if self.own.as_ref().is_some_and(|o| tick < o.tick) {
-                    return; // an older sample overtaken by a newer one
+                match &self.own {
+                    // Within an epoch ticks only grow: an older sample was overtaken by a newer
+                    // one. A "newer" one may be a forgery (tick u64::MAX): it holds back the
+                    // real ones only while it is fresh, so its effect ends `stale_after` after
+                    // the attack does.
+                    Some(o) if o.epoch == epoch => {
+                        if tick < o.tick && now - o.at <= self.cfg.stale_after {
+                            return;
+                        }
+                    }
+                    _ => self.new_epoch(epoch, tick),
                 }
                 self.lockstep = lockstep;
-                self.own = Some(Own { tick, pos, target, at: now });
+                self.own = Some(Own { epoch, tick, pos, target, at: now });
                 if lockstep && !members.contains(&self.id) {
                     // The world does not count us in this tick's team yet (a robot whose
                     // token it has not seen): nothing to compute, no membership to report —
@@ -193,14 +256,14 @@ impl AgentCore {
                 }
                 if lockstep {
                     // Lockstep: the peers need our tick-k pose before anyone can command.
-                    out.push(Output::Pose { tick, pos });
+                    out.push(Output::Pose { epoch, tick, pos });
                     let members: Vec<u32> = members.into_iter().filter(|&m| (m as usize) < self.table.len()).collect();
                     self.set_members(now, members, out);
                     self.pending = Some(tick);
                     self.missing = self
                         .members
                         .iter()
-                        .filter(|&&j| j != self.id && self.table[j as usize].is_none_or(|e| e.tick != tick))
+                        .filter(|&&j| j != self.id && self.table[j as usize].is_none_or(|e| e.tick != Some(tick)))
                         .count();
                     self.try_lockstep(out);
                 } else {
@@ -208,18 +271,37 @@ impl AgentCore {
                     // to the world does not wait behind N − 1 pose writes.
                     self.refresh_members(now, out);
                     self.command(tick, out);
-                    out.push(Output::Pose { tick, pos });
+                    out.push(Output::Pose { epoch, tick, pos });
                 }
             }
-            Input::Pose { id, tick, pos } => {
+            Input::Pose { id, epoch, tick, pos } => {
                 if id == self.id || id as usize >= self.table.len() {
                     return;
                 }
+                let entry = Entry { epoch, tick: Some(tick), pos, at: now };
+                let Some(own_tick) = self.own.as_ref().filter(|o| o.epoch == epoch).map(|o| o.tick) else {
+                    // Before our first sensing, or of an epoch not ours: set aside until we
+                    // know (see `new_epoch`).
+                    if self.early[id as usize].replace(entry).is_some_and(|e| e.epoch != epoch) {
+                        self.refuse("epoch");
+                    }
+                    return;
+                };
+                if tick > own_tick.saturating_add(self.pose_slack) {
+                    // A tick the world cannot have sensed yet: a forgery that would otherwise
+                    // make every real pose of this peer look old.
+                    self.refuse("future-tick");
+                    return;
+                }
                 let slot = &mut self.table[id as usize];
-                let old = slot.map(|e| e.tick);
+                let old = slot.and_then(|e| e.tick);
                 if old.is_none_or(|o| tick >= o) {
-                    *slot = Some(Entry { tick, pos, at: now });
+                    *slot = Some(entry);
                     self.heard[id as usize] = now;
+                    if self.early[id as usize].take().is_some() {
+                        // Set aside from another epoch, now overtaken by this one's.
+                        self.refuse("epoch");
+                    }
                     if let (Some(k), true) = (self.pending, self.is_member[id as usize]) {
                         // Keep the count of members still missing tick k's pose.
                         match (old == Some(k), tick == k) {
@@ -334,14 +416,15 @@ impl AgentCore {
     /// Computes and emits our column u_i for the sensing of `tick`.
     fn command(&mut self, tick: u64, out: &mut Vec<Output>) {
         let Some(own) = self.own.clone() else { return };
+        let epoch = own.epoch;
         if self.members.len() < 2 || !self.members.contains(&self.id) {
             self.set_hold(Hold::TooFewLive, out);
-            out.push(Output::Command { tick, vel: Vec3::zeros() });
+            out.push(Output::Command { epoch, tick, vel: Vec3::zeros() });
             return;
         }
         let Some(f) = &self.formation else {
             self.set_hold(Hold::BadShape, out);
-            out.push(Output::Command { tick, vel: Vec3::zeros() });
+            out.push(Output::Command { epoch, tick, vel: Vec3::zeros() });
             return;
         };
         // The sub-team's positions, in a buffer kept across ticks.
@@ -362,7 +445,7 @@ impl AgentCore {
         let vel = ctl.command(&s, ks.as_ref(), me, q[me]);
         self.q = q;
         self.set_hold(Hold::None, out);
-        out.push(Output::Command { tick, vel });
+        out.push(Output::Command { epoch, tick, vel });
     }
 
     fn set_hold(&mut self, h: Hold, out: &mut Vec<Output>) {
@@ -378,4 +461,12 @@ impl AgentCore {
             Hold::BadShape => Event::HoldDegenerateSubShape { members },
         }));
     }
+}
+
+/// How many ticks a peer's pose may be ahead of our own sensing ([`AgentCore`]'s
+/// `pose_slack`): two, plus the ticks the emulated link's delay and jitter can put between the
+/// sensing of two robots.
+fn pose_slack(m: &Mission) -> u64 {
+    let spread_s = (m.world.delay_ms + 2.0 * m.world.jitter_ms) / 1000.0;
+    2 + (spread_s / m.dt()).ceil().min(1e6) as u64
 }

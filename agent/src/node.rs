@@ -27,8 +27,10 @@ use mission::Mission;
 
 use crate::core::{AgentConfig, AgentCore, Input as CoreInput, Output as CoreOutput};
 
-/// Events kept while the world is down (a few per second at most: membership and holds).
-pub const MAX_UNSENT_EVENTS: usize = 10_000;
+/// Events kept while the world is down (a few per second at most: membership and holds). Less
+/// than the burst the world accepts from one agent (500), so that a backlog is not cut by the
+/// world's rate limit; beyond it the oldest are kept and the rest counted (`events-unsent`).
+pub const MAX_UNSENT_EVENTS: usize = 400;
 /// Seconds between two reports of the counters to the world.
 pub const STATS_EVERY_S: f64 = 1.0;
 
@@ -39,9 +41,13 @@ pub struct AgentNode {
     id: u32,
     link: LinkModel,
     net_rng: Rng,
-    delayed: DelayQueue<(u32, u64, Vec3)>,
+    delayed: DelayQueue<(u32, u64, u64, Vec3)>,
     tokens: TokenTable,
+    /// Who holds a world token (several: a forgery, or a world and its stale twin).
+    worlds: TokenTable,
     counters: Counters,
+    /// What this node dropped before the core, by reason (the core counts its own refusals).
+    dropped_by_reason: std::collections::BTreeMap<&'static str, u64>,
     world_up: bool,
     unsent: Vec<Body>,
     period: f64,
@@ -79,7 +85,9 @@ impl AgentNode {
             net_rng,
             delayed: DelayQueue::default(),
             tokens: TokenTable::default(),
+            worlds: TokenTable::default(),
             counters: Counters::default(),
+            dropped_by_reason: Default::default(),
             world_up: false,
             unsent: Vec::new(),
             period,
@@ -116,9 +124,11 @@ impl AgentNode {
         self.counters.received += 1;
         match input {
             Input::Liveliness { key, up } => match self.keys.parse_token(key) {
-                Some(Token::World) => {
-                    self.world_up = up;
-                    self.core.handle(now, CoreInput::World(up), &mut self.out);
+                Some(Token::World { zid }) => {
+                    if let Some(up) = self.worlds.apply(0, &zid, up) {
+                        self.world_up = up;
+                        self.core.handle(now, CoreInput::World(up), &mut self.out);
+                    }
                 }
                 Some(Token::Robot { id, zid }) if (id as usize) < self.core.mission().n() => {
                     if let Some(live) = self.tokens.apply(id, &zid, up) {
@@ -130,21 +140,22 @@ impl AgentNode {
             },
             Input::Message { key, payload } => {
                 let n = self.core.mission().n();
-                let decoded = match self.keys.parse_topic(key) {
-                    Some(topic) => wire::decode_for_key(payload, &self.core.mission().name, n, topic.id())
-                        .map(|b| (topic, b))
-                        .map_err(|e| e.to_string()),
-                    None => Err(format!("not a key of team {}", self.keys.team())),
-                };
-                match decoded {
-                    Ok((topic, body)) => self.body(now, topic, &body),
-                    Err(e) => {
-                        tracing::debug!(%key, error = %e, "dropped message");
-                        self.counters.dropped += 1;
-                    }
+                match self.keys.parse_topic(key) {
+                    Some(topic) => match wire::decode_for_key(payload, &self.core.mission().name, n, topic.id()) {
+                        Ok(body) => self.body(now, topic, &body),
+                        Err(e) => {
+                            tracing::debug!(%key, error = %e, "dropped message");
+                            self.drop_msg(e.reason());
+                        }
+                    },
+                    None => self.drop_msg("bad-key"),
                 }
             }
             Input::Typed { topic, body } => self.body(now, topic, &body),
+            Input::Dropped { reason, n } => {
+                self.counters.dropped += n;
+                *self.dropped_by_reason.entry(reason).or_default() += n;
+            }
         }
         self.flush(now);
     }
@@ -168,8 +179,8 @@ impl AgentNode {
             let (_, t) = self.deferred_pose.take().expect("checked");
             self.transmits.push_back(t);
         }
-        while let Some((id, tick, pos)) = self.delayed.pop_due(now) {
-            self.core.handle(now, CoreInput::Pose { id, tick, pos }, &mut self.out);
+        while let Some((id, epoch, tick, pos)) = self.delayed.pop_due(now) {
+            self.core.handle(now, CoreInput::Pose { id, epoch, tick, pos }, &mut self.out);
         }
         if now >= self.next_tick {
             self.core.handle(now, CoreInput::Tick, &mut self.out);
@@ -203,32 +214,53 @@ impl AgentNode {
         Some(self.delayed.next_due().map_or(t, |d| d.min(t)))
     }
 
+    /// Everything this agent dropped, by reason: the node's (decoding, keys, the emulated
+    /// link) and the core's refusals (epochs, ticks).
+    pub fn dropped_by_reason(&self) -> std::collections::BTreeMap<String, u64> {
+        let mut all: std::collections::BTreeMap<String, u64> = Default::default();
+        for (r, n) in self.dropped_by_reason.iter().chain(self.core.refused()) {
+            *all.entry(r.to_string()).or_default() += n;
+        }
+        all
+    }
+
+    fn drop_msg(&mut self, reason: &'static str) {
+        self.counters.dropped += 1;
+        *self.dropped_by_reason.entry(reason).or_default() += 1;
+    }
+
     fn stats(&self) -> Transmit {
-        Transmit { topic: Topic::Stats(self.id), body: Body::Stats { id: self.id, counters: self.counters } }
+        let mut counters = self.counters;
+        counters.dropped += self.core.refused().values().sum::<u64>();
+        let body = Body::Stats { id: self.id, counters, dropped_by_reason: self.dropped_by_reason() };
+        Transmit { topic: Topic::Stats(self.id), body }
     }
 
     fn body(&mut self, now: f64, topic: Topic, body: &Body) {
         match (topic, body) {
-            (Topic::Sense(i), Body::Sensed { tick, pos, target, lockstep, members, .. }) if i == self.id => {
-                let (tick, pos, target, lockstep, members) =
-                    (*tick, *pos, *target as usize, *lockstep, members.clone());
-                let input = CoreInput::Sensed { tick, pos: wire::from_wire(pos), target, lockstep, members };
+            (Topic::Sense(i), Body::Sensed { epoch, tick, pos, target, lockstep, members, .. }) if i == self.id => {
+                let (epoch, tick, pos, target, lockstep, members) =
+                    (*epoch, *tick, *pos, *target as usize, *lockstep, members.clone());
+                let input = CoreInput::Sensed { epoch, tick, pos: wire::from_wire(pos), target, lockstep, members };
                 self.core.handle(now, input, &mut self.out);
             }
-            (Topic::Pose(_), &Body::Pose { id, tick, pos }) if id != self.id => {
+            (Topic::Pose(_), &Body::Pose { id, epoch, tick, pos }) if id != self.id => {
                 // The team link's emulated delay and loss, applied on reception.
                 match self.link.draw_s(&mut self.net_rng) {
-                    None => self.counters.dropped += 1,
+                    None => self.drop_msg("emulated-loss"),
                     Some(d) if d > 0.0 => {
                         self.counters.delayed += 1;
-                        self.delayed.push(now + d, (id, tick, wire::from_wire(pos)));
+                        self.delayed.push(now + d, (id, epoch, tick, wire::from_wire(pos)));
                     }
                     Some(_) => {
-                        self.core.handle(now, CoreInput::Pose { id, tick, pos: wire::from_wire(pos) }, &mut self.out)
+                        let pose = CoreInput::Pose { id, epoch, tick, pos: wire::from_wire(pos) };
+                        self.core.handle(now, pose, &mut self.out)
                     }
                 }
             }
-            _ => self.counters.dropped += 1,
+            // Our own id on the pose key: nobody else may speak for us (we never hear our own).
+            (Topic::Pose(_), Body::Pose { .. }) => self.drop_msg("own-id"),
+            _ => self.drop_msg("wrong-body-for-key"),
         }
     }
 
@@ -237,8 +269,9 @@ impl AgentNode {
         let id = self.id;
         for o in std::mem::take(&mut self.out) {
             let t = match o {
-                CoreOutput::Pose { tick, pos } => {
-                    let t = Transmit { topic: Topic::Pose(id), body: Body::Pose { id, tick, pos: wire::to_wire(pos) } };
+                CoreOutput::Pose { epoch, tick, pos } => {
+                    let body = Body::Pose { id, epoch, tick, pos: wire::to_wire(pos) };
+                    let t = Transmit { topic: Topic::Pose(id), body };
                     if self.core.is_lockstep() || self.pose_delay <= 0.0 {
                         t
                     } else {
@@ -250,8 +283,8 @@ impl AgentNode {
                         continue;
                     }
                 }
-                CoreOutput::Command { tick, vel } => {
-                    Transmit { topic: Topic::Cmd(id), body: Body::Command { id, tick, vel: wire::to_wire(vel) } }
+                CoreOutput::Command { epoch, tick, vel } => {
+                    Transmit { topic: Topic::Cmd(id), body: Body::Command { id, epoch, tick, vel: wire::to_wire(vel) } }
                 }
                 CoreOutput::Event(event) => {
                     event.log(mission::event::Source::Agent, Some(id));
@@ -262,6 +295,8 @@ impl AgentNode {
                     if !self.world_up {
                         if self.unsent.len() < MAX_UNSENT_EVENTS {
                             self.unsent.push(body);
+                        } else {
+                            *self.dropped_by_reason.entry("events-unsent").or_default() += 1;
                         }
                         continue;
                     }
@@ -296,7 +331,7 @@ mod tests {
     }
 
     fn sensed(tick: u64) -> Body {
-        Body::Sensed { id: 0, tick, t: 0.0, pos: [0.0; 3], target: 0, lockstep: false, members: vec![] }
+        Body::Sensed { id: 0, epoch: 1, tick, t: 0.0, pos: [0.0; 3], target: 0, lockstep: false, members: vec![] }
     }
 
     #[test]
@@ -304,16 +339,16 @@ mod tests {
         let m = mission("");
         let keys = Keys::new("t");
         let mut a = AgentNode::new(m.clone(), 0, AgentConfig::for_mission(&m), 0.0, 1_000_000);
-        a.handle(0.0, Input::Liveliness { key: &keys.alive_world(), up: true });
+        a.handle(0.0, Input::Liveliness { key: &keys.alive_world("w"), up: true });
         a.handle(0.1, Input::Liveliness { key: &keys.alive(1, "z1"), up: true });
         drain(&mut a);
-        a.handle(0.5, Input::Liveliness { key: &keys.alive_world(), up: false });
+        a.handle(0.5, Input::Liveliness { key: &keys.alive_world("w"), up: false });
         // While the world is down, the agent holds still and keeps what it observes.
         a.handle(0.6, Input::Typed { topic: Topic::Sense(0), body: sensed(1) });
         let out = drain(&mut a);
         assert!(out.iter().all(|t| !matches!(t.body, Body::Event { .. })), "an event was sent to a world that is down");
         assert!(a.unsent_events() >= 2, "world-down and the hold were not kept");
-        a.handle(2.0, Input::Liveliness { key: &keys.alive_world(), up: true });
+        a.handle(2.0, Input::Liveliness { key: &keys.alive_world("w"), up: true });
         let sent: Vec<(u64, Event)> = drain(&mut a)
             .into_iter()
             .filter_map(|t| match t.body {
@@ -332,11 +367,11 @@ mod tests {
         let m = mission("");
         let keys = Keys::new("t");
         let mut a = AgentNode::new(m.clone(), 0, AgentConfig::for_mission(&m), 0.0, 0);
-        a.handle(0.0, Input::Liveliness { key: &keys.alive_world(), up: true });
+        a.handle(0.0, Input::Liveliness { key: &keys.alive_world("w"), up: true });
         a.handle(0.0, Input::Liveliness { key: &keys.alive(1, "z1"), up: true });
         a.handle(
             0.99,
-            Input::Typed { topic: Topic::Pose(1), body: Body::Pose { id: 1, tick: 0, pos: [1.0, 0.0, 0.0] } },
+            Input::Typed { topic: Topic::Pose(1), body: Body::Pose { id: 1, epoch: 1, tick: 0, pos: [1.0, 0.0, 0.0] } },
         );
         a.handle_timeout(0.995);
         drain(&mut a);
@@ -352,13 +387,21 @@ mod tests {
         a.handle_timeout(1.005);
         let poses: Vec<Body> =
             drain(&mut a).into_iter().filter(|t| t.topic == Topic::Pose(0)).map(|t| t.body).collect();
-        assert_eq!(poses, [Body::Pose { id: 0, tick: 7, pos: [0.0; 3] }]);
+        assert_eq!(poses, [Body::Pose { id: 0, epoch: 1, tick: 7, pos: [0.0; 3] }]);
 
         // Lockstep: the pose goes at once (the team waits for it), with no command yet.
         let mut b = AgentNode::new(m.clone(), 0, AgentConfig::for_mission(&m), 0.0, 0);
-        b.handle(0.0, Input::Liveliness { key: &keys.alive_world(), up: true });
-        let lock =
-            Body::Sensed { id: 0, tick: 3, t: 0.0, pos: [0.0; 3], target: 0, lockstep: true, members: vec![0, 1] };
+        b.handle(0.0, Input::Liveliness { key: &keys.alive_world("w"), up: true });
+        let lock = Body::Sensed {
+            id: 0,
+            epoch: 1,
+            tick: 3,
+            t: 0.0,
+            pos: [0.0; 3],
+            target: 0,
+            lockstep: true,
+            members: vec![0, 1],
+        };
         b.handle(0.5, Input::Typed { topic: Topic::Sense(0), body: lock });
         let out: Vec<Topic> =
             drain(&mut b).into_iter().map(|t| t.topic).filter(|t| !matches!(t, Topic::Event(_))).collect();
@@ -367,10 +410,18 @@ mod tests {
         // A lockstep tick whose member list leaves us out (the world has not seen our token
         // yet, as after a restart): nothing to compute and no membership to report.
         let mut c = AgentNode::new(m.clone(), 2, AgentConfig::for_mission(&m), 0.0, 0);
-        c.handle(0.0, Input::Liveliness { key: &keys.alive_world(), up: true });
+        c.handle(0.0, Input::Liveliness { key: &keys.alive_world("w"), up: true });
         drain(&mut c);
-        let early =
-            Body::Sensed { id: 2, tick: 9, t: 0.0, pos: [0.0; 3], target: 0, lockstep: true, members: vec![0, 1] };
+        let early = Body::Sensed {
+            id: 2,
+            epoch: 1,
+            tick: 9,
+            t: 0.0,
+            pos: [0.0; 3],
+            target: 0,
+            lockstep: true,
+            members: vec![0, 1],
+        };
         c.handle(0.5, Input::Typed { topic: Topic::Sense(2), body: early });
         assert!(drain(&mut c).is_empty(), "an agent outside the world's team spoke");
         assert!(c.core().members().is_empty(), "{:?}", c.core().members());
@@ -384,7 +435,7 @@ mod tests {
         a.handle(0.99, Input::Liveliness { key: &Keys::new("t").alive(1, "z"), up: true });
         a.handle(0.995, Input::Typed { topic: Topic::Sense(0), body: sensed(1) });
         drain(&mut a);
-        let pose = Body::Pose { id: 1, tick: 3, pos: [1.0, 0.0, 0.0] };
+        let pose = Body::Pose { id: 1, epoch: 1, tick: 3, pos: [1.0, 0.0, 0.0] };
         a.handle(1.0, Input::Typed { topic: Topic::Pose(1), body: pose.clone() });
         assert_eq!(a.counters().delayed, 1);
         let due = a.poll_timeout().unwrap();
@@ -406,5 +457,75 @@ mod tests {
         a.handle(1.06, Input::Message { key: "deformo/t/pose/1", payload: &[1, 2, 3] });
         a.handle(1.06, Input::Message { key: "deformo/t/pose/zz", payload: &wire::encode("t", &pose) });
         assert_eq!(a.counters().dropped, before + 2);
+    }
+
+    /// Issue 11: a well-formed forged `Pose { tick: u64::MAX }` used to make every real pose of
+    /// that peer look old for good, and a forged sensing froze the robot. Now a pose beyond what
+    /// the world can have sensed is refused, a forged sensing holds only while fresh, and a new
+    /// world epoch (a resumed world, whose ticks restart) resets what ticks are compared with.
+    #[test]
+    fn forged_ticks_are_refused_and_a_new_epoch_restarts_the_ticks() {
+        let m = mission("");
+        let keys = Keys::new("t");
+        let mut a = AgentNode::new(m.clone(), 0, AgentConfig::for_mission(&m), 0.0, 0);
+        a.handle(0.0, Input::Liveliness { key: &keys.alive_world("w"), up: true });
+        a.handle(0.0, Input::Liveliness { key: &keys.alive(1, "z1"), up: true });
+        let pose = |epoch, tick, x| Input::Typed {
+            topic: Topic::Pose(1),
+            body: Body::Pose { id: 1, epoch, tick, pos: [x, 0.0, 0.0] },
+        };
+        let sense = |epoch, tick| Input::Typed {
+            topic: Topic::Sense(0),
+            body: Body::Sensed {
+                id: 0,
+                epoch,
+                tick,
+                t: 0.0,
+                pos: [0.0; 3],
+                target: 0,
+                lockstep: false,
+                members: vec![],
+            },
+        };
+        a.handle(0.0, sense(1, 10));
+        a.handle(0.001, pose(1, u64::MAX, 9.0));
+        a.handle(0.002, pose(1, 10, 1.0));
+        a.handle_timeout(0.01);
+        assert_eq!(a.core().members(), [0, 1], "the real pose was held back by the forged one");
+        assert_eq!(a.dropped_by_reason().get("future-tick"), Some(&1));
+        // A forged sensing far ahead holds back real sensings only while it is fresh.
+        let cmd_ticks = |a: &mut AgentNode| -> Vec<u64> {
+            drain(a)
+                .into_iter()
+                .filter_map(|t| match t.body {
+                    Body::Command { tick, .. } => Some(tick),
+                    _ => None,
+                })
+                .collect()
+        };
+        cmd_ticks(&mut a);
+        a.handle(0.02, sense(1, u64::MAX));
+        a.handle(0.03, sense(1, 12));
+        assert_eq!(cmd_ticks(&mut a), [u64::MAX], "a fresh newer sample overtakes an older one");
+        let stale = AgentConfig::for_mission(&m).stale_after;
+        a.handle(0.02 + stale + 0.01, sense(1, 13));
+        assert_eq!(cmd_ticks(&mut a), [13], "the forged sensing outlived the stale timeout");
+        // The world resumes (epoch 2) at an earlier tick: its sensings and the peers' poses of
+        // the new epoch are taken, the old epoch's are not.
+        a.handle(0.5, pose(2, 5, 2.0));
+        a.handle(0.5, sense(2, 5));
+        let out = drain(&mut a);
+        assert!(
+            out.iter().any(|t| matches!(t.body, Body::Command { epoch: 2, tick: 5, .. })),
+            "the resumed world's first sensing was ignored: {out:?}"
+        );
+        a.handle(0.51, pose(1, 13, 7.0));
+        assert_eq!(a.dropped_by_reason().get("epoch"), None, "an old-epoch pose is set aside, not yet refused");
+        a.handle(0.52, pose(2, 6, 3.0));
+        a.handle(0.52, sense(2, 6));
+        let stats = a.shutdown();
+        let Body::Stats { dropped_by_reason, counters, .. } = stats.body else { panic!() };
+        assert_eq!(dropped_by_reason.get("epoch"), Some(&1), "{dropped_by_reason:?}");
+        assert_eq!(counters.dropped, dropped_by_reason.values().sum::<u64>());
     }
 }

@@ -93,6 +93,20 @@ impl Event {
                 | Event::WorldDown {}
         )
     }
+
+    /// The robot ids an agent's event names (its member lists), for validation.
+    pub fn ids(&self) -> impl Iterator<Item = u32> + '_ {
+        let lists: [&[u32]; 3] = match self {
+            Event::Membership { members, joined, left, .. } => [members, joined, left],
+            Event::AffineDropped { members, .. }
+            | Event::Moving { members }
+            | Event::HoldNoSensing { members }
+            | Event::HoldTooFewLive { members }
+            | Event::HoldDegenerateSubShape { members } => [members, &[], &[]],
+            _ => [&[], &[], &[]],
+        };
+        lists.into_iter().flatten().copied()
+    }
 }
 
 /// Who observed an event.

@@ -10,8 +10,9 @@
 //! | `deformo/<team>/event/<i>`  | robot i → world | `Event`              |
 //! | `deformo/<team>/stats/<i>`  | robot i → world | `Stats`              |
 //! | `deformo/<team>/alive/<i>/<zid>` | liveliness | robot i's token, held by session zid |
-//! | `deformo/<team>/alive/world`| liveliness      | token of the world   |
+//! | `deformo/<team>/alive/world/<zid>` | liveliness | token of the world, held by session zid (the mission is taken only from it) |
 //! | `deformo/<team>/claim/<i>/<zid>` | liveliness | session zid is claiming id i (settling) |
+//! | `deformo/<team>/where/<zid>` | agent → peers | where session zid listens: its locators, one per line (re-dialling after a cut) |
 
 /// The root of every key.
 pub const ROOT: &str = "deformo";
@@ -70,8 +71,14 @@ impl Keys {
     pub fn alive(&self, id: u32, zid: &str) -> String {
         self.k(&format!("alive/{id}/{zid}"))
     }
-    pub fn alive_world(&self) -> String {
-        self.k("alive/world")
+    /// The world's liveliness token, held by the session `zid`: an agent takes the mission only
+    /// from a session that holds one.
+    pub fn alive_world(&self, zid: &str) -> String {
+        self.k(&format!("alive/world/{zid}"))
+    }
+    /// Every world token.
+    pub fn alive_worlds(&self) -> String {
+        self.k("alive/world/*")
     }
     /// Every liveliness token of the team (robots and world).
     pub fn alive_all(&self) -> String {
@@ -87,6 +94,14 @@ impl Keys {
     }
     pub fn claim(&self, id: u32, zid: &str) -> String {
         self.k(&format!("claim/{id}/{zid}"))
+    }
+    /// Where session `zid` listens (its re-dialler's announcement; see `mission_net::redial`).
+    pub fn where_(&self, zid: &str) -> String {
+        self.k(&format!("where/{zid}"))
+    }
+    /// Every announcement of where a session listens.
+    pub fn wheres(&self) -> String {
+        self.k("where/*")
     }
 
     /// The key of a data topic.
@@ -122,7 +137,7 @@ impl Keys {
         let kind = seg.next()?;
         let first = seg.next()?;
         match (kind, first) {
-            ("alive", "world") => Some(Token::World),
+            ("alive", "world") => Some(Token::World { zid: seg.next()?.to_string() }),
             ("alive", id) => Some(Token::Robot { id: id.parse().ok()?, zid: seg.next()?.to_string() }),
             ("claim", id) => Some(Token::Claim { id: id.parse().ok()?, zid: seg.next()?.to_string() }),
             _ => None,
@@ -138,7 +153,7 @@ impl Keys {
 /// A parsed liveliness key.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Token {
-    World,
+    World { zid: String },
     Robot { id: u32, zid: String },
     Claim { id: u32, zid: String },
 }
@@ -224,10 +239,11 @@ mod tests {
         let k = Keys::new("t1");
         assert_eq!(k.pose(3), "deformo/t1/pose/3");
         assert_eq!(Keys::id_of(&k.cmd(12)), Some(12));
-        assert_eq!(Keys::id_of(&k.alive_world()), None);
+        assert_eq!(Keys::id_of(&k.alive_world("ab")), None);
         assert_eq!(k.parse_token(&k.alive(4, "ab12")), Some(Token::Robot { id: 4, zid: "ab12".into() }));
         assert_eq!(k.parse_token(&k.claim(2, "ff")), Some(Token::Claim { id: 2, zid: "ff".into() }));
-        assert_eq!(k.parse_token(&k.alive_world()), Some(Token::World));
+        assert_eq!(k.parse_token(&k.alive_world("ab")), Some(Token::World { zid: "ab".into() }));
+        assert_eq!(k.parse_token("deformo/t1/alive/world"), None);
         assert_eq!(Keys::new("other").parse_token(&k.alive(4, "ab12")), None);
         for t in [Topic::Sense(0), Topic::Pose(3), Topic::Cmd(12), Topic::Event(1), Topic::Stats(7)] {
             assert_eq!(k.parse_topic(&k.topic(t)), Some(t));

@@ -14,6 +14,9 @@ pub enum Input<'a> {
     /// A message from an in-process network whose peers are our own nodes (the simulator):
     /// already typed, so it is not decoded again.
     Typed { topic: Topic, body: Body },
+    /// The driver dropped `n` arrivals before they reached the node, for `reason` (a payload
+    /// over the size limit, not even copied; a full queue): the node counts them with its own.
+    Dropped { reason: &'static str, n: u64 },
 }
 
 /// Something a node wants published.

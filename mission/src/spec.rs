@@ -416,9 +416,19 @@ impl FaultSpec {
 
     /// Checks robot ids against a team of `n` and that a schedule (sorted by time) makes sense
     /// in order: the world is killed only while up, resumed only while down.
-    pub fn validate_schedule(faults: &[FaultSpec], n: usize) -> Result<(), FaultError> {
+    /// Checks a schedule (sorted by time) against a mission of `n` robots that lasts
+    /// `duration_s`: robots in range, the world killed before it is resumed, and no fault after
+    /// the end (it could never fire, and a fault must be applied or refused, never dropped).
+    pub fn validate_schedule(faults: &[FaultSpec], n: usize, duration_s: f64) -> Result<(), FaultError> {
         let mut world_dead = false;
         for f in faults {
+            if f.at_s > duration_s {
+                return Err(FaultError(format!(
+                    "fault {}@{}s is after the end of the mission (duration_s = {duration_s}): it could never fire",
+                    f.action.name(),
+                    f.at_s
+                )));
+            }
             if let Some(i) = f.action.robot() {
                 if i as usize >= n {
                     return Err(FaultError(format!(
@@ -1028,6 +1038,27 @@ pub mod limits {
     pub const MAX_SPEED: f64 = crate::wire::MAX_PLAUSIBLE_SPEED;
     /// Particles of an elastic object.
     pub const MAX_PARTICLES: usize = 100_000;
+
+    /// A command-line duration in seconds: a finite number in [0, 10⁶] (an hour-glass beyond that
+    /// is a typo, and a negative or infinite one would panic a clock).
+    pub fn seconds_arg(s: &str) -> Result<f64, String> {
+        let x: f64 = s.parse().map_err(|_| format!("{s:?} is not a number of seconds"))?;
+        if x.is_finite() && (0.0..=1.0e6).contains(&x) {
+            Ok(x)
+        } else {
+            Err(format!("{s}: must be a number of seconds in [0, 1000000]"))
+        }
+    }
+
+    /// A command-line duration in milliseconds: a finite number in (0, 3.6 · 10⁶] (an hour).
+    pub fn millis_arg(s: &str) -> Result<f64, String> {
+        let x: f64 = s.parse().map_err(|_| format!("{s:?} is not a number of milliseconds"))?;
+        if x.is_finite() && x > 0.0 && x <= 3.6e6 {
+            Ok(x)
+        } else {
+            Err(format!("{s}: must be a number of milliseconds in (0, 3600000]"))
+        }
+    }
 }
 
 fn check_upper_bounds(cx: &Ctx<'_>, m: &Mission) -> Result<(), SpecError> {
@@ -1565,10 +1596,12 @@ mod fault_tests {
             assert!(FaultSpec::parse(bad).is_err(), "{bad} should be rejected");
         }
         let p = |s| FaultSpec::parse(s).unwrap();
-        assert!(FaultSpec::validate_schedule(&[p("kill-world@1"), p("kill-world@2")], 3).is_err());
-        assert!(FaultSpec::validate_schedule(&[p("kill:5@1")], 3).is_err());
-        assert!(FaultSpec::validate_schedule(&[p("resume-world@1")], 3).is_err());
-        assert!(FaultSpec::validate_schedule(&[p("kill-world@1"), p("resume-world@2"), p("kill:2@3")], 3).is_ok());
+        assert!(FaultSpec::validate_schedule(&[p("kill-world@1"), p("kill-world@2")], 3, 10.0).is_err());
+        assert!(FaultSpec::validate_schedule(&[p("kill:5@1")], 3, 10.0).is_err());
+        assert!(FaultSpec::validate_schedule(&[p("resume-world@1")], 3, 10.0).is_err());
+        assert!(FaultSpec::validate_schedule(&[p("kill-world@1"), p("resume-world@2"), p("kill:2@3")], 3, 10.0).is_ok());
+        let late = FaultSpec::validate_schedule(&[p("kill:2@12")], 3, 10.0).unwrap_err();
+        assert!(late.to_string().contains("after the end of the mission"), "{late}");
         for k in FaultKind::ALL {
             assert_eq!(FaultKind::from_name(k.name()), Some(k));
             assert_eq!(serde_json::to_value(k).unwrap(), k.name());

@@ -7,13 +7,15 @@
 //! publish on a key: [`decode`] checks the version, the team, the robot id against the mission
 //! and that every number is finite, and the receiver drops (and counts) what fails.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 
 use crate::event::Event;
 use crate::law::Vec3;
 
 /// The protocol version this build speaks. Bump it on any change of [`Envelope`] or [`Body`].
-pub const WIRE_VERSION: u16 = 2;
+pub const WIRE_VERSION: u16 = 3;
 
 /// Commands faster than this (m/s) are implausible and dropped: no robot of this project's
 /// scale moves at a kilometre per second, while the fastest legitimate command (α_G = 10 on a
@@ -34,12 +36,16 @@ pub struct Envelope {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Body {
     /// World → robot `id`: its sensed position at world tick `tick` (sim time `t`), the active
-    /// target, and (lockstep) the robots the world counts as live, in id order.
-    Sensed { id: u32, tick: u64, t: f64, pos: [f64; 3], target: u32, lockstep: bool, members: Vec<u32> },
-    /// Robot `id` → team: its position as sensed at world tick `tick`.
-    Pose { id: u32, tick: u64, pos: [f64; 3] },
-    /// Robot `id` → world: its velocity command computed from its sensing of tick `tick`.
-    Command { id: u32, tick: u64, vel: [f64; 3] },
+    /// target, and (lockstep) the robots the world counts as live, in id order. `epoch` names
+    /// the world's incarnation (a resumed world is a new one): ticks are compared only within
+    /// an epoch, so a resumed world's ticks, which restart at its checkpoint, are not taken for
+    /// old ones, and a forged tick cannot outlive the epoch it was forged in. Version 3.
+    Sensed { id: u32, epoch: u64, tick: u64, t: f64, pos: [f64; 3], target: u32, lockstep: bool, members: Vec<u32> },
+    /// Robot `id` → team: its position as sensed at world tick `tick` of world epoch `epoch`.
+    Pose { id: u32, epoch: u64, tick: u64, pos: [f64; 3] },
+    /// Robot `id` → world: its velocity command computed from its sensing of tick `tick` of
+    /// world epoch `epoch`.
+    Command { id: u32, epoch: u64, tick: u64, vel: [f64; 3] },
     /// Robot `id` → world: something the robot observed (membership change, hold, …), stamped
     /// with the robot's own clock (ms since the Unix epoch). Version 2 (version 1 carried the
     /// event as a kind string and a JSON text).
@@ -49,8 +55,9 @@ pub enum Body {
         #[serde(with = "event_as_json")]
         event: Event,
     },
-    /// Robot `id` → world: its message counters so far.
-    Stats { id: u32, counters: Counters },
+    /// Robot `id` → world: its message counters so far, and the messages it dropped by reason
+    /// (at most [`MAX_REASONS`] reasons, each name at most [`MAX_REASON_LEN`] bytes). Version 3.
+    Stats { id: u32, counters: Counters, dropped_by_reason: BTreeMap<String, u64> },
     /// World → robot (query reply): the mission file's text.
     Mission { toml: String },
 }
@@ -71,6 +78,16 @@ mod event_as_json {
         serde_json::from_str(&text).map_err(D::Error::custom)
     }
 }
+
+/// The most refusal reasons a stats report may carry, and the longest name of one: every
+/// reason this build counts is a short fixed name; anything larger is a forgery.
+pub const MAX_REASONS: usize = 32;
+pub const MAX_REASON_LEN: usize = 40;
+
+/// The largest event an agent may report (bytes of its JSON text): a membership change of a
+/// 1 000-robot team lists ~10 kB of ids; a forged event cannot fill the records faster than
+/// this times the world's event rate limit.
+pub const MAX_EVENT_BYTES: usize = 16 * 1024;
 
 /// Message counters of one process.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -222,9 +239,26 @@ fn validate(body: &Body, n: usize) -> Result<(), WireError> {
             if !event.is_agents() {
                 return Err(WireError::Implausible("an event no agent observes"));
             }
+            if serde_json::to_string(event).map_or(true, |t| t.len() > MAX_EVENT_BYTES) {
+                return Err(WireError::Implausible("event too large"));
+            }
+            if let Event::Membership { t_agent, .. } = event {
+                if !t_agent.is_finite() {
+                    return Err(WireError::NotFinite);
+                }
+            }
+            if !event.ids().all(|i| (i as usize) < n) {
+                return Err(WireError::Implausible("event names a robot outside the mission"));
+            }
             Ok(())
         }
-        Body::Stats { id, .. } => check_id(*id, n),
+        Body::Stats { id, dropped_by_reason, .. } => {
+            check_id(*id, n)?;
+            if dropped_by_reason.len() > MAX_REASONS || dropped_by_reason.keys().any(|r| r.len() > MAX_REASON_LEN) {
+                return Err(WireError::Implausible("too many or too long refusal reasons"));
+            }
+            Ok(())
+        }
         Body::Mission { .. } => Ok(()),
     }
 }
@@ -265,13 +299,14 @@ mod tests {
     use super::*;
 
     fn pose() -> Body {
-        Body::Pose { id: 2, tick: 7, pos: [1.0, -2.5, 0.0] }
+        Body::Pose { id: 2, epoch: 1, tick: 7, pos: [1.0, -2.5, 0.0] }
     }
 
     #[test]
     fn round_trip_is_exact() {
         let b = Body::Sensed {
             id: 1,
+            epoch: 1,
             tick: 9,
             t: 0.09,
             pos: [0.1 + 0.2, 1e-300, -0.0],
@@ -295,9 +330,9 @@ mod tests {
         let mut v2 = bincode::serde::encode_to_vec(WIRE_VERSION + 1, config()).unwrap();
         v2.extend_from_slice(&good[1..]);
         assert!(matches!(decode(&v2, "team", 3), Err(WireError::Version { got }) if got == WIRE_VERSION + 1));
-        let nan = encode("team", &Body::Pose { id: 0, tick: 0, pos: [f64::NAN, 0.0, 0.0] });
+        let nan = encode("team", &Body::Pose { id: 0, epoch: 1, tick: 0, pos: [f64::NAN, 0.0, 0.0] });
         assert_eq!(decode(&nan, "team", 3), Err(WireError::NotFinite));
-        let fast = encode("team", &Body::Command { id: 0, tick: 0, vel: [1e9, 0.0, 0.0] });
+        let fast = encode("team", &Body::Command { id: 0, epoch: 1, tick: 0, vel: [1e9, 0.0, 0.0] });
         assert!(matches!(decode(&fast, "team", 3), Err(WireError::Implausible(_))));
         assert!(matches!(decode_for_key(&good, "team", 3, 1), Err(WireError::KeyMismatch { key: 1, body: 2 })));
         assert!(decode(&[], "team", 3).is_err());

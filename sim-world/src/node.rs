@@ -151,6 +151,13 @@ pub enum WorldError {
     Checkpoint(#[from] Mismatch),
 }
 
+/// Events an agent may report, sustained (per second) and in a burst: its own are a few per
+/// membership change, and a world coming back receives at most its backlog (which the agent
+/// bounds too); anything beyond is dropped and counted (`event-rate`), so a forger cannot fill
+/// the records.
+const EVENT_RATE_PER_S: f64 = 50.0;
+const EVENT_BURST: f64 = 500.0;
+
 #[derive(Clone, Copy, Debug)]
 struct Cmd {
     tick: u64,
@@ -177,6 +184,14 @@ pub struct WorldNode {
     mission: Mission,
     keys: Keys,
     cfg: WorldConfig,
+    /// This incarnation of the world (ms since the Unix epoch when it was made): a resumed world
+    /// is a new epoch, and a command of another epoch is refused.
+    epoch: u64,
+    /// The latest tick whose sensing was sent to each robot: a command for a later tick is a
+    /// forgery (a tick the world has not sensed for that robot), refused.
+    sensed_tick: Vec<Option<u64>>,
+    /// Each agent's event allowance (tokens, last refill).
+    event_bucket: Vec<(f64, f64)>,
     /// When the world first stepped.
     stepping_at: Option<f64>,
     world: World,
@@ -223,6 +238,9 @@ impl WorldNode {
         let n = mission.n();
         let w = &mission.world;
         let mut node = WorldNode {
+            epoch: cfg.unix_origin_ms + (now * 1000.0).round().max(0.0) as u64,
+            sensed_tick: vec![None; n],
+            event_bucket: vec![(EVENT_BURST, now); n],
             keys: Keys::new(&mission.name),
             world: World::new(&mission),
             reach: Reach::new(&mission),
@@ -299,6 +317,10 @@ impl WorldNode {
     pub fn k(&self) -> u64 {
         self.world.k()
     }
+    /// This world's epoch (see [`Body::Sensed`]).
+    pub fn epoch(&self) -> u64 {
+        self.epoch
+    }
     pub fn progress(&self) -> &Progress {
         self.reach.progress()
     }
@@ -341,6 +363,10 @@ impl WorldNode {
                 },
             },
             Input::Typed { topic, body } => self.body(now, topic, body),
+            Input::Dropped { reason, n } => {
+                self.stats.counters.dropped += n;
+                *self.stats.dropped_by_reason.entry(reason.to_string()).or_default() += n;
+            }
         }
         self.drive(now);
     }
@@ -386,8 +412,24 @@ impl WorldNode {
 
     fn body(&mut self, now: f64, topic: Topic, body: Body) {
         match (topic, body) {
-            (Topic::Cmd(_), Body::Command { id, tick, vel }) => self.command_in(now, id, tick, wire::from_wire(vel)),
+            (Topic::Cmd(_), Body::Command { id, epoch, tick, vel }) => {
+                if epoch != self.epoch {
+                    self.drop_msg("epoch");
+                } else if self.sensed_tick[id as usize].is_none_or(|k| tick > k) {
+                    self.drop_msg("unsensed-tick");
+                } else {
+                    self.command_in(now, id, tick, wire::from_wire(vel))
+                }
+            }
             (Topic::Event(_), Body::Event { id, unix_ms, event }) => {
+                let (tokens, at) = &mut self.event_bucket[id as usize];
+                *tokens = (*tokens + (now - *at) * EVENT_RATE_PER_S).min(EVENT_BURST);
+                *at = now;
+                if *tokens < 1.0 {
+                    self.drop_msg("event-rate");
+                    return;
+                }
+                *tokens -= 1.0;
                 let t = Some(self.world.time());
                 self.outputs.push_back(Output::Event(EventRecord {
                     t,
@@ -397,8 +439,13 @@ impl WorldNode {
                     event,
                 }));
             }
-            (Topic::Stats(_), Body::Stats { id, counters }) => {
+            (Topic::Stats(_), Body::Stats { id, counters, dropped_by_reason }) => {
                 self.stats.agents.insert(id, counters);
+                if dropped_by_reason.is_empty() {
+                    self.stats.agents_dropped_by_reason.remove(&id);
+                } else {
+                    self.stats.agents_dropped_by_reason.insert(id, dropped_by_reason);
+                }
             }
             _ => self.drop_msg("wrong-body-for-key"),
         }
@@ -571,10 +618,12 @@ impl WorldNode {
             if s.len() > LATENCY_WINDOW {
                 s.pop_front();
             }
+            self.sensed_tick[i] = Some(k);
             let t = Transmit {
                 topic: Topic::Sense(i as u32),
                 body: Body::Sensed {
                     id: i as u32,
+                    epoch: self.epoch,
                     tick: k,
                     t: self.world.time(),
                     pos: wire::to_wire(pos),
@@ -669,6 +718,7 @@ impl WorldNode {
             outages: self.outages.clone(),
             loop_latency_ms: Some(Latency::of(&self.latency)),
             faults: Vec::new(),
+            faults_not_applied: Vec::new(),
         };
         self.event(now, None, Event::WorldEnd { converged, interrupted });
         self.outputs.push_back(Output::Done(Box::new(summary)));
@@ -733,7 +783,8 @@ mod tests {
     fn what_cannot_be_trusted_is_dropped_and_counted_by_reason() {
         let m = mission("");
         let mut w = WorldNode::new(m.clone(), cfg(false), 0.0).unwrap();
-        let cmd = |id, tick| wire::encode("t", &Body::Command { id, tick, vel: [0.1, 0.0, 0.0] });
+        let e = w.epoch();
+        let cmd = |id, tick| wire::encode("t", &Body::Command { id, epoch: e, tick, vel: [0.1, 0.0, 0.0] });
         w.handle(0.0, Input::Message { key: "deformo/t/cmd/1", payload: &[0xff; 9] });
         w.handle(0.0, Input::Message { key: "deformo/t/cmd/2", payload: &cmd(1, 0) });
         w.handle(0.0, Input::Message { key: "deformo/t/stats/1", payload: &cmd(1, 0) });
@@ -742,7 +793,7 @@ mod tests {
             0.0,
             Input::Message {
                 key: "deformo/t/cmd/1",
-                payload: &wire::encode("other", &Body::Command { id: 1, tick: 0, vel: [0.0; 3] }),
+                payload: &wire::encode("other", &Body::Command { id: 1, epoch: e, tick: 0, vel: [0.0; 3] }),
             },
         );
         let r = &w.stats().dropped_by_reason;
@@ -752,6 +803,56 @@ mod tests {
         assert_eq!(r.get("team"), Some(&1));
         assert_eq!(w.stats().counters.dropped, 5);
         assert!(matches!(WorldNode::new(mission("dropout = 0.1"), cfg(true), 0.0), Err(WorldError::LockstepLink)));
+    }
+
+    /// Issue 11: `Command { tick: u64::MAX }` used to lock robot i out of its own agent's
+    /// commands for good (a newer tick always won). A command is now taken only for a tick the
+    /// world has sensed for that robot, in the world's own epoch.
+    #[test]
+    fn a_forged_tick_or_epoch_cannot_lock_a_robot_out() {
+        let m = mission("duration_s = 1.0");
+        let keys = Keys::new("t");
+        let mut w = WorldNode::new(m, cfg(false), 0.0).unwrap();
+        for i in 0..3 {
+            w.handle(0.0, Input::Liveliness { key: &keys.alive(i, "z"), up: true });
+        }
+        while w.poll_transmit().is_some() {}
+        let e = w.epoch();
+        let msg = |epoch, tick, vx| wire::encode("t", &Body::Command { id: 1, epoch, tick, vel: [vx, 0.0, 0.0] });
+        w.handle(0.001, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e, u64::MAX, 5.0) });
+        w.handle(0.001, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e, 1, 5.0) });
+        w.handle(0.001, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e + 1, 0, 5.0) });
+        // The real agent's command for tick 0 is taken, and moves robot 1 as it says.
+        w.handle(0.002, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e, 0, 1.0) });
+        let x0 = w.world().positions()[1].x;
+        w.handle_timeout(0.01);
+        assert_eq!(w.k(), 1);
+        assert!((w.world().positions()[1].x - x0 - 0.01).abs() < 1e-12, "robot 1 did not follow its command");
+        let r = &w.stats().dropped_by_reason;
+        assert_eq!(r.get("unsensed-tick"), Some(&2));
+        assert_eq!(r.get("epoch"), Some(&1));
+        // Tick 1's sensing is out: a command for tick 1 is now a sensed tick.
+        while w.poll_transmit().is_some() {}
+        w.handle(0.011, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e, 1, 2.0) });
+        assert_eq!(w.stats().dropped_by_reason.get("unsensed-tick"), Some(&2));
+    }
+
+    #[test]
+    fn an_agents_events_are_rate_limited() {
+        let mut w = WorldNode::new(mission(""), WorldConfig { wait_agents_s: 30.0, ..cfg(false) }, 0.0).unwrap();
+        outputs(&mut w);
+        let ev = wire::encode("t", &Body::Event { id: 2, unix_ms: 1, event: Event::WorldUp {} });
+        for _ in 0..(EVENT_BURST as usize + 10) {
+            w.handle(0.0, Input::Message { key: "deformo/t/event/2", payload: &ev });
+        }
+        let recorded = outputs(&mut w).iter().filter(|o| matches!(o, Output::Event(r) if r.id == Some(2))).count();
+        assert_eq!(recorded, EVENT_BURST as usize);
+        assert_eq!(w.stats().dropped_by_reason.get("event-rate"), Some(&10));
+        // A second later the allowance has grown back by the sustained rate.
+        for _ in 0..(EVENT_RATE_PER_S as usize + 5) {
+            w.handle(1.0, Input::Message { key: "deformo/t/event/2", payload: &ev });
+        }
+        assert_eq!(w.stats().dropped_by_reason.get("event-rate"), Some(&15));
     }
 
     #[test]
@@ -765,7 +866,9 @@ mod tests {
         assert!(w.is_stepping());
         let sense = |w: &mut WorldNode| std::iter::from_fn(|| w.poll_transmit()).count();
         assert_eq!(sense(&mut w), 3);
-        let cmd = |id| Input::Typed { topic: Topic::Cmd(id), body: Body::Command { id, tick: 0, vel: [0.0; 3] } };
+        let e = w.epoch();
+        let cmd =
+            |id| Input::Typed { topic: Topic::Cmd(id), body: Body::Command { id, epoch: e, tick: 0, vel: [0.0; 3] } };
         w.handle(0.01, cmd(0));
         w.handle(0.01, cmd(1));
         assert_eq!(w.k(), 0, "stepped without robot 2's command");

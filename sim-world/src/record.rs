@@ -126,6 +126,27 @@ pub fn write_json_atomic(path: &Path, value: &impl Serialize) -> io::Result<()> 
     Ok(())
 }
 
+/// Whether `path` can be cut back to `len` bytes at a row's end: the file holds at least that
+/// many bytes, and byte `len − 1` ends a line (or `len` is 0).
+pub fn check_cut(path: &Path, len: u64) -> Result<(), String> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).map_err(|e| format!("cannot open it: {e}"))?;
+    let size = f.metadata().map_err(|e| e.to_string())?.len();
+    if len > size {
+        return Err(format!("it points at byte {len}, the file has {size}"));
+    }
+    if len == 0 {
+        return Ok(());
+    }
+    f.seek(SeekFrom::Start(len - 1)).map_err(|e| e.to_string())?;
+    let mut b = [0u8; 1];
+    f.read_exact(&mut b).map_err(|e| e.to_string())?;
+    if b[0] != b'\n' {
+        return Err(format!("byte {len} is inside a row, not at a row's end"));
+    }
+    Ok(())
+}
+
 /// Cuts `path` to `len` bytes (a resumed run drops what followed its checkpoint).
 pub fn truncate(path: &Path, len: u64) -> io::Result<()> {
     let f = OpenOptions::new().write(true).open(path)?;

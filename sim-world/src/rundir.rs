@@ -55,6 +55,29 @@ impl RunDir {
         Ok(RunDir { mission, text, dir: out.to_path_buf(), records, checkpoint: None })
     }
 
+    /// Whether the run recorded in `dir` is of the mission file `file` (the same text): a
+    /// records directory of another mission is refused, naming both, rather than resumed in
+    /// place of the mission the user gave.
+    pub fn check_same_mission(file: &Path, dir: &Path) -> Result<(), RunDirError> {
+        let given = std::fs::read_to_string(file).map_err(|e| bad(format!("{}: {e}", file.display())))?;
+        let recorded_path = dir.join("mission.toml");
+        let recorded = std::fs::read_to_string(&recorded_path).unwrap_or_default();
+        if given == recorded {
+            return Ok(());
+        }
+        let name = |text: &str| Mission::parse("", text).map(|m| m.name).unwrap_or_else(|_| "?".into());
+        Err(bad(format!(
+            "{} holds a run of another mission ({}, mission {:?}) than {} (mission {:?}): give --fresh to \
+             start {} afresh there (its records are replaced), or the same mission file to continue that run",
+            dir.display(),
+            recorded_path.display(),
+            name(&recorded),
+            file.display(),
+            name(&given),
+            file.display()
+        )))
+    }
+
     /// Whether `dir` holds a checkpoint to resume from.
     pub fn has_checkpoint(dir: &Path) -> bool {
         dir.join("checkpoint.json").exists()
@@ -75,6 +98,16 @@ impl RunDir {
         ck.check(&mission).map_err(|e| bad(format!("{}: {e}", ck_path.display())))?;
         let io = |what| move |source| RunDirError::Io { what, dir: dir.to_path_buf(), source };
         let l = ck.lengths;
+        // Every length is checked before any file is cut: a checkpoint that does not fit the
+        // records (another run's, or a damaged one) must not destroy them.
+        let mut cuts = vec![("trajectory.csv", l.trajectory_bytes), ("metrics.csv", l.metrics_bytes)];
+        if let Some((pb, mb)) = l.object_bytes {
+            cuts.extend([("object.csv", pb), ("object_metrics.csv", mb)]);
+        }
+        for (name, len) in &cuts {
+            record::check_cut(&dir.join(name), *len)
+                .map_err(|e| bad(format!("{}: does not fit {name}: {e}", ck_path.display())))?;
+        }
         record::truncate(&dir.join("trajectory.csv"), l.trajectory_bytes).map_err(io("cutting trajectory.csv"))?;
         record::truncate(&dir.join("metrics.csv"), l.metrics_bytes).map_err(io("cutting metrics.csv"))?;
         if let Some((pb, mb)) = l.object_bytes {

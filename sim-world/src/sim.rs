@@ -241,6 +241,7 @@ pub fn simulate_as(mission: &Mission, out: Option<&Path>, free_running: bool) ->
                 outages: Vec::new(),
                 loop_latency_ms: None,
                 faults: Vec::new(),
+                faults_not_applied: Vec::new(),
             }
         }
         Engine::Team { team, .. } => {

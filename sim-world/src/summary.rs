@@ -47,6 +47,10 @@ pub struct WorldStats {
     pub dropped_by_reason: BTreeMap<String, u64>,
     /// The latest counters each agent reported.
     pub agents: BTreeMap<u32, Counters>,
+    /// The messages each agent dropped, by reason, as it last reported them (the agent's own
+    /// claim: anyone can publish on its stats key, and a forged report lasts until its next).
+    #[serde(default)]
+    pub agents_dropped_by_reason: BTreeMap<u32, BTreeMap<String, u64>>,
 }
 
 /// A period during which the world process was down.
@@ -112,6 +116,23 @@ pub struct Summary {
     /// Per fault of the schedule, what it did (filled by `mission run` and the simulator).
     #[serde(default)]
     pub faults: Vec<FaultReport>,
+    /// Faults of the schedule that never fired because the run ended first.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults_not_applied: Vec<NotApplied>,
+}
+
+/// A fault of the schedule that never fired.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct NotApplied {
+    pub action: FaultKind,
+    pub robot: Option<u32>,
+    pub at_s: f64,
+}
+
+impl From<&mission::FaultSpec> for NotApplied {
+    fn from(f: &mission::FaultSpec) -> NotApplied {
+        NotApplied { action: f.action.kind(), robot: f.action.robot(), at_s: f.at_s }
+    }
 }
 
 /// The status line the world prints (`STATUS {json}`) and `mission run` shows.

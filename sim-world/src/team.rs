@@ -125,7 +125,7 @@ impl Team {
     fn new_inner(mission: &Mission, lockstep: bool, bus: Option<(f64, f64, Rng)>) -> Result<Team, TeamError> {
         let mut faults: Vec<FaultSpec> = mission.faults.clone();
         faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
-        FaultSpec::validate_schedule(&faults, mission.n())?;
+        FaultSpec::validate_schedule(&faults, mission.n(), mission.world.duration_s)?;
         if let Some(f) = faults.iter().find(|f| f.action.robot().is_none()) {
             return Err(TeamError::WorldFault(f.action.name(), f.at_s));
         }
@@ -420,7 +420,7 @@ impl Team {
     fn start_agent(&mut self, i: u32) {
         self.generation[i as usize] += 1;
         let mut a = AgentNode::new(self.shared.clone(), i, self.cfg, self.now, UNIX_ORIGIN_MS);
-        a.handle(self.now, Input::Liveliness { key: &self.keys.alive_world(), up: true });
+        a.handle(self.now, Input::Liveliness { key: &self.keys.alive_world("sim-world"), up: true });
         for j in 0..self.agents.len() as u32 {
             if j != i && !matches!(self.agents[j as usize], Slot::Dead) {
                 a.handle(self.now, Input::Liveliness { key: &self.keys.alive(j, &self.zid(j)), up: true });

@@ -212,6 +212,71 @@ fn a_torn_last_line_is_cut_on_resume() {
     assert_eq!(s["outages"].as_array().map(Vec::len), Some(1));
 }
 
+/// Issue 11: a records directory is resumed only by its own mission, and only with a checkpoint
+/// that fits its records; anything else is refused with exit 2 before a byte is cut, and
+/// `--fresh` starts afresh on purpose.
+#[test]
+fn records_of_another_mission_or_a_checkpoint_that_does_not_fit_are_refused_before_anything_is_cut() {
+    let mut t = Team::new("records", "hexagon.toml", "duration_s = 40.0", 6);
+    t.world(&[]);
+    for i in 0..6 {
+        t.agent(i);
+    }
+    let out = t.out.clone();
+    let moving = wait_until(Duration::from_secs(30), || {
+        std::fs::read_to_string(out.join("checkpoint.json"))
+            .ok()
+            .and_then(|c| serde_json::from_str::<serde_json::Value>(&c).ok())
+            .is_some_and(|c| c["k"].as_u64().unwrap_or(0) >= 50)
+    });
+    assert!(moving, "no checkpoint was written{}", t.procs.report());
+    t.proc("world").signal("KILL");
+    let _ = t.proc("world").wait_timeout(Duration::from_secs(10));
+    let files = ["trajectory.csv", "metrics.csv", "events.jsonl", "mission.toml"];
+    let snapshot = || files.map(|f| std::fs::read(out.join(f)).unwrap_or_default());
+    let before = snapshot();
+    let world = |name: &str, args: Vec<String>| {
+        let log = t.dir.join(format!("{name}.log"));
+        let mut p = Proc::spawn(name, &bin("sim-world"), &args, log);
+        let st = p.wait_timeout(Duration::from_secs(20));
+        (st.and_then(|s| s.code()), p.output())
+    };
+    // Another mission given, its records directory holding this run: refused, naming both.
+    let other = mission_file(&t.dir, "square-two-targets.toml", &team("records-other"), "duration_s = 5.0");
+    let o = out.display().to_string();
+    let (code, said) =
+        world("other", vec![other.display().to_string(), "--out".into(), o.clone(), "--resume".into(), o.clone()]);
+    assert_eq!(code, Some(2), "{said}");
+    assert!(said.contains("holds a run of another mission") && said.contains("--fresh"), "{said}");
+    assert!(snapshot() == before, "a refused resume changed the records");
+    // A checkpoint pointing past the records (another run's, or damaged): refused, nothing cut.
+    let ck_path = out.join("checkpoint.json");
+    let good_ck = std::fs::read_to_string(&ck_path).unwrap();
+    let mut ck: serde_json::Value = serde_json::from_str(&good_ck).unwrap();
+    let size = before[0].len() as u64;
+    ck["trajectory_bytes"] = (size + 1000).into();
+    std::fs::write(&ck_path, ck.to_string()).unwrap();
+    let (code, said) = world("unfit", vec!["--resume".into(), o.clone()]);
+    assert_eq!(code, Some(2), "{said}");
+    assert!(said.contains("does not fit trajectory.csv"), "{said}");
+    // One inside a row: refused too.
+    ck["trajectory_bytes"] = (size - 3).into();
+    std::fs::write(&ck_path, ck.to_string()).unwrap();
+    let (code, said) = world("inside-a-row", vec!["--resume".into(), o.clone()]);
+    assert_eq!(code, Some(2), "{said}");
+    assert!(said.contains("inside a row"), "{said}");
+    assert!(snapshot() == before, "a refused checkpoint cut the records");
+    // --fresh: the other mission starts afresh there, on purpose.
+    let mut args = vec![other.display().to_string(), "--out".into(), o.clone(), "--resume".into(), o, "--fresh".into()];
+    args.extend(zenoh_args(ports(1)[0], None));
+    let mut fresh = Proc::spawn("fresh", &bin("sim-world"), &args, t.dir.join("fresh.log"));
+    let replaced = wait_until(Duration::from_secs(20), || {
+        std::fs::read_to_string(out.join("mission.toml")).ok() == std::fs::read_to_string(&other).ok()
+    });
+    let _ = fresh.child.kill();
+    assert!(replaced, "--fresh did not start the other mission afresh: {}", fresh.output());
+}
+
 #[test]
 fn hostile_traffic_on_every_key_is_dropped_counted_and_harmless() {
     let mut t = Team::new("hostile", "hexagon.toml", "duration_s = 40.0", 6);
@@ -263,7 +328,7 @@ mod hostile {
             x ^= x << 17;
             x
         };
-        let good_pose = wire::encode(team, &Body::Pose { id: 1, tick: 1, pos: [0.0; 3] });
+        let good_pose = wire::encode(team, &Body::Pose { id: 1, epoch: 1, tick: 1, pos: [0.0; 3] });
         let mut sent = 0;
         while !stop.load(Ordering::Relaxed) && sent < 20_000 {
             let i = (rand() % 6) as u32;
@@ -279,14 +344,17 @@ mod hostile {
                 (k(&format!("cmd/{i}")), wrong_version),
                 (
                     k(&format!("cmd/{i}")),
-                    wire::encode("another-team", &Body::Command { id: i, tick: 1, vel: [0.0; 3] }),
+                    wire::encode("another-team", &Body::Command { id: i, epoch: 1, tick: 1, vel: [0.0; 3] }),
                 ),
-                (k(&format!("pose/{i}")), wire::encode("another-team", &Body::Pose { id: i, tick: 1, pos: [9.0; 3] })),
-                (k("cmd/77"), wire::encode(team, &Body::Command { id: 77, tick: 1, vel: [0.1; 3] })),
-                (k("pose/77"), wire::encode(team, &Body::Pose { id: 77, tick: 1, pos: [0.1; 3] })),
                 (
                     k(&format!("pose/{i}")),
-                    wire::encode(team, &Body::Pose { id: i, tick: u64::MAX, pos: [f64::NAN, 0.0, 0.0] }),
+                    wire::encode("another-team", &Body::Pose { id: i, epoch: 1, tick: 1, pos: [9.0; 3] }),
+                ),
+                (k("cmd/77"), wire::encode(team, &Body::Command { id: 77, epoch: 1, tick: 1, vel: [0.1; 3] })),
+                (k("pose/77"), wire::encode(team, &Body::Pose { id: 77, epoch: 1, tick: 1, pos: [0.1; 3] })),
+                (
+                    k(&format!("pose/{i}")),
+                    wire::encode(team, &Body::Pose { id: i, epoch: 1, tick: u64::MAX, pos: [f64::NAN, 0.0, 0.0] }),
                 ),
                 (
                     k(&format!("sense/{i}")),
@@ -294,6 +362,7 @@ mod hostile {
                         team,
                         &Body::Sensed {
                             id: i,
+                            epoch: 1,
                             tick: u64::MAX,
                             t: 0.0,
                             pos: [f64::INFINITY, 0.0, 0.0],
@@ -305,15 +374,18 @@ mod hostile {
                 ),
                 (
                     k(&format!("cmd/{i}")),
-                    wire::encode(team, &Body::Command { id: i, tick: u64::MAX, vel: [1e12, 0.0, 0.0] }),
+                    wire::encode(team, &Body::Command { id: i, epoch: 1, tick: u64::MAX, vel: [1e12, 0.0, 0.0] }),
                 ),
                 (
                     k(&format!("cmd/{i}")),
-                    wire::encode(team, &Body::Command { id: i, tick: u64::MAX, vel: [f64::INFINITY, 0.0, 0.0] }),
+                    wire::encode(
+                        team,
+                        &Body::Command { id: i, epoch: 1, tick: u64::MAX, vel: [f64::INFINITY, 0.0, 0.0] },
+                    ),
                 ),
                 (
                     k(&format!("cmd/{}", (i + 1) % 6)),
-                    wire::encode(team, &Body::Command { id: i, tick: u64::MAX, vel: [0.5, 0.0, 0.0] }),
+                    wire::encode(team, &Body::Command { id: i, epoch: 1, tick: u64::MAX, vel: [0.5, 0.0, 0.0] }),
                 ),
                 (k(&format!("event/{i}")), vec![0xff; 7]),
                 (k(&format!("stats/{i}")), vec![1, 2, 3]),

@@ -19,6 +19,12 @@ fn lockstep_equals_simulate(base: &str, name: &str) {
 
 /// [`lockstep_equals_simulate`] with the `[world]` keys `world`.
 fn lockstep_equals_simulate_in(base: &str, name: &str, world: &str) {
+    lockstep_equals_simulate_with(base, name, world, &[]);
+}
+
+/// [`lockstep_equals_simulate_in`], with more arguments of `mission run` (faults); returns
+/// the run's summary.
+fn lockstep_equals_simulate_with(base: &str, name: &str, world: &str, run_args: &[&str]) -> serde_json::Value {
     let dir = test_dir(name);
     let team = team(name);
     let file = mission_file(&dir, base, &team, world);
@@ -43,7 +49,10 @@ fn lockstep_equals_simulate_in(base: &str, name: &str, world: &str) {
             "--lockstep".into(),
             "--full-duration".into(),
             "--quiet".into(),
-        ],
+        ]
+        .into_iter()
+        .chain(run_args.iter().map(|a| a.to_string()))
+        .collect::<Vec<String>>(),
         &dir,
         Duration::from_secs(120),
     );
@@ -65,6 +74,60 @@ fn lockstep_equals_simulate_in(base: &str, name: &str, world: &str) {
             }
         }
     }
+    read_json(&run_out.join("summary.json"))
+}
+
+/// Issue 11: `mission run` had no overall deadline: a lockstep tick that never completes (here a
+/// hung agent whose token outlives the stall) held it for ever. It now gives up after
+/// `--stall-timeout-s`, exit 1, saying what the world waited for; the fault it never reached
+/// is reported, not dropped.
+#[test]
+fn a_run_that_makes_no_progress_ends_with_exit_1_and_reports_the_faults_it_never_reached() {
+    let dir = test_dir("stall");
+    let team = team("stall");
+    let file = mission_file(&dir, "hexagon.toml", &team, "duration_s = 30.0");
+    let out = dir.join("run");
+    let args: Vec<String> = [
+        "run",
+        &file.display().to_string(),
+        "--out",
+        &out.display().to_string(),
+        "--lockstep",
+        "--full-duration",
+        "--quiet",
+        "--stall-timeout-s",
+        "3",
+        "--fault",
+        "stop:2@0.2s",
+        "--fault",
+        "cont:2@25s",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let (st, said) = run_to_end("run", &bin("mission"), &args, &dir, Duration::from_secs(90));
+    assert_eq!(st.code(), Some(1), "{said}");
+    assert!(said.contains("made no progress for 3 s while waiting for the commands of a tick"), "{said}");
+    assert!(said.contains("fault cont@25s was not applied"), "{said}");
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["interrupted"], true, "{s}");
+    let na = s["faults_not_applied"].as_array().expect("faults_not_applied");
+    assert_eq!(na.len(), 1, "{s}");
+    assert_eq!(na[0]["action"], "cont");
+}
+
+/// Issue 11: a lockstep run whose world was killed and resumed stood still at the resumed tick
+/// for ever (the agents took the resumed world's ticks, which restart at its checkpoint, for
+/// old ones). The resumed world is a new epoch: the run finishes, and its trajectory is still
+/// exactly the simulator's.
+#[test]
+fn lockstep_with_a_world_crash_resumes_and_still_equals_simulate() {
+    let faults = ["--fault", "kill-world@0.3s", "--fault", "resume-world@0.8s"];
+    let s = lockstep_equals_simulate_with("hexagon.toml", "ls-crash", "duration_s = 12.0", &faults);
+    let outages = s["outages"].as_array().expect("outages");
+    assert_eq!(outages.len(), 1, "the world was not killed and resumed once: {s}");
+    assert!(s["faults_not_applied"].is_null(), "{s}");
+    assert_eq!(s["faults"].as_array().map(Vec::len), Some(2), "{s}");
 }
 
 #[test]

@@ -49,6 +49,11 @@ struct Args {
     /// gossip to reach the team, so two agents claiming one id at once see each other.
     #[arg(long, default_value_t = 600)]
     claim_settle_ms: u64,
+    /// Seconds to wait while another session holds the requested `--id` before refusing to
+    /// run a duplicate (exit 2): a holder that goes away within this time (a restarted robot's
+    /// old session, a forged token) does not stop this one.
+    #[arg(long, default_value_t = 10.0, value_parser = process::seconds_arg)]
+    claim_wait_s: f64,
     /// Exit when the process that started this one exits (used by `mission run`).
     #[arg(long)]
     exit_with_parent: bool,
@@ -95,7 +100,7 @@ async fn run(args: Args) -> anyhow::Result<()> {
     };
     mission::spec::validate_team_name(&team).map_err(|m| BadInput(format!("--team: {m}")))?;
     let keys = Keys::new(&team);
-    let session = args.zenoh.open().await?;
+    let (session, runtime) = args.zenoh.open_with_runtime().await?;
     let mission = match file_mission {
         Some(m) => m,
         None => mission_net::fetch_mission(&session, &keys, Duration::from_secs_f64(args.mission_timeout_s)).await?,
@@ -118,51 +123,97 @@ async fn run(args: Args) -> anyhow::Result<()> {
     // The node's clock and the wall-clock time of its origin, read together: events are
     // stamped origin + node time.
     let clock = (Instant::now(), mission_net::unix_ms());
-    // Claim an id, declare everything the robot receives on, and only then tell the team it is
-    // up: the world sends sensing to a robot from the moment it sees its token.
-    let (id, _token, live) = loop {
-        let claim = match mission_net::claim_id(&session, &keys, n, want, settle).await {
-            Ok(c) => c,
-            Err(e @ mission_net::ClaimError::Taken { .. }) => return Err(BadInput(e.to_string()).into()),
-            Err(e) => return Err(e.into()),
-        };
-        let id = claim.id();
-        let live = declare(&session, &keys, &team, mission.clone(), id, cfg, clock).await?;
-        match claim.go_live(&session, &keys, settle).await {
-            Ok(token) => break (id, token, live),
-            Err(e @ mission_net::ClaimError::Twin { .. }) if want.is_none() => {
-                tracing::info!(error = %e, "claiming again");
-            }
-            Err(e @ mission_net::ClaimError::Twin { .. }) => return Err(BadInput(e.to_string()).into()),
-            Err(e) => return Err(e.into()),
-        }
-    };
-    tracing::info!(team = %team, id, zid = %session.zid(), "agent up");
-    let Live { robot, wake, subs } = live;
+    let wait = Duration::from_secs_f64(args.claim_wait_s);
     let mut stop = Stop::new(args.exit_with_parent).context("SIGTERM handler")?;
-
-    // The timers (control tick, stale peers, delayed poses, counters) run here.
+    let mut want = want;
+    let mut node: Option<AgentNode> = None;
+    let mut known = None;
+    let (mut session, mut runtime) = (session, runtime);
+    // One round per session: a robot whose address inside its --listen-subnet changes (its
+    // radio back on another address) opens a new session listening there, keeping its node,
+    // its id and its records; the peers see a new session, with nothing stale to confuse.
     loop {
-        let due = {
-            let mut r = lock(&robot);
-            let due = r.node.poll_timeout();
-            r.armed = due.unwrap_or(f64::INFINITY);
-            due
+        let listening = args.zenoh.listen_endpoints().ok();
+        // Claim an id, declare everything the robot receives on, and only then tell the team
+        // it is up: the world sends sensing to a robot from the moment it sees its token.
+        let (id, token, live) = loop {
+            let claim = match mission_net::claim_id(&session, &keys, n, want, settle, wait).await {
+                Ok(c) => c,
+                Err(e @ mission_net::ClaimError::Taken { .. }) => return Err(BadInput(e.to_string()).into()),
+                Err(e) => return Err(e.into()),
+            };
+            let id = claim.id();
+            let fresh = || AgentNode::new(mission.clone(), id, cfg, clock.0.elapsed().as_secs_f64(), clock.1);
+            let robot_node = node.take().filter(|n| n.id() == id).unwrap_or_else(fresh);
+            let live = declare(&session, &keys, &team, robot_node, clock.0).await?;
+            match claim.go_live(&session, &keys, settle).await {
+                Ok(token) => break (id, token, live),
+                // Claim again: an `--id auto` agent another id, a fixed one the same id once the
+                // twin is gone (or refused, after --claim-wait-s, if it stays).
+                Err(e @ mission_net::ClaimError::Twin { .. }) => {
+                    tracing::info!(error = %e, "claiming again");
+                    node = Some(live.take_node(mission.clone(), cfg, clock));
+                }
+                Err(e) => return Err(e.into()),
+            }
         };
-        tokio::select! {
-            _ = tokio::time::sleep_until(deadline(clock.0, due)) => lock(&robot).timeout(),
-            _ = wake.notified() => {}
-            _ = stop.wait() => break,
+        want = Some(id);
+        tracing::info!(team = %team, id, zid = %session.zid(), "agent up");
+        // A peer re-dials the peers it lost (a cut longer than the lease closes links for good
+        // in Zenoh 1.10): see mission_net::redial. A client's router is re-dialled by Zenoh.
+        let redial = if args.zenoh.mode != Some(mission_net::Mode::Client) {
+            let locators = args.zenoh.dialable_locators();
+            let r =
+                mission_net::redial::Redial::start(&session, runtime.clone(), &keys, locators, n, known.take()).await;
+            Some(r.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?)
+        } else {
+            None
+        };
+        let mut readdress = tokio::time::interval(Duration::from_secs(1));
+        readdress.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let watch_address = !args.zenoh.listen_subnet.is_empty();
+
+        // The timers (control tick, stale peers, delayed poses, counters) run here.
+        let moved = loop {
+            let due = {
+                let mut r = lock(&live.robot);
+                let due = r.node.poll_timeout();
+                r.armed = due.unwrap_or(f64::INFINITY);
+                due
+            };
+            tokio::select! {
+                _ = tokio::time::sleep_until(deadline(clock.0, due)) => lock(&live.robot).timeout(),
+                _ = live.wake.notified() => {}
+                _ = readdress.tick(), if watch_address => {
+                    // While the address is gone (a cut) nothing changes; a new one moves us.
+                    if let Ok(now) = args.zenoh.listen_endpoints() {
+                        if Some(&now) != listening.as_ref() {
+                            tracing::warn!(from = ?listening, to = ?now, "this host's address changed: opening a new session there");
+                            break true;
+                        }
+                    }
+                }
+                _ = stop.wait() => break false,
+            }
+        };
+        if !moved {
+            let Live { robot, subs, .. } = live;
+            drop(subs);
+            {
+                let mut r = lock(&robot);
+                let last = r.node.shutdown();
+                r.publish(last);
+            }
+            drop((redial, token));
+            let _ = session.close().await;
+            return Ok(());
         }
+        known = redial.as_ref().map(|r| r.directory());
+        drop((redial, token));
+        node = Some(live.take_node(mission.clone(), cfg, clock));
+        let _ = session.close().await;
+        (session, runtime) = args.zenoh.open_with_runtime().await?;
     }
-    drop(subs);
-    {
-        let mut r = lock(&robot);
-        let last = r.node.shutdown();
-        r.publish(last);
-    }
-    let _ = session.close().await;
-    Ok(())
 }
 
 /// What a robot's session declared, kept while it runs: the node behind the callbacks, the
@@ -173,18 +224,27 @@ struct Live {
     subs: Vec<Box<dyn std::any::Any + Send>>,
 }
 
-/// Creates robot `id`'s node and declares its publishers and subscribers.
+impl Live {
+    /// Undeclares everything and hands the node back (for the next session).
+    fn take_node(self, mission: Arc<Mission>, cfg: AgentConfig, clock: (Instant, u64)) -> AgentNode {
+        drop(self.subs);
+        let mut r = lock(&self.robot);
+        let id = r.node.id();
+        let spare = AgentNode::new(mission, id, cfg, clock.0.elapsed().as_secs_f64(), clock.1);
+        std::mem::replace(&mut r.node, spare)
+    }
+}
+
+/// Declares robot `node`'s publishers and subscribers on `session`.
 async fn declare(
     session: &zenoh::Session,
     keys: &Keys,
     team: &str,
-    mission: Arc<Mission>,
-    id: u32,
-    cfg: AgentConfig,
-    (clock, unix_origin_ms): (Instant, u64),
+    node: AgentNode,
+    clock: Instant,
 ) -> anyhow::Result<Live> {
-    let n = mission.n() as u32;
-    let node = AgentNode::new(mission, id, cfg, clock.elapsed().as_secs_f64(), unix_origin_ms);
+    let n = node.core().mission().n() as u32;
+    let id = node.id();
 
     let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
     let peers = (0..n).filter(|&j| j != id).map(|j| keys.pose(j));
@@ -204,6 +264,12 @@ async fn declare(
     // of another thread per message (a 100-robot team receives 99 poses per tick per robot).
     let on_message = |robot: Arc<Mutex<Robot>>, wake: Arc<tokio::sync::Notify>| {
         move |s: zenoh::sample::Sample| {
+            // The size first: an oversized payload (which may arrive in fragments) is not
+            // even made contiguous.
+            if s.payload().len() > wire::MAX_MESSAGE_BYTES {
+                lock(&robot).handle(Input::Dropped { reason: "too-large", n: 1 }, &wake);
+                return;
+            }
             let bytes = s.payload().to_bytes();
             lock(&robot).handle(Input::Message { key: s.key_expr().as_str(), payload: &bytes }, &wake);
         }

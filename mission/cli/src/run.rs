@@ -66,6 +66,12 @@ pub struct RunArgs {
     /// a container deployment do, instead of being given 0..N-1.
     #[arg(long)]
     pub auto_ids: bool,
+    /// Give up (exit 1, saying what the world waited for) when the world has made no progress
+    /// for this many seconds: no tick stepped while it is up (a lockstep tick that never
+    /// completes), or no first tick 30 s after it should have started (an agent that never
+    /// comes).
+    #[arg(long, default_value_t = 30.0, value_parser = mission::spec::limits::seconds_arg)]
+    pub stall_timeout_s: f64,
 }
 
 /// How `mission run` links its processes (see [`RunArgs::topology`]).
@@ -257,7 +263,7 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
     let mut faults: Vec<Fault> = mission.faults.clone();
     faults.extend(args.faults.iter().copied());
     faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
-    Fault::validate_schedule(&faults, n)?;
+    Fault::validate_schedule(&faults, n, mission.world.duration_s)?;
     if args.lockstep && !mission.world.is_link_ideal() {
         return Err(BadInput(format!("{}: {}", args.file.display(), sim_world::node::WorldError::LockstepLink)).into());
     }
@@ -302,16 +308,38 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
     let mut pending = faults.into_iter().peekable();
     let mut applied: Vec<Applied> = Vec::new();
     let mut world_down = false;
+    let stall = Duration::from_secs_f64(args.stall_timeout_s);
+    // The world waits up to 30 s for its agents before it steps (`sim-world --wait-agents-s`).
+    let mut progress_by = tokio::time::Instant::now() + Duration::from_secs(30) + stall;
+    let mut stalled: Option<String> = None;
     let world_status = loop {
         let next_fault = match (t0, pending.peek()) {
             (Some(t0), Some(f)) => t0 + Duration::from_secs_f64(f.at_s),
             _ => tokio::time::Instant::now() + Duration::from_secs(3600),
         };
+        let stall_at = if world_down || stalled.is_some() {
+            tokio::time::Instant::now() + Duration::from_secs(3600)
+        } else {
+            progress_by
+        };
         tokio::select! {
+            _ = tokio::time::sleep_until(stall_at) => {
+                // Nothing stepped for too long: stop the world (it writes its summary, marked
+                // interrupted) and say what it was waiting for.
+                let what = if t0.is_none() { "its team (no tick stepped yet)" } else { "the commands of a tick" };
+                stalled = Some(format!(
+                    "the world made no progress for {:.0} s while waiting for {what}; its log {}:\n{}",
+                    stall.as_secs_f64(),
+                    world.log.display(),
+                    tail(&world.log, 8)
+                ));
+                world.signal(Signal::SIGTERM);
+            }
             line = next_line(&mut lines) => match line {
                 Ok(Some(l)) => {
                     if let Some(json) = l.strip_prefix("STATUS ") {
                         t0.get_or_insert_with(tokio::time::Instant::now);
+                        progress_by = tokio::time::Instant::now() + stall;
                         if !args.quiet && (tty || last_print.elapsed() >= Duration::from_secs(2)) {
                             progress(json, tty);
                             last_print = Instant::now();
@@ -363,6 +391,7 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
                         world = w;
                         lines = Some(l);
                         world_down = false;
+                        progress_by = tokio::time::Instant::now() + Duration::from_secs(30) + stall;
                     }
                 }
                 applied.push(Applied { fault: f, unix_ms });
@@ -408,11 +437,27 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
             }
         }
     }
-    if !applied.is_empty() {
+    // A fault the run ended before (it converged early, or a lockstep run outpaced the wall
+    // clock the schedule counts in) is reported, never dropped.
+    let not_applied: Vec<Fault> = pending.collect();
+    for f in &not_applied {
+        eprintln!(
+            "warning: fault {}@{}s was not applied: the run ended first (at {:.1} s of stepping)",
+            f.action.name(),
+            f.at_s,
+            t0.map_or(0.0, |t| t.elapsed().as_secs_f64())
+        );
+    }
+    if !applied.is_empty() || !not_applied.is_empty() {
         let text = std::fs::read_to_string(args.out.join("events.jsonl")).unwrap_or_default();
         let (events, _) = EventRecord::parse_lines(&text);
         summary.faults = fault_reports(&applied, &events);
+        summary.faults_not_applied = not_applied.iter().map(Into::into).collect();
         sim_world::record::write_json_atomic(&summary_path, &summary).context("writing summary.json")?;
+    }
+    if let Some(why) = stalled {
+        print_summary(&summary, &args.out);
+        bail!("{why}");
     }
     print_summary(&summary, &args.out);
     let converged = summary.converged;

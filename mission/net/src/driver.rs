@@ -4,6 +4,8 @@
 //! deadline, and the reasons to stop (Ctrl-C, SIGTERM, the parent gone). No decision lives
 //! here; the nodes make them.
 
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use mission::node::Input;
@@ -26,63 +28,119 @@ impl Arrival {
     }
 }
 
-/// Where the subscribers' callbacks put what arrives, for the driver's loop.
-pub struct Inbox {
-    tx: mpsc::Sender<Arrival>,
-    rx: mpsc::Receiver<Arrival>,
+/// Which queue of the [`Inbox`] an arrival waits in. Each is bounded on its own, so that
+/// garbage on one key can never cost another kind of arrival its place: a flood of forged
+/// commands fills the command lane only, and a liveliness change (a robot gone, which a
+/// lockstep world waits on) is never dropped for want of room behind it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Lane {
+    /// Liveliness changes.
+    Liveliness = 0,
+    /// Commands (the control loop).
+    Commands = 1,
+    /// Events and counters reports.
+    Reports = 2,
 }
 
-/// How many arrivals may wait for the loop; beyond that a callback drops (it must never
-/// block a Zenoh thread: a blocked callback stalls the whole session).
-const INBOX: usize = 8192;
+const LANES: usize = 3;
+/// How many arrivals may wait in each lane; beyond that a callback drops and counts (it must
+/// never block a Zenoh thread: a blocked callback stalls the whole session).
+const CAPACITY: [usize; LANES] = [65_536, 8_192, 1_024];
+const FULL: [&str; LANES] = ["inbox-full-liveliness", "inbox-full-commands", "inbox-full-reports"];
+const TOO_LARGE: usize = LANES;
+
+/// Where the subscribers' callbacks put what arrives, for the driver's loop, in separate
+/// bounded lanes ([`Lane`]). What is dropped on the way (a full lane; a payload over the wire
+/// limit, refused before it is copied) is counted, and [`Inbox::take_dropped`] hands the
+/// counts to the node.
+pub struct Inbox {
+    tx: [mpsc::Sender<Arrival>; LANES],
+    rx: [mpsc::Receiver<Arrival>; LANES],
+    dropped: Arc<[AtomicU64; LANES + 1]>,
+}
 
 impl Default for Inbox {
     fn default() -> Self {
-        let (tx, rx) = mpsc::channel(INBOX);
-        Inbox { tx, rx }
+        let (tx, rx): (Vec<_>, Vec<_>) = CAPACITY.iter().map(|&c| mpsc::channel(c)).unzip();
+        Inbox {
+            tx: tx.try_into().unwrap_or_else(|_| unreachable!()),
+            rx: rx.try_into().unwrap_or_else(|_| unreachable!()),
+            dropped: Arc::new(Default::default()),
+        }
     }
 }
 
 impl Inbox {
-    /// Subscribes to `key`; with `remote_only`, our own publications are not delivered.
+    /// Subscribes to `key` into `lane`; with `remote_only`, our own publications are not
+    /// delivered.
     pub async fn subscribe(
         &self,
         session: &zenoh::Session,
         key: String,
+        lane: Lane,
         remote_only: bool,
     ) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
-        let tx = self.tx.clone();
+        let tx = self.tx[lane as usize].clone();
+        let dropped = self.dropped.clone();
         let origin = if remote_only { Locality::Remote } else { Locality::Any };
         session
             .declare_subscriber(key)
             .allowed_origin(origin)
             .callback(move |s| {
+                // The size first: an oversized payload is not even copied.
+                if s.payload().len() > mission::wire::MAX_MESSAGE_BYTES {
+                    dropped[TOO_LARGE].fetch_add(1, Ordering::Relaxed);
+                    return;
+                }
                 let bytes = s.payload().to_bytes().into_owned();
-                let _ = tx.try_send(Arrival::Msg { key: s.key_expr().as_str().into(), bytes });
+                if tx.try_send(Arrival::Msg { key: s.key_expr().as_str().into(), bytes }).is_err() {
+                    dropped[lane as usize].fetch_add(1, Ordering::Relaxed);
+                }
             })
             .await
     }
 
-    /// Subscribes to the liveliness tokens under `key`, those alive now included.
+    /// Subscribes to the liveliness tokens under `key`, those alive now included, into the
+    /// liveliness lane.
     pub async fn liveliness(
         &self,
         session: &zenoh::Session,
         key: String,
     ) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
-        let tx = self.tx.clone();
+        let tx = self.tx[Lane::Liveliness as usize].clone();
+        let dropped = self.dropped.clone();
         session
             .liveliness()
             .declare_subscriber(key)
             .history(true)
             .callback(move |s| {
-                let _ =
-                    tx.try_send(Arrival::Alive { key: s.key_expr().as_str().into(), up: s.kind() == SampleKind::Put });
+                let a = Arrival::Alive { key: s.key_expr().as_str().into(), up: s.kind() == SampleKind::Put };
+                if tx.try_send(a).is_err() {
+                    dropped[Lane::Liveliness as usize].fetch_add(1, Ordering::Relaxed);
+                }
             })
             .await
     }
 
+    /// The next arrival: liveliness first, then commands, then reports.
     pub async fn recv(&mut self) -> Option<Arrival> {
-        self.rx.recv().await
+        let [alive, cmds, reports] = &mut self.rx;
+        tokio::select! {
+            biased;
+            Some(a) = alive.recv() => Some(a),
+            Some(a) = cmds.recv() => Some(a),
+            Some(a) = reports.recv() => Some(a),
+            else => None,
+        }
+    }
+
+    /// What was dropped since the last call, by reason, as node inputs.
+    pub fn take_dropped(&self) -> impl Iterator<Item = Input<'static>> + '_ {
+        (0..=LANES).filter_map(|i| {
+            let n = self.dropped[i].swap(0, Ordering::Relaxed);
+            let reason = if i == TOO_LARGE { "too-large" } else { FULL[i] };
+            (n > 0).then_some(Input::Dropped { reason, n })
+        })
     }
 }
 

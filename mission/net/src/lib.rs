@@ -12,6 +12,7 @@ use mission::exit::BadInput;
 pub use mission::keys::{Keys, Token, TokenTable, Topic, ROOT};
 use zenoh::config::EndPoint;
 
+pub mod redial;
 pub mod subnet;
 
 /// The Zenoh session mode.
@@ -46,6 +47,11 @@ pub struct ZenohArgs {
     /// from linking over the others: gossip advertises every address a peer listens on.
     #[arg(long = "listen-subnet", value_name = "CIDR:PORT")]
     pub listen_subnet: Vec<subnet::SubnetListen>,
+    /// Zenoh's lease (ms): a peer silent this long is gone and its links close. Shorter than
+    /// the default 10 s, a cut closes links sooner, and the re-dialler (peer agents) re-forms
+    /// them as soon as the network is back, from a new address too.
+    #[arg(long = "lease-ms", value_parser = clap::value_parser!(u64).range(500..=3_600_000))]
+    pub lease_ms: Option<u64>,
 }
 
 /// Why the network could not be set up.
@@ -88,13 +94,7 @@ impl ZenohArgs {
             };
             set(&mut c, "mode", format!("{m:?}"))?;
         }
-        let mut listen = self.listen.clone();
-        if !self.listen_subnet.is_empty() {
-            let local = subnet::local_addrs().map_err(|e| bad(e.to_string()))?;
-            for l in &self.listen_subnet {
-                listen.extend(l.endpoints(&local).map_err(|e| bad(format!("--listen-subnet: {e}")))?);
-            }
-        }
+        let listen = self.listen_endpoints()?;
         for (what, list) in [("connect", &self.connect), ("listen", &listen)] {
             for e in list {
                 EndPoint::from_str(e).map_err(|err| bad(format!("--{what} {e:?}: not a Zenoh endpoint: {err}")))?;
@@ -106,25 +106,76 @@ impl ZenohArgs {
         if self.no_multicast_scouting {
             set(&mut c, "scouting/multicast/enabled", "false".into())?;
         }
+        if let Some(ms) = self.lease_ms {
+            set(&mut c, "transport/link/tx/lease", ms.to_string())?;
+        }
+        // Of two peers, only the greater Zenoh id dials the other (through gossip, and through
+        // `redial`, which follows the same rule): two links opened at once, one refused, were
+        // seen to leave the pair deaf to each other.
+        set(
+            &mut c,
+            "scouting/gossip/autoconnect_strategy",
+            r#"{"peer": {"to_router": "always", "to_peer": "greater-zid"}}"#.into(),
+        )?;
         // Return from `open` quickly when a connect endpoint is not up yet (the default waits
         // 500 ms); zenoh keeps retrying in the background.
         set(&mut c, "scouting/delay", "100".into())?;
         Ok(c)
     }
 
+    /// The endpoints to listen on: `--listen` and those `--listen-subnet` finds on this host.
+    pub fn listen_endpoints(&self) -> Result<Vec<String>, NetError> {
+        let mut listen = self.listen.clone();
+        if !self.listen_subnet.is_empty() {
+            let local = subnet::local_addrs().map_err(|e| bad(e.to_string()))?;
+            for l in &self.listen_subnet {
+                listen.extend(l.endpoints(&local).map_err(|e| bad(format!("--listen-subnet: {e}")))?);
+            }
+        }
+        Ok(listen)
+    }
+
+    /// The listen endpoints a peer can be dialled at (an unspecified address such as
+    /// `0.0.0.0` or a port 0 names no place to dial): what the re-dialler announces.
+    pub fn dialable_locators(&self) -> Vec<String> {
+        let listen = self.listen_endpoints().unwrap_or_default();
+        listen
+            .into_iter()
+            .filter(|e| {
+                let addr = e
+                    .strip_prefix("tcp/")
+                    .and_then(|a| a.split('#').next())
+                    .and_then(|a| a.parse::<std::net::SocketAddr>().ok());
+                addr.is_some_and(|a| !a.ip().is_unspecified() && a.port() != 0)
+            })
+            .collect()
+    }
+
+    /// Opens the session on a runtime the caller keeps (for [`redial::Redial`]: dialling a peer
+    /// is the runtime's, not the session's).
+    pub async fn open_with_runtime(&self) -> Result<(zenoh::Session, zenoh::internal::runtime::Runtime), NetError> {
+        let config = self.to_config()?;
+        let opened = async {
+            let mut rt = zenoh::internal::runtime::RuntimeBuilder::new(config).build().await?;
+            let session = zenoh::session::init(rt.clone().into()).await?;
+            rt.start().await?;
+            Ok::<_, zenoh::Error>((session, rt))
+        };
+        opened.await.map_err(|e| self.open_error(e))
+    }
+
+    fn open_error(&self, e: zenoh::Error) -> NetError {
+        let msg = e.to_string();
+        if msg.contains("Address already in use") || msg.contains("Can not create a new TCP listener") {
+            return bad(format!("cannot listen on {:?}: {msg}", self.listen));
+        }
+        NetError::Zenoh(format!("opening the session: {msg}"))
+    }
+
     /// Opens the session.
     pub async fn open(&self) -> Result<zenoh::Session, NetError> {
         let config = self.to_config()?;
-        match zenoh::open(config).await {
-            Ok(s) => Ok(s),
-            Err(e) => {
-                let msg = e.to_string();
-                if msg.contains("Address already in use") || msg.contains("Can not create a new TCP listener") {
-                    return Err(bad(format!("cannot listen on {:?}: {msg}", self.listen)));
-                }
-                Err(NetError::Zenoh(format!("opening the session: {msg}")))
-            }
-        }
+        zenoh::open(config).await.map_err(|e| self.open_error(e))
     }
 }
 
@@ -207,7 +258,8 @@ impl Claim {
 
 /// Claims a robot id for this session (see [`Claim`]).
 ///
-/// `want = Some(i)` claims id i or fails with [`ClaimError::Taken`]; `None` claims a free id:
+/// `want = Some(i)` claims id i, waiting up to `wait` while another session holds it, then
+/// fails with [`ClaimError::Taken`]; `None` claims a free id:
 /// each claimant starts from a different free id (chosen by its Zenoh id), so that a hundred
 /// agents started at once settle in a round or two instead of all claiming the lowest free id
 /// and winning it one per round; with one id free, that is the one claimed.
@@ -225,8 +277,14 @@ pub async fn claim_id(
     n: usize,
     want: Option<u32>,
     settle: std::time::Duration,
+    wait: std::time::Duration,
 ) -> Result<Claim, ClaimError> {
     let me = session.zid().to_string();
+    // A fixed id held by another session is waited for, up to `wait`, before it is refused:
+    // a holder token that never moves a robot may be a forgery (open mode), and must not stop
+    // a real robot for good; a real duplicate is still refused, `wait` later.
+    let give_up = std::time::Instant::now() + wait;
+    let mut told = false;
     // Where in the free ids this claimant starts: its zid is random, so claimants spread.
     let spread = u64::from_str_radix(&me[..me.len().min(15)], 16).unwrap_or(0);
     let mut lost: std::collections::BTreeSet<u32> = std::collections::BTreeSet::new();
@@ -242,7 +300,14 @@ pub async fn claim_id(
         let id = match want {
             Some(i) => {
                 if let Some(holder) = held(i) {
-                    return Err(ClaimError::Taken { id: i, holder });
+                    if std::time::Instant::now() >= give_up {
+                        return Err(ClaimError::Taken { id: i, holder });
+                    }
+                    if !std::mem::replace(&mut told, true) {
+                        tracing::warn!(id = i, %holder, wait_s = wait.as_secs_f64(), "robot id held by another session; waiting for it to go");
+                    }
+                    tokio::time::sleep(settle.min(std::time::Duration::from_millis(500))).await;
+                    continue;
                 }
                 i
             }
@@ -266,11 +331,21 @@ pub async fn claim_id(
             Token::Claim { zid, .. } if *zid < me => Some(zid.clone()),
             _ => None,
         });
-        if let Some(other) = holder.or(rival) {
+        if let Some(other) = holder.clone().or(rival) {
             drop(claim);
-            match want {
-                Some(_) => return Err(ClaimError::Taken { id, holder: other }),
-                None => {
+            match (want, holder) {
+                (Some(_), Some(_)) if std::time::Instant::now() >= give_up => {
+                    return Err(ClaimError::Taken { id, holder: other })
+                }
+                // A rival claim of our fixed id, not a holder: it either goes live (and we
+                // refuse, above, next round) or goes away — a claim token that lingers without
+                // ever going live is a forgery, and must not make a real robot exit.
+                (Some(_), _) => {
+                    tracing::warn!(id, rival = %other, "another session holds or claims this id; claiming again");
+                    tokio::time::sleep(settle).await;
+                    continue;
+                }
+                (None, _) => {
                     lost.insert(id);
                     continue;
                 }
@@ -283,7 +358,7 @@ pub async fn claim_id(
 /// Why the mission could not be fetched.
 #[derive(Debug, thiserror::Error)]
 pub enum FetchError {
-    #[error("could not fetch the mission: nobody answered on key {key} within {timeout_s:.0} s (is the world running and reachable?)")]
+    #[error("could not fetch the mission: no world answered on key {key} within {timeout_s:.0} s (is the world running and reachable?)")]
     NoAnswer { key: String, timeout_s: f64 },
     /// The world served a mission this build refuses (the user's to fix: exit status 2).
     #[error("{0}")]
@@ -293,6 +368,12 @@ pub enum FetchError {
 }
 
 /// Asks the world for the mission until `timeout`, saying in the log that it waits.
+///
+/// Only a session that holds the world's liveliness token (`alive/world/<zid>`) is asked and
+/// believed: a reply is taken only if Zenoh says that session sent it, the mission is named
+/// as the team, and it passes every check of a mission file (its upper bounds included).
+/// Anything else is refused and logged, and asking goes on (issue 11: any peer could answer
+/// before, and a fake `rate_hz = 1e10` panicked every agent).
 pub async fn fetch_mission(
     session: &zenoh::Session,
     keys: &Keys,
@@ -300,29 +381,72 @@ pub async fn fetch_mission(
 ) -> Result<mission::Mission, FetchError> {
     let deadline = std::time::Instant::now() + timeout;
     let mut said = false;
+    let mut refused: Option<mission::SpecError> = None;
     loop {
-        // With nobody serving the key, `get` ends at once with no reply: retry until the deadline.
-        let replies = session
-            .get(keys.mission())
-            .timeout(std::time::Duration::from_secs(1))
+        let worlds: Vec<String> = tokens_now(session, keys, keys.alive_worlds())
             .await
-            .map_err(|e| FetchError::Zenoh(e.to_string()))?;
-        while let Ok(reply) = replies.recv_async().await {
-            if let Ok(sample) = reply.result() {
+            .map_err(|e| FetchError::Zenoh(e.to_string()))?
+            .into_iter()
+            .filter_map(|t| match t {
+                Token::World { zid } => Some(zid),
+                _ => None,
+            })
+            .collect();
+        if !worlds.is_empty() {
+            // With nobody serving the key, `get` ends at once with no reply: retry until the deadline.
+            // Every reply, not Zenoh's one per key (its merge would let a forger's win).
+            let replies = session
+                .get(keys.mission())
+                .consolidation(zenoh::query::ConsolidationMode::None)
+                .timeout(std::time::Duration::from_secs(1))
+                .await
+                .map_err(|e| FetchError::Zenoh(e.to_string()))?;
+            let mut accepted: Vec<(String, mission::Mission)> = Vec::new();
+            while let Ok(reply) = replies.recv_async().await {
+                let from = reply.replier_id().map(|g| g.zid().to_string());
+                let Ok(sample) = reply.result() else { continue };
+                if !from.as_ref().is_some_and(|z| worlds.contains(z)) {
+                    tracing::warn!(from = ?from, worlds = ?worlds, "a mission reply from a session that holds no world token: refused");
+                    continue;
+                }
+                if sample.payload().len() > mission::wire::MAX_MESSAGE_BYTES {
+                    tracing::warn!(bytes = sample.payload().len(), "an oversized mission reply: refused");
+                    continue;
+                }
                 let bytes = sample.payload().to_bytes();
                 // The mission's size is unknown before it is parsed: validate the team only.
                 match mission::wire::decode(&bytes, keys.team(), usize::MAX) {
                     Ok(mission::wire::Body::Mission { toml }) => {
-                        return mission::Mission::parse(&format!("mission from {}", keys.mission()), &toml)
-                            .map_err(FetchError::Mission);
+                        let source = format!("mission from {} (world {})", keys.mission(), from.unwrap_or_default());
+                        match mission::Mission::parse(&source, &toml) {
+                            Ok(m) if m.name == keys.team() => accepted.push((toml, m)),
+                            Ok(m) => {
+                                tracing::warn!(name = %m.name, team = %keys.team(), "a mission of another name: refused")
+                            }
+                            Err(e) => {
+                                tracing::warn!(error = %e, "a mission that does not validate: refused");
+                                refused = Some(e);
+                            }
+                        }
                     }
                     Ok(_) => tracing::warn!("unexpected reply on {}", keys.mission()),
                     Err(e) => tracing::warn!(error = %e, "undecodable mission reply"),
                 }
             }
+            // Two sessions holding a world token and serving different missions: believe
+            // neither, and ask again (the forger's, or a stale world's, goes away).
+            match accepted.as_slice() {
+                [(text, m), rest @ ..] if rest.iter().all(|(t, _)| t == text) => return Ok(m.clone()),
+                [] => {}
+                _ => tracing::warn!(n = accepted.len(), "world-token holders serve different missions; asking again"),
+            }
         }
         if std::time::Instant::now() >= deadline {
-            return Err(FetchError::NoAnswer { key: keys.mission(), timeout_s: timeout.as_secs_f64() });
+            // The world's own mission failing our checks is the user's to fix (exit status 2).
+            return Err(match refused {
+                Some(e) => FetchError::Mission(e),
+                None => FetchError::NoAnswer { key: keys.mission(), timeout_s: timeout.as_secs_f64() },
+            });
         }
         if !said {
             tracing::info!(key = %keys.mission(), "waiting for the world to serve the mission");
@@ -362,6 +486,7 @@ mod tests {
             listen_subnet: vec!["127.0.0.0/8:0".parse().unwrap()],
             mode: Some(Mode::Peer),
             config: None,
+            lease_ms: Some(3000),
         };
         ok.to_config().unwrap();
     }

@@ -89,23 +89,4 @@ pub fn exit_with(e: &anyhow::Error) -> ExitCode {
     ExitCode::from(status)
 }
 
-/// A command-line duration in seconds: a finite number in [0, 10⁶] (an hour-glass beyond that
-/// is a typo, and a negative or infinite one would panic a clock).
-pub fn seconds_arg(s: &str) -> Result<f64, String> {
-    let x: f64 = s.parse().map_err(|_| format!("{s:?} is not a number of seconds"))?;
-    if x.is_finite() && (0.0..=1.0e6).contains(&x) {
-        Ok(x)
-    } else {
-        Err(format!("{s}: must be a number of seconds in [0, 1000000]"))
-    }
-}
-
-/// A command-line duration in milliseconds: a finite number in (0, 3.6 · 10⁶] (an hour).
-pub fn millis_arg(s: &str) -> Result<f64, String> {
-    let x: f64 = s.parse().map_err(|_| format!("{s:?} is not a number of milliseconds"))?;
-    if x.is_finite() && x > 0.0 && x <= 3.6e6 {
-        Ok(x)
-    } else {
-        Err(format!("{s}: must be a number of milliseconds in (0, 3600000]"))
-    }
-}
+pub use mission::spec::limits::{millis_arg, seconds_arg};

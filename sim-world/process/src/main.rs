@@ -15,7 +15,7 @@ use anyhow::Context;
 use clap::Parser;
 use mission::exit::BadInput;
 use mission::wire::{self, Body};
-use mission_net::driver::{control_publisher, deadline, declare_incoming, Inbox, Stop};
+use mission_net::driver::{control_publisher, deadline, declare_incoming, Inbox, Lane, Stop};
 use mission_net::{process, Keys, ZenohArgs};
 use sim_world::node::{Output, WorldConfig, WorldNode};
 use sim_world::rundir::RunDir;
@@ -36,6 +36,11 @@ struct Args {
     /// the mission afresh there: one command line for a container's first start and restarts.
     #[arg(long, value_name = "DIR")]
     resume: Option<PathBuf>,
+    /// With a mission, `--out DIR` and `--resume DIR`: start afresh even if DIR holds a
+    /// checkpoint (its records are replaced). Without it, a DIR whose run is of another mission
+    /// file is refused (exit 2), not silently resumed.
+    #[arg(long, requires = "mission")]
+    fresh: bool,
     /// Simulated seconds between checkpoints (each one syncs the records to disk first).
     #[arg(long, default_value_t = 0.25, value_parser = process::seconds_arg)]
     checkpoint_every_s: f64,
@@ -81,8 +86,13 @@ fn open(args: &Args) -> anyhow::Result<RunDir> {
         (Some(_), out, Some(dir)) if out.as_ref() != Some(dir) => {
             Err(BadInput("--resume DIR with a mission file needs --out DIR, the same DIR".into()).into())
         }
-        (Some(file), Some(out), resume) if resume.is_none() || !RunDir::has_checkpoint(out) => {
+        (Some(file), Some(out), resume) if resume.is_none() || args.fresh || !RunDir::has_checkpoint(out) => {
             Ok(RunDir::create(file, out)?)
+        }
+        (Some(file), Some(out), Some(_)) => {
+            // Resuming with a mission given: only the run of that same mission file.
+            RunDir::check_same_mission(file, out)?;
+            Ok(RunDir::resume(out)?)
         }
         (_, _, Some(dir)) => Ok(RunDir::resume(dir)?),
         _ => Err(BadInput("give a mission file and --out DIR, or --resume DIR".into()).into()),
@@ -117,8 +127,10 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mission_reply = wire::encode(&mission.name, &Body::Mission { toml: dir.text.clone() });
     let mut inbox = Inbox::default();
     let mut subs = Vec::new();
-    for key in [keys.cmds(), keys.events(), keys.all_stats()] {
-        subs.push(inbox.subscribe(&session, key, false).await.map_err(z)?);
+    for (key, lane) in
+        [(keys.cmds(), Lane::Commands), (keys.events(), Lane::Reports), (keys.all_stats(), Lane::Reports)]
+    {
+        subs.push(inbox.subscribe(&session, key, lane, false).await.map_err(z)?);
     }
     subs.push(inbox.liveliness(&session, keys.alive_all()).await.map_err(z)?);
     let _incoming = declare_incoming(&session, (0..mission.n() as u32).map(|i| keys.cmd(i))).await.map_err(z)?;
@@ -129,7 +141,7 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
     // The token last: it tells the agents the world is up, and they answer at once (the events
     // they kept while it was down among the first), so everything that receives must be
     // declared before it.
-    let _token = session.liveliness().declare_token(keys.alive_world()).await.map_err(z)?;
+    let _token = session.liveliness().declare_token(keys.alive_world(&session.zid().to_string())).await.map_err(z)?;
     let mut stop = Stop::new(args.exit_with_parent).context("SIGTERM handler")?;
 
     loop {
@@ -157,7 +169,12 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
         }
         tokio::select! {
-            Some(a) = inbox.recv() => node.handle(now(), a.input()),
+            Some(a) = inbox.recv() => {
+                for d in inbox.take_dropped() {
+                    node.handle(now(), d);
+                }
+                node.handle(now(), a.input())
+            }
             Ok(q) = queryable.recv_async() => {
                 if let Err(e) = q.reply(keys.mission(), mission_reply.clone()).await {
                     tracing::warn!(error = %e, "answering a mission query failed");

@@ -1,0 +1,127 @@
+//! A hostile peer the project did not write: `tests/peer/forger.py`, on the independent
+//! `eclipse-zenoh` Python package, encodes the wire format by hand and sends well-formed
+//! forgeries of every message kind and declares forged tokens of every kind while a real team
+//! (`mission run`, router topology) runs. The team must still converge, nothing may panic,
+//! and `summary.json` must count each forgery by its reason.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Duration;
+
+use deformo_tests::*;
+
+/// The peer's Python, from `tests/peer/setup.sh` (a venv under target/ with the pinned
+/// package; installed from PyPI on first use). No Python or no PyPI is a failure, not a skip.
+fn peer_python() -> PathBuf {
+    let out = Command::new(workspace().join("tests/peer/setup.sh"))
+        .output()
+        .unwrap_or_else(|e| panic!("running tests/peer/setup.sh: {e}"));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "tests/peer/setup.sh failed: {}", String::from_utf8_lossy(&out.stderr));
+    PathBuf::from(text.lines().last().expect("setup.sh prints the venv's python").trim())
+}
+
+/// `count` consecutive loopback ports that are free right now (`mission run --base-port`).
+fn consecutive_ports(count: u16) -> u16 {
+    for _ in 0..200 {
+        let base = ports(1)[0];
+        if base.checked_add(count).is_none() {
+            continue;
+        }
+        let held: Vec<_> =
+            (base..base + count).map_while(|p| std::net::TcpListener::bind(("127.0.0.1", p)).ok()).collect();
+        if held.len() == count as usize {
+            return base;
+        }
+    }
+    panic!("no {count} consecutive free loopback ports");
+}
+
+#[test]
+fn forgeries_of_every_kind_leave_the_team_converging_and_are_counted_by_reason() {
+    let python = peer_python();
+    let dir = test_dir("forgery");
+    let team = team("forgery");
+    let file = mission_file(&dir, "hexagon.toml", &team, "duration_s = 14.0");
+    let base = consecutive_ports(7);
+    let out = dir.join("run");
+    let args: Vec<String> = [
+        "run",
+        &file.display().to_string(),
+        "--out",
+        &out.display().to_string(),
+        "--full-duration",
+        "--quiet",
+        "--base-port",
+        &base.to_string(),
+        // A robot restarted while the forgeries fly: it fetches the mission (the forger answers
+        // too) and claims its id (the forger claims every id).
+        "--fault",
+        "restart:2@3s",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let mut run = Proc::spawn("run", &bin("mission"), &args, dir.join("run.log"));
+    let peer_args: Vec<String> = [
+        workspace().join("tests/peer/forger.py").display().to_string(),
+        "--connect".into(),
+        format!("tcp/127.0.0.1:{base}"),
+        "--team".into(),
+        team.clone(),
+        "--n".into(),
+        "6".into(),
+        "--seconds".into(),
+        "5".into(),
+        "--spare".into(),
+        "2".into(),
+    ]
+    .into();
+    let mut peer = Proc::spawn("forger", &python, &peer_args, dir.join("forger.log"));
+    let st =
+        peer.wait_timeout(Duration::from_secs(90)).unwrap_or_else(|| panic!("the forger hung:\n{}", peer.output()));
+    let said = peer.output();
+    assert!(st.success(), "the forger failed:\n{said}");
+    let sent: BTreeMap<String, u64> = serde_json::from_str(said.lines().last().unwrap_or_default())
+        .unwrap_or_else(|e| panic!("the forger's counts: {e}\n{said}"));
+    for kind in ["cmd-unsensed-tick", "pose-future-tick", "sense-future-tick", "event-flood", "token", "too-large"] {
+        assert!(sent.get(kind).is_some_and(|&n| n > 0), "the forger sent no {kind}: {sent:?}");
+    }
+
+    let st =
+        run.wait_timeout(Duration::from_secs(120)).unwrap_or_else(|| panic!("mission run hung:\n{}", run.output()));
+    let log = run.output();
+    assert!(!log.contains("panicked"), "something panicked:\n{log}");
+    for p in std::fs::read_dir(out.join("logs")).expect("logs").flatten() {
+        let text = std::fs::read_to_string(p.path()).unwrap_or_default();
+        assert!(!text.contains("panicked"), "{} panicked:\n{text}", p.path().display());
+    }
+    assert_eq!(st.code(), Some(0), "the team did not converge under forgery:\n{log}");
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["final_live"].as_array().map(Vec::len), Some(6), "a robot was lost: {}", s["final_live"]);
+    let world = s["messages"]["dropped_by_reason"].as_object().expect("world reasons");
+    for reason in ["unsensed-tick", "epoch", "key-mismatch", "version", "event-rate", "implausible", "too-large"] {
+        assert!(
+            world.get(reason).and_then(|v| v.as_u64()).is_some_and(|n| n > 0),
+            "world counted no {reason}: {world:?}"
+        );
+    }
+    let mut agents: BTreeMap<String, u64> = BTreeMap::new();
+    for reasons in s["messages"]["agents_dropped_by_reason"].as_object().expect("agents' reasons").values() {
+        for (r, n) in reasons.as_object().expect("reasons") {
+            *agents.entry(r.clone()).or_default() += n.as_u64().unwrap_or(0);
+        }
+    }
+    for reason in ["future-tick", "epoch", "team", "own-id"] {
+        assert!(agents.get(reason).is_some_and(|&n| n > 0), "no agent counted {reason}: {agents:?}");
+    }
+    // The restarted robot came back: through the forged claims and the forged missions.
+    let f = &s["faults"][0];
+    assert!(f["detection_s"].as_f64().is_some(), "the restarted robot did not come back: {f}");
+    let agent2 = std::fs::read_to_string(out.join("logs/agent-2.log")).unwrap_or_default();
+    assert!(
+        agent2.contains("does not validate: refused") && agent2.contains("another name: refused"),
+        "the restarted agent did not refuse the forged missions:\n{agent2}"
+    );
+}
