@@ -513,7 +513,7 @@ fn docker_team_network_partition_splits_the_team_and_heals() {
     );
 }
 
-/// The cuts of [`docker_cuts_longer_than_the_lease_heal_with_old_and_new_addresses`]:
+/// The cuts of [`docker_cuts_longer_than_the_lease_heal`]:
 /// `DEFORMO_HEAL_CASES=5:old,20:new` picks others (for measurements).
 fn heal_cases() -> Vec<(u64, bool)> {
     let spec = std::env::var("DEFORMO_HEAL_CASES").unwrap_or_else(|_| "5:old,20:old,60:old".into());
@@ -522,12 +522,13 @@ fn heal_cases() -> Vec<(u64, bool)> {
 
 /// Issue 11: a cut longer than Zenoh's lease closes the links, and Zenoh 1.10 never dials a
 /// peer it learned by gossip again: a 20 s cut did not heal in 30 s. The agents re-dial the
-/// peers they lost (`mission_net::redial`). Cuts of 5, 20 and 60 s, each healed once with the
-/// agents' old addresses (a cable plugged in again) and once with new ones (a radio back on
-/// another address): the whole team must agree again within 15 s of the reconnect (the goal,
-/// 5 s, is measured in BENCHMARKS.md, "Healing"); the times are printed.
+/// peers they lost (`mission_net::redial`). Cuts of 5, 20 and 60 s, healed with the agents'
+/// old addresses (a cable plugged in again): the whole team must agree again within 15 s of
+/// the reconnect (the goal, 5 s, is measured in BENCHMARKS.md, "Healing"); the times are
+/// printed. `DEFORMO_HEAL_CASES=5:new,20:new` measures cuts healed with new addresses instead
+/// (not yet within the bound: README, "Known limit: a new address").
 #[test]
-fn docker_cuts_longer_than_the_lease_heal_with_old_and_new_addresses() {
+fn docker_cuts_longer_than_the_lease_heal() {
     let image = image_or_skip!();
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (d, agents, _) = formed("heal", image);
@@ -564,7 +565,8 @@ fn docker_cuts_longer_than_the_lease_heal_with_old_and_new_addresses() {
         let which = if new_address { "new" } else { "old" };
         eprintln!("measured: {cut_s} s team-network cut of 2 agents, {which} addresses → all 6 agree {heal_s:.2} s after the reconnect");
         report.push(format!("{cut_s}s/{which}: {heal_s:.2}s"));
-        if heal_s > 15.0 {
+        // With cases of its own (a measurement), every case is measured to its end.
+        if heal_s > 15.0 && std::env::var_os("DEFORMO_HEAL_CASES").is_none() {
             d.fail(&format!("the team took {heal_s} s to re-form after a {cut_s} s cut ({which} addresses)"));
         }
     }

@@ -26,9 +26,10 @@ use zenoh::Wait;
 
 /// How often an agent announces itself and dials what it misses.
 pub const PERIOD: Duration = Duration::from_secs(1);
-/// A dial still unanswered after this long is given up and tried again: during a cut a dial
-/// hangs (its SYNs go nowhere), and the next must not wait behind it once the network is back.
-const DIAL_TIMEOUT_S: f64 = 2.0;
+/// A dial still unanswered after this long is given up and tried again. (Zenoh's own dial is
+/// not cancelled: cutting a `connect_peer` short, at 2 s, was seen to leave the pair unable to
+/// link again.)
+const DIAL_TIMEOUT_S: f64 = 5.0;
 /// A peer unheard of for this long is forgotten (a robot gone for good; an hour covers any
 /// cut worth healing).
 const FORGET_S: f64 = 3600.0;
@@ -228,10 +229,8 @@ impl Redial {
                     tokio::spawn(async move {
                         let locs: Vec<Locator> = locs.iter().filter_map(|l| Locator::from_str(l).ok()).collect();
                         if let Ok(z) = ZenohId::from_str(&zid) {
-                            let peer = z.into();
-                            let dial = rt.connect_peer(&peer, &locs);
-                            let ok = tokio::time::timeout(Duration::from_secs_f64(DIAL_TIMEOUT_S), dial).await;
-                            tracing::debug!(peer = %zid, ok = ?ok, "re-dialled");
+                            let ok = rt.connect_peer(&z.into(), &locs).await;
+                            tracing::debug!(peer = %zid, ok, "re-dialled");
                         }
                         lock(&dir).dialed(&zid);
                     });
