@@ -26,6 +26,9 @@ services:
     image: ${DEFORMO_IMAGE:-deformo:latest}
     # --resume on a records directory without a checkpoint starts the mission afresh; after a
     # restart of the container it continues from the last checkpoint, appending to the records.
+    # A records directory holding a run of another mission file is refused (the world exits 2,
+    # naming both): for a fresh start point DEFORMO_RECORDS at a new (or emptied) directory, or
+    # add `--fresh` to this command (its records are then replaced).
     command:
       - sim-world
       - /missions/${DEFORMO_MISSION:-hexagon.toml}
