@@ -179,9 +179,10 @@ fn the_world_killed_and_resumed_loses_no_record_and_the_agents_hold_meanwhile() 
     assert!((met[k][0] - k as f64 * 0.01).abs() < 1e-9, "the resumed run does not continue at its tick");
 }
 
-#[test]
-fn a_torn_last_line_is_cut_on_resume() {
-    let mut t = Team::new("torn", "hexagon.toml", "duration_s = 40.0", 6);
+/// A 6-robot hexagon team started by hand whose world is SIGKILLed once its checkpoint is at
+/// tick `k` or later (the agents run on).
+fn world_killed_after(name: &str, k: u64) -> Team {
+    let mut t = Team::new(name, "hexagon.toml", "duration_s = 40.0", 6);
     t.world(&[]);
     for i in 0..6 {
         t.agent(i);
@@ -191,11 +192,18 @@ fn a_torn_last_line_is_cut_on_resume() {
         std::fs::read_to_string(out.join("checkpoint.json"))
             .ok()
             .and_then(|c| serde_json::from_str::<serde_json::Value>(&c).ok())
-            .is_some_and(|c| c["k"].as_u64().unwrap_or(0) >= 100)
+            .is_some_and(|c| c["k"].as_u64().unwrap_or(0) >= k)
     });
     assert!(moving, "no checkpoint was written{}", t.procs.report());
     t.proc("world").signal("KILL");
     let _ = t.proc("world").wait_timeout(Duration::from_secs(10));
+    t
+}
+
+#[test]
+fn a_torn_last_line_is_cut_on_resume() {
+    let mut t = world_killed_after("torn", 100);
+    let out = t.out.clone();
     // What a crash in mid-write leaves behind.
     use std::io::Write;
     for f in ["trajectory.csv", "metrics.csv", "events.jsonl"] {
@@ -217,21 +225,8 @@ fn a_torn_last_line_is_cut_on_resume() {
 /// `--fresh` starts afresh on purpose.
 #[test]
 fn records_of_another_mission_or_a_checkpoint_that_does_not_fit_are_refused_before_anything_is_cut() {
-    let mut t = Team::new("records", "hexagon.toml", "duration_s = 40.0", 6);
-    t.world(&[]);
-    for i in 0..6 {
-        t.agent(i);
-    }
+    let t = world_killed_after("records", 50);
     let out = t.out.clone();
-    let moving = wait_until(Duration::from_secs(30), || {
-        std::fs::read_to_string(out.join("checkpoint.json"))
-            .ok()
-            .and_then(|c| serde_json::from_str::<serde_json::Value>(&c).ok())
-            .is_some_and(|c| c["k"].as_u64().unwrap_or(0) >= 50)
-    });
-    assert!(moving, "no checkpoint was written{}", t.procs.report());
-    t.proc("world").signal("KILL");
-    let _ = t.proc("world").wait_timeout(Duration::from_secs(10));
     let files = ["trajectory.csv", "metrics.csv", "events.jsonl", "mission.toml"];
     let snapshot = || files.map(|f| std::fs::read(out.join(f)).unwrap_or_default());
     let before = snapshot();
