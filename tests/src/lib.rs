@@ -208,6 +208,12 @@ pub fn read_csv(path: &Path) -> (String, Vec<Vec<f64>>) {
     (header, rows)
 }
 
+/// The arguments of `mission run FILE --out OUT` followed by `extra`.
+pub fn run_args(file: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
+    let head = ["run".to_string(), file.display().to_string(), "--out".into(), out.display().to_string()];
+    head.into_iter().chain(extra.iter().map(|a| a.to_string())).collect()
+}
+
 /// Reads a JSON file.
 pub fn read_json(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));

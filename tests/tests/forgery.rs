@@ -46,23 +46,21 @@ fn forgeries_of_every_kind_leave_the_team_converging_and_are_counted_by_reason()
     let file = mission_file(&dir, "hexagon.toml", &team, "duration_s = 14.0");
     let base = consecutive_ports(7);
     let out = dir.join("run");
-    let args: Vec<String> = [
-        "run",
-        &file.display().to_string(),
-        "--out",
-        &out.display().to_string(),
-        "--full-duration",
-        "--quiet",
-        "--base-port",
-        &base.to_string(),
-        // A robot restarted while the forgeries fly: it fetches the mission (the forger answers
-        // too) and claims its id (the forger claims every id).
-        "--fault",
-        "restart:2@3s",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
+    let base_port = base.to_string();
+    let args = run_args(
+        &file,
+        &out,
+        &[
+            "--full-duration",
+            "--quiet",
+            "--base-port",
+            &base_port,
+            // A robot restarted while the forgeries fly: it fetches the mission (the forger
+            // answers too) and claims its id (the forger claims every id).
+            "--fault",
+            "restart:2@3s",
+        ],
+    );
     let mut run = Proc::spawn("run", &bin("mission"), &args, dir.join("run.log"));
     let peer_args: Vec<String> = [
         workspace().join("tests/peer/forger.py").display().to_string(),

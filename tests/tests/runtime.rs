@@ -87,24 +87,21 @@ fn a_run_that_makes_no_progress_ends_with_exit_1_and_reports_the_faults_it_never
     let team = team("stall");
     let file = mission_file(&dir, "hexagon.toml", &team, "duration_s = 30.0");
     let out = dir.join("run");
-    let args: Vec<String> = [
-        "run",
-        &file.display().to_string(),
-        "--out",
-        &out.display().to_string(),
-        "--lockstep",
-        "--full-duration",
-        "--quiet",
-        "--stall-timeout-s",
-        "3",
-        "--fault",
-        "stop:2@0.2s",
-        "--fault",
-        "cont:2@25s",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
+    let args = run_args(
+        &file,
+        &out,
+        &[
+            "--lockstep",
+            "--full-duration",
+            "--quiet",
+            "--stall-timeout-s",
+            "3",
+            "--fault",
+            "stop:2@0.2s",
+            "--fault",
+            "cont:2@25s",
+        ],
+    );
     let (st, said) = run_to_end("run", &bin("mission"), &args, &dir, Duration::from_secs(90));
     assert_eq!(st.code(), Some(1), "{said}");
     assert!(said.contains("made no progress for 3 s while waiting for the commands of a tick"), "{said}");
