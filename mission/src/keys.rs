@@ -12,6 +12,7 @@
 //! | `deformo/<team>/alive/<i>/<zid>` | liveliness | robot i's token, held by session zid |
 //! | `deformo/<team>/alive/world/<zid>` | liveliness | token of the world, held by session zid (the mission is taken only from it) |
 //! | `deformo/<team>/claim/<i>/<zid>` | liveliness | session zid is claiming id i (settling) |
+//! | `deformo/<team>/target`     | operator → team | (reserved: live retargeting, issue 13) |
 //! | `deformo/<team>/where/<zid>` | agent → peers | where session zid listens: its locators, one per line (re-dialling after a cut) |
 
 /// The root of every key.
@@ -36,11 +37,23 @@ impl Keys {
         format!("{ROOT}/{}/{rest}", self.team)
     }
 
+    /// Every key of the team.
+    pub fn all(&self) -> String {
+        self.k("**")
+    }
+    /// The team's live target (issue 13: an operator retargets a running team).
+    pub fn target(&self) -> String {
+        self.k("target")
+    }
     pub fn mission(&self) -> String {
         self.k("mission")
     }
     pub fn sense(&self, id: u32) -> String {
         self.k(&format!("sense/{id}"))
+    }
+    /// Every robot's sensing.
+    pub fn senses(&self) -> String {
+        self.k("sense/*")
     }
     pub fn pose(&self, id: u32) -> String {
         self.k(&format!("pose/{id}"))
@@ -91,6 +104,10 @@ impl Keys {
     /// Every token, claim or holder, of one id (one query sees both at one instant).
     pub fn tokens_of_id(&self, id: u32) -> String {
         self.k(&format!("*/{id}/*"))
+    }
+    /// Every claim token of one id.
+    pub fn claims_of(&self, id: u32) -> String {
+        self.k(&format!("claim/{id}/*"))
     }
     pub fn claim(&self, id: u32, zid: &str) -> String {
         self.k(&format!("claim/{id}/{zid}"))

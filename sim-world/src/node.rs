@@ -719,6 +719,7 @@ impl WorldNode {
             loop_latency_ms: Some(Latency::of(&self.latency)),
             faults: Vec::new(),
             faults_not_applied: Vec::new(),
+            security: None,
         };
         self.event(now, None, Event::WorldEnd { converged, interrupted });
         self.outputs.push_back(Output::Done(Box::new(summary)));

@@ -242,6 +242,7 @@ pub fn simulate_as(mission: &Mission, out: Option<&Path>, free_running: bool) ->
                 loop_latency_ms: None,
                 faults: Vec::new(),
                 faults_not_applied: Vec::new(),
+                security: None,
             }
         }
         Engine::Team { team, .. } => {

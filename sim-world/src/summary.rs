@@ -119,6 +119,20 @@ pub struct Summary {
     /// Faults of the schedule that never fired because the run ended first.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub faults_not_applied: Vec<NotApplied>,
+    /// How the world's network was secured (set by the networked world; absent in the
+    /// in-process simulator, which has no network).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub security: Option<Security>,
+}
+
+/// How a networked run's links were secured (README, "Security").
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Security {
+    /// No credentials: anyone who reached an endpoint could read and drive the team.
+    Open,
+    /// Mutual TLS with the team's CA and the team's access rules (`--tls`).
+    MutualTls,
 }
 
 /// A fault of the schedule that never fired.

@@ -296,3 +296,30 @@ impl Team {
         s
     }
 }
+
+/// The peer's Python, from `tests/peer/setup.sh` (a venv under target/ with the pinned
+/// package; installed from PyPI on first use). No Python or no PyPI is a failure, not a skip.
+pub fn peer_python() -> PathBuf {
+    let out = std::process::Command::new(workspace().join("tests/peer/setup.sh"))
+        .output()
+        .unwrap_or_else(|e| panic!("running tests/peer/setup.sh: {e}"));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "tests/peer/setup.sh failed: {}", String::from_utf8_lossy(&out.stderr));
+    PathBuf::from(text.lines().last().expect("setup.sh prints the venv's python").trim())
+}
+
+/// `count` consecutive loopback ports that are free right now (`mission run --base-port`).
+pub fn consecutive_ports(count: u16) -> u16 {
+    for _ in 0..200 {
+        let base = ports(1)[0];
+        if base.checked_add(count).is_none() {
+            continue;
+        }
+        let held: Vec<_> =
+            (base..base + count).map_while(|p| std::net::TcpListener::bind(("127.0.0.1", p)).ok()).collect();
+        if held.len() == count as usize {
+            return base;
+        }
+    }
+    panic!("no {count} consecutive free loopback ports");
+}

@@ -155,12 +155,38 @@ struct Deployment {
     env: Vec<(String, String)>,
     started: Instant,
     started_ms: u64,
+    /// The compose file, under docker/.
+    file: &'static str,
 }
 
 impl Deployment {
     /// `compose up` of a world and `n` agents, each test with its own project, subnets and
     /// records.
     fn up(name: &str, image: &str, n: usize) -> Deployment {
+        let d = Deployment::prepare(name, image, "compose.yml");
+        d.compose(&["up", "-d", "--scale", &format!("agent={n}")]);
+        d
+    }
+
+    /// `compose up` of the secure variant (`docker/compose.secure.yml`: a world and six
+    /// agents), with certificates made by `mission certs` as the README says.
+    fn up_secure(name: &str, image: &str) -> Deployment {
+        let mut d = Deployment::prepare(name, image, "compose.secure.yml");
+        let certs = d.dir.join("certs");
+        let team = d.env.iter().find(|(k, _)| k == "DEFORMO_TEAM").map(|(_, v)| v.clone()).expect("team");
+        let args: Vec<String> = ["certs", "--team", &team, "--robots", "6", "--out"]
+            .iter()
+            .map(|s| s.to_string())
+            .chain([certs.display().to_string()])
+            .collect();
+        let (st, said) = run_to_end("certs", &bin("mission"), &args, &d.dir, Duration::from_secs(30));
+        assert!(st.success(), "mission certs failed:\n{said}");
+        d.env.push(("DEFORMO_CERTS".into(), certs.display().to_string()));
+        d.compose(&["up", "-d"]);
+        d
+    }
+
+    fn prepare(name: &str, image: &str, file: &'static str) -> Deployment {
         static K: AtomicU32 = AtomicU32::new(0);
         let k = K.fetch_add(1, Ordering::Relaxed);
         let project =
@@ -184,9 +210,7 @@ impl Deployment {
             ("DEFORMO_PHYSICS_SUBNET".into(), format!("10.213.{third}.0/24")),
             ("DEFORMO_TEAM_SUBNET".into(), format!("10.213.{}.0/24", third + 1)),
         ];
-        let d = Deployment { project, dir, records, env, started: Instant::now(), started_ms: now_ms() };
-        d.compose(&["up", "-d", "--scale", &format!("agent={n}")]);
-        d
+        Deployment { project, dir, records, env, started: Instant::now(), started_ms: now_ms(), file }
     }
 
     /// Runs a compose command of this project; panics (with the logs) when it fails.
@@ -196,7 +220,7 @@ impl Deployment {
 
     fn try_compose(&self, args: &[&str], timeout: Duration) -> Result<String, String> {
         let (program, pre) = compose_program().expect("compose");
-        let file = workspace().join("docker/compose.yml");
+        let file = workspace().join("docker").join(self.file);
         let file = file.to_str().unwrap();
         let mut all: Vec<&str> = pre.to_vec();
         all.extend(["-p", &self.project, "-f", file]);
@@ -411,6 +435,31 @@ fn docker_world_and_six_agents_reach_the_hexagon() {
         "measured: compose up → target reached {:.2} s (test saw it after {:.2} s)",
         up_to_target as f64 / 1e3,
         d.started.elapsed().as_secs_f64()
+    );
+}
+
+#[test]
+fn docker_secure_variant_reaches_the_hexagon() {
+    let image = image_or_skip!();
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let d = Deployment::up_secure("secure", image);
+    let reached = d.wait_first_target();
+    let world = d.containers("world");
+    let log = container_log(&world[0], None);
+    if !(log.contains("secure mode") && log.contains("identity=world")) {
+        d.fail("the world is not in secure mode");
+    }
+    // Every robot took part: each agent's log says it is up as its certificate's robot.
+    for i in 0..N {
+        let c = d.containers(&format!("agent-{i}"));
+        let log = c.first().map(|c| container_log(c, None)).unwrap_or_default();
+        if !(log.contains("agent up") && log.contains(&format!("identity=robot-{i}"))) {
+            d.fail(&format!("agent-{i} is not up as robot-{i}"));
+        }
+    }
+    eprintln!(
+        "measured: secure compose up → target reached {:.2} s",
+        reached.saturating_sub(d.started_ms) as f64 / 1e3
     );
 }
 

@@ -5,38 +5,9 @@
 //! and `summary.json` must count each forgery by its reason.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
-use std::process::Command;
 use std::time::Duration;
 
 use deformo_tests::*;
-
-/// The peer's Python, from `tests/peer/setup.sh` (a venv under target/ with the pinned
-/// package; installed from PyPI on first use). No Python or no PyPI is a failure, not a skip.
-fn peer_python() -> PathBuf {
-    let out = Command::new(workspace().join("tests/peer/setup.sh"))
-        .output()
-        .unwrap_or_else(|e| panic!("running tests/peer/setup.sh: {e}"));
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "tests/peer/setup.sh failed: {}", String::from_utf8_lossy(&out.stderr));
-    PathBuf::from(text.lines().last().expect("setup.sh prints the venv's python").trim())
-}
-
-/// `count` consecutive loopback ports that are free right now (`mission run --base-port`).
-fn consecutive_ports(count: u16) -> u16 {
-    for _ in 0..200 {
-        let base = ports(1)[0];
-        if base.checked_add(count).is_none() {
-            continue;
-        }
-        let held: Vec<_> =
-            (base..base + count).map_while(|p| std::net::TcpListener::bind(("127.0.0.1", p)).ok()).collect();
-        if held.len() == count as usize {
-            return base;
-        }
-    }
-    panic!("no {count} consecutive free loopback ports");
-}
 
 #[test]
 fn forgeries_of_every_kind_leave_the_team_converging_and_are_counted_by_reason() {
@@ -97,6 +68,7 @@ fn forgeries_of_every_kind_leave_the_team_converging_and_are_counted_by_reason()
     }
     assert_eq!(st.code(), Some(0), "the team did not converge under forgery:\n{log}");
     let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["security"], "open", "the records do not say the run was open");
     assert_eq!(s["final_live"].as_array().map(Vec::len), Some(6), "a robot was lost: {}", s["final_live"]);
     let world = s["messages"]["dropped_by_reason"].as_object().expect("world reasons");
     for reason in ["unsensed-tick", "epoch", "key-mismatch", "version", "event-rate", "implausible", "too-large"] {

@@ -19,6 +19,7 @@ use mission::keys::Topic;
 use mission::wire;
 use mission::Mission;
 use mission_net::driver::{control_publisher, deadline, declare_incoming, Stop};
+use mission_net::tls::{acl_denied, Identity, Want};
 use mission_net::{process, Keys, ZenohArgs};
 use zenoh::pubsub::Publisher;
 use zenoh::qos::Priority;
@@ -80,7 +81,7 @@ fn main() -> ExitCode {
         Ok(a) => a,
         Err(code) => return code,
     };
-    process::lean_zenoh_runtime();
+    process::lean_zenoh_runtime(args.zenoh.tls.is_some());
     process::init_tracing();
     if args.exit_with_parent {
         process::exit_with_parent();
@@ -88,7 +89,7 @@ fn main() -> ExitCode {
     process::block_on(async { run(args).await.map(|()| ExitCode::SUCCESS) })
 }
 
-async fn run(args: Args) -> anyhow::Result<()> {
+async fn run(mut args: Args) -> anyhow::Result<()> {
     let file_mission = args.mission.as_deref().map(Mission::load).transpose()?;
     let team = match (&args.team, &file_mission) {
         (Some(t), Some(m)) if *t != m.name => {
@@ -100,13 +101,23 @@ async fn run(args: Args) -> anyhow::Result<()> {
     };
     mission::spec::validate_team_name(&team).map_err(|m| BadInput(format!("--team: {m}")))?;
     let keys = Keys::new(&team);
+    // In secure mode the certificate is the robot's identity: `--id auto` takes its id, a
+    // fixed `--id` must be its id.
+    let want_identity = match args.id {
+        IdChoice::Fixed(i) => Want::Exactly(Identity::Robot(i)),
+        IdChoice::Auto => Want::AnyRobot,
+    };
+    let id_choice = match args.zenoh.secure(want_identity, Some(&team))? {
+        Some(Identity::Robot(i)) => IdChoice::Fixed(i),
+        _ => args.id,
+    };
     let (session, runtime) = args.zenoh.open_with_runtime().await?;
     let mission = match file_mission {
         Some(m) => m,
         None => mission_net::fetch_mission(&session, &keys, Duration::from_secs_f64(args.mission_timeout_s)).await?,
     };
     let n = mission.n();
-    let want = match args.id {
+    let want = match id_choice {
         IdChoice::Fixed(i) if i as usize >= n => {
             let msg = format!("agent id {i} is outside the mission {:?}, whose robots are 0..{}", mission.name, n - 1);
             return Err(BadInput(msg).into());
@@ -258,7 +269,14 @@ async fn declare(
         stats: session.declare_publisher(keys.stats(id)).await.map_err(z)?,
     };
     let wake = Arc::new(tokio::sync::Notify::new());
-    let robot = Arc::new(Mutex::new(Robot { node, pubs, team: team.to_string(), clock, armed: f64::INFINITY }));
+    let robot = Arc::new(Mutex::new(Robot {
+        node,
+        pubs,
+        team: team.to_string(),
+        clock,
+        armed: f64::INFINITY,
+        acl_seen: acl_denied(),
+    }));
 
     // What arrives is handled in Zenoh's callback, on Zenoh's thread: no channel, no wake-up
     // of another thread per message (a 100-robot team receives 99 poses per tick per robot).
@@ -318,6 +336,8 @@ struct Robot {
     /// The deadline the timer loop sleeps until; a callback that makes the node's timeout
     /// earlier (a delayed pose, say) wakes the loop.
     armed: f64,
+    /// Zenoh's access-control refusals already handed to the node.
+    acl_seen: u64,
 }
 
 fn lock(robot: &Mutex<Robot>) -> std::sync::MutexGuard<'_, Robot> {
@@ -342,6 +362,12 @@ impl Robot {
 
     fn timeout(&mut self) {
         let now = self.now();
+        // What Zenoh's access control refused since, counted with the node's own refusals.
+        let acl = acl_denied();
+        if acl > self.acl_seen {
+            self.node.handle(now, Input::Dropped { reason: "acl", n: acl - self.acl_seen });
+            self.acl_seen = acl;
+        }
         self.node.handle_timeout(now);
         self.flush();
     }

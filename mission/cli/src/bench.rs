@@ -50,6 +50,14 @@ pub struct BenchArgs {
     /// Runs of the fault mission.
     #[arg(long, default_value_t = 5)]
     pub repeat: usize,
+    /// Run each team size both in open mode and in secure mode (`mission run --secure`:
+    /// mutual TLS and the access rules), alternated `--rounds` times, to compare the two
+    /// side by side.
+    #[arg(long)]
+    pub secure: bool,
+    /// With --secure: how many open/secure pairs per team size.
+    #[arg(long, default_value_t = 2)]
+    pub rounds: usize,
 }
 
 fn exe_dir() -> anyhow::Result<PathBuf> {
@@ -267,18 +275,25 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     eprintln!("raw zenoh round trip through a router ({} pings)…", args.pings);
     let raw_router = raw_round_trip(&dir, &args.out, args.pings, true)?;
     let mut teams = Vec::new();
-    for &n in &args.sizes {
+    let modes: Vec<bool> =
+        if args.secure { (0..args.rounds.max(1)).flat_map(|_| [false, true]).collect() } else { vec![false] };
+    let runs: Vec<(usize, usize, bool)> =
+        args.sizes.iter().flat_map(|&n| modes.iter().enumerate().map(move |(k, &sec)| (n, k, sec))).collect();
+    for (n, k, secure) in runs {
         let name = format!("bench{n}-{}", std::process::id());
         let file = args.out.join(format!("{name}.toml"));
         // A bad team size or duration is the user's to fix.
         let mission = ring_mission(&name, n, args.seconds, args.rate_hz).map_err(|e| crate::BadInput(e.to_string()))?;
         std::fs::write(&file, mission.to_toml()).with_context(|| format!("writing {}", file.display()))?;
-        let run_dir = args.out.join(format!("n{n}"));
+        let tag =
+            if args.secure { format!("n{n}-{}-{k}", if secure { "secure" } else { "open" }) } else { format!("n{n}") };
+        let run_dir = args.out.join(&tag);
         eprintln!(
-            "team of {n} agents at {} Hz for {} s ({})…",
+            "team of {n} agents at {} Hz for {} s ({}{})…",
             args.rate_hz,
             args.seconds,
-            topology_name(args.topology)
+            topology_name(args.topology),
+            if secure { ", secure" } else { "" }
         );
         let mut child = Command::new(dir.join("mission"))
             .arg("run")
@@ -288,8 +303,9 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             .args(["--full-duration", "-q", "--topology"])
             .arg(topology_name(args.topology))
             .args(args.auto_ids.then_some("--auto-ids"))
+            .args(secure.then_some("--secure"))
             .stdout(Stdio::null())
-            .stderr(std::fs::File::create(args.out.join(format!("run-n{n}.log")))?)
+            .stderr(std::fs::File::create(args.out.join(format!("run-{tag}.log")))?)
             .spawn()?;
         // The processes are sampled every second; the team steps during the last `seconds` of
         // the run, and its middle (from 80 % to 20 % before the end) is what is reported.
@@ -338,6 +354,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             "n": n,
             "rate_hz": args.rate_hz,
             "topology": topology_name(args.topology),
+            "secure": secure,
             "auto_ids": args.auto_ids,
             "converged": s.converged,
             "startup_s": s.startup_s,
@@ -391,10 +408,11 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         let a = &t["agent"];
         writeln!(
             o,
-            "| N = {} at {} Hz ({}) | {p50:.3} | {p99:.3} | {:.1} | {:.1} | {} / {} | {} | {} | {} | {} | {} |",
+            "| N = {} at {} Hz ({}{}) | {p50:.3} | {p99:.3} | {:.1} | {:.1} | {} / {} | {} | {} | {} | {} | {} |",
             t["n"],
             t["rate_hz"],
             t["topology"].as_str().unwrap_or(""),
+            if t["secure"] == true { ", secure" } else { "" },
             p50 / rp50,
             p99 / rp99,
             t["commands"]["received"],

@@ -48,6 +48,25 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Reproduce an experiment of the paper's Sec. VI: figures (SVG) and numbers (JSON).
     Experiment(experiment::Args),
+    /// Make a team's certificates: a CA and one certificate per identity (world, robot-0 …
+    /// robot-(N−1), operator, observer, router), for `--tls` (README, "Security").
+    Certs {
+        /// The team (the mission's `name`): written into every certificate.
+        #[arg(long)]
+        team: String,
+        /// How many robots the team has certificates for.
+        #[arg(long)]
+        robots: u32,
+        /// Directory to write: ca/ (keep ca.key off the robots), one directory per identity.
+        #[arg(long)]
+        out: PathBuf,
+        /// Days the certificates are valid.
+        #[arg(long, default_value_t = 365)]
+        days: u32,
+        /// Replace the certificates already in DIR.
+        #[arg(long)]
+        force: bool,
+    },
 }
 
 pub use mission::exit::BadInput;
@@ -83,6 +102,17 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Experiment(args) => experiment::main(args),
+        Command::Certs { team, robots, out, days, force } => {
+            let (info, _) = mission_net::tls::make_team(&team, robots, &out, days, force)?;
+            let ids = info.identities();
+            println!("team {team}: a CA and {} identities, valid {days} days, in {}", ids.len(), out.display());
+            println!("  {}/ca/          the CA: ca.key issues certificates; keep it off the robots", out.display());
+            for id in &ids {
+                println!("  {}/{id}/", out.display());
+            }
+            println!("give each process its own directory, e.g. agent --id 0 --tls {}/robot-0 (ca.pem cert.pem key.pem team.json)", out.display());
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Bench(args) => {
             bench::bench(args)?;
             Ok(ExitCode::SUCCESS)

@@ -23,6 +23,7 @@ use tokio::process::{Child, ChildStdout, Command};
 use mission::event::{Event, EventRecord, Source};
 use mission::exit::BadInput;
 use mission::{FaultAction as Action, FaultSpec as Fault};
+use mission_net::tls::{Credentials, Identity, Want};
 use sim_world::summary::{fault_reports, Applied, Status, Summary};
 
 /// Options of `mission run`.
@@ -72,6 +73,16 @@ pub struct RunArgs {
     /// comes).
     #[arg(long, default_value_t = 30.0, value_parser = mission::spec::limits::seconds_arg)]
     pub stall_timeout_s: f64,
+    /// Secure mode: make throw-away certificates for the team in DIR/certs (`mission certs`)
+    /// and run every process with `--tls` (mutual TLS on every link, each identity's access
+    /// rules enforced on receipt). Without it the team's loopback ports are open to any
+    /// local process.
+    #[arg(long, conflicts_with = "tls")]
+    pub secure: bool,
+    /// Secure mode with the team's own certificates: a directory made by `mission certs`
+    /// (each process is given its identity's directory inside).
+    #[arg(long, value_name = "DIR")]
+    pub tls: Option<PathBuf>,
 }
 
 /// How `mission run` links its processes (see [`RunArgs::topology`]).
@@ -148,6 +159,8 @@ struct Launcher {
     ports: Vec<u16>,
     team: String,
     starts: Vec<u32>,
+    /// The team's certificates (`--secure`): each process is given its identity's directory.
+    certs: Option<PathBuf>,
 }
 
 impl Launcher {
@@ -164,7 +177,7 @@ impl Launcher {
                 cmd.arg("--full-duration");
             }
         }
-        self.link(cmd.as_std_mut(), None);
+        self.link(cmd.as_std_mut(), None, "world");
         cmd.args(["--status", "--exit-with-parent"]);
         let log = self.logs.join(if resume { "world-resumed.log" } else { "world.log" });
         let file = std::fs::OpenOptions::new().create(true).append(true).open(&log).context("opening the world log")?;
@@ -186,7 +199,7 @@ impl Launcher {
         let mut cmd = Command::new(&self.agent_bin);
         let id = if self.auto_ids { "auto".to_string() } else { i.to_string() };
         cmd.args(["--team", &self.team, "--id", &id]);
-        self.link(cmd.as_std_mut(), Some(self.ports[i + 1]));
+        self.link(cmd.as_std_mut(), Some(self.ports[i + 1]), &format!("robot-{i}"));
         let child = cmd
             .arg("--exit-with-parent")
             .stdin(Stdio::null())
@@ -201,14 +214,19 @@ impl Launcher {
 
 impl Launcher {
     /// The Zenoh arguments of a process: a client of the router, or a peer of the mesh that
-    /// listens on its own port (`None`: the world, which listens on the hub's).
-    fn link(&self, cmd: &mut std::process::Command, port: Option<u16>) {
+    /// listens on its own port (`None`: the world, which listens on the hub's); in secure
+    /// mode with the certificates of `identity`.
+    fn link(&self, cmd: &mut std::process::Command, port: Option<u16>, identity: &str) {
         cmd.arg("--no-multicast-scouting");
+        if let Some(certs) = &self.certs {
+            cmd.arg("--tls").arg(certs.join(identity));
+        }
+        let proto = if self.certs.is_some() { "tls" } else { "tcp" };
         match (self.topology, port) {
             (Topology::Router, _) => cmd.args(["--mode", "client", "--connect", &self.hub_ep]),
             (Topology::Mesh, None) => cmd.args(["--listen", &self.hub_ep]),
             (Topology::Mesh, Some(p)) => {
-                cmd.args(["--connect", &self.hub_ep]).args(["--listen", &format!("tcp/127.0.0.1:{p}")])
+                cmd.args(["--connect", &self.hub_ep]).args(["--listen", &format!("{proto}/127.0.0.1:{p}")])
             }
         };
     }
@@ -218,7 +236,11 @@ impl Launcher {
         let bin = binary(dir, "deformo-router")?;
         let log = self.logs.join("router.log");
         let file = std::fs::File::create(&log).context("opening the router log")?;
-        let mut child = Command::new(&bin)
+        let mut cmd = Command::new(&bin);
+        if let Some(certs) = &self.certs {
+            cmd.arg("--tls").arg(certs.join("router"));
+        }
+        let mut child = cmd
             .args(["--listen", &self.hub_ep, "--no-multicast-scouting", "--exit-with-parent"])
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -274,16 +296,39 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
         Some(p) => (0..=n as u16).map(|i| p.saturating_add(i)).collect(),
         None => free_ports(n + 1)?,
     };
+    let certs = if let Some(dir) = &args.tls {
+        // Checked here, for one clear error instead of one per process.
+        for id in [Identity::World, Identity::Router].into_iter().chain((0..n as u32).map(Identity::Robot)) {
+            Credentials::load(dir, Want::Exactly(id), Some(&mission.name))?;
+        }
+        Some(dir.clone())
+    } else if args.secure {
+        let certs = args.out.join("certs");
+        // Throw-away: valid for a day, replaced by the next secure run in this directory.
+        mission_net::tls::make_team(&mission.name, n as u32, &certs, 1, true)
+            .with_context(|| format!("making the team's certificates in {}", certs.display()))?;
+        Some(certs)
+    } else {
+        // Each process also logs it (in logs/); --quiet keeps this terminal line out.
+        if !args.quiet {
+            eprintln!(
+                "warning: open mode (no --secure): any process that reaches the team's loopback ports can read and drive it"
+            );
+        }
+        None
+    };
+    let proto = if certs.is_some() { "tls" } else { "tcp" };
     let mut launch = Launcher {
         world_bin: binary(&dir, "sim-world")?,
         agent_bin: binary(&dir, "agent")?,
         logs,
         topology: args.topology,
         auto_ids: args.auto_ids,
-        hub_ep: format!("tcp/127.0.0.1:{}", ports[0]),
+        hub_ep: format!("{proto}/127.0.0.1:{}", ports[0]),
         ports,
         team: mission.name.clone(),
         starts: vec![0; n],
+        certs,
     };
 
     // The router first (everyone connects to it), then the world, so agents find it at once

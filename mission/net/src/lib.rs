@@ -14,6 +14,7 @@ use zenoh::config::EndPoint;
 
 pub mod redial;
 pub mod subnet;
+pub mod tls;
 
 /// The Zenoh session mode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -52,6 +53,16 @@ pub struct ZenohArgs {
     /// them as soon as the network is back, from a new address too.
     #[arg(long = "lease-ms", value_parser = clap::value_parser!(u64).range(500..=3_600_000))]
     pub lease_ms: Option<u64>,
+    /// Secure mode: the directory of this process's certificates (`mission certs` makes them;
+    /// an identity's directory, or the team's, where the process takes its own). Every link
+    /// is then mutual TLS with the team's CA and every endpoint `tls/…`; what each identity
+    /// may publish is enforced on receipt (see README, "Security"). Without it, any host that
+    /// reaches an endpoint can read and drive the team.
+    #[arg(long = "tls", value_name = "DIR")]
+    pub tls: Option<PathBuf>,
+    /// The credentials loaded from `--tls` ([`ZenohArgs::secure`]).
+    #[arg(skip)]
+    pub credentials: Option<tls::Credentials>,
 }
 
 /// Why the network could not be set up.
@@ -70,6 +81,42 @@ fn bad(msg: String) -> NetError {
 }
 
 impl ZenohArgs {
+    /// Loads and checks `--tls`'s credentials for the identity this process runs as (in
+    /// `team`, when known): the identity found, or `None` in open mode, which is logged once
+    /// as a warning. Call before opening a session.
+    pub fn secure(&mut self, want: tls::Want, team: Option<&str>) -> Result<Option<tls::Identity>, NetError> {
+        match &self.tls {
+            Some(dir) => {
+                let c = tls::Credentials::load(dir, want, team).map_err(|e| match e {
+                    tls::TlsError::Bad(b) => NetError::Bad(b),
+                    other => bad(other.to_string()),
+                })?;
+                let id = c.identity;
+                tracing::info!(identity = %id, team = %c.team.team, dir = %c.dir.display(), "secure mode: mutual TLS and the team's access rules");
+                self.credentials = Some(c);
+                Ok(Some(id))
+            }
+            None => {
+                static WARNED: std::sync::Once = std::sync::Once::new();
+                WARNED.call_once(|| {
+                    tracing::warn!(
+                        "open mode (no --tls): any host that reaches this process's endpoints can read the team's traffic and drive its robots"
+                    )
+                });
+                Ok(None)
+            }
+        }
+    }
+
+    /// The link protocol of every endpoint: `tls` in secure mode, else `tcp`.
+    pub fn proto(&self) -> &'static str {
+        if self.tls.is_some() {
+            "tls"
+        } else {
+            "tcp"
+        }
+    }
+
     /// Builds the Zenoh configuration. Malformed endpoints and config files are
     /// [`NetError::Bad`] (the binaries exit with status 2 on them).
     pub fn to_config(&self) -> Result<zenoh::Config, NetError> {
@@ -95,9 +142,19 @@ impl ZenohArgs {
             set(&mut c, "mode", format!("{m:?}"))?;
         }
         let listen = self.listen_endpoints()?;
+        let proto = self.proto();
         for (what, list) in [("connect", &self.connect), ("listen", &listen)] {
             for e in list {
-                EndPoint::from_str(e).map_err(|err| bad(format!("--{what} {e:?}: not a Zenoh endpoint: {err}")))?;
+                let ep =
+                    EndPoint::from_str(e).map_err(|err| bad(format!("--{what} {e:?}: not a Zenoh endpoint: {err}")))?;
+                let p = ep.protocol();
+                if p.as_str() != proto {
+                    return Err(bad(if self.tls.is_some() {
+                        format!("--{what} {e:?}: with --tls every endpoint is tls/… (a {p}/ link has no certificate)")
+                    } else {
+                        format!("--{what} {e:?}: a {p}/ endpoint needs --tls DIR (the team's certificates)")
+                    }));
+                }
             }
             if !list.is_empty() {
                 set(&mut c, &format!("{what}/endpoints"), serde_json::to_string(list).expect("strings serialise"))?;
@@ -120,6 +177,13 @@ impl ZenohArgs {
         // Return from `open` quickly when a connect endpoint is not up yet (the default waits
         // 500 ms); zenoh keeps retrying in the background.
         set(&mut c, "scouting/delay", "100".into())?;
+        match (&self.tls, &self.credentials) {
+            (Some(_), Some(cred)) => cred.apply(&mut c).map_err(|e| bad(format!("--tls: {e}")))?,
+            (Some(dir), None) => {
+                return Err(NetError::Zenoh(format!("--tls {}: credentials not loaded before opening", dir.display())))
+            }
+            (None, _) => {}
+        }
         Ok(c)
     }
 
@@ -129,7 +193,7 @@ impl ZenohArgs {
         if !self.listen_subnet.is_empty() {
             let local = subnet::local_addrs().map_err(|e| bad(e.to_string()))?;
             for l in &self.listen_subnet {
-                listen.extend(l.endpoints(&local).map_err(|e| bad(format!("--listen-subnet: {e}")))?);
+                listen.extend(l.endpoints_of(self.proto(), &local).map_err(|e| bad(format!("--listen-subnet: {e}")))?);
             }
         }
         Ok(listen)
@@ -144,6 +208,7 @@ impl ZenohArgs {
             .filter(|e| {
                 let addr = e
                     .strip_prefix("tcp/")
+                    .or_else(|| e.strip_prefix("tls/"))
                     .and_then(|a| a.split('#').next())
                     .and_then(|a| a.parse::<std::net::SocketAddr>().ok());
                 addr.is_some_and(|a| !a.ip().is_unspecified() && a.port() != 0)
@@ -487,7 +552,33 @@ mod tests {
             mode: Some(Mode::Peer),
             config: None,
             lease_ms: Some(3000),
+            tls: None,
+            credentials: None,
         };
         ok.to_config().unwrap();
+    }
+
+    #[test]
+    fn secure_mode_takes_tls_endpoints_only_and_open_mode_none() {
+        let dir = std::env::temp_dir().join(format!("deformo-net-tls-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        tls::make_team("t9", 2, &dir, 1, false).unwrap();
+        let mut a = ZenohArgs { tls: Some(dir.clone()), listen: vec!["tls/127.0.0.1:0".into()], ..Default::default() };
+        // Not loaded yet: refused rather than opened without credentials.
+        assert!(a.to_config().is_err());
+        assert_eq!(
+            a.secure(tls::Want::Exactly(tls::Identity::Robot(1)), Some("t9")).unwrap(),
+            Some(tls::Identity::Robot(1))
+        );
+        let c = a.to_config().unwrap();
+        let acl = c.get_json("access_control").unwrap();
+        assert!(acl.contains("\"deny\"") && acl.contains("cn-robot-1"), "{acl}");
+        a.connect = vec!["tcp/127.0.0.1:7447".into()];
+        let e = a.to_config().unwrap_err();
+        assert!(matches!(e, NetError::Bad(_)) && e.to_string().contains("every endpoint is tls/"), "{e}");
+        let open = ZenohArgs { connect: vec!["tls/127.0.0.1:7447".into()], ..Default::default() };
+        let e = open.to_config().unwrap_err();
+        assert!(e.to_string().contains("needs --tls"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

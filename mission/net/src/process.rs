@@ -20,15 +20,22 @@ pub fn parse_args<A: clap::Parser>() -> Result<A, ExitCode> {
 }
 
 /// Logs to stderr (`RUST_LOG` filters; default `info,zenoh=warn`), coloured only on a terminal
-/// so that log files stay plain text.
+/// so that log files stay plain text; and counts the messages Zenoh's access control refuses
+/// ([`crate::tls::AclCounter`]: its own filter, so `RUST_LOG` does not switch it off).
 pub fn init_tracing() {
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    use tracing_subscriber::Layer;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
+    let log = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .try_init();
+        .with_filter(filter);
+    let acl = crate::tls::AclCounter::default().with_filter(
+        tracing_subscriber::filter::Targets::new().with_target(crate::tls::ACL_TARGET, tracing::Level::TRACE),
+    );
+    let _ = tracing_subscriber::registry().with(log).with(acl).try_init();
 }
 
 /// The Zenoh runtime this process uses unless `ZENOH_RUNTIME` says otherwise: one worker
@@ -39,11 +46,23 @@ pub fn init_tracing() {
 pub const LEAN_ZENOH_RUNTIME: &str =
     "(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), rx: (handover: app), net: (handover: app))";
 
-/// Sets `ZENOH_RUNTIME` to [`LEAN_ZENOH_RUNTIME`] unless the user set it. Must run while the
-/// process has one thread (first thing in `main`).
-pub fn lean_zenoh_runtime() {
-    if std::env::var_os("ZENOH_RUNTIME").is_none() {
-        std::env::set_var("ZENOH_RUNTIME", LEAN_ZENOH_RUNTIME);
+/// Sets `ZENOH_RUNTIME` to [`LEAN_ZENOH_RUNTIME`] unless the user set it; in secure mode
+/// (`secure`: `--tls` given) always, overriding the user's with a warning. Zenoh 1.10's TLS link
+/// reads and writes one rustls stream from two tasks without a lock (eclipse-zenoh/zenoh#2557):
+/// on several threads a write that meets a read in progress fails ("handshake not complete")
+/// and the link closes — measured here, the team lost its links within seconds in half the
+/// runs. On one worker thread the two never run at once. Must run while the process has one
+/// thread (first thing in `main`).
+pub fn lean_zenoh_runtime(secure: bool) {
+    match std::env::var("ZENOH_RUNTIME") {
+        Ok(v) if secure && v != LEAN_ZENOH_RUNTIME => {
+            eprintln!(
+                "warning: ZENOH_RUNTIME={v:?} replaced by one worker thread: zenoh's TLS link is unsafe on several (eclipse-zenoh/zenoh#2557)"
+            );
+            std::env::set_var("ZENOH_RUNTIME", LEAN_ZENOH_RUNTIME);
+        }
+        Ok(_) => {}
+        Err(_) => std::env::set_var("ZENOH_RUNTIME", LEAN_ZENOH_RUNTIME),
     }
 }
 

@@ -63,7 +63,8 @@ impl Directory {
         Directory { me: me.to_string(), capacity: capacity.max(1), known: HashMap::new() }
     }
 
-    /// Parses an announcement's payload: one locator per line, each `tcp/<IP>:<PORT>` (no host
+    /// Parses an announcement's payload: one locator per line, each `tcp/<IP>:<PORT>` or
+    /// `tls/<IP>:<PORT>` (no host
     /// names: a forged announcement must not make agents resolve names). `None` if it is not one.
     pub fn parse(payload: &[u8]) -> Option<Vec<String>> {
         let text = std::str::from_utf8(payload).ok()?;
@@ -71,7 +72,10 @@ impl Directory {
         let ok = !locs.is_empty()
             && locs.len() <= MAX_LOCATORS
             && locs.iter().all(|l| {
-                let addr = l.strip_prefix("tcp/").and_then(|a| a.parse::<std::net::SocketAddr>().ok());
+                let addr = l
+                    .strip_prefix("tcp/")
+                    .or_else(|| l.strip_prefix("tls/"))
+                    .and_then(|a| a.parse::<std::net::SocketAddr>().ok());
                 l.len() <= MAX_LOCATOR_LEN
                     && addr.is_some_and(|a| !a.ip().is_unspecified())
                     && Locator::from_str(l).is_ok()
@@ -198,6 +202,9 @@ impl Redial {
         };
         let kept = dir.clone();
         let d = dir.clone();
+        // Dial only over our own protocol: a secure team's peers are `tls/` (a `tcp/` locator
+        // announced to it would name a link without a certificate, refused anyway).
+        let proto = locators.first().and_then(|l| l.split_once('/')).map_or("tcp", |(p, _)| p).to_string() + "/";
         let sub = session
             .declare_subscriber(keys.wheres())
             .allowed_origin(Locality::Remote)
@@ -206,8 +213,11 @@ impl Redial {
                 if ZenohId::from_str(zid).is_err() || s.payload().len() > MAX_LOCATORS * (MAX_LOCATOR_LEN + 1) {
                     return;
                 }
-                if let Some(locs) = Directory::parse(&s.payload().to_bytes()) {
-                    lock(&d).heard(zid, locs, clock.elapsed().as_secs_f64());
+                if let Some(mut locs) = Directory::parse(&s.payload().to_bytes()) {
+                    locs.retain(|l| l.starts_with(&proto));
+                    if !locs.is_empty() {
+                        lock(&d).heard(zid, locs, clock.elapsed().as_secs_f64());
+                    }
                 }
             })
             .await?;

@@ -97,12 +97,17 @@ impl SubnetListen {
     /// The TCP endpoints on every address of `local` inside the subnet, or an error naming the
     /// addresses this host does have when none is inside.
     pub fn endpoints(&self, local: &[IpAddr]) -> Result<Vec<String>, SubnetError> {
+        self.endpoints_of("tcp", local)
+    }
+
+    /// As [`SubnetListen::endpoints`], for the protocol `proto`.
+    pub fn endpoints_of(&self, proto: &str, local: &[IpAddr]) -> Result<Vec<String>, SubnetError> {
         let eps: Vec<String> = local
             .iter()
             .filter(|ip| self.subnet.contains(**ip))
             .map(|ip| match ip {
-                IpAddr::V4(a) => format!("tcp/{a}:{}", self.port),
-                IpAddr::V6(a) => format!("tcp/[{a}]:{}", self.port),
+                IpAddr::V4(a) => format!("{proto}/{a}:{}", self.port),
+                IpAddr::V6(a) => format!("{proto}/[{a}]:{}", self.port),
             })
             .collect();
         if eps.is_empty() {

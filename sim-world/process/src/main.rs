@@ -16,9 +16,11 @@ use clap::Parser;
 use mission::exit::BadInput;
 use mission::wire::{self, Body};
 use mission_net::driver::{control_publisher, deadline, declare_incoming, Inbox, Lane, Stop};
+use mission_net::tls::{acl_denied, Identity, Want};
 use mission_net::{process, Keys, ZenohArgs};
 use sim_world::node::{Output, WorldConfig, WorldNode};
 use sim_world::rundir::RunDir;
+use sim_world::summary::Security;
 use zenoh::qos::Priority;
 
 /// The world of a deformo team: true positions, kinematics, perturbations, records.
@@ -68,7 +70,7 @@ fn main() -> ExitCode {
         Ok(a) => a,
         Err(code) => return code,
     };
-    process::lean_zenoh_runtime();
+    process::lean_zenoh_runtime(args.zenoh.tls.is_some());
     process::init_tracing();
     if args.exit_with_parent {
         process::exit_with_parent();
@@ -99,7 +101,7 @@ fn open(args: &Args) -> anyhow::Result<RunDir> {
     }
 }
 
-async fn run(args: Args) -> anyhow::Result<ExitCode> {
+async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     let mut dir = open(&args)?;
     let mission = dir.mission.clone();
     let clock = Instant::now();
@@ -120,6 +122,7 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
     .map_err(|e| BadInput(e.to_string()))?;
 
     let keys = Keys::new(&mission.name);
+    args.zenoh.secure(Want::Exactly(Identity::World), Some(&mission.name))?;
     let session = args.zenoh.open().await?;
     tracing::info!(team = %mission.name, zid = %session.zid(), "world session open");
     let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
@@ -143,8 +146,16 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
     // declared before it.
     let _token = session.liveliness().declare_token(keys.alive_world(&session.zid().to_string())).await.map_err(z)?;
     let mut stop = Stop::new(args.exit_with_parent).context("SIGTERM handler")?;
+    let mut acl_seen = acl_denied();
 
     loop {
+        // What Zenoh's access control refused since the last turn, counted with the node's
+        // own refusals.
+        let acl = acl_denied();
+        if acl > acl_seen {
+            node.handle(now(), sim_world::node::Input::Dropped { reason: "acl", n: acl - acl_seen });
+            acl_seen = acl;
+        }
         while let Some(t) = node.poll_transmit() {
             if let Err(e) = pubs[t.topic.id() as usize].put(wire::encode(&mission.name, &t.body)).await {
                 tracing::warn!(topic = ?t.topic, error = %e, "publishing failed");
@@ -160,7 +171,9 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
                     let _ = writeln!(out, "STATUS {}", serde_json::to_string(&s)?);
                     let _ = out.flush();
                 }
-                Output::Done(s) => {
+                Output::Done(mut s) => {
+                    s.security =
+                        Some(if args.zenoh.credentials.is_some() { Security::MutualTls } else { Security::Open });
                     dir.records.finish(&s).context("writing summary.json")?;
                     tracing::info!(converged = s.converged, "world done");
                     let _ = session.close().await;

@@ -13,6 +13,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::Parser;
 use mission_net::driver::Stop;
+use mission_net::tls::{acl_denied, Identity, Want};
 use mission_net::{process, Mode, ZenohArgs};
 
 /// A Zenoh router for a deformo team.
@@ -31,6 +32,11 @@ fn main() -> ExitCode {
         Ok(a) => a,
         Err(code) => return code,
     };
+    // Open mode: zenoh's own thread pools (the router forwards for every process of the host).
+    // Secure mode: one worker thread, as the other binaries (see `lean_zenoh_runtime`).
+    if args.zenoh.tls.is_some() {
+        process::lean_zenoh_runtime(true);
+    }
     process::init_tracing();
     if args.exit_with_parent {
         process::exit_with_parent();
@@ -40,11 +46,28 @@ fn main() -> ExitCode {
     }
     args.zenoh.mode = Some(Mode::Router);
     process::block_on(async move {
+        args.zenoh.secure(Want::Exactly(Identity::Router), None)?;
         let session = args.zenoh.open().await?;
         tracing::info!(zid = %session.zid(), listen = ?args.zenoh.listen, "router up");
         // One line on stdout once the router listens: whoever started it may connect now.
         println!("ready");
-        Stop::new(args.exit_with_parent).context("SIGTERM handler")?.wait().await;
+        // The router has no node to hand its refusals to: it logs how many messages the
+        // team's access rules refused (`acl_refused`, a running total) each second it grew.
+        let mut stop = Stop::new(args.exit_with_parent).context("SIGTERM handler")?;
+        let mut every = tokio::time::interval(std::time::Duration::from_secs(1));
+        let mut logged = 0;
+        loop {
+            tokio::select! {
+                _ = every.tick() => {
+                    let n = acl_denied();
+                    if n > logged {
+                        tracing::info!(acl_refused = n, "access control refused messages");
+                        logged = n;
+                    }
+                }
+                _ = stop.wait() => break,
+            }
+        }
         let _ = session.close().await;
         Ok(ExitCode::SUCCESS)
     })

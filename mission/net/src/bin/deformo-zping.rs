@@ -39,6 +39,9 @@ enum Role {
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> anyhow::Result<()> {
     let args = Args::parse();
+    // The baseline is the open transport: a team's access rules name its identities, not
+    // this tool's keys.
+    anyhow::ensure!(args.zenoh.tls.is_none(), "deformo-zping measures open mode only (no --tls)");
     let session = args.zenoh.open().await?;
     let ping_key = format!("{}/ping", args.key);
     let pong_key = format!("{}/pong", args.key);
