@@ -72,6 +72,18 @@ services:
       - world
     stop_grace_period: 5s
 
+  # Live retargeting from the host: a one-off container on `physics` (the world's network),
+  # not started by `up`:
+  #   docker compose -f docker/compose.yml run --rm operator \
+  #     mission target --team hexagon -e tcp/world:7447 --no-multicast-scouting \
+  #     --centroid 1,-1 --rotation-deg -30 --scale 1.2
+  operator:
+    image: ${DEFORMO_IMAGE:-deformo:latest}
+    profiles:
+      - tools
+    networks:
+      - physics
+
 networks:
   physics:
     internal: true

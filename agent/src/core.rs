@@ -16,14 +16,16 @@ use std::collections::BTreeSet;
 use std::sync::Arc;
 
 use mission::event::Event;
-use mission::law::{Formation, KrickSums, Vec3};
-use mission::Mission;
+use mission::law::{Formation, KrickSums, Target, Vec3};
+use mission::{Dim, Mission};
 
 /// What happened.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Input {
     /// The world (incarnation `epoch`) sensed this robot at tick `tick`.
-    Sensed { epoch: u64, tick: u64, pos: Vec3, target: usize, lockstep: bool, members: Vec<u32> },
+    /// `goal` is the active target the world sensed this tick for (a retarget takes effect for
+    /// every robot at the tick the world switched).
+    Sensed { epoch: u64, tick: u64, pos: Vec3, goal: Target, lockstep: bool, members: Vec<u32> },
     /// Peer `id` broadcast its position of tick `tick` of world epoch `epoch`.
     Pose { id: u32, epoch: u64, tick: u64, pos: Vec3 },
     /// Peer `id`'s liveliness token appeared.
@@ -88,7 +90,7 @@ struct Own {
     epoch: u64,
     tick: u64,
     pos: Vec3,
-    target: usize,
+    goal: Target,
     at: f64,
 }
 
@@ -229,9 +231,10 @@ impl AgentCore {
     /// publish to `out`.
     pub fn handle(&mut self, now: f64, input: Input, out: &mut Vec<Output>) {
         match input {
-            Input::Sensed { epoch, tick, pos, target, lockstep, members } => {
-                if target >= self.mission.targets.len() {
-                    self.refuse("bad-target");
+            Input::Sensed { epoch, tick, pos, goal, lockstep, members } => {
+                if self.mission.dim == Dim::D2 && (goal.centroid.z != 0.0 || goal.axis != Vec3::z()) {
+                    // A 2D team keeps z ≡ 0 exactly; a goal off the plane is not the world's.
+                    self.refuse("target-not-planar");
                     return;
                 }
                 match &self.own {
@@ -247,7 +250,7 @@ impl AgentCore {
                     _ => self.new_epoch(epoch, tick),
                 }
                 self.lockstep = lockstep;
-                self.own = Some(Own { epoch, tick, pos, target, at: now });
+                self.own = Some(Own { epoch, tick, pos, goal, at: now });
                 if lockstep && !members.contains(&self.id) {
                     // The world does not count us in this tick's team yet (a robot whose
                     // token it has not seen): nothing to compute, no membership to report —
@@ -438,7 +441,7 @@ impl AgentCore {
             }
         }));
         let me = self.members.iter().position(|&j| j == self.id).expect("self is a member");
-        let target = self.mission.targets[own.target].target;
+        let target = own.goal;
         let ctl = &self.mission.controller;
         let s = f.snapshot(&q, &target);
         let ks = ctl.needs_krick_sums().then(|| KrickSums::new(f, &s, &q));

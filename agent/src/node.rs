@@ -238,10 +238,10 @@ impl AgentNode {
 
     fn body(&mut self, now: f64, topic: Topic, body: &Body) {
         match (topic, body) {
-            (Topic::Sense(i), Body::Sensed { epoch, tick, pos, target, lockstep, members, .. }) if i == self.id => {
-                let (epoch, tick, pos, target, lockstep, members) =
-                    (*epoch, *tick, *pos, *target as usize, *lockstep, members.clone());
-                let input = CoreInput::Sensed { epoch, tick, pos: wire::from_wire(pos), target, lockstep, members };
+            (Topic::Sense(i), Body::Sensed { epoch, tick, pos, goal, lockstep, members, .. }) if i == self.id => {
+                let (epoch, tick, pos, goal, lockstep, members) =
+                    (*epoch, *tick, *pos, goal.spec().target, *lockstep, members.clone());
+                let input = CoreInput::Sensed { epoch, tick, pos: wire::from_wire(pos), goal, lockstep, members };
                 self.core.handle(now, input, &mut self.out);
             }
             (Topic::Pose(_), &Body::Pose { id, epoch, tick, pos }) if id != self.id => {
@@ -316,6 +316,9 @@ impl AgentNode {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const GOAL: mission::wire::WireTarget =
+        mission::wire::WireTarget { centroid: [0.0; 3], theta: 0.0, axis: [0.0, 0.0, 1.0], scale: 1.0, hold_s: 0.0 };
     use mission::event::Event;
 
     fn mission(world: &str) -> Mission {
@@ -331,7 +334,17 @@ mod tests {
     }
 
     fn sensed(tick: u64) -> Body {
-        Body::Sensed { id: 0, epoch: 1, tick, t: 0.0, pos: [0.0; 3], target: 0, lockstep: false, members: vec![] }
+        Body::Sensed {
+            id: 0,
+            epoch: 1,
+            tick,
+            t: 0.0,
+            pos: [0.0; 3],
+            target: 0,
+            goal: GOAL,
+            lockstep: false,
+            members: vec![],
+        }
     }
 
     #[test]
@@ -399,6 +412,7 @@ mod tests {
             t: 0.0,
             pos: [0.0; 3],
             target: 0,
+            goal: GOAL,
             lockstep: true,
             members: vec![0, 1],
         };
@@ -419,6 +433,7 @@ mod tests {
             t: 0.0,
             pos: [0.0; 3],
             target: 0,
+            goal: GOAL,
             lockstep: true,
             members: vec![0, 1],
         };
@@ -483,6 +498,7 @@ mod tests {
                 t: 0.0,
                 pos: [0.0; 3],
                 target: 0,
+                goal: GOAL,
                 lockstep: false,
                 members: vec![],
             },

@@ -53,6 +53,11 @@ pub enum Event {
     FormationOut { live: Vec<u32>, target: usize },
     /// Target `target` counted as reached (after its hold).
     TargetReached { target: usize },
+    /// The active target became `target` (its index in the run's target list, which a
+    /// retarget extends) from tick `tick` on, for the world and every agent alike: the goal is
+    /// carried in each tick's sensing. `by` says who asked: the mission's `[[retarget]]`
+    /// schedule or an operator's `mission target` (whose request `nonce` it answers).
+    Retarget { target: usize, tick: u64, by: RetargetBy, nonce: u64, goal: crate::wire::WireTarget },
     /// The run ended.
     WorldEnd { converged: bool, interrupted: bool },
 
@@ -107,6 +112,16 @@ impl Event {
         };
         lists.into_iter().flatten().copied()
     }
+}
+
+/// Who asked for a retarget.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RetargetBy {
+    /// The mission file's `[[retarget]]` schedule.
+    Schedule,
+    /// `mission target` (the operator).
+    Operator,
 }
 
 /// Who observed an event.

@@ -12,7 +12,10 @@
 //! | `deformo/<team>/alive/<i>/<zid>` | liveliness | robot i's token, held by session zid |
 //! | `deformo/<team>/alive/world/<zid>` | liveliness | token of the world, held by session zid (the mission is taken only from it) |
 //! | `deformo/<team>/claim/<i>/<zid>` | liveliness | session zid is claiming id i (settling) |
-//! | `deformo/<team>/target`     | operator → team | (reserved: live retargeting, issue 13) |
+//! | `deformo/<team>/target`     | operator → world | `Retarget`: switch to this target |
+//! | `deformo/<team>/target/now` | world → anyone  | `Retargeted`: target j is active from tick k |
+//! | `deformo/<team>/frame`      | world → observers | `Frame`: a sample of the run, a few per second (`mission view`) |
+//! | `deformo/<team>/log`        | world → observers | `Log`: a line of `events.jsonl` |
 //! | `deformo/<team>/where/<zid>` | agent → peers | where session zid listens: its locators, one per line (re-dialling after a cut) |
 
 /// The root of every key.
@@ -41,9 +44,21 @@ impl Keys {
     pub fn all(&self) -> String {
         self.k("**")
     }
-    /// The team's live target (issue 13: an operator retargets a running team).
+    /// Where an operator asks the world for a new target (`mission target`).
     pub fn target(&self) -> String {
         self.k("target")
+    }
+    /// Where the world announces the target it switched to, and from which tick.
+    pub fn target_now(&self) -> String {
+        self.k("target/now")
+    }
+    /// The world's samples for observers.
+    pub fn frame(&self) -> String {
+        self.k("frame")
+    }
+    /// The world's event lines for observers.
+    pub fn log(&self) -> String {
+        self.k("log")
     }
     pub fn mission(&self) -> String {
         self.k("mission")
@@ -129,12 +144,23 @@ impl Keys {
             Topic::Cmd(i) => self.cmd(i),
             Topic::Event(i) => self.event(i),
             Topic::Stats(i) => self.stats(i),
+            Topic::Target => self.target(),
+            Topic::TargetNow => self.target_now(),
+            Topic::Frame => self.frame(),
+            Topic::Log => self.log(),
         }
     }
 
     /// Parses a data key of this team (`deformo/<team>/pose/3` → `Pose(3)`).
     pub fn parse_topic(&self, key: &str) -> Option<Topic> {
         let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?.strip_prefix(self.team.as_str())?.strip_prefix('/')?;
+        match rest {
+            "target" => return Some(Topic::Target),
+            "target/now" => return Some(Topic::TargetNow),
+            "frame" => return Some(Topic::Frame),
+            "log" => return Some(Topic::Log),
+            _ => {}
+        }
         let (kind, id) = rest.split_once('/')?;
         let id: u32 = id.parse().ok()?;
         Some(match kind {
@@ -236,13 +262,22 @@ pub enum Topic {
     Event(u32),
     /// Robot i → world.
     Stats(u32),
+    /// Operator → world.
+    Target,
+    /// World → anyone.
+    TargetNow,
+    /// World → observers.
+    Frame,
+    /// World → observers.
+    Log,
 }
 
 impl Topic {
-    /// The robot id in the key.
-    pub fn id(self) -> u32 {
+    /// The robot id in the key, if it has one.
+    pub fn id(self) -> Option<u32> {
         match self {
-            Topic::Sense(i) | Topic::Pose(i) | Topic::Cmd(i) | Topic::Event(i) | Topic::Stats(i) => i,
+            Topic::Sense(i) | Topic::Pose(i) | Topic::Cmd(i) | Topic::Event(i) | Topic::Stats(i) => Some(i),
+            Topic::Target | Topic::TargetNow | Topic::Frame | Topic::Log => None,
         }
     }
 }

@@ -151,6 +151,17 @@ pub struct Mission {
     pub object: Option<ObjectSpec>,
     /// Faults `mission run` injects (`[[fault]]`), in file order.
     pub faults: Vec<FaultSpec>,
+    /// Scheduled retargets (`[[retarget]]`), in time order: at `at_s` the world makes the
+    /// target the active one, whatever the sequence of `[[target]]`s had reached — the scripted
+    /// form of an operator's `mission target`.
+    pub retargets: Vec<Retarget>,
+}
+
+/// A `[[retarget]]`: `spec` becomes the active target at `at_s` simulated seconds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Retarget {
+    pub at_s: f64,
+    pub spec: TargetSpec,
 }
 
 impl Mission {
@@ -252,6 +263,21 @@ impl Mission {
             world: Some(raw_world(&self.world)),
             object: self.object.as_ref().map(raw_object),
             fault: self.faults.iter().map(raw_fault).collect(),
+            retarget: self
+                .retargets
+                .iter()
+                .map(|r| {
+                    let t = &r.spec;
+                    RawRetarget {
+                        at_s: r.at_s,
+                        centroid: row(&t.target.centroid),
+                        rotation_deg: t.target.theta.to_degrees(),
+                        axis: (self.dim == Dim::D3).then(|| row(&t.target.axis)),
+                        scale: t.target.scale,
+                        hold_s: t.hold_s,
+                    }
+                })
+                .collect(),
         }
     }
 
@@ -479,6 +505,22 @@ struct RawMission {
     object: Option<RawObject>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     fault: Vec<RawFault>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    retarget: Vec<RawRetarget>,
+}
+
+#[derive(Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+struct RawRetarget {
+    at_s: f64,
+    centroid: Vec<f64>,
+    #[serde(default)]
+    rotation_deg: f64,
+    axis: Option<Vec<f64>>,
+    #[serde(default = "one")]
+    scale: f64,
+    #[serde(default)]
+    hold_s: f64,
 }
 
 #[derive(Deserialize, Serialize)]
@@ -798,6 +840,7 @@ impl MissionBuilder {
             world: Some(raw_world(&self.world)),
             object: self.object.as_ref().map(raw_object),
             fault: self.faults.iter().map(raw_fault).collect(),
+            retarget: Vec::new(),
             name: self.name,
         };
         validate(&file, raw)
@@ -940,23 +983,17 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
     }
     let mut targets = Vec::with_capacity(raw.target.len());
     for (k, t) in raw.target.iter().enumerate() {
-        let f = |name: &str| format!("target[{k}].{name}");
-        let centroid = cx.point(&f("centroid"), &t.centroid, d)?;
-        let theta = cx.finite(&f("rotation_deg"), t.rotation_deg)?.to_radians();
-        let axis = match (&t.axis, dim) {
-            (Some(_), Dim::D2) => return Err(cx.err(f("axis"), "is for 3D shapes only")),
-            (Some(a), Dim::D3) => {
-                let a = cx.point(&f("axis"), a, 3)?;
-                if a.norm() <= 1e-12 {
-                    return Err(cx.err(f("axis"), "has zero length"));
-                }
-                a
-            }
-            (None, _) => Vec3::z(),
-        };
-        let scale = cx.positive(&f("scale"), t.scale)?;
-        let hold_s = cx.non_negative(&f("hold_s"), t.hold_s)?;
-        targets.push(TargetSpec { target: Target::new(centroid, theta, axis, scale), hold_s });
+        let field = format!("target[{k}]");
+        targets.push(validate_target(
+            &cx,
+            &field,
+            dim,
+            &t.centroid,
+            t.rotation_deg,
+            t.axis.as_deref(),
+            t.scale,
+            t.hold_s,
+        )?);
     }
 
     // Tolerances.
@@ -994,6 +1031,24 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
         faults.push(FaultSpec { at_s, action });
     }
 
+    let mut retargets = Vec::with_capacity(raw.retarget.len());
+    for (k, r) in raw.retarget.iter().enumerate() {
+        let field = format!("retarget[{k}]");
+        let at_s = cx.non_negative(&format!("{field}.at_s"), r.at_s)?;
+        if retargets.last().is_some_and(|p: &Retarget| p.at_s > at_s) {
+            return Err(cx.err(format!("{field}.at_s"), "retargets must be in time order"));
+        }
+        if at_s > world.duration_s {
+            return Err(cx.err(
+                format!("{field}.at_s"),
+                format!("{at_s} s is after the mission's end ({} s): it would never happen", world.duration_s),
+            ));
+        }
+        let spec =
+            validate_target(&cx, &field, dim, &r.centroid, r.rotation_deg, r.axis.as_deref(), r.scale, r.hold_s)?;
+        retargets.push(Retarget { at_s, spec });
+    }
+
     let m = Mission {
         name: raw.name,
         dim,
@@ -1006,6 +1061,7 @@ fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
         world,
         object,
         faults,
+        retargets,
     };
     check_upper_bounds(&cx, &m)?;
     Ok(m)
@@ -1058,6 +1114,73 @@ pub mod limits {
         } else {
             Err(format!("{s}: must be a number of milliseconds in (0, 3600000]"))
         }
+    }
+}
+
+/// One target (`field` is `target[k]`, `retarget[k]` or the command line's name): the centroid
+/// in the mission's dimension, an angle, a 3D mission's non-zero axis, a positive scale, a
+/// non-negative hold, each within [`limits`].
+#[allow(clippy::too_many_arguments)]
+fn validate_target(
+    cx: &Ctx<'_>,
+    field: &str,
+    dim: Dim,
+    centroid: &[f64],
+    rotation_deg: f64,
+    axis: Option<&[f64]>,
+    scale: f64,
+    hold_s: f64,
+) -> Result<TargetSpec, SpecError> {
+    use limits::*;
+    let f = |name: &str| format!("{field}.{name}");
+    let centroid = cx.point(&f("centroid"), centroid, dim.n())?;
+    if centroid.amax() > MAX_COORD_M {
+        return Err(cx.err(f("centroid"), format!("must be ≤ {MAX_COORD_M}, got {}", centroid.amax())));
+    }
+    let rotation_deg = cx.finite(&f("rotation_deg"), rotation_deg)?;
+    if rotation_deg.abs() > 36_000.0 {
+        return Err(cx.err(f("rotation_deg"), format!("must be within ±36000°, got {rotation_deg}")));
+    }
+    let axis = match (axis, dim) {
+        (Some(_), Dim::D2) => return Err(cx.err(f("axis"), "is for 3D shapes only")),
+        (Some(a), Dim::D3) => {
+            let a = cx.point(&f("axis"), a, 3)?;
+            if a.norm() <= 1e-12 {
+                return Err(cx.err(f("axis"), "has zero length"));
+            }
+            a
+        }
+        (None, _) => Vec3::z(),
+    };
+    let scale = cx.positive(&f("scale"), scale)?;
+    if scale > MAX_SCALE {
+        return Err(cx.err(f("scale"), format!("must be ≤ {MAX_SCALE}, got {scale}")));
+    }
+    let hold_s = cx.non_negative(&f("hold_s"), hold_s)?;
+    if hold_s > MAX_DURATION_S {
+        return Err(cx.err(f("hold_s"), format!("must be ≤ {MAX_DURATION_S}, got {hold_s}")));
+    }
+    Ok(TargetSpec { target: Target::new(centroid, rotation_deg.to_radians(), axis, scale), hold_s })
+}
+
+impl TargetSpec {
+    /// A target from the command line (`mission target`), checked as a file's `[[target]]` is;
+    /// errors name the option (`--centroid`, `--scale`, …) and `what` (the team) in place of a
+    /// file.
+    pub fn from_args(
+        what: &str,
+        dim: Dim,
+        centroid: &[f64],
+        rotation_deg: f64,
+        axis: Option<&[f64]>,
+        scale: f64,
+        hold_s: f64,
+    ) -> Result<TargetSpec, SpecError> {
+        let cx = Ctx { file: what };
+        validate_target(&cx, "-", dim, centroid, rotation_deg, axis, scale, hold_s).map_err(|mut e| {
+            e.field = format!("--{}", e.field.trim_start_matches("-.").replace('_', "-"));
+            e
+        })
     }
 }
 

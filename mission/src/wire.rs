@@ -11,11 +11,12 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::event::Event;
-use crate::law::Vec3;
+use crate::event::{Event, EventRecord};
+use crate::law::{Target, Vec3};
+use crate::spec::TargetSpec;
 
 /// The protocol version this build speaks. Bump it on any change of [`Envelope`] or [`Body`].
-pub const WIRE_VERSION: u16 = 3;
+pub const WIRE_VERSION: u16 = 4;
 
 /// Commands faster than this (m/s) are implausible and dropped: no robot of this project's
 /// scale moves at a kilometre per second, while the fastest legitimate command (α_G = 10 on a
@@ -40,7 +41,20 @@ pub enum Body {
     /// the world's incarnation (a resumed world is a new one): ticks are compared only within
     /// an epoch, so a resumed world's ticks, which restart at its checkpoint, are not taken for
     /// old ones, and a forged tick cannot outlive the epoch it was forged in. Version 3.
-    Sensed { id: u32, epoch: u64, tick: u64, t: f64, pos: [f64; 3], target: u32, lockstep: bool, members: Vec<u32> },
+    /// `goal` is the active target itself (version 4): the agents steer by what the world
+    /// says this tick, so a retarget takes effect for everyone at the tick the world chose,
+    /// whatever the order in which other messages arrive.
+    Sensed {
+        id: u32,
+        epoch: u64,
+        tick: u64,
+        t: f64,
+        pos: [f64; 3],
+        target: u32,
+        goal: WireTarget,
+        lockstep: bool,
+        members: Vec<u32>,
+    },
     /// Robot `id` → team: its position as sensed at world tick `tick` of world epoch `epoch`.
     Pose { id: u32, epoch: u64, tick: u64, pos: [f64; 3] },
     /// Robot `id` → world: its velocity command computed from its sensing of tick `tick` of
@@ -60,6 +74,107 @@ pub enum Body {
     Stats { id: u32, counters: Counters, dropped_by_reason: BTreeMap<String, u64> },
     /// World → robot (query reply): the mission file's text.
     Mission { toml: String },
+    /// Operator → world, on `target` (`mission target`): switch to `goal` as soon as you can.
+    /// `nonce` is echoed in the world's [`Body::Retargeted`], so the operator knows its own.
+    Retarget { nonce: u64, goal: WireTarget },
+    /// World → anyone, on `target/now`: target `index` is active from tick `tick` (sim time
+    /// `t`) of epoch `epoch`; `nonce` is the operator request it answers (0: the schedule).
+    Retargeted { epoch: u64, nonce: u64, index: u32, tick: u64, t: f64, goal: WireTarget },
+    /// World → observers, on `frame` (a few per second, for `mission view`): tick `tick`'s true
+    /// positions `q` (one per robot), the active target, who is live and who the watchdog
+    /// stopped, and the sample's errors γ, ‖e_0‖, e_θ, e_s (`metrics`, in that order).
+    Frame {
+        epoch: u64,
+        tick: u64,
+        t: f64,
+        target: u32,
+        goal: WireTarget,
+        live: Vec<u32>,
+        stopped: Vec<u32>,
+        inside: bool,
+        q: Vec<[f64; 3]>,
+        metrics: [f64; 4],
+    },
+    /// World → observers, on `log`: a line the world wrote to `events.jsonl`.
+    Log {
+        #[serde(with = "record_as_json")]
+        record: EventRecord,
+    },
+}
+
+/// A target on the wire: the similarity of [`crate::law::Target`] (q_0d, θ_d about `axis`,
+/// s_d) and the hold of [`crate::spec::TargetSpec`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WireTarget {
+    pub centroid: [f64; 3],
+    /// Radians.
+    pub theta: f64,
+    pub axis: [f64; 3],
+    pub scale: f64,
+    pub hold_s: f64,
+}
+
+impl From<&TargetSpec> for WireTarget {
+    fn from(t: &TargetSpec) -> WireTarget {
+        WireTarget {
+            centroid: to_wire(t.target.centroid),
+            theta: t.target.theta,
+            axis: to_wire(t.target.axis),
+            scale: t.target.scale,
+            hold_s: t.hold_s,
+        }
+    }
+}
+
+impl WireTarget {
+    /// The target spec it carries (call [`WireTarget::check`] first: decoding does).
+    pub fn spec(&self) -> TargetSpec {
+        TargetSpec {
+            target: Target {
+                centroid: from_wire(self.centroid),
+                theta: self.theta,
+                axis: from_wire(self.axis),
+                scale: self.scale,
+            },
+            hold_s: self.hold_s,
+        }
+    }
+
+    /// Finite, a centroid within [`MAX_PLAUSIBLE_COORD`], a unit axis, a scale in (0, 10⁶]
+    /// and a hold in [0, 10⁶] s: the bounds a mission file's targets have.
+    pub fn check(&self) -> Result<(), WireError> {
+        check_pos(&self.centroid)?;
+        let all = [self.theta, self.scale, self.hold_s].into_iter().chain(self.axis);
+        if !all.clone().all(f64::is_finite) {
+            return Err(WireError::NotFinite);
+        }
+        if (from_wire(self.axis).norm() - 1.0).abs() > 1e-9 {
+            return Err(WireError::Implausible("target axis not a unit vector"));
+        }
+        if !(self.scale > 0.0 && self.scale <= crate::spec::limits::MAX_SCALE) {
+            return Err(WireError::Implausible("target scale out of range"));
+        }
+        if !(0.0..=crate::spec::limits::MAX_DURATION_S).contains(&self.hold_s) || self.theta.abs() > 1e3 {
+            return Err(WireError::Implausible("target hold or angle out of range"));
+        }
+        Ok(())
+    }
+}
+
+/// The records' event line travels as its JSON text, like [`Body::Event`]'s event.
+mod record_as_json {
+    use serde::{de::Error as _, Deserialize, Deserializer, Serializer};
+
+    use crate::event::EventRecord;
+
+    pub fn serialize<S: Serializer>(e: &EventRecord, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&serde_json::to_string(e).map_err(serde::ser::Error::custom)?)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<EventRecord, D::Error> {
+        let text = String::deserialize(d)?;
+        serde_json::from_str(&text).map_err(D::Error::custom)
+    }
 }
 
 /// An [`Event`] travels as its JSON text (the `events.jsonl` form): bincode cannot carry the
@@ -206,9 +321,10 @@ fn check_pos(p: &[f64; 3]) -> Result<(), WireError> {
 
 fn validate(body: &Body, n: usize) -> Result<(), WireError> {
     match body {
-        Body::Sensed { id, t, pos, members, .. } => {
+        Body::Sensed { id, t, pos, members, goal, .. } => {
             check_id(*id, n)?;
             check_pos(pos)?;
+            goal.check()?;
             if !t.is_finite() {
                 return Err(WireError::NotFinite);
             }
@@ -260,6 +376,30 @@ fn validate(body: &Body, n: usize) -> Result<(), WireError> {
             Ok(())
         }
         Body::Mission { .. } => Ok(()),
+        Body::Retarget { goal, .. } => goal.check(),
+        Body::Retargeted { goal, t, .. } => {
+            if !t.is_finite() {
+                return Err(WireError::NotFinite);
+            }
+            goal.check()
+        }
+        Body::Frame { t, goal, live, stopped, q, metrics, .. } => {
+            goal.check()?;
+            if !t.is_finite() || !metrics.iter().all(|x| x.is_finite()) {
+                return Err(WireError::NotFinite);
+            }
+            if q.len() != n {
+                return Err(WireError::Implausible("frame of another team size"));
+            }
+            q.iter().try_for_each(check_pos)?;
+            live.iter().chain(stopped).try_for_each(|&i| check_id(i, n))
+        }
+        Body::Log { record } => {
+            if serde_json::to_string(record).map_or(true, |t| t.len() > MAX_EVENT_BYTES) {
+                return Err(WireError::Implausible("event too large"));
+            }
+            Ok(())
+        }
     }
 }
 
@@ -271,15 +411,21 @@ pub fn body_id(body: &Body) -> Option<u32> {
         | Body::Command { id, .. }
         | Body::Event { id, .. }
         | Body::Stats { id, .. } => Some(*id),
-        Body::Mission { .. } => None,
+        Body::Mission { .. }
+        | Body::Retarget { .. }
+        | Body::Retargeted { .. }
+        | Body::Frame { .. }
+        | Body::Log { .. } => None,
     }
 }
 
-/// Decodes, validates, and checks that the body's id equals the id in its key.
-pub fn decode_for_key(bytes: &[u8], team: &str, n: usize, key_id: u32) -> Result<Body, WireError> {
+/// Decodes, validates, and checks that the body's id equals the id in its key (a key without
+/// an id, such as `target`, takes only a body without one).
+pub fn decode_for_key(bytes: &[u8], team: &str, n: usize, key_id: Option<u32>) -> Result<Body, WireError> {
     let body = decode(bytes, team, n)?;
-    match body_id(&body) {
-        Some(id) if id != key_id => Err(WireError::KeyMismatch { key: key_id, body: id }),
+    match (body_id(&body), key_id) {
+        (Some(id), Some(key)) if id != key => Err(WireError::KeyMismatch { key, body: id }),
+        (Some(id), None) => Err(WireError::KeyMismatch { key: u32::MAX, body: id }),
         _ => Ok(body),
     }
 }
@@ -311,6 +457,7 @@ mod tests {
             t: 0.09,
             pos: [0.1 + 0.2, 1e-300, -0.0],
             target: 1,
+            goal: WireTarget { centroid: [1.0, 2.0, 0.0], theta: 0.5, axis: [0.0, 0.0, 1.0], scale: 2.0, hold_s: 0.0 },
             lockstep: true,
             members: vec![0, 1, 3],
         };
@@ -334,7 +481,7 @@ mod tests {
         assert_eq!(decode(&nan, "team", 3), Err(WireError::NotFinite));
         let fast = encode("team", &Body::Command { id: 0, epoch: 1, tick: 0, vel: [1e9, 0.0, 0.0] });
         assert!(matches!(decode(&fast, "team", 3), Err(WireError::Implausible(_))));
-        assert!(matches!(decode_for_key(&good, "team", 3, 1), Err(WireError::KeyMismatch { key: 1, body: 2 })));
+        assert!(matches!(decode_for_key(&good, "team", 3, Some(1)), Err(WireError::KeyMismatch { key: 1, body: 2 })));
         assert!(decode(&[], "team", 3).is_err());
         let forged = encode(
             "team",

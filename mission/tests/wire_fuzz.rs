@@ -2,7 +2,7 @@
 //! always valid (finite, in range, of the right team). Run with more cases by setting
 //! `PROPTEST_CASES=100000 cargo test -p mission --test wire_fuzz`.
 
-use mission::wire::{self, Body, Counters, WireError};
+use mission::wire::{self, Body, Counters, WireError, WireTarget};
 use proptest::prelude::*;
 
 const TEAM: &str = "fuzz-team";
@@ -17,6 +17,7 @@ fn valid_bodies() -> Vec<Body> {
             t: 0.07,
             pos: [1.0, -2.0, 0.0],
             target: 0,
+            goal: GOAL,
             lockstep: true,
             members: vec![0, 2, 5],
         },
@@ -29,14 +30,36 @@ fn valid_bodies() -> Vec<Body> {
             dropped_by_reason: Default::default(),
         },
         Body::Mission { toml: "name = \"x\"".into() },
+        Body::Retarget { nonce: 7, goal: GOAL },
+        Body::Retargeted { epoch: 1, nonce: 7, index: 1, tick: 8, t: 0.08, goal: GOAL },
+        Body::Frame {
+            epoch: 1,
+            tick: 8,
+            t: 0.08,
+            target: 1,
+            goal: GOAL,
+            live: vec![0, 1],
+            stopped: vec![2],
+            inside: false,
+            q: vec![[0.0, 1.0, 0.0]; N],
+            metrics: [0.1, 0.2, 0.3, 0.4],
+        },
     ]
+}
+
+const GOAL: WireTarget =
+    WireTarget { centroid: [1.0, 2.0, 0.0], theta: 0.5, axis: [0.0, 0.0, 1.0], scale: 1.5, hold_s: 0.0 };
+
+fn goal_ok(g: &WireTarget) {
+    assert!(g.check().is_ok(), "{g:?}");
 }
 
 /// What an accepted message must satisfy, whatever bytes produced it.
 fn assert_trustworthy(b: &Body) {
     let finite = |p: &[f64; 3]| p.iter().all(|x| x.is_finite());
     match b {
-        Body::Sensed { id, pos, t, members, .. } => {
+        Body::Sensed { id, pos, t, members, goal, .. } => {
+            goal_ok(goal);
             assert!((*id as usize) < N && finite(pos) && t.is_finite());
             assert!(members.iter().all(|m| (*m as usize) < N));
         }
@@ -46,7 +69,13 @@ fn assert_trustworthy(b: &Body) {
             assert!(vel.iter().map(|v| v * v).sum::<f64>().sqrt() <= wire::MAX_PLAUSIBLE_SPEED);
         }
         Body::Event { id, .. } | Body::Stats { id, .. } => assert!((*id as usize) < N),
-        Body::Mission { .. } => {}
+        Body::Mission { .. } | Body::Log { .. } => {}
+        Body::Retarget { goal, .. } | Body::Retargeted { goal, .. } => goal_ok(goal),
+        Body::Frame { goal, q, live, stopped, metrics, .. } => {
+            goal_ok(goal);
+            assert!(q.len() == N && q.iter().all(finite) && metrics.iter().all(|x| x.is_finite()));
+            assert!(live.iter().chain(stopped).all(|&i| (i as usize) < N));
+        }
     }
 }
 
@@ -64,7 +93,7 @@ proptest! {
     }
 
     #[test]
-    fn mutated_valid_messages_never_panic(which in 0usize..6, flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..6), cut in any::<usize>()) {
+    fn mutated_valid_messages_never_panic(which in 0usize..9, flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..6), cut in any::<usize>()) {
         let mut bytes = wire::encode(TEAM, &valid_bodies()[which]);
         for (at, x) in flips {
             let i = at % bytes.len();

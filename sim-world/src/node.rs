@@ -19,13 +19,14 @@
 
 use std::collections::{BTreeSet, VecDeque};
 
+use mission::event::RetargetBy;
 use mission::event::{Event, EventRecord, Source};
 use mission::keys::{Keys, Token, TokenTable, Topic};
 use mission::law::Vec3;
 use mission::link::{DelayQueue, LinkModel};
 pub use mission::node::{Input, Transmit};
 use mission::rng::{stream, Rng};
-use mission::wire::{self, Body, Counters};
+use mission::wire::{self, Body, Counters, WireTarget};
 use mission::Mission;
 use serde::{Deserialize, Serialize};
 
@@ -65,6 +66,9 @@ pub struct WorldConfig {
     pub status_every_s: Option<f64>,
     /// ms since the Unix epoch at `now = 0`.
     pub unix_origin_ms: u64,
+    /// Simulated seconds between the [`Body::Frame`]s for observers (`mission view`), which
+    /// also get every event as a [`Body::Log`]; `None` publishes neither (the simulator).
+    pub frame_every_s: Option<f64>,
 }
 
 impl WorldConfig {
@@ -78,9 +82,14 @@ impl WorldConfig {
             checkpoint_every_s: Some(0.25),
             status_every_s: None,
             unix_origin_ms,
+            frame_every_s: Some(FRAME_EVERY_S),
         }
     }
 }
+
+/// Observers get 20 frames per simulated second: smooth enough to watch, and at most a
+/// twentieth of the sensing traffic at 100 Hz whatever the team's size.
+pub const FRAME_EVERY_S: f64 = 0.05;
 
 /// Something for the driver's files and terminal.
 #[derive(Clone, Debug)]
@@ -126,8 +135,16 @@ impl Checkpoint {
     pub fn check(&self, mission: &Mission) -> Result<(), Mismatch> {
         World::new(mission).check(&self.world)?;
         let p = &self.progress;
-        if p.reached_at.len() != mission.targets.len() || p.active >= mission.targets.len() {
+        let n_targets = mission.targets.len() + p.added.len();
+        if p.reached_at.len() != n_targets
+            || p.active >= n_targets
+            || p.scheduled != mission.retargets.len()
+            || p.scheduled_done > p.scheduled
+        {
             return Err(Mismatch("its targets do not match the mission's".into()));
+        }
+        if p.added.iter().any(|g| g.check().is_err()) {
+            return Err(Mismatch("a retarget in it is not a valid target".into()));
         }
         if let Some(&i) = self.live.iter().find(|&&i| i as usize >= mission.n()) {
             return Err(Mismatch(format!("robot {i} is live in it but outside the mission")));
@@ -227,7 +244,12 @@ pub struct WorldNode {
     next_log: f64,
     transmits: VecDeque<Transmit>,
     outputs: VecDeque<Output>,
+    /// The last operator retargets' announcements, to answer a repeated request again.
+    announced: VecDeque<Body>,
 }
+
+/// How many answered retarget requests are remembered.
+const ANNOUNCED_KEPT: usize = 16;
 
 impl WorldNode {
     /// A fresh world at `now`, waiting for its team.
@@ -271,6 +293,7 @@ impl WorldNode {
             next_log: now,
             transmits: VecDeque::new(),
             outputs: VecDeque::new(),
+            announced: VecDeque::new(),
             cfg,
             mission,
         };
@@ -431,13 +454,7 @@ impl WorldNode {
                 }
                 *tokens -= 1.0;
                 let t = Some(self.world.time());
-                self.outputs.push_back(Output::Event(EventRecord {
-                    t,
-                    unix_ms,
-                    source: Source::Agent,
-                    id: Some(id),
-                    event,
-                }));
+                self.record(EventRecord { t, unix_ms, source: Source::Agent, id: Some(id), event });
             }
             (Topic::Stats(_), Body::Stats { id, counters, dropped_by_reason }) => {
                 self.stats.agents.insert(id, counters);
@@ -445,6 +462,26 @@ impl WorldNode {
                     self.stats.agents_dropped_by_reason.remove(&id);
                 } else {
                     self.stats.agents_dropped_by_reason.insert(id, dropped_by_reason);
+                }
+            }
+            (Topic::Target, Body::Retarget { nonce, goal }) => {
+                self.stats.counters.received += 1;
+                // The wire checked the numbers; the dimension is the mission's.
+                let flat = goal.centroid[2] == 0.0 && goal.axis == [0.0, 0.0, 1.0];
+                if self.mission.dim == mission::Dim::D2 && !flat {
+                    self.drop_msg("target-not-planar");
+                } else if self.phase == Phase::Done {
+                    self.drop_msg("target-after-end");
+                } else if let Some(a) =
+                    self.announced.iter().find(|a| matches!(a, Body::Retargeted { nonce: n, .. } if *n == nonce))
+                {
+                    // The operator asks again (it had not heard us yet): the same answer, not a
+                    // second retarget.
+                    let body = a.clone();
+                    self.transmits.push_back(Transmit { topic: Topic::TargetNow, body });
+                } else if self.reach.requested() != Some(nonce) {
+                    tracing::info!(nonce, ?goal, "retarget requested");
+                    self.reach.request(nonce, goal.spec());
                 }
             }
             _ => self.drop_msg("wrong-body-for-key"),
@@ -563,6 +600,21 @@ impl WorldNode {
         }
         let live = self.live();
         let sample = self.reach.sample(k, self.world.time(), self.world.positions(), &live);
+        if let Some(r) = sample.retarget {
+            let goal = WireTarget::from(&r.goal);
+            let (index, nonce, t) = (r.index, r.nonce, sample.t);
+            self.event(now, None, Event::Retarget { target: index, tick: k, by: r.by, nonce, goal });
+            if r.by == RetargetBy::Operator || self.cfg.frame_every_s.is_some() {
+                let body = Body::Retargeted { epoch: self.epoch, nonce, index: index as u32, tick: k, t, goal };
+                if r.by == RetargetBy::Operator {
+                    if self.announced.len() == ANNOUNCED_KEPT {
+                        self.announced.pop_front();
+                    }
+                    self.announced.push_back(body.clone());
+                }
+                self.transmits.push_back(Transmit { topic: Topic::TargetNow, body });
+            }
+        }
         if sample.live != self.prev_live {
             self.event(now, None, Event::LiveSet { live: sample.live.clone() });
         }
@@ -584,11 +636,20 @@ impl WorldNode {
         if let Some(j) = sample.reached {
             self.event(now, None, Event::TargetReached { target: j });
         }
+        if let Some(every_s) = self.cfg.frame_every_s {
+            let every = ((every_s / self.mission.dt()).round() as u64).max(1);
+            if (k - k0).is_multiple_of(every) || sample.retarget.is_some() || k >= self.mission.steps() {
+                self.frame(&sample);
+            }
+        }
         if let Some(every) = self.cfg.status_every_s.filter(|_| now >= self.next_status) {
             self.outputs.push_back(Output::Status(Status::of(&sample, self.mission.n())));
             self.next_status = now + every;
         }
         let done = self.reach.progress().done() && !self.cfg.full_duration;
+        if done && self.cfg.frame_every_s.is_some() {
+            self.frame(&sample);
+        }
         self.last_sample = Some(sample);
         if done || k >= self.mission.steps() {
             self.finish(now, false);
@@ -628,6 +689,7 @@ impl WorldNode {
                     t: self.world.time(),
                     pos: wire::to_wire(pos),
                     target: self.reach.progress().active as u32,
+                    goal: WireTarget::from(&self.reach.active_target()),
                     lockstep: self.cfg.lockstep,
                     members: members.clone(),
                 },
@@ -668,6 +730,25 @@ impl WorldNode {
         }
         self.world.step(&u);
         self.begin_tick(now);
+    }
+
+    /// A frame of `sample` for observers: the true positions, who is live and stopped, the
+    /// active target and the errors.
+    fn frame(&mut self, sample: &Sample) {
+        let m = &sample.metrics;
+        let body = Body::Frame {
+            epoch: self.epoch,
+            tick: sample.k,
+            t: sample.t,
+            target: sample.target as u32,
+            goal: WireTarget::from(&self.reach.active_target()),
+            live: sample.live.clone(),
+            stopped: (0..self.mission.n() as u32).filter(|&i| self.stopped[i as usize]).collect(),
+            inside: sample.inside,
+            q: self.world.positions().iter().map(|&p| wire::to_wire(p)).collect(),
+            metrics: [m.gamma, m.e_0.norm(), m.e_theta, m.e_s].map(|x| if x.is_finite() { x } else { 0.0 }),
+        };
+        self.transmits.push_back(Transmit { topic: Topic::Frame, body });
     }
 
     fn checkpoint(&self, now: f64) -> Checkpoint {
@@ -721,11 +802,11 @@ impl WorldNode {
             faults_not_applied: Vec::new(),
             security: None,
         };
+        self.transmits.retain(|t| matches!(t.topic, Topic::Frame | Topic::Log | Topic::TargetNow));
+        self.delayed_sense.clear();
         self.event(now, None, Event::WorldEnd { converged, interrupted });
         self.outputs.push_back(Output::Done(Box::new(summary)));
         self.phase = Phase::Done;
-        self.transmits.clear();
-        self.delayed_sense.clear();
     }
 
     fn unix_ms(&self, now: f64) -> u64 {
@@ -736,6 +817,14 @@ impl WorldNode {
         event.log(Source::World, id);
         let rec =
             EventRecord { t: Some(self.world.time()), unix_ms: self.unix_ms(now), source: Source::World, id, event };
+        self.record(rec);
+    }
+
+    /// One line for `events.jsonl`, and for observers.
+    fn record(&mut self, rec: EventRecord) {
+        if self.cfg.frame_every_s.is_some() {
+            self.transmits.push_back(Transmit { topic: Topic::Log, body: Body::Log { record: rec.clone() } });
+        }
         self.outputs.push_back(Output::Event(rec));
     }
 }
@@ -865,7 +954,9 @@ mod tests {
             w.handle(0.0, Input::Liveliness { key: &keys.alive(i, "z"), up: true });
         }
         assert!(w.is_stepping());
-        let sense = |w: &mut WorldNode| std::iter::from_fn(|| w.poll_transmit()).count();
+        let sense = |w: &mut WorldNode| {
+            std::iter::from_fn(|| w.poll_transmit()).filter(|t| matches!(t.topic, Topic::Sense(_))).count()
+        };
         assert_eq!(sense(&mut w), 3);
         let e = w.epoch();
         let cmd =
@@ -880,5 +971,80 @@ mod tests {
         assert_eq!(sense(&mut w), 3);
         w.handle(0.3, cmd(2));
         assert_eq!(w.k(), 1);
+    }
+}
+
+#[cfg(test)]
+mod retarget_tests {
+    use super::*;
+
+    fn world() -> WorldNode {
+        let text =
+            "name = \"t\"\n[shape]\npoints = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]\n[[target]]\ncentroid = [2.0, 0.0]\n\
+                    [control]\nlaw = \"decoupled\"\nrate_hz = 100.0\n";
+        let m = Mission::parse("t.toml", text).unwrap();
+        let mut w =
+            WorldNode::new(m, WorldConfig { wait_agents_s: 0.0, ..WorldConfig::process(false, true, 0) }, 0.0).unwrap();
+        w.handle(0.0, Input::Liveliness { key: "deformo/t/alive/0/z", up: true });
+        w
+    }
+
+    fn goal(x: f64, z: f64) -> WireTarget {
+        WireTarget { centroid: [x, 1.0, z], theta: 0.3, axis: [0.0, 0.0, 1.0], scale: 2.0, hold_s: 0.0 }
+    }
+
+    fn drain(w: &mut WorldNode) -> Vec<Transmit> {
+        std::iter::from_fn(|| w.poll_transmit()).collect()
+    }
+
+    #[test]
+    fn an_operator_request_takes_effect_at_the_next_tick_for_everyone_once() {
+        let mut w = world();
+        drain(&mut w);
+        let ask = |w: &mut WorldNode, nonce, g| {
+            let payload = wire::encode("t", &Body::Retarget { nonce, goal: g });
+            w.handle(0.001, Input::Message { key: "deformo/t/target", payload: &payload });
+        };
+        ask(&mut w, 7, goal(3.0, 0.0));
+        ask(&mut w, 7, goal(3.0, 0.0)); // asked again before the tick: still one request
+        assert!(drain(&mut w).is_empty(), "nothing changes before the next tick");
+        w.handle_timeout(0.0101);
+        let out = drain(&mut w);
+        let announced: Vec<&Body> = out.iter().filter(|t| t.topic == Topic::TargetNow).map(|t| &t.body).collect();
+        assert!(
+            matches!(announced[..], [Body::Retargeted { nonce: 7, index: 1, tick: 1, .. }]),
+            "one announcement of target 1 from tick 1: {announced:?}"
+        );
+        // Tick 1's sensing carries the new goal and index.
+        let sensed = out.iter().find(|t| t.topic == Topic::Sense(0)).expect("tick 1's sensing");
+        assert!(matches!(&sensed.body, Body::Sensed { tick: 1, target: 1, goal: g, .. } if *g == goal(3.0, 0.0)));
+        let events: Vec<Output> = std::iter::from_fn(|| w.poll_output()).collect();
+        let retargets = events
+            .iter()
+            .filter(|o| {
+                matches!(
+                    o,
+                    Output::Event(EventRecord {
+                        event: Event::Retarget { target: 1, tick: 1, by: RetargetBy::Operator, nonce: 7, .. },
+                        ..
+                    })
+                )
+            })
+            .count();
+        assert_eq!(retargets, 1);
+        // The operator did not hear the answer and asks again: the same answer, no new target.
+        ask(&mut w, 7, goal(3.0, 0.0));
+        let again = drain(&mut w);
+        assert!(matches!(
+            again[..],
+            [Transmit { topic: Topic::TargetNow, body: Body::Retargeted { nonce: 7, index: 1, tick: 1, .. } }]
+        ));
+        w.handle_timeout(0.0201);
+        assert_eq!(w.progress().reached_at.len(), 2, "one retarget, not two");
+        // A goal off the plane of a 2D team is refused and counted.
+        ask(&mut w, 8, goal(3.0, 1.0));
+        w.handle_timeout(0.0301);
+        assert_eq!(w.progress().reached_at.len(), 2);
+        assert_eq!(w.stats().dropped_by_reason.get("target-not-planar"), Some(&1));
     }
 }

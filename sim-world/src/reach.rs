@@ -1,7 +1,9 @@
 //! When is a target reached? The tolerances of the mission, normalised by the target's size,
 //! and the sequencing of consecutive targets.
 
+use mission::event::RetargetBy;
 use mission::law::{Formation, Metrics, Vec3};
+use mission::wire::WireTarget;
 use mission::{Mission, TargetSpec, Tolerance};
 use serde::Serialize;
 
@@ -30,6 +32,11 @@ pub struct TargetOutcome {
 }
 
 /// Tracks the active target through the sequence.
+///
+/// The run's target list is the mission's `[[target]]`s followed by every retarget in the order
+/// it happened (`added`): a retarget appends its target and makes it the active one, skipping
+/// what was left of the sequence. The run is done when the last target of the list is reached
+/// and no scheduled retarget is still to come.
 #[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
 pub struct Progress {
     /// Index of the active target (stays on the last one once all are reached).
@@ -38,21 +45,47 @@ pub struct Progress {
     pub inside_since: Option<f64>,
     /// Reach time of each target, in order.
     pub reached_at: Vec<Option<f64>>,
+    /// The targets retargets appended, in order (index = mission targets + position).
+    #[serde(default)]
+    pub added: Vec<WireTarget>,
+    /// How many of the mission's `[[retarget]]`s have happened.
+    #[serde(default)]
+    pub scheduled_done: usize,
+    /// How many the mission has.
+    #[serde(default)]
+    pub scheduled: usize,
 }
 
 impl Progress {
     pub fn new(n_targets: usize) -> Progress {
-        Progress { active: 0, inside_since: None, reached_at: vec![None; n_targets] }
+        Progress {
+            active: 0,
+            inside_since: None,
+            reached_at: vec![None; n_targets],
+            added: Vec::new(),
+            scheduled_done: 0,
+            scheduled: 0,
+        }
     }
 
-    /// Whether every target was reached.
+    /// Whether the last target given was reached and no scheduled retarget is to come.
     pub fn done(&self) -> bool {
-        self.reached_at.iter().all(Option::is_some)
+        self.reached_at.last().is_some_and(Option::is_some) && self.scheduled_done == self.scheduled
     }
 
-    /// Feeds the sample at time `t`; returns `Some(k)` when target k was just reached.
-    pub fn observe(&mut self, t: f64, inside: bool, targets: &[TargetSpec]) -> Option<usize> {
-        if self.done() {
+    /// Appends `goal` and makes it the active target; returns its index.
+    fn retarget(&mut self, goal: WireTarget) -> usize {
+        self.added.push(goal);
+        self.reached_at.push(None);
+        self.active = self.reached_at.len() - 1;
+        self.inside_since = None;
+        self.active
+    }
+
+    /// Feeds the sample at time `t`, inside (or not) the active target whose hold is `hold_s`;
+    /// returns `Some(k)` when target k was just reached.
+    pub fn observe(&mut self, t: f64, inside: bool, hold_s: f64) -> Option<usize> {
+        if self.reached_at[self.active].is_some() {
             return None;
         }
         if !inside {
@@ -61,11 +94,11 @@ impl Progress {
         }
         let since = *self.inside_since.get_or_insert(t);
         // A hold of 0 s counts at the first sample inside; the 1e-9 absorbs t = k·dt rounding.
-        if t - since + 1e-9 >= targets[self.active].hold_s {
+        if t - since + 1e-9 >= hold_s {
             let k = self.active;
             self.reached_at[k] = Some(t);
             self.inside_since = None;
-            if k + 1 < targets.len() {
+            if k + 1 < self.reached_at.len() {
                 self.active = k + 1;
             }
             return Some(k);
@@ -110,6 +143,18 @@ pub struct Sample {
     pub live: Vec<u32>,
     /// Whether the live sub-team is within tolerance of the active target.
     pub inside: bool,
+    /// The retarget that made `target` active at this sample, if one did.
+    pub retarget: Option<Retargeted>,
+}
+
+/// A retarget that happened at a sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Retargeted {
+    pub index: usize,
+    pub by: RetargetBy,
+    /// The operator's request it answers (0 for the schedule).
+    pub nonce: u64,
+    pub goal: TargetSpec,
 }
 
 /// Judges samples against the targets: the one measurement of "reached" for the simulator and
@@ -124,6 +169,8 @@ pub struct Reach {
     progress: Progress,
     tolerance: Tolerance,
     size: f64,
+    /// An operator's retarget, applied at the next sample.
+    requested: Option<(u64, TargetSpec)>,
 }
 
 impl Reach {
@@ -133,10 +180,37 @@ impl Reach {
             size: shape_size(&full),
             full,
             sub: (Vec::new(), None),
-            progress: Progress::new(mission.targets.len()),
+            progress: Progress { scheduled: mission.retargets.len(), ..Progress::new(mission.targets.len()) },
             tolerance: mission.reach_tolerance(),
             mission: mission.clone(),
+            requested: None,
         }
+    }
+
+    /// Target `j` of the run's list (the mission's, then the retargets').
+    pub fn target(&self, j: usize) -> Option<TargetSpec> {
+        let n = self.mission.targets.len();
+        if j < n {
+            Some(self.mission.targets[j])
+        } else {
+            self.progress.added.get(j - n).map(WireTarget::spec)
+        }
+    }
+
+    /// The active target.
+    pub fn active_target(&self) -> TargetSpec {
+        self.target(self.progress.active).expect("the active target is in the list")
+    }
+
+    /// An operator asks for `goal` (request `nonce`): it becomes active at the next sample, so
+    /// that every robot's sensing of that tick carries it. A later request before then wins.
+    pub fn request(&mut self, nonce: u64, goal: TargetSpec) {
+        self.requested = Some((nonce, goal));
+    }
+
+    /// The nonce of the request waiting for the next sample, if one is.
+    pub fn requested(&self) -> Option<u64> {
+        self.requested.map(|(n, _)| n)
     }
 
     pub fn progress(&self) -> &Progress {
@@ -159,8 +233,9 @@ impl Reach {
             let f = Formation::sub_team(self.mission.dim, &self.mission.shape, &ids).ok();
             self.sub = (live.to_vec(), f);
         }
+        let retarget = self.retarget_due(t);
         let target = self.progress.active;
-        let spec = self.mission.targets[target];
+        let spec = self.active_target();
         let (metrics, inside) = match &self.sub.1 {
             Some(f) if live.len() < n => {
                 let qs: Vec<Vec3> = live.iter().map(|&i| q[i as usize]).collect();
@@ -172,7 +247,26 @@ impl Reach {
                 (m, live.len() == n && within(&m, n, self.size, &spec, &self.tolerance))
             }
         };
-        let reached = self.progress.observe(t, inside, &self.mission.targets);
-        Sample { k, t, metrics, target, reached, live: live.to_vec(), inside }
+        let reached = self.progress.observe(t, inside, spec.hold_s);
+        Sample { k, t, metrics, target, reached, live: live.to_vec(), inside, retarget }
+    }
+
+    /// The retarget due at time `t`, applied: the schedule's next one once its time has come
+    /// (the 1e-9 absorbs t = k·dt rounding, as the hold does), else an operator's request.
+    /// At most one per sample: two due at once take consecutive ticks, each announced.
+    fn retarget_due(&mut self, t: f64) -> Option<Retargeted> {
+        let p = &mut self.progress;
+        let (by, nonce, goal) = match self.mission.retargets.get(p.scheduled_done) {
+            Some(r) if r.at_s <= t + 1e-9 => {
+                p.scheduled_done += 1;
+                (RetargetBy::Schedule, 0, r.spec)
+            }
+            _ => {
+                let (nonce, goal) = self.requested.take()?;
+                (RetargetBy::Operator, nonce, goal)
+            }
+        };
+        let index = p.retarget(WireTarget::from(&goal));
+        Some(Retargeted { index, by, nonce, goal })
     }
 }

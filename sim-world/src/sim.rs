@@ -174,7 +174,7 @@ impl Simulation {
     pub fn step(&mut self) {
         match &mut self.engine {
             Engine::Closed(c) => {
-                let target = c.mission.targets[c.reach.progress().active].target;
+                let target = c.reach.active_target().target;
                 c.mission.controller.commands(&c.formation, &target, c.world.positions(), &mut c.u);
                 c.world.step(&c.u);
             }

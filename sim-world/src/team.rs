@@ -138,6 +138,7 @@ impl Team {
             checkpoint_every_s: None,
             status_every_s: None,
             unix_origin_ms: UNIX_ORIGIN_MS,
+            frame_every_s: None,
         };
         let n = mission.n();
         let mut team = Team {

@@ -246,3 +246,51 @@ fn free_running_simulate_times_a_hang_as_the_processes_do() {
     assert!(near(stop.watchdog_stop_s, 0.1), "{stop:?}");
     assert!(s.faults[1].detection_s.is_some_and(|d| d <= 0.011), "{:?}", s.faults[1]);
 }
+
+#[test]
+fn a_scheduled_retarget_switches_the_world_and_every_agent_at_one_tick() {
+    // Two `[[retarget]]`s, 0.5 s apart, both before the first target is reached. The lockstep
+    // team (every agent steering by the goal its tick-k sensing carries) must equal the closed
+    // form (one process, one target table) bit for bit at every tick: an agent that switched a
+    // tick early or late would show at once. Then the team reaches the last target.
+    use mission::{Retarget, Target, TargetSpec, Vec3};
+    for (file, axis) in [("hexagon.toml", Vec3::z()), ("fingertips-3d-similarity.toml", Vec3::new(1.0, 1.0, 0.5))] {
+        let mut m = mission(file, 15.0);
+        let first = m.targets[0].target;
+        let goal = |dx: f64, theta: f64, scale: f64| TargetSpec {
+            target: Target::new(first.centroid + Vec3::new(dx, -dx, 0.0), theta, axis, scale),
+            hold_s: 0.0,
+        };
+        m.retargets = vec![
+            Retarget { at_s: 1.0, spec: goal(1.5, 0.7, 1.4) },
+            Retarget { at_s: 1.5, spec: goal(-0.5, -0.4, 0.8) },
+        ];
+        let mut team = Team::with_bus_delay(&m, true, 0.003, 0.002, 1).unwrap();
+        let mut sim = Simulation::closed_form(&m);
+        let mut switched = Vec::new();
+        for k in 0..=m.steps() {
+            let expected = sim.observe();
+            assert_eq!(team.world().world().positions(), sim.positions(), "{file}: positions differ at step {k}");
+            while let Some(o) = team.poll_output() {
+                match o {
+                    Output::Record(r) => assert_eq!(r.sample.target, expected.target, "{file}: target at {k}"),
+                    Output::Event(EventRecord { event: Event::Retarget { target, tick, .. }, .. }) => {
+                        switched.push((target, tick))
+                    }
+                    _ => {}
+                }
+            }
+            if k == m.steps() || sim.progress().done() {
+                break;
+            }
+            assert!(team.step(), "{file}: lockstep stalled at tick {k}");
+            sim.step();
+        }
+        let n = m.targets.len();
+        assert_eq!(switched, vec![(n, 100), (n + 1, 150)], "{file}: the world switched at its scheduled ticks");
+        let p = sim.progress();
+        assert!(p.done(), "{file}: the last target was not reached in 15 s: {p:?}");
+        assert_eq!(p.reached_at.len(), n + 2);
+        assert!(p.reached_at[n].is_none() && p.reached_at[n + 1].is_some(), "{file}: {p:?}");
+    }
+}

@@ -29,7 +29,7 @@ import time
 
 import zenoh
 
-WIRE_VERSION = 3
+WIRE_VERSION = 4
 
 
 def varint(x):
@@ -56,8 +56,13 @@ def message(team, variant, fields, version=WIRE_VERSION):
     return varint(version) + string(team) + varint(variant) + fields
 
 
+def goal(centroid=(0.0, 0.0, 0.0), theta=0.0, axis=(0.0, 0.0, 1.0), scale=1.0, hold_s=0.0):
+    """A WireTarget: centroid, theta (rad), axis, scale, hold_s."""
+    return f64s(*centroid) + f64s(theta) + f64s(*axis) + f64s(scale, hold_s)
+
+
 def sensed(team, i, epoch, tick, pos=(0.0, 0.0, 0.0), members=()):
-    body = varint(i) + varint(epoch) + varint(tick) + f64s(0.0) + f64s(*pos) + varint(0) + b"\x00"
+    body = varint(i) + varint(epoch) + varint(tick) + f64s(0.0) + f64s(*pos) + varint(0) + goal() + b"\x00"
     body += varint(len(members)) + b"".join(varint(m) for m in members)
     return message(team, 0, body)
 
@@ -82,6 +87,11 @@ def stats(team, i, reasons):
 
 def mission_reply(team, toml):
     return message(team, 5, string(toml))
+
+
+def retarget(team, nonce, centroid=(0.0, 0.0, 0.0), scale=1.0):
+    """Operator → world on `target`: switch to this target."""
+    return message(team, 6, varint(nonce) + goal(centroid=centroid, scale=scale))
 
 
 class Reader:

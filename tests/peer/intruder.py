@@ -31,7 +31,7 @@ os.environ.setdefault(
     "(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), rx: (handover: app), net: (handover: app))",
 )
 import zenoh  # noqa: E402
-from forger import WIRE_VERSION, Reader, command, mission_reply, pose  # noqa: E402
+from forger import WIRE_VERSION, Reader, command, mission_reply, pose, retarget  # noqa: E402
 
 
 def config(args):
@@ -132,6 +132,9 @@ def main():
             count("cmd")
             s.put(k(f"pose/{v}"), pose(team, v, epoch, tick, (50.0, 50.0, 0.0)))
             count("pose")
+            # Only the operator may retarget the team.
+            s.put(k("target"), retarget(team, 99, centroid=(40.0, 40.0, 0.0), scale=3.0))
+            count("target")
         time.sleep(0.01)
     del qbl, tokens
     print(json.dumps(out))

@@ -1,12 +1,21 @@
 #!/usr/bin/env bash
-# Makes the Python environment of the independent test peer (tests/peer/forger.py): a venv
-# under target/ with the pinned eclipse-zenoh, matching the Rust crate's 1.10 protocol.
-# Idempotent; prints the venv's python on its last line. Needs PyPI on first use.
+# Makes the Python environment of the independent test peers (tests/peer/forger.py, intruder.py,
+# read_mcap.py): a venv under target/ with the pinned eclipse-zenoh, matching the Rust crate's
+# 1.10 protocol, and the pinned mcap reader. Idempotent: a venv that lacks a pin (one made
+# before a pin was added) gets it installed; prints the venv's python on its last line. Needs
+# PyPI on first use.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 venv=${CARGO_TARGET_DIR:-target}/peer-venv
-if ! "$venv/bin/python" -c 'import zenoh' >/dev/null 2>&1; then
-    python3 -m venv "$venv" >&2
-    "$venv/bin/pip" install --quiet --disable-pip-version-check 'eclipse-zenoh==1.10.2' >&2
+pins=('eclipse-zenoh==1.10.2' 'mcap==1.6.0')
+[ -x "$venv/bin/python" ] || python3 -m venv "$venv" >&2
+# Exits non-zero unless every pin is installed at its version.
+check='
+import sys
+from importlib.metadata import version
+sys.exit(any(version(n) != v for n, v in (p.split("==") for p in sys.argv[1:])))
+'
+if ! "$venv/bin/python" -c "$check" "${pins[@]}" >/dev/null 2>&1; then
+    "$venv/bin/pip" install --quiet --disable-pip-version-check "${pins[@]}" >&2
 fi
 echo "$(cd "$venv" && pwd)/bin/python"

@@ -436,6 +436,35 @@ fn docker_world_and_six_agents_reach_the_hexagon() {
         up_to_target as f64 / 1e3,
         d.started.elapsed().as_secs_f64()
     );
+    // Issue 13: retarget the running deployment from a one-off operator container, as the
+    // compose file says; the team must reach the new target (index 2: after the test
+    // mission's two).
+    let team = d.env.iter().find(|(k, _)| k == "DEFORMO_TEAM").map(|(_, v)| v.clone()).expect("team");
+    let said = d.compose(&[
+        "run",
+        "--rm",
+        "operator",
+        "mission",
+        "target",
+        "--team",
+        &team,
+        "-e",
+        "tcp/world:7447",
+        "--no-multicast-scouting",
+        "--centroid",
+        "-2,1",
+        "--rotation-deg",
+        "45",
+        "--scale",
+        "0.9",
+    ]);
+    assert!(said.contains("target 2 active from tick"), "mission target in the operator container said: {said}");
+    d.wait_event("retarget 2 by the operator", Duration::from_secs(30), |e| {
+        e["kind"] == "retarget" && e["detail"]["target"] == 2 && e["detail"]["by"] == "operator"
+    });
+    d.wait_event("target-reached 2", Duration::from_secs(60), |e| {
+        e["kind"] == "target-reached" && e["detail"]["target"] == 2
+    });
 }
 
 #[test]

@@ -362,6 +362,13 @@ mod hostile {
                             t: 0.0,
                             pos: [f64::INFINITY, 0.0, 0.0],
                             target: 0,
+                            goal: wire::WireTarget {
+                                centroid: [0.0; 3],
+                                theta: 0.0,
+                                axis: [0.0, 0.0, 1.0],
+                                scale: 1.0,
+                                hold_s: 0.0,
+                            },
                             lockstep: false,
                             members: vec![],
                         },

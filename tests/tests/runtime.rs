@@ -447,3 +447,12 @@ fn an_agent_still_waiting_for_its_mission_exits_when_its_parent_dies() {
     parent.signal("KILL");
     assert!(wait_until(Duration::from_secs(10), || count() == 0), "the agent outlived its parent");
 }
+
+/// Issue 13: a scripted retarget (`[[retarget]]`) on real processes in lockstep equals the
+/// simulator tick for tick: the world and every agent switch at the one tick the world chose.
+#[test]
+fn lockstep_with_scheduled_retargets_equals_simulate() {
+    let s = lockstep_equals_simulate_with("hexagon-retarget.toml", "ls-retarget", "duration_s = 3.0", &[]);
+    let targets = s["targets"].as_array().expect("targets");
+    assert_eq!(targets.len(), 3, "the first target and two retargets: {s:#}");
+}

@@ -205,10 +205,14 @@ fn a_stolen_robot_certificate_cannot_act_as_another_robot() {
     // It is a member (robot 3 may listen): it read the world's sensing and so sent current
     // commands and poses for robot 4.
     assert!(v.opened && v.sensed > 0, "the intruder never got in:\n{}", v.said);
-    for kind in ["cmd", "pose", "token"] {
+    for kind in ["cmd", "pose", "token", "target"] {
         assert!(v.sent.get(kind).is_some_and(|&n| n > 0), "the intruder sent no {kind}: {}", v.said);
     }
     let s = converged(&mut run, &out);
+    // Only the operator may retarget the team: the robot's requests never reached the world.
+    let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap_or_default();
+    assert!(!events.contains("\"retarget\""), "a robot's certificate retargeted the team");
+    assert_eq!(s["targets"].as_array().map(Vec::len), Some(1), "{}", s["targets"]);
     let (world, agents) = refused(&s, "acl");
     assert!(world > 0, "the world refused none of robot 4's forged commands: {}", s["messages"]);
     assert!(agents > 0, "no agent refused robot 4's forged poses: {}", s["messages"]);
@@ -223,7 +227,7 @@ fn the_observer_sees_the_team_but_cannot_move_it() {
     let python = peer_python();
     let dir = test_dir("secure-observer");
     let team = team("observer");
-    let file = mission_file(&dir, "hexagon.toml", &team, "duration_s = 12.0");
+    let file = mission_file(&dir, "hexagon.toml", &team, "duration_s = 20.0");
     let base = consecutive_ports(7);
     let out = dir.join("run");
     let base_s = base.to_string();
@@ -249,7 +253,23 @@ fn the_observer_sees_the_team_but_cannot_move_it() {
     );
     assert!(v.opened && v.received > 100 && v.sensed > 0, "the observer did not see the team:\n{}", v.said);
     assert!(v.sent.get("cmd").is_some_and(|&n| n > 0), "the observer sent no commands: {}", v.said);
-    converged(&mut run, &out);
+    // The operator's certificate may retarget the team (issue 13); the observer's may not
+    // even be used for it.
+    let target = |identity: &str| -> Vec<String> {
+        let tls = out.join("certs").join(identity).display().to_string();
+        let ep = format!("tls/127.0.0.1:{base}");
+        ["target", "--team", &team, "--tls", &tls, "-e", &ep, "--no-multicast-scouting", "--centroid", "4,2.5"]
+            .iter()
+            .chain(&["--rotation-deg", "30", "--scale", "1.5"])
+            .map(|s| s.to_string())
+            .collect()
+    };
+    let (st, said) = run_to_end("target-observer", &bin("mission"), &target("observer"), &dir, Duration::from_secs(30));
+    assert_eq!(st.code(), Some(2), "the observer's certificate was taken for the operator's: {said}");
+    let (st, said) = run_to_end("target", &bin("mission"), &target("operator"), &dir, Duration::from_secs(30));
+    assert!(st.success() && said.contains("target 1 active"), "the operator could not retarget: {said}");
+    let s = converged(&mut run, &out);
+    assert_eq!(s["targets"].as_array().map(Vec::len), Some(2), "{}", s["targets"]);
     // With the router topology the router refuses them before anyone else sees them.
     let router = std::fs::read_to_string(out.join("logs/router.log")).unwrap_or_default();
     let n: u64 = router

@@ -383,7 +383,12 @@ impl Robot {
             Topic::Pose(_) => &self.pubs.pose,
             Topic::Cmd(_) => &self.pubs.cmd,
             Topic::Event(_) => &self.pubs.event,
-            Topic::Stats(_) | Topic::Sense(_) => &self.pubs.stats,
+            Topic::Stats(_) => &self.pubs.stats,
+            // An agent node publishes only its own robot's topics.
+            other => {
+                tracing::error!(topic = ?other, "an agent has nothing to publish there");
+                return;
+            }
         };
         // A synchronous put: it only queues the bytes for Zenoh's transmit task (dropped,
         // not waited for, when the link is congested).

@@ -18,6 +18,8 @@ use mission::{Dim, Gains, Law, Mission, MissionBuilder, SpecError, TargetKeys, V
 use serde_json::json;
 use sim_world::summary::Summary;
 
+use crate::progress::{Plain, Progress};
+
 /// Options of `mission bench`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct BenchArgs {
@@ -217,9 +219,10 @@ fn raw_round_trip(dir: &Path, out: &Path, pings: usize, via_router: bool) -> any
 /// watchdog-stop and re-formation times.
 fn fault_bench(dir: &Path, file: &Path, args: &BenchArgs) -> anyhow::Result<()> {
     let mut rows: std::collections::BTreeMap<(usize, String), Vec<[Option<f64>; 3]>> = Default::default();
+    let progress = Progress::new(args.repeat, Plain::Lines);
     for r in 0..args.repeat {
         let out = args.out.join(format!("faults-{r}"));
-        eprintln!("fault run {}/{}…", r + 1, args.repeat);
+        progress.start(&format!("fault run {}/{}…", r + 1, args.repeat));
         let st = Command::new(dir.join("mission"))
             .arg("run")
             .arg(file)
@@ -230,13 +233,15 @@ fn fault_bench(dir: &Path, file: &Path, args: &BenchArgs) -> anyhow::Result<()> 
             .status()?;
         let s = read_summary(&out)?;
         if !st.success() {
-            eprintln!("warning: run {r} did not reach its target ({st})");
+            progress.note(&format!("warning: run {r} did not reach its target ({st})"));
         }
         for (k, f) in s.faults.iter().enumerate() {
             let name = format!("{}{}", f.action.name(), f.robot.map(|r| format!(":{r}")).unwrap_or_default());
             rows.entry((k, name)).or_default().push([f.detection_s, f.watchdog_stop_s, f.reformation_s]);
         }
+        progress.done();
     }
+    drop(progress);
     let stat = |xs: Vec<f64>| -> String {
         if xs.is_empty() {
             return "–".into();
@@ -270,15 +275,19 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         return fault_bench(&dir, file, &args);
     }
     std::fs::create_dir_all(&args.out)?;
-    eprintln!("raw zenoh round trip ({} pings)…", args.pings);
-    let raw = raw_round_trip(&dir, &args.out, args.pings, false)?;
-    eprintln!("raw zenoh round trip through a router ({} pings)…", args.pings);
-    let raw_router = raw_round_trip(&dir, &args.out, args.pings, true)?;
     let mut teams = Vec::new();
     let modes: Vec<bool> =
         if args.secure { (0..args.rounds.max(1)).flat_map(|_| [false, true]).collect() } else { vec![false] };
     let runs: Vec<(usize, usize, bool)> =
         args.sizes.iter().flat_map(|&n| modes.iter().enumerate().map(move |(k, &sec)| (n, k, sec))).collect();
+    // Two raw round trips, then the teams.
+    let progress = Progress::new(2 + runs.len(), Plain::Lines);
+    progress.start(&format!("raw zenoh round trip ({} pings)…", args.pings));
+    let raw = raw_round_trip(&dir, &args.out, args.pings, false)?;
+    progress.done();
+    progress.start(&format!("raw zenoh round trip through a router ({} pings)…", args.pings));
+    let raw_router = raw_round_trip(&dir, &args.out, args.pings, true)?;
+    progress.done();
     for (n, k, secure) in runs {
         let name = format!("bench{n}-{}", std::process::id());
         let file = args.out.join(format!("{name}.toml"));
@@ -288,13 +297,13 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         let tag =
             if args.secure { format!("n{n}-{}-{k}", if secure { "secure" } else { "open" }) } else { format!("n{n}") };
         let run_dir = args.out.join(&tag);
-        eprintln!(
+        progress.start(&format!(
             "team of {n} agents at {} Hz for {} s ({}{})…",
             args.rate_hz,
             args.seconds,
             topology_name(args.topology),
             if secure { ", secure" } else { "" }
-        );
+        ));
         let mut child = Command::new(dir.join("mission"))
             .arg("run")
             .arg(&file)
@@ -321,7 +330,10 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         let end = Instant::now();
         let s = read_summary(&run_dir)?;
         if !status.success() {
-            eprintln!("warning: the team of {n} did not reach its target ({status}); see {}", run_dir.display());
+            progress.note(&format!(
+                "warning: the team of {n} did not reach its target ({status}); see {}",
+                run_dir.display()
+            ));
         }
         let window = |from: f64| end.checked_sub(Duration::from_secs_f64(from * args.seconds));
         let a = window(0.8).and_then(|t| samples.iter().find(|(at, _)| *at >= t));
@@ -378,7 +390,9 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             "router": { "cpu_percent": role_cpu("router"), "threads": router.first().map(|p| p.threads), "rss_kb": router.first().map(|p| p.rss_kb) },
             "messages": counters,
         }));
+        progress.done();
     }
+    drop(progress);
     let report = json!({ "raw_zenoh_round_trip": raw, "raw_zenoh_round_trip_via_router": raw_router, "teams": teams });
     std::fs::write(args.out.join("bench.json"), serde_json::to_string_pretty(&report)? + "\n")?;
     let mut o = std::io::stdout().lock();

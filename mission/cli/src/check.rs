@@ -70,6 +70,17 @@ pub fn summary(m: &Mission) -> String {
         },
         m.world.duration_s
     );
+    for (k, r) in m.retargets.iter().enumerate() {
+        let (c, t) = (r.spec.target.centroid, &r.spec.target);
+        let c = if m.dim == Dim::D2 { format!("[{}, {}]", c.x, c.y) } else { format!("[{}, {}, {}]", c.x, c.y, c.z) };
+        let _ = writeln!(
+            s,
+            "retarget {k} at {} s: centroid {c}, rotation {} deg, scale {}",
+            r.at_s,
+            round9(t.theta.to_degrees()),
+            t.scale
+        );
+    }
     if !m.world.is_ideal() {
         let _ = writeln!(s, "world: perturbed ({:?})", m.world);
     }

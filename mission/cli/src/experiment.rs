@@ -8,6 +8,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use experiments::{ExperimentError, Name, Options, Runner};
 
+use crate::progress::{Plain, Progress};
+
 /// An experiment's name as the command line spells it ([`Name::dir`]), with [`Name::about`] as
 /// its help.
 #[derive(Clone, Copy, Debug)]
@@ -66,7 +68,17 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         Runner::Centralized
     };
     let opts = Options { out: args.out, seed: args.seed, quick: args.quick, runner };
-    experiments::run(name, &opts, |report| print!("{report}")).map_err(|e| match e {
+    // The experiments `run` goes through, in its order, for the bar's message.
+    let names = if name == Name::All { Name::EACH.to_vec() } else { vec![name] };
+    let progress = Progress::new(names.len(), Plain::Nothing);
+    let mut next = names.iter().map(|n| n.dir());
+    progress.start(next.next().unwrap_or_default());
+    experiments::run(name, &opts, |report| {
+        progress.print(&report.to_string());
+        progress.done();
+        progress.start(next.next().unwrap_or_default());
+    })
+    .map_err(|e| match e {
         ExperimentError::Refused(msg) => anyhow::Error::new(crate::BadInput(msg)),
         other => anyhow::Error::new(other),
     })?;

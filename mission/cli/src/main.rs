@@ -1,18 +1,24 @@
 //! `mission`: the user's command. `check` a mission file, `simulate` it centrally, `run` it as a
-//! team of real processes, reproduce the paper's `experiment`s, `bench` the runtime.
+//! team of real processes, reproduce the paper's `experiment`s, `bench` the runtime, `export`
+//! a run's records for Foxglove, `view` a team or its records in a web browser.
 //!
 //! Exit status: 0 success, 2 bad input (something the user must fix), 1 anything else.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use anyhow::Context;
 use clap::{Parser, Subcommand};
 use mission::Mission;
 
 mod bench;
 mod check;
 mod experiment;
+mod export;
+mod progress;
 mod run;
+mod target;
+mod view;
 
 /// Robotic motion coordination by a geometric deformation measure.
 #[derive(Parser)]
@@ -41,9 +47,28 @@ enum Command {
         /// as `mission run --lockstep`, where a stopped agent stalls the whole team).
         #[arg(long)]
         free_running: bool,
+        /// Also write the run as an MCAP recording for Foxglove (as `mission export`).
+        #[arg(long, value_name = "FILE")]
+        mcap: Option<PathBuf>,
     },
     /// Run the team for real: one sim-world and N agent processes over Zenoh on this machine.
     Run(run::RunArgs),
+    /// Watch a team in a web browser: join a running one as a read-only observer (--team), or
+    /// replay a records directory (DIR) with a time slider.
+    View(view::ViewArgs),
+    /// Write a run's records (of `run` or `simulate`) as an MCAP recording for Foxglove: the
+    /// team and its target in 3D (/robots), the positions (/robots/poses), the errors
+    /// (/metrics) and the events (/events).
+    Export {
+        /// The records directory (the `--out` of `mission run` or `mission simulate`).
+        dir: PathBuf,
+        /// The recording to write (replaced if it exists).
+        #[arg(long, value_name = "FILE")]
+        mcap: PathBuf,
+    },
+    /// Send a running team a new target: the world picks the tick from which it and every
+    /// agent steer to it, and says which (exit 1 if the team does not answer).
+    Target(target::TargetArgs),
     /// Measure the runtime's control-loop latency against the raw Zenoh round trip.
     Bench(bench::BenchArgs),
     /// Reproduce an experiment of the paper's Sec. VI: figures (SVG) and numbers (JSON).
@@ -84,6 +109,14 @@ fn main() -> ExitCode {
             return if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS };
         }
     };
+    // Zenoh reads its runtime's shape from the environment at first use: set it while this
+    // process still has one thread (as the network binaries do).
+    match &cli.command {
+        Command::View(a) => mission_net::process::lean_zenoh_runtime(a.zenoh.tls.is_some()),
+        Command::Target(a) => mission_net::process::lean_zenoh_runtime(a.zenoh.tls.is_some()),
+        Command::Run(a) if a.view.is_some() => mission_net::process::lean_zenoh_runtime(a.secure || a.tls.is_some()),
+        _ => {}
+    }
     match run(cli) {
         Ok(code) => code,
         Err(e) => {
@@ -102,6 +135,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Experiment(args) => experiment::main(args),
+        Command::View(args) => view::main(args),
+        Command::Target(args) => target::main(args),
         Command::Certs { team, robots, out, days, force } => {
             let (info, _) = mission_net::tls::make_team(&team, robots, &out, days, force)?;
             let ids = info.identities();
@@ -119,10 +154,28 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Run(args) => {
             let m = load(&args.file)?;
-            run::run(args, m)
+            let (out, mcap) = (args.out.clone(), args.mcap.clone());
+            let code = run::run(args, m)?;
+            if let Some(f) = mcap {
+                export::after_run(&out, &f)?;
+            }
+            Ok(code)
         }
-        Command::Simulate { file, out, free_running } => {
+        Command::Export { dir, mcap } => {
+            let w = export::write_mcap(&dir, &mcap)?;
+            println!("{}: {} samples, {} events", mcap.display(), w.samples, w.events);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Simulate { file, out, free_running, mcap } => {
             let m = load(&file)?;
+            // The mission beside its records, as `mission run`'s world keeps it: `mission
+            // export` reads the records with it. Read before written: FILE may be that copy.
+            let text = std::fs::read_to_string(&file).with_context(|| format!("reading {}", file.display()))?;
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            std::fs::write(out.join("mission.toml"), text)
+                .with_context(|| format!("writing {}/mission.toml", out.display()))?;
+            // An ideal run writes no events.jsonl: an earlier run's must not pass for this one's.
+            let _ = std::fs::remove_file(out.join("events.jsonl"));
             let s = match sim_world::simulate_as(&m, Some(&out), free_running) {
                 Err(sim_world::SimulateError::Mission(e)) => {
                     return Err(BadInput(format!("{}: {e}", file.display())).into())
@@ -157,6 +210,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 );
             }
             println!("records: {}", out.display());
+            if let Some(f) = mcap {
+                export::after_run(&out, &f)?;
+            }
             Ok(if s.converged { ExitCode::SUCCESS } else { ExitCode::from(1) })
         }
     }

@@ -83,6 +83,14 @@ pub struct RunArgs {
     /// (each process is given its identity's directory inside).
     #[arg(long, value_name = "DIR")]
     pub tls: Option<PathBuf>,
+    /// Serve the live web view of the run at ADDR (default 127.0.0.1:8080) while it runs; the
+    /// URL is printed on stderr (README, "Watching a run").
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::view::DEFAULT_ADDR)]
+    pub view: Option<String>,
+    /// Also write the run as an MCAP recording for Foxglove, from its records once it ended
+    /// (as `mission export`).
+    #[arg(long, value_name = "FILE")]
+    pub mcap: Option<PathBuf>,
 }
 
 /// How `mission run` links its processes (see [`RunArgs::topology`]).
@@ -330,6 +338,12 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
         starts: vec![0; n],
         certs,
     };
+    // The web view observes through the hub (the `observer` identity in secure mode); its
+    // port is bound now, so that a taken one is refused before any process starts.
+    let view = match &args.view {
+        Some(addr) => Some(crate::view::Live::for_run(addr, &mission, &launch.hub_ep, launch.certs.as_deref())?),
+        None => None,
+    };
 
     // The router first (everyone connects to it), then the world, so agents find it at once
     // (they would wait for it anyway).
@@ -404,6 +418,9 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
                 let Some(f) = pending.next() else { continue };
                 let unix_ms = unix_ms_now();
                 log_fault(&args.out, &f, unix_ms);
+                if let Some(v) = &view {
+                    v.fault(&f, unix_ms);
+                }
                 if tty && !args.quiet {
                     eprintln!();
                 }

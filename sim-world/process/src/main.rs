@@ -14,6 +14,7 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::Parser;
 use mission::exit::BadInput;
+use mission::keys::Topic;
 use mission::wire::{self, Body};
 use mission_net::driver::{control_publisher, deadline, declare_incoming, Inbox, Lane, Stop};
 use mission_net::tls::{acl_denied, Identity, Want};
@@ -114,6 +115,7 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
         checkpoint_every_s: Some(args.checkpoint_every_s),
         status_every_s: args.status.then_some(0.5),
         unix_origin_ms: mission_net::unix_ms(),
+        frame_every_s: Some(sim_world::node::FRAME_EVERY_S),
     };
     let mut node = match &dir.checkpoint {
         Some(ck) => WorldNode::resume(mission.clone(), cfg, ck, now()),
@@ -130,9 +132,12 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     let mission_reply = wire::encode(&mission.name, &Body::Mission { toml: dir.text.clone() });
     let mut inbox = Inbox::default();
     let mut subs = Vec::new();
-    for (key, lane) in
-        [(keys.cmds(), Lane::Commands), (keys.events(), Lane::Reports), (keys.all_stats(), Lane::Reports)]
-    {
+    for (key, lane) in [
+        (keys.cmds(), Lane::Commands),
+        (keys.events(), Lane::Reports),
+        (keys.all_stats(), Lane::Reports),
+        (keys.target(), Lane::Reports),
+    ] {
         subs.push(inbox.subscribe(&session, key, lane, false).await.map_err(z)?);
     }
     subs.push(inbox.liveliness(&session, keys.alive_all()).await.map_err(z)?);
@@ -140,6 +145,12 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     let mut pubs = Vec::with_capacity(mission.n());
     for i in 0..mission.n() as u32 {
         pubs.push(control_publisher(&session, keys.sense(i), Priority::RealTime).await.map_err(z)?);
+    }
+    // For observers and operators, below the control loop's priority: frames and event lines
+    // may be dropped under congestion, never the loop's sensing.
+    let mut side = std::collections::HashMap::new();
+    for topic in [Topic::Frame, Topic::Log, Topic::TargetNow] {
+        side.insert(topic, control_publisher(&session, keys.topic(topic), Priority::DataLow).await.map_err(z)?);
     }
     // The token last: it tells the agents the world is up, and they answer at once (the events
     // they kept while it was down among the first), so everything that receives must be
@@ -157,7 +168,11 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
             acl_seen = acl;
         }
         while let Some(t) = node.poll_transmit() {
-            if let Err(e) = pubs[t.topic.id() as usize].put(wire::encode(&mission.name, &t.body)).await {
+            let publisher = match t.topic.id() {
+                Some(i) => &pubs[i as usize],
+                None => &side[&t.topic],
+            };
+            if let Err(e) = publisher.put(wire::encode(&mission.name, &t.body)).await {
                 tracing::warn!(topic = ?t.topic, error = %e, "publishing failed");
             }
         }

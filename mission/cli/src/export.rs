@@ -1,0 +1,818 @@
+//! `mission export DIR --mcap FILE`: a run's records as one MCAP recording that Foxglove opens
+//! as it is — the team and its target in the 3D panel, the errors in the Plot panel, the events
+//! in the Log panel.
+//!
+//! The recording is made from the records alone (`mission.toml`, `trajectory.csv`,
+//! `metrics.csv` and, where nodes ran, `events.jsonl`), after the run: `mission simulate --mcap`
+//! and `mission run --mcap` call the same [`write_mcap`] as `mission export`, so a recording
+//! never says more or less than the records of its run, and one made later from the same
+//! records carries the same messages.
+//!
+//! Every message is JSON with a `jsonschema` schema named after a Foxglove schema
+//! (`foxglove.SceneUpdate`, `foxglove.PosesInFrame`, `foxglove.Log`): Foxglove picks its panels
+//! by that name. The schemas are written here, field for field as Foxglove documents those
+//! messages, for the fields this exporter fills. A message's time is the sample's simulated time
+//! t in nanoseconds (log time = publish time), so a recording plays at the pace of the
+//! simulation, whatever wall time the run took.
+//!
+//! Channels, one message per sample on the first three:
+//! - [`ROBOTS`]: one entity `team` in frame `world`: spheres — the N robots in id order (live
+//!   ones in their colour, the others grey), then the N ghost spheres of the active target —,
+//!   lines — the team's polygon in id order, closed, then the target's —, and one text label per
+//!   robot with its id;
+//! - [`POSES`]: the N positions;
+//! - [`METRICS`]: `t`, `gamma`, `e0`, `etheta`, `es`, `target`, `live` (how many robots are live);
+//! - [`EVENTS`]: one `foxglove.Log` per line of `events.jsonl`.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufRead, BufReader, BufWriter};
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use mission::event::{Event, EventRecord};
+use mission::exit::BadInput;
+use mission::{Dim, Formation, Mission, Target, Vec3};
+use serde_json::{json, Value};
+
+/// The team in 3D: `foxglove.SceneUpdate`.
+pub const ROBOTS: &str = "/robots";
+/// The robots' positions: `foxglove.PosesInFrame`.
+pub const POSES: &str = "/robots/poses";
+/// The sample's errors, for plots: [`METRICS_SCHEMA`].
+pub const METRICS: &str = "/metrics";
+/// The events of `events.jsonl`: `foxglove.Log`.
+pub const EVENTS: &str = "/events";
+/// The schema name of [`METRICS`]'s messages (ours: Foxglove plots any JSON number).
+pub const METRICS_SCHEMA: &str = "deformo.Metrics";
+
+/// The frame every position is given in.
+const FRAME: &str = "world";
+
+/// What [`write_mcap`] wrote.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Written {
+    pub samples: u64,
+    pub events: u64,
+}
+
+/// Writes the recording of the records in `dir` to `file` (replaced whole: it is written
+/// beside `file` and renamed into place, so a failed export leaves no half recording).
+///
+/// Errors: a missing or malformed record is a [`BadInput`] naming the file and the line; so
+/// is a `file` that cannot be created; a failure to write is any other error.
+pub fn write_mcap(dir: &Path, file: &Path) -> anyhow::Result<Written> {
+    let records = Records::open(dir)?;
+    let mut tmp_name = file.as_os_str().to_owned();
+    tmp_name.push(".tmp");
+    let tmp = PathBuf::from(tmp_name);
+    let out = File::create(&tmp).map_err(|e| bad(format!("cannot create {}: {e}", file.display())))?;
+    let written = match records.write(BufWriter::new(out)) {
+        Ok(w) => w,
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            // A malformed record's message names its file and line already (and is shown
+            // alone, as every bad input is); a failed write is told where.
+            return Err(if e.is::<BadInput>() { e } else { e.context(format!("writing {}", file.display())) });
+        }
+    };
+    std::fs::rename(&tmp, file).with_context(|| format!("renaming {} to {}", tmp.display(), file.display()))?;
+    Ok(written)
+}
+
+/// [`write_mcap`] after a `mission run` or `mission simulate`, with its one line of report.
+pub fn after_run(dir: &Path, file: &Path) -> anyhow::Result<()> {
+    let w = write_mcap(dir, file)?;
+    println!("recording: {} ({} samples, {} events)", file.display(), w.samples, w.events);
+    Ok(())
+}
+
+fn bad(msg: String) -> anyhow::Error {
+    BadInput(msg).into()
+}
+
+/// The records of one run, opened and checked up to what is streamed (the two CSV files are
+/// read a sample at a time: a long run of a large team does not fit in memory as a whole).
+struct Records {
+    mission: Mission,
+    formation: Formation,
+    trajectory: Csv,
+    metrics: Csv,
+    /// Column of t, γ, ‖e_0‖, e_θ, e_s and the target index in `metrics.csv`.
+    metric_cols: [usize; 6],
+    /// Every line of `events.jsonl` (none when the run had no nodes), in file order, with its
+    /// line number and the time it is shown at.
+    events: Vec<(usize, u64, EventRecord)>,
+    /// The goal of each target a retarget added (index → target).
+    retargets: BTreeMap<usize, Target>,
+    /// The world's live sets, in time order (ns).
+    live_sets: Vec<(u64, Vec<u32>)>,
+}
+
+impl Records {
+    fn open(dir: &Path) -> anyhow::Result<Records> {
+        if !dir.is_dir() {
+            return Err(bad(format!(
+                "{} is not a records directory (of `mission run` or `mission simulate`): no such directory",
+                dir.display()
+            )));
+        }
+        let mission_path = dir.join("mission.toml");
+        let text = std::fs::read_to_string(&mission_path).map_err(|e| {
+            bad(format!(
+                "{} is not a records directory: cannot read {}: {e} (`mission run` and `mission simulate` \
+                 write it)",
+                dir.display(),
+                mission_path.display()
+            ))
+        })?;
+        let mission = Mission::parse(&mission_path.display().to_string(), &text).map_err(|e| bad(e.to_string()))?;
+        let (trajectory, header) = Csv::open(&dir.join("trajectory.csv"))?;
+        let want = sim_world::record::trajectory_header(mission.dim);
+        if header != want {
+            return Err(bad(format!(
+                "{} line 1: the header is {header:?}, a {}D mission's is {want:?}",
+                trajectory.path.display(),
+                mission.dim.n()
+            )));
+        }
+        let (metrics, header) = Csv::open(&dir.join("metrics.csv"))?;
+        let names: Vec<&str> = header.split(',').collect();
+        let col = |name: &str| {
+            names.iter().position(|c| *c == name).ok_or_else(|| {
+                bad(format!("{} line 1: no column {name:?} in the header {header:?}", metrics.path.display()))
+            })
+        };
+        let metric_cols = [col("t")?, col("gamma")?, col("e0")?, col("e_theta")?, col("e_s")?, col("target")?];
+        let events = read_events(&dir.join("events.jsonl"))?;
+        let mut retargets = BTreeMap::new();
+        let mut live_sets = Vec::new();
+        for (line, at, e) in &events {
+            match &e.event {
+                Event::Retarget { target, goal, .. } => {
+                    goal.check().map_err(|err| {
+                        bad(format!(
+                            "{} line {line}: a retarget to an invalid target: {err}",
+                            dir.join("events.jsonl").display()
+                        ))
+                    })?;
+                    retargets.insert(*target, goal.spec().target);
+                }
+                Event::LiveSet { live } => live_sets.push((*at, live.clone())),
+                _ => {}
+            }
+        }
+        live_sets.sort_by_key(|(at, _)| *at);
+        let formation = mission.formation();
+        Ok(Records { mission, formation, trajectory, metrics, metric_cols, events, retargets, live_sets })
+    }
+
+    /// The goal of target `j`: the mission file's `j`-th, else the one a retarget added as `j`
+    /// (its `retarget` event), else the schedule's: the ideal simulator keeps no events, and
+    /// there the `[[retarget]]`s, the only retargets it has, append their targets in order.
+    fn target(&self, j: usize) -> Option<Target> {
+        let scheduled = |k: usize| self.mission.retargets.get(k).map(|r| r.spec.target);
+        self.mission
+            .targets
+            .get(j)
+            .map(|t| t.target)
+            .or_else(|| self.retargets.get(&j).copied())
+            .or_else(|| scheduled(j.checked_sub(self.mission.targets.len())?))
+    }
+
+    /// Streams every sample and event into an MCAP written to `out`.
+    fn write(mut self, out: BufWriter<File>) -> anyhow::Result<Written> {
+        let options = mcap::WriteOptions::new()
+            .compression(None)
+            .library(concat!("deformo mission-cli ", env!("CARGO_PKG_VERSION")));
+        let mut w = options.create(out).context("starting the MCAP file")?;
+        let mut channel = |topic: &str, schema: &str, body: Value| -> anyhow::Result<u16> {
+            let schema_id = w.add_schema(schema, "jsonschema", &serde_json::to_vec(&body)?)?;
+            Ok(w.add_channel(schema_id, topic, "json", &BTreeMap::new())?)
+        };
+        let ch = Channels {
+            robots: channel(ROBOTS, "foxglove.SceneUpdate", schema::scene_update())?,
+            poses: channel(POSES, "foxglove.PosesInFrame", schema::poses_in_frame())?,
+            metrics: channel(METRICS, METRICS_SCHEMA, schema::metrics())?,
+            events: channel(EVENTS, "foxglove.Log", schema::log())?,
+        };
+        // Each channel's messages are numbered from 1.
+        let mut seq: BTreeMap<u16, u32> = BTreeMap::new();
+        let mut emit = |w: &mut mcap::Writer<BufWriter<File>>, channel_id: u16, at: u64, msg: &Value| {
+            let slot = seq.entry(channel_id).or_default();
+            *slot = slot.wrapping_add(1);
+            let header = mcap::records::MessageHeader { channel_id, sequence: *slot, log_time: at, publish_time: at };
+            w.write_to_known_channel(&header, &serde_json::to_vec(msg)?).context("writing a message")
+        };
+
+        let n = self.mission.n();
+        let mut events = std::mem::take(&mut self.events);
+        // Stable: lines at one time keep their file order.
+        events.sort_by_key(|(_, at, _)| *at);
+        let mut events = events.into_iter().peekable();
+        let look = Look::new(&self.mission, &self.formation);
+        let mut q = vec![Vec3::zeros(); n];
+        let mut live = vec![true; n];
+        let mut next_live = 0;
+        let mut ghost: Option<(usize, Vec<Vec3>)> = None;
+        let mut samples = 0u64;
+        let mut logged = 0u64;
+        while let Some(t) = self.trajectory.sample(self.mission.dim, &mut q)? {
+            let [mt, gamma, e0, etheta, es, target] = self.metrics.row_cols(self.metric_cols)?.ok_or_else(|| {
+                bad(format!(
+                    "{} ends at sample {samples}, {} goes on (t = {t})",
+                    self.metrics.path.display(),
+                    self.trajectory.path.display()
+                ))
+            })?;
+            if mt != t {
+                return Err(bad(format!(
+                    "{} line {}: t = {mt}, but the sample of {} there has t = {t}",
+                    self.metrics.path.display(),
+                    self.metrics.line,
+                    self.trajectory.path.display()
+                )));
+            }
+            let at = nanos(t).ok_or_else(|| {
+                bad(format!("{} line {}: t = {t} is not a time", self.trajectory.path.display(), self.trajectory.line))
+            })?;
+            let j = index(target).ok_or_else(|| {
+                bad(format!(
+                    "{} line {}: target {target} is not an index",
+                    self.metrics.path.display(),
+                    self.metrics.line
+                ))
+            })?;
+            while let Some((_, set)) = self.live_sets.get(next_live).filter(|(from, _)| *from <= at) {
+                live.iter_mut().for_each(|l| *l = false);
+                for &i in set {
+                    if let Some(l) = live.get_mut(i as usize) {
+                        *l = true;
+                    }
+                }
+                next_live += 1;
+            }
+            if ghost.as_ref().is_none_or(|(k, _)| *k != j) {
+                let target = self.target(j).ok_or_else(|| {
+                    bad(format!(
+                        "{} line {}: target {j} is neither one of the {} targets of mission.toml nor a retarget of \
+                         events.jsonl or of its schedule",
+                        self.metrics.path.display(),
+                        self.metrics.line,
+                        self.mission.targets.len()
+                    ))
+                })?;
+                ghost = Some((j, (0..n).map(|i| self.formation.target_position(&target, i)).collect()));
+            }
+            while let Some((line, at_e, e)) = events.next_if(|(_, at_e, _)| *at_e <= at) {
+                emit(&mut w, ch.events, at_e, &log_message(at_e, line, &e))?;
+                logged += 1;
+            }
+            let ghost_q = ghost.as_ref().map(|(_, g)| g.as_slice()).unwrap_or_default();
+            emit(&mut w, ch.robots, at, &look.scene(at, j, &q, &live, ghost_q))?;
+            emit(&mut w, ch.poses, at, &poses_message(at, &q))?;
+            let metrics = json!({
+                "t": t,
+                "gamma": gamma,
+                "e0": e0,
+                "etheta": etheta,
+                "es": es,
+                "target": j,
+                "live": live.iter().filter(|l| **l).count(),
+            });
+            emit(&mut w, ch.metrics, at, &metrics)?;
+            samples += 1;
+        }
+        if self.metrics.next_line()?.is_some() {
+            return Err(bad(format!(
+                "{} line {}: more samples than {} has ({samples})",
+                self.metrics.path.display(),
+                self.metrics.line,
+                self.trajectory.path.display()
+            )));
+        }
+        for (line, at_e, e) in events {
+            emit(&mut w, ch.events, at_e, &log_message(at_e, line, &e))?;
+            logged += 1;
+        }
+        w.finish().context("finishing the MCAP file")?;
+        let file = w.into_inner().into_inner().map_err(|e| e.into_error()).context("flushing the MCAP file")?;
+        file.sync_all().context("syncing the MCAP file")?;
+        Ok(Written { samples, events: logged })
+    }
+}
+
+struct Channels {
+    robots: u16,
+    poses: u16,
+    metrics: u16,
+    events: u16,
+}
+
+/// Simulated seconds as MCAP nanoseconds; none for a time no recording can hold.
+fn nanos(t: f64) -> Option<u64> {
+    let ns = (t * 1e9).round();
+    (t.is_finite() && (0.0..=u64::MAX as f64 / 2.0).contains(&ns)).then_some(ns as u64)
+}
+
+/// A CSV number that holds an index (the robot, the target).
+fn index(x: f64) -> Option<usize> {
+    (x.fract() == 0.0 && (0.0..=u32::MAX as f64).contains(&x)).then_some(x as usize)
+}
+
+/// `{sec, nsec}`, Foxglove's time.
+fn stamp(ns: u64) -> Value {
+    json!({ "sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000 })
+}
+
+fn xyz(p: &Vec3) -> Value {
+    json!({ "x": p.x, "y": p.y, "z": p.z })
+}
+
+/// A pose at `p` with the identity orientation (a robot here is a point).
+fn pose(p: &Vec3) -> Value {
+    json!({ "position": xyz(p), "orientation": { "x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0 } })
+}
+
+fn poses_message(at: u64, q: &[Vec3]) -> Value {
+    json!({ "timestamp": stamp(at), "frame_id": FRAME, "poses": q.iter().map(pose).collect::<Vec<_>>() })
+}
+
+/// Foxglove's log levels.
+const INFO: u8 = 2;
+const WARNING: u8 = 3;
+
+/// One line of `events.jsonl` as a `foxglove.Log`: named after who saw it, the kind and its
+/// detail as the message, `file`/`line` pointing back at the line. Watchdog stops and faults
+/// are warnings, the rest information.
+fn log_message(at: u64, line: usize, e: &EventRecord) -> Value {
+    let level = match e.event {
+        Event::WatchdogStop { .. } | Event::Fault { .. } => WARNING,
+        _ => INFO,
+    };
+    let name = serde_json::to_value(e.source).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
+    let detail = serde_json::to_value(&e.event).ok().and_then(|v| v.get("detail").cloned()).unwrap_or_default();
+    let about = e.id.map(|i| format!("robot {i}: ")).unwrap_or_default();
+    json!({
+        "timestamp": stamp(at),
+        "level": level,
+        "name": name,
+        "message": format!("{about}{} {detail}", e.event.kind()),
+        "file": "events.jsonl",
+        "line": line,
+    })
+}
+
+/// Reads `events.jsonl` (a run without nodes, the ideal simulator's, has none: no events) and
+/// gives each line the time it is shown at. A line the world wrote has its simulated time; one
+/// `mission run` wrote itself (a fault it applied) has only the wall clock, and is shown at the
+/// simulated time of the latest world line at or before it on that clock (the same host's):
+/// never later than what the world had recorded when it happened.
+fn read_events(path: &Path) -> anyhow::Result<Vec<(usize, u64, EventRecord)>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(bad(format!("cannot read {}: {e}", path.display()))),
+    };
+    let mut out = Vec::new();
+    for (k, l) in text.lines().enumerate() {
+        if l.trim().is_empty() {
+            continue;
+        }
+        let e: EventRecord =
+            serde_json::from_str(l).map_err(|err| bad(format!("{} line {}: {err}", path.display(), k + 1)))?;
+        let at = match e.t {
+            Some(t) => {
+                Some(nanos(t).ok_or_else(|| bad(format!("{} line {}: t = {t} is not a time", path.display(), k + 1)))?)
+            }
+            None => None,
+        };
+        out.push((k + 1, at, e));
+    }
+    let mut clock: Vec<(u64, u64)> = out.iter().filter_map(|(_, at, e)| Some((e.unix_ms, (*at)?))).collect();
+    clock.sort_unstable();
+    Ok(out
+        .into_iter()
+        .map(|(line, at, e)| {
+            let at = at.unwrap_or_else(|| {
+                let before = clock.partition_point(|(u, _)| *u <= e.unix_ms);
+                before.checked_sub(1).map_or(0, |i| clock[i].1)
+            });
+            (line, at, e)
+        })
+        .collect())
+}
+
+/// A CSV record file, read a row at a time.
+struct Csv {
+    path: PathBuf,
+    lines: std::io::Lines<BufReader<File>>,
+    /// The line last read (1: the header).
+    line: usize,
+    row: Vec<f64>,
+}
+
+impl Csv {
+    /// Opens `path` and reads its header.
+    fn open(path: &Path) -> anyhow::Result<(Csv, String)> {
+        let f = File::open(path).map_err(|e| {
+            bad(format!(
+                "cannot read {}: {e} (a records directory of `mission run` or `mission simulate` holds it)",
+                path.display()
+            ))
+        })?;
+        let mut csv = Csv { path: path.to_path_buf(), lines: BufReader::new(f).lines(), line: 0, row: Vec::new() };
+        let header = csv.next_line()?.ok_or_else(|| bad(format!("{} is empty: no header", path.display())))?;
+        Ok((csv, header.trim_end().to_string()))
+    }
+
+    fn next_line(&mut self) -> anyhow::Result<Option<String>> {
+        match self.lines.next() {
+            None => Ok(None),
+            Some(l) => {
+                self.line += 1;
+                l.map(Some).map_err(|e| bad(format!("cannot read {} line {}: {e}", self.path.display(), self.line)))
+            }
+        }
+    }
+
+    /// The next row's numbers (none at the end).
+    fn row(&mut self) -> anyhow::Result<Option<&[f64]>> {
+        let Some(l) = self.next_line()? else { return Ok(None) };
+        self.row.clear();
+        for x in l.trim_end().split(',') {
+            let v: f64 = x
+                .parse()
+                .map_err(|_| bad(format!("{} line {}: {x:?} is not a number", self.path.display(), self.line)))?;
+            self.row.push(v);
+        }
+        Ok(Some(self.row.as_slice()))
+    }
+
+    /// The next row's columns `cols`, copied out (none at the end).
+    fn row_cols<const K: usize>(&mut self, cols: [usize; K]) -> anyhow::Result<Option<[f64; K]>> {
+        let (path, line) = (self.path.display().to_string(), self.line + 1);
+        let Some(r) = self.row()? else { return Ok(None) };
+        let mut out = [0.0; K];
+        for (o, &c) in out.iter_mut().zip(&cols) {
+            *o = *r
+                .get(c)
+                .ok_or_else(|| bad(format!("{path} line {line}: {} columns, the header has more", r.len())))?;
+        }
+        Ok(Some(out))
+    }
+
+    /// The next sample of `trajectory.csv` (one row per robot, in id order, all at one t) into
+    /// `q`; its t, or none at the end.
+    fn sample(&mut self, dim: Dim, q: &mut [Vec3]) -> anyhow::Result<Option<f64>> {
+        let cols = 2 + dim.n();
+        let mut t0 = None;
+        for (i, qi) in q.iter_mut().enumerate() {
+            let (path, line) = (self.path.display().to_string(), self.line + 1);
+            let Some(r) = self.row()? else {
+                return match t0 {
+                    None => Ok(None),
+                    Some(t) => Err(bad(format!("{path} ends inside the sample at t = {t}: robot {i} is missing"))),
+                };
+            };
+            if r.len() != cols {
+                return Err(bad(format!("{path} line {line}: {} columns, a {}D record has {cols}", r.len(), dim.n())));
+            }
+            if index(r[1]) != Some(i) {
+                return Err(bad(format!("{path} line {line}: robot {}, expected robot {i} (rows in id order)", r[1])));
+            }
+            let t = *t0.get_or_insert(r[0]);
+            if r[0] != t {
+                return Err(bad(format!("{path} line {line}: t = {}, but robot 0 of this sample has t = {t}", r[0])));
+            }
+            *qi = Vec3::new(r[2], r[3], if cols == 5 { r[4] } else { 0.0 });
+            if !qi.iter().all(|x| x.is_finite()) {
+                return Err(bad(format!("{path} line {line}: a position that is not finite")));
+            }
+        }
+        Ok(t0)
+    }
+}
+
+/// How the team is drawn: sizes from the shape's RMS radius ρ, so a shape of 10 cm and one of
+/// 10 m both look like robots and not like dust or boulders.
+struct Look {
+    /// Sphere diameter.
+    size: f64,
+}
+
+/// The robots' colours, one per id (cycled), told apart at a glance; grey for a robot that is
+/// not live.
+const PALETTE: [[f64; 3]; 8] = [
+    [0.12, 0.47, 0.71],
+    [1.0, 0.5, 0.05],
+    [0.17, 0.63, 0.17],
+    [0.84, 0.15, 0.16],
+    [0.58, 0.4, 0.74],
+    [0.55, 0.34, 0.29],
+    [0.89, 0.47, 0.76],
+    [0.09, 0.75, 0.81],
+];
+const GREY: [f64; 3] = [0.5, 0.5, 0.5];
+/// The ghost's opacity: seen through, not mistaken for the robots.
+const GHOST_ALPHA: f64 = 0.3;
+
+impl Look {
+    fn new(mission: &Mission, formation: &Formation) -> Look {
+        let scale = mission.targets.first().map_or(1.0, |t| t.target.scale);
+        Look { size: 0.2 * formation.rms_radius() * scale }
+    }
+
+    fn color(rgb: [f64; 3], a: f64) -> Value {
+        json!({ "r": rgb[0], "g": rgb[1], "b": rgb[2], "a": a })
+    }
+
+    fn sphere(&self, p: &Vec3, color: Value) -> Value {
+        json!({ "pose": pose(p), "size": { "x": self.size, "y": self.size, "z": self.size }, "color": color })
+    }
+
+    /// A closed polygon through `points` (Foxglove's LINE_LOOP).
+    fn polygon(&self, points: &[Vec3], color: Value) -> Value {
+        json!({
+            "type": 1,
+            "pose": pose(&Vec3::zeros()),
+            "thickness": self.size / 8.0,
+            "scale_invariant": false,
+            "points": points.iter().map(xyz).collect::<Vec<_>>(),
+            "color": color,
+            "colors": [],
+            "indices": [],
+        })
+    }
+
+    /// The sample's scene: one entity, replaced at every sample (same id, no lifetime).
+    fn scene(&self, at: u64, target: usize, q: &[Vec3], live: &[bool], ghost: &[Vec3]) -> Value {
+        let hue = |i: usize| PALETTE[i % PALETTE.len()];
+        let robots =
+            q.iter().enumerate().map(|(i, p)| self.sphere(p, Look::color(if live[i] { hue(i) } else { GREY }, 1.0)));
+        let ghosts = ghost.iter().enumerate().map(|(i, p)| self.sphere(p, Look::color(hue(i), GHOST_ALPHA)));
+        let labels = q.iter().enumerate().map(|(i, p)| {
+            json!({
+                "pose": pose(&(p + Vec3::new(0.0, 0.0, self.size))),
+                "billboard": true,
+                "font_size": self.size,
+                "scale_invariant": false,
+                "color": Look::color([1.0, 1.0, 1.0], 1.0),
+                "text": i.to_string(),
+            })
+        });
+        let entity = json!({
+            "timestamp": stamp(at),
+            "frame_id": FRAME,
+            "id": "team",
+            "lifetime": { "sec": 0, "nsec": 0 },
+            "frame_locked": false,
+            "metadata": [{ "key": "target", "value": target.to_string() }],
+            "arrows": [],
+            "cubes": [],
+            "spheres": robots.chain(ghosts).collect::<Vec<_>>(),
+            "cylinders": [],
+            "lines": [
+                self.polygon(q, Look::color([0.8, 0.8, 0.8], 1.0)),
+                self.polygon(ghost, Look::color([0.8, 0.8, 0.8], GHOST_ALPHA)),
+            ],
+            "triangles": [],
+            "texts": labels.collect::<Vec<_>>(),
+            "models": [],
+        });
+        json!({ "deletions": [], "entities": [entity] })
+    }
+}
+
+/// The JSON schemas of the channels, as Foxglove documents its messages (the fields filled
+/// here; the primitive lists left empty are declared as lists).
+mod schema {
+    use serde_json::{json, Map, Value};
+
+    fn object(title: &str, description: &str, props: Value) -> Value {
+        json!({ "title": title, "description": description, "type": "object", "properties": props })
+    }
+
+    fn number(description: &str) -> Value {
+        json!({ "type": "number", "description": description })
+    }
+
+    fn integer(description: &str) -> Value {
+        json!({ "type": "integer", "minimum": 0, "description": description })
+    }
+
+    fn string(description: &str) -> Value {
+        json!({ "type": "string", "description": description })
+    }
+
+    fn boolean(description: &str) -> Value {
+        json!({ "type": "boolean", "description": description })
+    }
+
+    fn array(items: Value, description: &str) -> Value {
+        json!({ "type": "array", "items": items, "description": description })
+    }
+
+    /// A Foxglove enumeration: `(name, value)` pairs.
+    fn one_of(title: &str, description: &str, values: &[(&str, u8)]) -> Value {
+        let cases: Vec<Value> = values.iter().map(|(name, v)| json!({ "title": name, "const": v })).collect();
+        json!({ "title": title, "description": description, "oneOf": cases })
+    }
+
+    fn time(title: &str, description: &str) -> Value {
+        json!({
+            "type": "object",
+            "title": title,
+            "description": description,
+            "properties": {
+                "sec": { "type": "integer", "minimum": 0 },
+                "nsec": { "type": "integer", "minimum": 0, "maximum": 999_999_999 },
+            },
+        })
+    }
+
+    fn components(title: &str, description: &str, names: &[&str]) -> Value {
+        let props: Map<String, Value> = names.iter().map(|c| (c.to_string(), number(c))).collect();
+        object(title, description, Value::Object(props))
+    }
+
+    fn vector3(title: &str, description: &str) -> Value {
+        components(title, description, &["x", "y", "z"])
+    }
+
+    fn pose(description: &str) -> Value {
+        object(
+            "foxglove.Pose",
+            description,
+            json!({
+                "position": vector3("foxglove.Vector3", "Point denoting position in 3D space"),
+                "orientation": components(
+                    "foxglove.Quaternion",
+                    "Quaternion denoting orientation in 3D space",
+                    &["x", "y", "z", "w"],
+                ),
+            }),
+        )
+    }
+
+    fn color(description: &str) -> Value {
+        components("foxglove.Color", description, &["r", "g", "b", "a"])
+    }
+
+    /// A primitive list this exporter leaves empty.
+    fn unused(title: &str) -> Value {
+        array(json!({ "title": title, "type": "object" }), "Not used: always empty")
+    }
+
+    fn scene_entity() -> Value {
+        let sphere = object(
+            "foxglove.SpherePrimitive",
+            "A sphere: a robot, or a robot's place in the target (the ghost)",
+            json!({
+                "pose": pose("Centre of the sphere"),
+                "size": vector3("foxglove.Vector3", "Diameter along each axis"),
+                "color": color("Colour of the sphere"),
+            }),
+        );
+        let line = object(
+            "foxglove.LinePrimitive",
+            "A polygon: the team's, or the target's",
+            json!({
+                "type": one_of(
+                    "foxglove.LineType",
+                    "How the points are connected",
+                    &[("LINE_STRIP", 0), ("LINE_LOOP", 1), ("LINE_LIST", 2)],
+                ),
+                "pose": pose("Origin of the points"),
+                "thickness": number("Line thickness"),
+                "scale_invariant": boolean("Whether the thickness is in pixels (true) or metres (false)"),
+                "points": array(vector3("foxglove.Point3", "A point"), "Points along the line"),
+                "color": color("Colour of the line"),
+                "colors": array(color("Colour of a point"), "Per-point colours (none: `color`)"),
+                "indices": array(json!({ "type": "integer", "minimum": 0 }), "Indices into `points` (none: all in order)"),
+            }),
+        );
+        let text = object(
+            "foxglove.TextPrimitive",
+            "A robot's id",
+            json!({
+                "pose": pose("Position of the text"),
+                "billboard": boolean("Whether the text always faces the camera"),
+                "font_size": number("Font size"),
+                "scale_invariant": boolean("Whether the font size is in pixels (true) or metres (false)"),
+                "color": color("Colour of the text"),
+                "text": string("The text"),
+            }),
+        );
+        let pair = object(
+            "foxglove.KeyValuePair",
+            "A key with its value",
+            json!({ "key": string("Key"), "value": string("Value") }),
+        );
+        object(
+            "foxglove.SceneEntity",
+            "The team and its active target at one sample",
+            json!({
+                "timestamp": time("time", "Simulated time of the sample"),
+                "frame_id": string("Frame of reference"),
+                "id": string("Identifier: an entity replaces the earlier one with the same id"),
+                "lifetime": time("duration", "Zero: visible until replaced"),
+                "frame_locked": boolean("Whether the entity follows its frame"),
+                "metadata": array(pair, "`target`: the index of the active target"),
+                "arrows": unused("foxglove.ArrowPrimitive"),
+                "cubes": unused("foxglove.CubePrimitive"),
+                "spheres": array(sphere, "The N robots in id order, then the N ghost spheres of the target"),
+                "cylinders": unused("foxglove.CylinderPrimitive"),
+                "lines": array(line, "The team's polygon in id order, then the target's"),
+                "triangles": unused("foxglove.TriangleListPrimitive"),
+                "texts": array(text, "Each robot's id"),
+                "models": unused("foxglove.ModelPrimitive"),
+            }),
+        )
+    }
+
+    pub fn scene_update() -> Value {
+        let deletion = object(
+            "foxglove.SceneEntityDeletion",
+            "Command to remove previously published entities",
+            json!({
+                "timestamp": time("time", "Only matching entities earlier than this are deleted"),
+                "type": one_of("foxglove.SceneEntityDeletionType", "What to delete", &[("MATCHING_ID", 0), ("ALL", 1)]),
+                "id": string("The id to delete, for MATCHING_ID"),
+            }),
+        );
+        object(
+            "foxglove.SceneUpdate",
+            "An update to the entities displayed in a 3D scene",
+            json!({
+                "deletions": array(deletion, "Scene entities to delete (none)"),
+                "entities": array(scene_entity(), "Scene entities to add or replace"),
+            }),
+        )
+    }
+
+    pub fn poses_in_frame() -> Value {
+        object(
+            "foxglove.PosesInFrame",
+            "The robots' positions at one sample",
+            json!({
+                "timestamp": time("time", "Simulated time of the sample"),
+                "frame_id": string("Frame of reference"),
+                "poses": array(pose("A robot's position"), "One per robot, in id order"),
+            }),
+        )
+    }
+
+    pub fn log() -> Value {
+        object(
+            "foxglove.Log",
+            "A line of events.jsonl",
+            json!({
+                "timestamp": time("time", "Simulated time of the event"),
+                "level": one_of(
+                    "foxglove.LogLevel",
+                    "Log level",
+                    &[("UNKNOWN", 0), ("DEBUG", 1), ("INFO", 2), ("WARNING", 3), ("ERROR", 4), ("FATAL", 5)],
+                ),
+                "message": string("The event's kind and its detail (JSON)"),
+                "name": string("Who observed it: world, agent or mission-run"),
+                "file": string("events.jsonl"),
+                "line": integer("Its line in events.jsonl"),
+            }),
+        )
+    }
+
+    pub fn metrics() -> Value {
+        object(
+            super::METRICS_SCHEMA,
+            "The errors of one sample against the active target (metrics.csv)",
+            json!({
+                "t": number("Simulated time (s)"),
+                "gamma": number("γ, the deformation measure (5)"),
+                "e0": number("‖e_0‖, the centroid error (m)"),
+                "etheta": number("e_θ, the rotation error (rad)"),
+                "es": number("e_s, the scale error"),
+                "target": integer("Index of the active target"),
+                "live": integer("How many robots are live"),
+            }),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn times_become_nanoseconds_and_nonsense_is_refused() {
+        assert_eq!(nanos(0.0), Some(0));
+        assert_eq!(nanos(0.01), Some(10_000_000));
+        assert_eq!(nanos(12.0), Some(12_000_000_000));
+        assert_eq!(nanos(-1.0), None);
+        assert_eq!(nanos(f64::NAN), None);
+        assert_eq!(nanos(f64::INFINITY), None);
+        assert_eq!(index(3.0), Some(3));
+        assert_eq!(index(2.5), None);
+        assert_eq!(index(-1.0), None);
+    }
+}
