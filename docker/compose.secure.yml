@@ -15,6 +15,8 @@
 
 x-agent: &agent
   image: ${DEFORMO_IMAGE:-deformo:latest}
+  environment:
+    RUST_LOG: ${DEFORMO_LOG:-info,zenoh=warn}
   networks:
     - physics
     - team
@@ -25,6 +27,8 @@ x-agent: &agent
 services:
   world:
     image: ${DEFORMO_IMAGE:-deformo:latest}
+    environment:
+      RUST_LOG: ${DEFORMO_LOG:-info,zenoh=warn}
     command:
       - sim-world
       - /missions/${DEFORMO_MISSION:-hexagon.toml}

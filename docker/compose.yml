@@ -20,10 +20,13 @@
 #   DEFORMO_RECORDS         the host directory of the world's records (../runs/compose)
 #   DEFORMO_PHYSICS_SUBNET  the physics network (10.77.1.0/24)
 #   DEFORMO_TEAM_SUBNET     the team network (10.77.2.0/24)
+#   DEFORMO_LOG             the processes' log filter, RUST_LOG syntax (info,zenoh=warn)
 
 services:
   world:
     image: ${DEFORMO_IMAGE:-deformo:latest}
+    environment:
+      RUST_LOG: ${DEFORMO_LOG:-info,zenoh=warn}
     # --resume on a records directory without a checkpoint starts the mission afresh; after a
     # restart of the container it continues from the last checkpoint, appending to the records.
     # A records directory holding a run of another mission file is refused (the world exits 2,
@@ -50,6 +53,8 @@ services:
 
   agent:
     image: ${DEFORMO_IMAGE:-deformo:latest}
+    environment:
+      RUST_LOG: ${DEFORMO_LOG:-info,zenoh=warn}
     command:
       - agent
       - --team

@@ -368,6 +368,19 @@ impl Deployment {
 
 impl Drop for Deployment {
     fn drop(&mut self) {
+        // The containers' logs outlive the project (the records directory stays too): what
+        // a failed or measured run said is still there to read.
+        let logs = self.dir.join("logs");
+        if let Ok(ids) = self.try_compose(&["ps", "-a", "-q"], Duration::from_secs(30)) {
+            let _ = std::fs::create_dir_all(&logs);
+            for c in ids.lines().map(str::trim).filter(|c| !c.is_empty()) {
+                let log = run_both("docker", &["logs", "-t", c], &[], Duration::from_secs(20))
+                    .map(|(o, e)| o + &e)
+                    .unwrap_or_default();
+                let name = docker(&["inspect", "-f", "{{.Name}}", c]).unwrap_or_else(|_| c.to_string());
+                let _ = std::fs::write(logs.join(format!("{}.log", name.trim().trim_start_matches('/'))), log);
+            }
+        }
         let _ = self.try_compose(&["down", "-v", "--remove-orphans", "-t", "1"], Duration::from_secs(120));
         // A network a failed `down` left behind (containers disconnected by a test, say).
         for n in ["physics", "team"] {
@@ -591,20 +604,23 @@ fn docker_team_network_partition_splits_the_team_and_heals() {
     );
 }
 
-/// The cuts of [`docker_cuts_longer_than_the_lease_heal`]:
-/// `DEFORMO_HEAL_CASES=5:old,20:new` picks others (for measurements).
+/// The cuts of [`docker_cuts_longer_than_the_lease_heal`], `seconds:old|new` (the address
+/// the cut agents come back with): `DEFORMO_HEAL_CASES=5:old,20:new` picks others (for
+/// measurements).
 fn heal_cases() -> Vec<(u64, bool)> {
-    let spec = std::env::var("DEFORMO_HEAL_CASES").unwrap_or_else(|_| "5:old,20:old,60:old".into());
+    let spec = std::env::var("DEFORMO_HEAL_CASES").unwrap_or_else(|_| "5:old,20:old,20:new,60:old,60:new".into());
     spec.split(',').filter_map(|c| c.split_once(':')).filter_map(|(s, a)| Some((s.parse().ok()?, a == "new"))).collect()
 }
 
 /// Issue 11: a cut longer than Zenoh's lease closes the links, and Zenoh 1.10 never dials a
 /// peer it learned by gossip again: a 20 s cut did not heal in 30 s. The agents re-dial the
-/// peers they lost (`mission_net::redial`). Cuts of 5, 20 and 60 s, healed with the agents'
-/// old addresses (a cable plugged in again): the whole team must agree again within 15 s of
-/// the reconnect (the goal, 5 s, is measured in BENCHMARKS.md, "Healing"); the times are
-/// printed. `DEFORMO_HEAL_CASES=5:new,20:new` measures cuts healed with new addresses instead
-/// (not yet within the bound: README, "Known limit: a new address").
+/// peers they lost (`mission_net::redial`), each dial bounded by `--dial-timeout-ms`, and no
+/// link's close blocks the process (`mission_net::linger`). Cuts of 20 and 60 s (and 5 s),
+/// healed with the agents' old addresses (a cable plugged in again) and with new ones (a radio
+/// back on another address: the agent opens a new session there): the whole team must agree
+/// again within 10 s of the reconnect, measured from before the first `docker network
+/// connect` (the goal, 5 s, and the medians are in BENCHMARKS.md, "Healing"); the times are
+/// printed.
 #[test]
 fn docker_cuts_longer_than_the_lease_heal() {
     let image = image_or_skip!();
@@ -628,6 +644,7 @@ fn docker_cuts_longer_than_the_lease_heal() {
         // The cut's length is the experiment: wait it out.
         std::thread::sleep(Duration::from_millis((before + cut_s * 1000).saturating_sub(now_ms())));
         let reconnect = now_ms();
+        let connect_started = Instant::now();
         for ((_, c), ip) in cut.iter().zip(&ips) {
             let ip = if new_address {
                 fresh_ip += 1;
@@ -638,13 +655,14 @@ fn docker_cuts_longer_than_the_lease_heal() {
             };
             docker(&["network", "connect", "--ip", &ip, &team_net, c]).unwrap_or_else(|e| d.fail(&e));
         }
+        let connect_s = connect_started.elapsed().as_secs_f64();
         let healed = d.wait_membership("after the reconnect", &all, &all, reconnect, Duration::from_secs(60));
         let heal_s = healed.saturating_sub(reconnect) as f64 / 1e3;
         let which = if new_address { "new" } else { "old" };
-        eprintln!("measured: {cut_s} s team-network cut of 2 agents, {which} addresses → all 6 agree {heal_s:.2} s after the reconnect");
+        eprintln!("measured: {cut_s} s team-network cut of 2 agents, {which} addresses → all 6 agree {heal_s:.2} s after the reconnect began (the two `docker network connect`s took {connect_s:.2} s)");
         report.push(format!("{cut_s}s/{which}: {heal_s:.2}s"));
         // With cases of its own (a measurement), every case is measured to its end.
-        if heal_s > 15.0 && std::env::var_os("DEFORMO_HEAL_CASES").is_none() {
+        if heal_s > 10.0 && std::env::var_os("DEFORMO_HEAL_CASES").is_none() {
             d.fail(&format!("the team took {heal_s} s to re-form after a {cut_s} s cut ({which} addresses)"));
         }
     }

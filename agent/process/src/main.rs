@@ -141,8 +141,9 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
     let mut known = None;
     let (mut session, mut runtime) = (session, runtime);
     // One round per session: a robot whose address inside its --listen-subnet changes (its
-    // radio back on another address) opens a new session listening there, keeping its node,
-    // its id and its records; the peers see a new session, with nothing stale to confuse.
+    // radio back on another address), or whose session is deaf to a linked peer, opens a new
+    // session (listening at its address), keeping its node, its id and its records; the peers
+    // see a new session, with nothing stale to confuse.
     loop {
         let listening = args.zenoh.listen_endpoints().ok();
         // Claim an id, declare everything the robot receives on, and only then tell the team
@@ -174,8 +175,17 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
         // in Zenoh 1.10): see mission_net::redial. A client's router is re-dialled by Zenoh.
         let redial = if args.zenoh.mode != Some(mission_net::Mode::Client) {
             let locators = args.zenoh.dialable_locators();
-            let r =
-                mission_net::redial::Redial::start(&session, runtime.clone(), &keys, locators, n, known.take()).await;
+            let lease_s = args.zenoh.lease_ms.unwrap_or(mission_net::ZENOH_LEASE_MS) as f64 / 1000.0;
+            let r = mission_net::redial::Redial::start(
+                &session,
+                runtime.clone(),
+                &keys,
+                locators,
+                n,
+                lease_s,
+                known.take(),
+            )
+            .await;
             Some(r.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?)
         } else {
             None
@@ -195,6 +205,9 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
             tokio::select! {
                 _ = tokio::time::sleep_until(deadline(clock.0, due)) => lock(&live.robot).timeout(),
                 _ = live.wake.notified() => {}
+                // A link on which Zenoh lost one side's declarations stays deaf for good: a
+                // new session makes every link new (see mission_net::redial::Directory::deaf).
+                _ = async { redial.as_ref().expect("guarded").deaf().await }, if redial.is_some() => break true,
                 _ = readdress.tick(), if watch_address => {
                     // While the address is gone (a cut) nothing changes; a new one moves us.
                     if let Ok(now) = args.zenoh.listen_endpoints() {
@@ -223,7 +236,25 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
         drop((redial, token));
         node = Some(live.take_node(mission.clone(), cfg, clock));
         let _ = session.close().await;
-        (session, runtime) = args.zenoh.open_with_runtime().await?;
+        let _ = runtime.close().await;
+        drop(runtime);
+        (session, runtime) = reopen(&args.zenoh).await?;
+    }
+}
+
+/// Opens the robot's next session. At the same address (a deaf link, not a move) the old
+/// session's listener may take a moment to be released: "address in use" is retried for up to
+/// 5 s.
+async fn reopen(zenoh: &ZenohArgs) -> anyhow::Result<(zenoh::Session, zenoh::internal::runtime::Runtime)> {
+    let until = Instant::now() + Duration::from_secs(5);
+    loop {
+        match zenoh.open_with_runtime().await {
+            Err(mission_net::NetError::Bad(e)) if Instant::now() < until && e.to_string().contains("cannot listen") => {
+                tracing::debug!(error = %e, "the old session's listener is not released yet");
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            r => return Ok(r?),
+        }
     }
 }
 

@@ -12,6 +12,7 @@ use mission::exit::BadInput;
 pub use mission::keys::{Keys, Token, TokenTable, Topic, ROOT};
 use zenoh::config::EndPoint;
 
+pub mod linger;
 pub mod redial;
 pub mod subnet;
 pub mod tls;
@@ -53,6 +54,15 @@ pub struct ZenohArgs {
     /// them as soon as the network is back, from a new address too.
     #[arg(long = "lease-ms", value_parser = clap::value_parser!(u64).range(500..=3_600_000))]
     pub lease_ms: Option<u64>,
+    /// How long one attempt to open a link may take (ms): the TCP connect and Zenoh's
+    /// handshake (Zenoh's `transport/unicast/open_timeout`, 10 s by default). A failed attempt
+    /// is tried again (`redial`, Zenoh's own retries), so short is safe on a LAN and is what
+    /// heals a cut quickly: a dial made while the network was down keeps the route it was
+    /// given then and is retried by the kernel only at 1, 3, 7 s…, and Zenoh makes no other
+    /// attempt to that peer until it ends. Raise it for links with round trips of 100s of ms.
+    /// [default: 1000]
+    #[arg(long = "dial-timeout-ms", value_parser = clap::value_parser!(u64).range(100..=60_000))]
+    pub dial_timeout_ms: Option<u64>,
     /// Secure mode: the directory of this process's certificates (`mission certs` makes them;
     /// an identity's directory, or the team's, where the process takes its own). Every link
     /// is then mutual TLS with the team's CA and every endpoint `tls/…`; what each identity
@@ -64,6 +74,12 @@ pub struct ZenohArgs {
     #[arg(skip)]
     pub credentials: Option<tls::Credentials>,
 }
+
+/// Zenoh's lease when `--lease-ms` is not given (ms).
+pub const ZENOH_LEASE_MS: u64 = 10_000;
+
+/// The default of `--dial-timeout-ms`.
+pub const DIAL_TIMEOUT_MS: u64 = 1000;
 
 /// Why the network could not be set up.
 #[derive(Debug, thiserror::Error)]
@@ -166,6 +182,7 @@ impl ZenohArgs {
         if let Some(ms) = self.lease_ms {
             set(&mut c, "transport/link/tx/lease", ms.to_string())?;
         }
+        set(&mut c, "transport/unicast/open_timeout", self.dial_timeout_ms.unwrap_or(DIAL_TIMEOUT_MS).to_string())?;
         // Of two peers, only the greater Zenoh id dials the other (through gossip, and through
         // `redial`, which follows the same rule): two links opened at once, one refused, were
         // seen to leave the pair deaf to each other.
@@ -220,6 +237,7 @@ impl ZenohArgs {
     /// is the runtime's, not the session's).
     pub async fn open_with_runtime(&self) -> Result<(zenoh::Session, zenoh::internal::runtime::Runtime), NetError> {
         let config = self.to_config()?;
+        linger::Unlinger::ensure();
         let opened = async {
             let mut rt = zenoh::internal::runtime::RuntimeBuilder::new(config).build().await?;
             let session = zenoh::session::init(rt.clone().into()).await?;
@@ -240,6 +258,7 @@ impl ZenohArgs {
     /// Opens the session.
     pub async fn open(&self) -> Result<zenoh::Session, NetError> {
         let config = self.to_config()?;
+        linger::Unlinger::ensure();
         zenoh::open(config).await.map_err(|e| self.open_error(e))
     }
 }
@@ -552,10 +571,16 @@ mod tests {
             mode: Some(Mode::Peer),
             config: None,
             lease_ms: Some(3000),
+            dial_timeout_ms: Some(800),
             tls: None,
             credentials: None,
         };
-        ok.to_config().unwrap();
+        let c = ok.to_config().unwrap();
+        assert_eq!(c.get_json("transport/unicast/open_timeout").unwrap(), "800");
+        assert_eq!(c.get_json("transport/link/tx/lease").unwrap(), "3000");
+        // Zenoh's 10 s by default would keep a dial made during a cut alive long after it.
+        let default = ZenohArgs::default().to_config().unwrap();
+        assert_eq!(default.get_json("transport/unicast/open_timeout").unwrap(), DIAL_TIMEOUT_MS.to_string());
     }
 
     #[test]

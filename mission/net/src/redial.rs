@@ -8,7 +8,7 @@
 //! cut off its team network for 20 s therefore never re-formed.
 //!
 //! So each agent announces where it listens, on `where/<zid>`; every agent remembers where its
-//! peers listen ([`Directory`]), and once a second dials every remembered peer it has no link
+//! peers listen ([`Directory`]), and twice a second dials every remembered peer it has no link
 //! to. The first agent to get through re-forms the link both ways: a robot whose radio comes
 //! back with a **new** address dials the peers that kept theirs, so it needs to be reachable at
 //! nothing. [`Directory`] is the decision, sans I/O; [`Redial`] the driver.
@@ -24,12 +24,18 @@ use zenoh::internal::runtime::Runtime;
 use zenoh::sample::Locality;
 use zenoh::Wait;
 
-/// How often an agent announces itself and dials what it misses.
-pub const PERIOD: Duration = Duration::from_secs(1);
-/// A dial still unanswered after this long is given up and tried again. (Zenoh's own dial is
-/// not cancelled: cutting a `connect_peer` short, at 2 s, was seen to leave the pair unable to
-/// link again.)
+/// How often an agent announces itself and dials what it misses. Each dial lasts at most
+/// `--dial-timeout-ms` (1 s), so after a cut a fresh attempt is under way within about 1.5 s of
+/// the network's return.
+pub const PERIOD: Duration = Duration::from_millis(500);
+/// A dial still unanswered after this long is given up and tried again: a safety net, since
+/// Zenoh ends each dial itself after `--dial-timeout-ms`. (Zenoh's own dial is not cancelled:
+/// dropping a `connect_peer` future leaves Zenoh's "already connecting" mark on the peer, and
+/// the pair was seen unable to link again.)
 const DIAL_TIMEOUT_S: f64 = 5.0;
+/// A link is deaf ([`Directory::deaf`]) when a peer's announcements stopped over it for this
+/// many leases: a peer that is merely gone has its link closed by the lease first.
+pub const DEAF_LEASES: f64 = 2.0;
 /// A peer unheard of for this long is forgotten (a robot gone for good; an hour covers any
 /// cut worth healing).
 const FORGET_S: f64 = 3600.0;
@@ -45,6 +51,8 @@ struct Known {
     /// This session has had a link to the peer: the peer knows where we listen, and from then
     /// on only the greater Zenoh id of the two re-dials.
     linked_once: bool,
+    /// Since when the current link to the peer has been seen.
+    linked_since: Option<f64>,
 }
 
 /// Where the peers listen, and whom to dial: sans I/O, time in seconds as an argument.
@@ -90,9 +98,13 @@ impl Directory {
             return;
         }
         self.known.retain(|z, k| z == zid || !k.locators.iter().any(|l| locators.contains(l)));
-        let (dialing_since, linked_once) =
-            self.known.get(zid).map_or((None, false), |k| (k.dialing_since, k.linked_once));
-        self.known.insert(zid.to_string(), Known { locators, heard: now, dialing_since, linked_once });
+        let (dialing_since, linked_since) =
+            self.known.get(zid).map_or((None, None), |k| (k.dialing_since, k.linked_since));
+        // An announcement travels over a direct link only (peers do not route for each
+        // other): hearing one means we are linked, however briefly — a link that lived less
+        // than a period between two cuts still counts, so that only the greater id re-dials.
+        self.known
+            .insert(zid.to_string(), Known { locators, heard: now, dialing_since, linked_once: true, linked_since });
         while self.known.len() > self.capacity {
             let oldest = self.known.iter().min_by(|a, b| a.1.heard.total_cmp(&b.1.heard)).map(|(z, _)| z.clone());
             if let Some(z) = oldest {
@@ -121,6 +133,7 @@ impl Directory {
         for k in self.known.values_mut() {
             k.linked_once = false;
             k.dialing_since = None;
+            k.linked_since = None;
         }
     }
 
@@ -136,8 +149,10 @@ impl Directory {
         for (zid, k) in &mut self.known {
             if linked.contains(zid) {
                 k.linked_once = true;
+                k.linked_since.get_or_insert(now);
                 continue;
             }
+            k.linked_since = None;
             let busy = k.dialing_since.is_some_and(|t| now - t < DIAL_TIMEOUT_S);
             if !busy && (dials.contains(zid) || !k.linked_once) {
                 k.dialing_since = Some(now);
@@ -146,6 +161,24 @@ impl Directory {
         }
         out.sort();
         out
+    }
+
+    /// A peer we are linked to but deaf to, at `now` (as of the last [`Directory::to_dial`]):
+    /// its link has lasted `after` seconds and none of its announcements (every [`PERIOD`])
+    /// came over it for as long. `after` must exceed the lease (see [`DEAF_LEASES`]): a cut
+    /// peer's link goes silent too, until the lease closes it. Seen once in the compose tests after links flapped within half a
+    /// second: Zenoh kept a link on which one side's declarations were lost, so that side
+    /// received nothing from the other, for good. The cure is a new session (what an agent
+    /// does for a new address): its links are all new.
+    pub fn deaf(&self, now: f64, after: f64) -> Option<String> {
+        let mut deaf: Vec<&String> = self
+            .known
+            .iter()
+            .filter(|(_, k)| k.linked_since.is_some_and(|t| now - t >= after) && now - k.heard >= after)
+            .map(|(z, _)| z)
+            .collect();
+        deaf.sort();
+        deaf.first().map(|z| z.to_string())
     }
 
     /// The dial of `zid` ended (it got through or not).
@@ -170,6 +203,7 @@ impl Directory {
 pub struct Redial {
     task: tokio::task::JoinHandle<()>,
     dir: Arc<Mutex<Directory>>,
+    deaf: Arc<tokio::sync::Notify>,
     _sub: zenoh::pubsub::Subscriber<()>,
 }
 
@@ -180,17 +214,19 @@ impl Drop for Redial {
 }
 
 impl Redial {
-    /// Starts re-dialling for `session` (opened on `runtime`), which listens on `locators`;
-    /// a team of `n` robots. `known` is the directory of this process's previous session, if
-    /// it had one: the new session dials the peers it knew.
+    /// Starts re-dialling for `session` (opened on `runtime`, with a lease of `lease_s`), which
+    /// listens on `locators`; a team of `n` robots. `known` is the directory of this process's
+    /// previous session, if it had one: the new session dials the peers it knew.
     pub async fn start(
         session: &zenoh::Session,
         runtime: Runtime,
         keys: &Keys,
         locators: Vec<String>,
         n: usize,
+        lease_s: f64,
         known: Option<Arc<Mutex<Directory>>>,
     ) -> zenoh::Result<Redial> {
+        let deaf_after = (DEAF_LEASES * lease_s).max(5.0 * PERIOD.as_secs_f64());
         let me = session.zid().to_string();
         let clock = Instant::now();
         let dir = match known {
@@ -224,7 +260,10 @@ impl Redial {
         let publisher = session.declare_publisher(keys.where_(&me)).await?;
         let announcement = locators.join("\n");
         let session = session.clone();
+        let deaf = Arc::new(tokio::sync::Notify::new());
+        let told = deaf.clone();
         let task = tokio::spawn(async move {
+            let mut said = false;
             let mut tick = tokio::time::interval(PERIOD);
             tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
             loop {
@@ -233,7 +272,13 @@ impl Redial {
                     let _ = publisher.put(announcement.clone()).wait();
                 }
                 let linked: HashSet<String> = session.info().peers_zid().await.map(|z| z.to_string()).collect();
-                let due = lock(&dir).to_dial(&linked, clock.elapsed().as_secs_f64());
+                let now = clock.elapsed().as_secs_f64();
+                let due = lock(&dir).to_dial(&linked, now);
+                if let Some(peer) = lock(&dir).deaf(now, deaf_after).filter(|_| !said) {
+                    tracing::warn!(%peer, "linked to a peer but hearing nothing from it for {deaf_after} s: a new session");
+                    said = true;
+                    told.notify_one();
+                }
                 for (zid, locs) in due {
                     let (rt, dir) = (runtime.clone(), dir.clone());
                     tokio::spawn(async move {
@@ -247,7 +292,13 @@ impl Redial {
                 }
             }
         });
-        Ok(Redial { task, dir: kept, _sub: sub })
+        Ok(Redial { task, dir: kept, deaf, _sub: sub })
+    }
+
+    /// Resolves once this session is found deaf to a peer it is linked to
+    /// ([`Directory::deaf`]): the caller opens a new session.
+    pub async fn deaf(&self) {
+        self.deaf.notified().await
     }
 
     /// The directory, for the next session of this process.
@@ -296,16 +347,47 @@ mod tests {
     #[test]
     fn a_new_session_dials_every_peer_it_knew_and_after_a_link_only_the_greater_id_redials() {
         let mut d = Directory::new("f5", 10);
+        // Heard: an announcement comes over a direct link, so "ff" knows where we listen.
         d.heard("ff", vec!["tcp/10.0.0.3:7448".into()], 0.0);
-        // Never linked: "ff" cannot know where we listen, so we dial it although it is greater.
-        assert_eq!(d.to_dial(&HashSet::new(), 1.0).len(), 1);
-        d.dialed("ff");
-        assert!(d.to_dial(&set(&["ff"]), 2.0).is_empty());
-        // Linked once, then cut: "ff", the greater id, re-dials; we wait.
-        assert!(d.to_dial(&HashSet::new(), 3.0).is_empty());
-        // Our process moved to a new address (a new session, "01"): "ff" knows it not; dial.
+        // Cut: "ff", the greater id, re-dials; we wait (two dials at once leave pairs deaf).
+        assert!(d.to_dial(&HashSet::new(), 1.0).is_empty());
+        // Our process moved to a new address (a new session, "01"): "ff" knows it not; dial,
+        // although "ff" is greater.
         d.for_session("01");
-        assert_eq!(d.to_dial(&HashSet::new(), 4.0).len(), 1);
+        assert_eq!(d.to_dial(&HashSet::new(), 2.0).len(), 1);
+        d.dialed("ff");
+        // Linked, even for less than a period (seen in `linked`, or an announcement heard):
+        // from then on only "ff" re-dials.
+        assert!(d.to_dial(&set(&["ff"]), 2.5).is_empty());
+        assert!(d.to_dial(&HashSet::new(), 3.0).is_empty());
+    }
+
+    #[test]
+    fn a_link_that_carries_no_announcement_for_long_is_deaf() {
+        let mut d = Directory::new("f5", 10);
+        d.heard("a1", vec!["tcp/10.0.0.1:7448".into()], 0.0);
+        d.heard("b2", vec!["tcp/10.0.0.2:7448".into()], 0.0);
+        let both = set(&["a1", "b2", "world"]);
+        d.to_dial(&both, 0.5);
+        // a1 keeps announcing; b2's announcements stop although the link stays.
+        for k in 1..=7 {
+            let t = 0.5 * k as f64;
+            d.heard("a1", vec!["tcp/10.0.0.1:7448".into()], t);
+            d.to_dial(&both, t);
+            if t < 3.0 {
+                assert_eq!(d.deaf(t, 3.0), None, "at {t}");
+            }
+        }
+        assert_eq!(d.deaf(3.5, 3.0).as_deref(), Some("b2"));
+        // A link just made is not judged yet, though its peer was last heard long ago; and a
+        // peer that never announced (the world, an observer) is never judged.
+        let mut d = Directory::new("f5", 10);
+        d.heard("b2", vec!["tcp/10.0.0.2:7448".into()], 0.0);
+        d.to_dial(&HashSet::new(), 50.0);
+        d.to_dial(&set(&["b2", "world"]), 100.0);
+        assert_eq!(d.deaf(102.0, 3.0), None);
+        d.to_dial(&set(&["b2", "world"]), 103.0);
+        assert_eq!(d.deaf(103.0, 3.0).as_deref(), Some("b2"));
     }
 
     #[test]

@@ -6,6 +6,8 @@
 //! Exit status: 0 every target reached, 2 bad input, 1 anything else (including a run that
 //! ended without reaching every target).
 
+mod disk;
+
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -22,6 +24,8 @@ use mission_net::{process, Keys, ZenohArgs};
 use sim_world::node::{Output, WorldConfig, WorldNode};
 use sim_world::rundir::RunDir;
 use sim_world::summary::Security;
+
+use crate::disk::Disk;
 use zenoh::qos::Priority;
 
 /// The world of a deformo team: true positions, kinematics, perturbations, records.
@@ -103,7 +107,7 @@ fn open(args: &Args) -> anyhow::Result<RunDir> {
 }
 
 async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
-    let mut dir = open(&args)?;
+    let dir = open(&args)?;
     let mission = dir.mission.clone();
     let clock = Instant::now();
     let now = || clock.elapsed().as_secs_f64();
@@ -130,6 +134,7 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
     let queryable = session.declare_queryable(keys.mission()).await.map_err(z)?;
     let mission_reply = wire::encode(&mission.name, &Body::Mission { toml: dir.text.clone() });
+    let mut disk = Disk::start(dir)?;
     let mut inbox = Inbox::default();
     let mut subs = Vec::new();
     for (key, lane) in [
@@ -178,9 +183,9 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
         }
         while let Some(o) = node.poll_output() {
             match o {
-                Output::Record(r) => dir.records.write(&r).context("writing the records")?,
-                Output::Event(e) => dir.records.event(&e).context("writing events.jsonl")?,
-                Output::Checkpoint(mut ck) => dir.checkpoint(&mut ck).context("writing checkpoint.json")?,
+                Output::Record(r) => disk.write(disk::Write::Record(r))?,
+                Output::Event(e) => disk.write(disk::Write::Event(e))?,
+                Output::Checkpoint(ck) => disk.write(disk::Write::Checkpoint(ck))?,
                 Output::Status(s) => {
                     let mut out = std::io::stdout().lock();
                     let _ = writeln!(out, "STATUS {}", serde_json::to_string(&s)?);
@@ -189,7 +194,8 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
                 Output::Done(mut s) => {
                     s.security =
                         Some(if args.zenoh.credentials.is_some() { Security::MutualTls } else { Security::Open });
-                    dir.records.finish(&s).context("writing summary.json")?;
+                    // Every row, event and checkpoint first, then the summary.
+                    disk.finish(&s)?;
                     tracing::info!(converged = s.converged, "world done");
                     let _ = session.close().await;
                     return Ok(if s.converged { ExitCode::SUCCESS } else { ExitCode::from(1) });
