@@ -13,7 +13,7 @@
 //! the affine term is timed too. Before any timing, the dense result is checked against the
 //! fast one to 1e-9.
 //!
-//! Run: `cargo bench -p mission --bench tick`; results in BENCHMARKS.md.
+//! Run: `cargo bench -p mission --features bench --bench tick`; results in BENCHMARKS.md.
 
 use std::hint::black_box;
 use std::time::Duration;

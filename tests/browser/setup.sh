@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Headless Chromium for the browser suite (tests/tests/view.rs): Debian's `chromium` package,
+# Headless Chromium for the browser suite (tests/tests/e2e/view.rs): Debian's `chromium` package,
 # installed with apt-get where it is missing and we are root (CI runs as root; the package
 # lists are refreshed only if the first try finds nothing to install). Prints the browser's
 # path on its last line; exits 1, saying why on stderr, when there is none and none can be

@@ -15,9 +15,12 @@ pub fn workspace() -> PathBuf {
 
 /// The directory holding the workspace's binaries, built once per test process.
 ///
-/// A test cannot rely on another package's `CARGO_BIN_EXE_*`, so the harness builds every
-/// binary of the workspace itself (a no-op when they are up to date), with the cargo that runs
-/// the tests and into the same target directory and profile.
+/// A test cannot rely on another package's `CARGO_BIN_EXE_*`, so the harness asks cargo for
+/// the workspace's binaries itself, with the cargo that runs the tests and into the same target
+/// directory and profile. It asks with the README's own test command (`cargo test --workspace`,
+/// `--no-run`): cargo resolves features per command line, and any other command (`cargo build
+/// --workspace --bins` was used before) resolves them without the dev-dependencies and builds
+/// zenoh and half the tree a second time. Under `cargo test --workspace` this is a no-op.
 pub fn bin_dir() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
@@ -26,15 +29,21 @@ pub fn bin_dir() -> &'static Path {
         let profile_dir = exe.parent().and_then(Path::parent).expect("target/<profile>/deps").to_path_buf();
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let mut cmd = Command::new(cargo);
-        cmd.current_dir(workspace()).args(["build", "--workspace", "--bins", "--quiet"]);
+        cmd.current_dir(workspace()).args(["test", "--workspace", "--no-run", "--quiet"]);
         if profile_dir.file_name().is_some_and(|n| n == "release") {
             cmd.arg("--release");
         }
         if let Some(target) = profile_dir.parent() {
             cmd.env("CARGO_TARGET_DIR", target);
         }
-        let status = cmd.status().expect("running cargo build for the binaries");
-        assert!(status.success(), "cargo build --workspace --bins failed");
+        // Its list of test executables is not ours to print.
+        cmd.stdout(Stdio::null()).stderr(Stdio::piped());
+        let out = cmd.output().expect("running cargo test --no-run for the binaries");
+        assert!(
+            out.status.success(),
+            "cargo test --workspace --no-run failed:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         profile_dir
     })
 }

@@ -605,18 +605,19 @@ fn docker_team_network_partition_splits_the_team_and_heals() {
 }
 
 /// The cuts of [`docker_cuts_longer_than_the_lease_heal`], `seconds:old|new` (the address
-/// the cut agents come back with): `DEFORMO_HEAL_CASES=5:old,20:new` picks others (for
-/// measurements).
+/// the cut agents come back with). The test's own are one cut longer than the lease of each
+/// kind; `DEFORMO_HEAL_CASES=5:old,20:old,20:new,60:old,60:new` is the measurement set of
+/// BENCHMARKS.md ("Healing"), kept out of the test for its 165 s of cuts.
 fn heal_cases() -> Vec<(u64, bool)> {
-    let spec = std::env::var("DEFORMO_HEAL_CASES").unwrap_or_else(|_| "5:old,20:old,20:new,60:old,60:new".into());
+    let spec = std::env::var("DEFORMO_HEAL_CASES").unwrap_or_else(|_| "20:old,20:new".into());
     spec.split(',').filter_map(|c| c.split_once(':')).filter_map(|(s, a)| Some((s.parse().ok()?, a == "new"))).collect()
 }
 
 /// Issue 11: a cut longer than Zenoh's lease closes the links, and Zenoh 1.10 never dials a
 /// peer it learned by gossip again: a 20 s cut did not heal in 30 s. The agents re-dial the
 /// peers they lost (`mission_net::redial`), each dial bounded by `--dial-timeout-ms`, and no
-/// link's close blocks the process (`mission_net::linger`). Cuts of 20 and 60 s (and 5 s),
-/// healed with the agents' old addresses (a cable plugged in again) and with new ones (a radio
+/// link's close blocks the process (`mission_net::linger`). A 20 s cut healed with the
+/// agents' old addresses (a cable plugged in again), and one healed with new ones (a radio
 /// back on another address: the agent opens a new session there): the whole team must agree
 /// again within 10 s of the reconnect, measured from before the first `docker network
 /// connect` (the goal, 5 s, and the medians are in BENCHMARKS.md, "Healing"); the times are

@@ -39,7 +39,7 @@ fn an_experiment_writes_figures_and_numbers_into_out_name() {
 fn distributed_is_refused_as_bad_input_where_lockstep_cannot_run_the_experiment() {
     // The network sweep is about emulated delay, which the runtime's lockstep mode has not;
     // direction errors need a zero gain no mission file accepts. (The other experiments do run
-    // with --distributed: tests/tests/runtime.rs checks bar gives the simulator's numbers.)
+    // with --distributed: tests/tests/e2e/runtime.rs checks bar gives the simulator's numbers.)
     for name in ["network", "direction-errors", "all"] {
         let d = temp_dir(&format!("distributed-{name}"));
         let out = mission().args(["experiment", name, "--distributed", "--out"]).arg(&d).output().expect("runs");

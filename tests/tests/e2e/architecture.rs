@@ -1,0 +1,51 @@
+//! ARCHITECTURE.md's invariants that a command can check: what each pure crate links. The
+//! dependency graph comes from `cargo tree` (normal dependencies only, for the host), so a
+//! dependency added to a pure crate, directly or through another crate, fails here.
+
+use std::collections::BTreeSet;
+use std::process::Command;
+
+use deformo_tests::workspace;
+
+/// The package names in `package`'s normal dependency tree (itself included).
+fn linked(package: &str) -> BTreeSet<String> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = Command::new(cargo)
+        .current_dir(workspace())
+        .args(["tree", "--offline", "-e", "normal", "--prefix", "none", "--format", "{p}", "-p", package])
+        .output()
+        .expect("running cargo tree");
+    assert!(out.status.success(), "cargo tree -p {package} failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).expect("cargo tree prints UTF-8");
+    let names: BTreeSet<String> =
+        text.lines().filter_map(|l| l.split_whitespace().next()).map(str::to_string).collect();
+    assert!(names.contains(package), "cargo tree -p {package} did not list {package} itself:\n{text}");
+    names
+}
+
+/// What no pure crate may link: the network, the async runtime, the command line, the
+/// process-level error type and logging set-up.
+const IO: [&str; 6] = ["zenoh", "tokio", "clap", "anyhow", "tracing-subscriber", "nix"];
+
+fn assert_links_none(package: &str, forbidden: &[&str]) {
+    let names = linked(package);
+    let found: Vec<&&str> = forbidden.iter().filter(|f| names.contains(**f)).collect();
+    assert!(found.is_empty(), "{package} links {found:?}; its dependency tree: {names:?}");
+}
+
+#[test]
+fn mission_agent_and_sim_world_link_no_network_runtime_or_command_line() {
+    for package in ["mission", "agent", "sim-world"] {
+        assert_links_none(package, &IO);
+    }
+}
+
+#[test]
+fn the_agent_does_not_link_the_physics() {
+    assert_links_none("agent", &["sim-world"]);
+}
+
+#[test]
+fn the_experiments_link_no_network() {
+    assert_links_none("deformo-experiments", &["zenoh", "tokio", "mission-net"]);
+}
