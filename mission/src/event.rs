@@ -8,6 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::goal::WireTarget;
 use crate::spec::FaultKind;
 
 /// Something an agent, the world or `mission run` observed.
@@ -57,7 +58,7 @@ pub enum Event {
     /// retarget extends) from tick `tick` on, for the world and every agent alike: the goal is
     /// carried in each tick's sensing. `by` says who asked: the mission's `[[retarget]]`
     /// schedule or an operator's `mission target` (whose request `nonce` it answers).
-    Retarget { target: usize, tick: u64, by: RetargetBy, nonce: u64, goal: crate::wire::WireTarget },
+    Retarget { target: usize, tick: u64, by: RetargetBy, nonce: u64, goal: WireTarget },
     /// The run ended.
     WorldEnd { converged: bool, interrupted: bool },
 

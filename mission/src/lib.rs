@@ -9,10 +9,16 @@
 //! - [`link`]: the emulated network (delay, jitter, loss) and [`rng`]: the seeded generator;
 //! - [`exit`]: the exit statuses every binary uses.
 //!
-//! This crate knows nothing of Zenoh, tokio or the wall clock.
+//! This crate knows nothing of Zenoh, tokio, the command line or the wall clock; the one file
+//! it reads is a mission file ([`Mission::load`]).
+//!
+//! Its modules import only modules before them in this order (no cycle): `law`, `rng`, `keys`;
+//! `spec`; `exit`, `link`, `goal` (the target's wire form, private: `wire` re-exports it);
+//! `event`; `wire`; `node`.
 
 pub mod event;
 pub mod exit;
+mod goal;
 pub mod keys;
 pub mod law;
 pub mod link;

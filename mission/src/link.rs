@@ -10,7 +10,7 @@ use std::cmp::{Ordering, Reverse};
 use std::collections::{BinaryHeap, VecDeque};
 
 use crate::rng::Rng;
-use crate::WorldSpec;
+use crate::spec::WorldSpec;
 
 /// Delay and loss of one message class, from the `[world]` section.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -12,19 +12,20 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use crate::event::{Event, EventRecord};
-use crate::law::{Target, Vec3};
-use crate::spec::TargetSpec;
+pub use crate::goal::{from_wire, to_wire, WireTarget};
+use crate::law::Vec3;
+use crate::spec::limits;
 
 /// The protocol version this build speaks. Bump it on any change of [`Envelope`] or [`Body`].
 pub const WIRE_VERSION: u16 = 4;
 
-/// Commands faster than this (m/s) are implausible and dropped: no robot of this project's
-/// scale moves at a kilometre per second, while the fastest legitimate command (α_G = 10 on a
-/// 10 m deformation) is ~100 m/s.
-pub const MAX_PLAUSIBLE_SPEED: f64 = 1.0e3;
+/// Commands faster than this (m/s) are implausible and dropped: the missions' speed bound,
+/// [`limits::MAX_SPEED`] (which says how it was chosen).
+pub const MAX_PLAUSIBLE_SPEED: f64 = limits::MAX_SPEED;
 
-/// Positions farther than this from the origin (m) are implausible and dropped.
-pub const MAX_PLAUSIBLE_COORD: f64 = 1.0e6;
+/// Positions farther than this from the origin (m) are implausible and dropped: the missions'
+/// coordinate bound, [`limits::MAX_COORD_M`].
+pub const MAX_PLAUSIBLE_COORD: f64 = limits::MAX_COORD_M;
 
 /// A message with its team namespace.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -102,44 +103,9 @@ pub enum Body {
     },
 }
 
-/// A target on the wire: the similarity of [`crate::law::Target`] (q_0d, θ_d about `axis`,
-/// s_d) and the hold of [`crate::spec::TargetSpec`].
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct WireTarget {
-    pub centroid: [f64; 3],
-    /// Radians.
-    pub theta: f64,
-    pub axis: [f64; 3],
-    pub scale: f64,
-    pub hold_s: f64,
-}
-
-impl From<&TargetSpec> for WireTarget {
-    fn from(t: &TargetSpec) -> WireTarget {
-        WireTarget {
-            centroid: to_wire(t.target.centroid),
-            theta: t.target.theta,
-            axis: to_wire(t.target.axis),
-            scale: t.target.scale,
-            hold_s: t.hold_s,
-        }
-    }
-}
-
+/// The check of a decoded target is the wire's, beside the other checks of a message (the
+/// type itself is in `goal`, which `event` can import).
 impl WireTarget {
-    /// The target spec it carries (call [`WireTarget::check`] first: decoding does).
-    pub fn spec(&self) -> TargetSpec {
-        TargetSpec {
-            target: Target {
-                centroid: from_wire(self.centroid),
-                theta: self.theta,
-                axis: from_wire(self.axis),
-                scale: self.scale,
-            },
-            hold_s: self.hold_s,
-        }
-    }
-
     /// Finite, a centroid within [`MAX_PLAUSIBLE_COORD`], a unit axis, a scale in (0, 10⁶]
     /// and a hold in [0, 10⁶] s: the bounds a mission file's targets have.
     pub fn check(&self) -> Result<(), WireError> {
@@ -151,10 +117,10 @@ impl WireTarget {
         if (from_wire(self.axis).norm() - 1.0).abs() > 1e-9 {
             return Err(WireError::Implausible("target axis not a unit vector"));
         }
-        if !(self.scale > 0.0 && self.scale <= crate::spec::limits::MAX_SCALE) {
+        if !(self.scale > 0.0 && self.scale <= limits::MAX_SCALE) {
             return Err(WireError::Implausible("target scale out of range"));
         }
-        if !(0.0..=crate::spec::limits::MAX_DURATION_S).contains(&self.hold_s) || self.theta.abs() > 1e3 {
+        if !(0.0..=limits::MAX_DURATION_S).contains(&self.hold_s) || self.theta.abs() > 1e3 {
             return Err(WireError::Implausible("target hold or angle out of range"));
         }
         Ok(())
@@ -428,16 +394,6 @@ pub fn decode_for_key(bytes: &[u8], team: &str, n: usize, key_id: Option<u32>) -
         (Some(id), None) => Err(WireError::KeyMismatch { key: u32::MAX, body: id }),
         _ => Ok(body),
     }
-}
-
-/// Converts a point to its wire form.
-pub fn to_wire(v: Vec3) -> [f64; 3] {
-    [v.x, v.y, v.z]
-}
-
-/// Converts a wire point back.
-pub fn from_wire(p: [f64; 3]) -> Vec3 {
-    Vec3::new(p[0], p[1], p[2])
 }
 
 #[cfg(test)]

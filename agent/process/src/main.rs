@@ -20,7 +20,7 @@ use mission::wire;
 use mission::Mission;
 use mission_net::driver::{control_publisher, deadline, declare_incoming, Stop};
 use mission_net::tls::{acl_denied, Identity, Want};
-use mission_net::{process, Keys, ZenohArgs};
+use mission_net::{args, process, Keys, ZenohArgs};
 use zenoh::pubsub::Publisher;
 use zenoh::qos::Priority;
 use zenoh::sample::{Locality, SampleKind};
@@ -40,11 +40,11 @@ struct Args {
     #[arg(long, value_name = "FILE")]
     mission: Option<PathBuf>,
     /// Seconds to keep asking the network for the mission before giving up.
-    #[arg(long, default_value_t = 30.0, value_parser = process::seconds_arg)]
+    #[arg(long, default_value_t = 30.0, value_parser = args::seconds_arg)]
     mission_timeout_s: f64,
     /// A peer or our own sensing older than this many ms counts as stale (default: 10 control
     /// periods, at least 250 ms).
-    #[arg(long, value_parser = process::millis_arg)]
+    #[arg(long, value_parser = args::millis_arg)]
     stale_ms: Option<f64>,
     /// How long (ms) a claim of an id settles before it counts: long enough for a new peer's
     /// gossip to reach the team, so two agents claiming one id at once see each other.
@@ -53,7 +53,7 @@ struct Args {
     /// Seconds to wait while another session holds the requested `--id` before refusing to
     /// run a duplicate (exit 2): a holder that goes away within this time (a restarted robot's
     /// old session, a forged token) does not stop this one.
-    #[arg(long, default_value_t = 10.0, value_parser = process::seconds_arg)]
+    #[arg(long, default_value_t = 10.0, value_parser = args::seconds_arg)]
     claim_wait_s: f64,
     /// Exit when the process that started this one exits (used by `mission run`).
     #[arg(long)]

@@ -71,7 +71,7 @@ pub struct RunArgs {
     /// for this many seconds: no tick stepped while it is up (a lockstep tick that never
     /// completes), or no first tick 30 s after it should have started (an agent that never
     /// comes).
-    #[arg(long, default_value_t = 30.0, value_parser = mission::spec::limits::seconds_arg)]
+    #[arg(long, default_value_t = 30.0, value_parser = mission_net::args::seconds_arg)]
     pub stall_timeout_s: f64,
     /// Secure mode: make throw-away certificates for the team in DIR/certs (`mission certs`)
     /// and run every process with `--tls` (mutual TLS on every link, each identity's access

@@ -13,9 +13,9 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use mission::exit::BadInput;
 use mission::keys::Keys;
-use mission::spec::limits::seconds_arg;
 use mission::wire::{self, Body, WireTarget};
 use mission::{Dim, TargetSpec};
+use mission_net::args::seconds_arg;
 use mission_net::tls::{Identity, Want};
 use mission_net::ZenohArgs;
 
@@ -61,11 +61,16 @@ fn coords(s: &str) -> Result<Coords, String> {
 /// moment to reach the world, and a request put before it did is lost.
 const RESEND: Duration = Duration::from_millis(500);
 
-/// The target the arguments describe, checked for a team of dimension `dim`.
+/// The target the arguments describe, checked for a team of dimension `dim` as a file's
+/// `[[target]]` is; an error names the option (`--centroid`, `--hold-s`, …) whose key is wrong.
 pub fn target_of(a: &TargetArgs, dim: Dim) -> anyhow::Result<TargetSpec> {
     let what = format!("mission target --team {}", a.team);
     let axis = a.axis.as_ref().map(|c| c.0.as_slice());
-    Ok(TargetSpec::from_args(&what, dim, &a.centroid.0, a.rotation_deg, axis, a.scale, a.hold_s)?)
+    let spec = TargetSpec::from_keys(&what, dim, &a.centroid.0, a.rotation_deg, axis, a.scale, a.hold_s);
+    Ok(spec.map_err(|mut e| {
+        e.field = format!("--{}", e.field.replace('_', "-"));
+        e
+    })?)
 }
 
 pub fn main(mut args: TargetArgs) -> anyhow::Result<ExitCode> {

@@ -2,6 +2,7 @@
 //! own examples), session setup and the id-claim protocol. The key expressions themselves are
 //! pure and live in [`mission::keys`] (re-exported here).
 
+pub mod args;
 pub mod driver;
 pub mod process;
 

@@ -107,5 +107,3 @@ pub fn exit_with(e: &anyhow::Error) -> ExitCode {
     eprintln!("error: {msg}");
     ExitCode::from(status)
 }
-
-pub use mission::spec::limits::{millis_arg, seconds_arg};

@@ -20,7 +20,7 @@ use mission::keys::Topic;
 use mission::wire::{self, Body};
 use mission_net::driver::{control_publisher, deadline, declare_incoming, Inbox, Lane, Stop};
 use mission_net::tls::{acl_denied, Identity, Want};
-use mission_net::{process, Keys, ZenohArgs};
+use mission_net::{args, process, Keys, ZenohArgs};
 use sim_world::node::{Output, WorldConfig, WorldNode};
 use sim_world::rundir::RunDir;
 use sim_world::summary::Security;
@@ -49,13 +49,13 @@ struct Args {
     #[arg(long, requires = "mission")]
     fresh: bool,
     /// Simulated seconds between checkpoints (each one syncs the records to disk first).
-    #[arg(long, default_value_t = 0.25, value_parser = process::seconds_arg)]
+    #[arg(long, default_value_t = 0.25, value_parser = args::seconds_arg)]
     checkpoint_every_s: f64,
     /// Deterministic mode: integrate tick k only once every live robot's tick-k command is in.
     #[arg(long)]
     lockstep: bool,
     /// Seconds to wait for every robot's agent before starting with those present.
-    #[arg(long, default_value_t = 30.0, value_parser = process::seconds_arg)]
+    #[arg(long, default_value_t = 30.0, value_parser = args::seconds_arg)]
     wait_agents_s: f64,
     /// Keep running until the mission's duration even after every target is reached.
     #[arg(long)]

@@ -1,0 +1,185 @@
+//! The validated mission: [`Mission`] and the types it is made of (its targets, tolerances,
+//! world and retargets), with what follows from them alone. The checks that make them right
+//! are `validate`'s.
+
+use super::fault::FaultSpec;
+use super::object::ObjectSpec;
+use crate::law::{Controller, Dim, Formation, Law, Target, Vec3};
+
+/// Tolerances that decide when a target is reached, each relative to the target's size
+/// (s_d ρ, ρ = √(c_s/N) the shape's RMS radius) except the rotation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tolerance {
+    /// √(2γ/N) / (s_d ρ): the RMS deformation relative to the target's RMS radius.
+    pub shape: f64,
+    /// ‖e_0‖ / (s_d ρ).
+    pub centroid: f64,
+    /// |e_θ| in radians (given in degrees in the file).
+    pub rotation: f64,
+    /// |e_s| / s_d.
+    pub scale: f64,
+}
+
+impl Default for Tolerance {
+    /// 1 % of the target's size in shape, centroid and scale, and 1° in rotation: tight enough
+    /// that a reached formation is visibly exact, loose enough for the perturbed worlds of
+    /// Sec. VI-B to settle inside it.
+    fn default() -> Self {
+        Tolerance { shape: 0.01, centroid: 0.01, rotation: 1f64.to_radians(), scale: 0.01 }
+    }
+}
+
+/// One target of the sequence: Q_T = s_d R_d C_b + q_0d (2), plus how long it must be held.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TargetSpec {
+    pub target: Target,
+    /// Seconds the team must stay within tolerance before the target counts as reached.
+    pub hold_s: f64,
+}
+
+/// The `[world]` section: what the simulated world does to the ideal kinematics q̇_i = u_i.
+/// Every key is optional; the defaults give the ideal sampled-data system.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WorldSpec {
+    /// Simulated duration in seconds. Default 20.
+    pub duration_s: f64,
+    /// Seed of every random draw (gains, limits, noise, delay, dropout). Default 0.
+    pub seed: u64,
+    /// Physics integration rate in Hz (the networked world's fixed step). Default: the
+    /// control rate.
+    pub physics_hz: Option<f64>,
+    /// Per-robot actuation gain k_i uniform in [1 − s, 1 + s] (fraction, 0 ≤ s < 1). Default 0.
+    pub gain_spread: f64,
+    /// Maximum speed ‖q̇_i‖ in m/s. Default: none.
+    pub speed_limit: Option<f64>,
+    /// Per-robot speed limit uniform in [L (1 − s), L] (fraction, 0 ≤ s < 1). Default 0.
+    pub speed_limit_spread: f64,
+    /// Standard deviation of additive Gaussian velocity noise, per axis, in m/s. Default 0.
+    pub velocity_noise: f64,
+    /// Standard deviation of Gaussian position-sensing noise, per axis, in m. Default 0.
+    pub sensing_noise: f64,
+    /// Commands with ‖u_i‖ below this speed (m/s) are not executed (a dead zone). Default 0.
+    pub dead_zone: f64,
+    /// Every command is rotated by a random angle uniform in [−b, b], b in degrees (Sec. V-E).
+    /// Default 0.
+    pub direction_error_deg: f64,
+    /// Mean one-way message delay in ms. Default 0.
+    pub delay_ms: f64,
+    /// Delay jitter: uniform in [−j, +j] ms around the mean (never below 0). Default 0.
+    pub jitter_ms: f64,
+    /// Probability that a message is lost (0 ≤ p < 1). Default 0.
+    pub dropout: f64,
+    /// A robot whose last command is older than this (ms) is stopped. Default: 5 control
+    /// periods, at least 100 ms.
+    pub watchdog_ms: Option<f64>,
+}
+
+impl Default for WorldSpec {
+    fn default() -> Self {
+        WorldSpec {
+            duration_s: 20.0,
+            seed: 0,
+            physics_hz: None,
+            gain_spread: 0.0,
+            speed_limit: None,
+            speed_limit_spread: 0.0,
+            velocity_noise: 0.0,
+            sensing_noise: 0.0,
+            dead_zone: 0.0,
+            direction_error_deg: 0.0,
+            delay_ms: 0.0,
+            jitter_ms: 0.0,
+            dropout: 0.0,
+            watchdog_ms: None,
+        }
+    }
+}
+
+impl WorldSpec {
+    /// True when nothing perturbs the ideal sampled-data system.
+    pub fn is_ideal(&self) -> bool {
+        self.is_physically_ideal() && self.is_link_ideal()
+    }
+
+    /// True when motion and sensing are exact (no gain, limit, noise, dead zone or direction
+    /// error; the physics rate may still differ from the control rate).
+    pub fn is_physically_ideal(&self) -> bool {
+        self.gain_spread == 0.0
+            && self.speed_limit.is_none()
+            && self.velocity_noise == 0.0
+            && self.sensing_noise == 0.0
+            && self.dead_zone == 0.0
+            && self.direction_error_deg == 0.0
+    }
+
+    /// True when no message is delayed or lost.
+    pub fn is_link_ideal(&self) -> bool {
+        self.delay_ms == 0.0 && self.jitter_ms == 0.0 && self.dropout == 0.0
+    }
+}
+
+/// A validated mission: the shape, where the robots start, the targets in order, the
+/// controller and the world.
+#[derive(Clone, Debug)]
+pub struct Mission {
+    /// Team name: letters, digits, '-' and '_'; the namespace of every message.
+    pub name: String,
+    pub dim: Dim,
+    /// C: robot i's desired shape point (z = 0 in 2D).
+    pub shape: Vec<Vec3>,
+    /// Q(0) for simulated worlds.
+    pub start: Vec<Vec3>,
+    pub targets: Vec<TargetSpec>,
+    pub controller: Controller,
+    /// Control rate in Hz; the sampled-data tick is dt = 1/rate_hz.
+    pub rate_hz: f64,
+    pub tolerance: Tolerance,
+    pub world: WorldSpec,
+    /// The elastic object the robots carry (`[object]`), if any. 2D missions only.
+    pub object: Option<ObjectSpec>,
+    /// Faults `mission run` injects (`[[fault]]`), in file order.
+    pub faults: Vec<FaultSpec>,
+    /// Scheduled retargets (`[[retarget]]`), in time order: at `at_s` the world makes the
+    /// target the active one, whatever the sequence of `[[target]]`s had reached — the scripted
+    /// form of an operator's `mission target`.
+    pub retargets: Vec<Retarget>,
+}
+
+/// A `[[retarget]]`: `spec` becomes the active target at `at_s` simulated seconds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Retarget {
+    pub at_s: f64,
+    pub spec: TargetSpec,
+}
+
+impl Mission {
+    /// Number of robots N.
+    pub fn n(&self) -> usize {
+        self.shape.len()
+    }
+
+    /// The control period dt = 1/rate_hz in seconds.
+    pub fn dt(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+
+    /// Number of control steps of the run: round(duration_s · rate_hz).
+    pub fn steps(&self) -> u64 {
+        (self.world.duration_s * self.rate_hz).round() as u64
+    }
+
+    /// The tolerances that decide "reached" for this mission's law: a law that does not control
+    /// the rotation (`current-shape` in 3D, Sec. V-D) is not judged on it.
+    pub fn reach_tolerance(&self) -> Tolerance {
+        let mut t = self.tolerance;
+        if self.controller.law == Law::CurrentShape && self.dim == Dim::D3 {
+            t.rotation = f64::INFINITY;
+        }
+        t
+    }
+
+    /// The formation of the full team (validation guaranteed it exists).
+    pub fn formation(&self) -> Formation {
+        Formation::new(self.dim, &self.shape).expect("validated shape")
+    }
+}
