@@ -7,7 +7,8 @@
 //! - [`node`]: the world node, the whole protocol of the world process, sans I/O;
 //! - [`team`]: the world node and the agent nodes on a deterministic in-process network;
 //! - [`sim`]: the simulator (`mission simulate`): the closed form, or the team of nodes;
-//! - [`record`], [`summary`], [`rundir`]: the run's files and their typed contents.
+//! - [`record`], [`summary`], [`rundir`]: the run's files and their typed contents;
+//!   [`records`], their one reader.
 //!
 //! Only the world holds true positions; a robot's controller sees them only through sensing.
 
@@ -16,6 +17,7 @@ pub mod object;
 pub mod physics;
 pub mod reach;
 pub mod record;
+pub mod records;
 pub mod rundir;
 pub mod sim;
 pub mod summary;

@@ -3,7 +3,8 @@
 //!
 //! One format for every producer (the centralized simulator, the networked world), so the same
 //! tools read both. Rows are written whole, one `write_all` per line, and floats are printed
-//! with Rust's shortest round-trip representation (full f64 precision).
+//! with Rust's shortest round-trip representation (full f64 precision). Their one reader is
+//! [`crate::records`].
 
 use std::fs::{File, OpenOptions};
 use std::io::{self, BufWriter, Write};
@@ -16,6 +17,15 @@ use serde::Serialize;
 use crate::object::ObjectDeformation;
 use crate::reach::Sample;
 use crate::summary::Summary;
+
+/// The files of a records directory ([`crate::records`] reads them back).
+pub const MISSION: &str = "mission.toml";
+pub const TRAJECTORY: &str = "trajectory.csv";
+pub const METRICS: &str = "metrics.csv";
+pub const OBJECT: &str = "object.csv";
+pub const OBJECT_METRICS: &str = "object_metrics.csv";
+pub const EVENTS: &str = "events.jsonl";
+pub const SUMMARY: &str = "summary.json";
 
 /// Header of `trajectory.csv`.
 pub fn trajectory_header(dim: Dim) -> &'static str {
@@ -41,8 +51,8 @@ impl Recorder {
     /// Creates `dir` (if needed) and fresh record files with their headers.
     pub fn create(dir: &Path, dim: Dim) -> io::Result<Recorder> {
         std::fs::create_dir_all(dir)?;
-        let mut trajectory = BufWriter::new(File::create(dir.join("trajectory.csv"))?);
-        let mut metrics = BufWriter::new(File::create(dir.join("metrics.csv"))?);
+        let mut trajectory = BufWriter::new(File::create(dir.join(TRAJECTORY))?);
+        let mut metrics = BufWriter::new(File::create(dir.join(METRICS))?);
         writeln!(trajectory, "{}", trajectory_header(dim))?;
         writeln!(metrics, "{METRICS_HEADER}")?;
         Ok(Recorder { dim, dir: dir.to_path_buf(), trajectory, metrics, line: String::new() })
@@ -54,8 +64,8 @@ impl Recorder {
         Ok(Recorder {
             dim,
             dir: dir.to_path_buf(),
-            trajectory: BufWriter::new(open("trajectory.csv")?),
-            metrics: BufWriter::new(open("metrics.csv")?),
+            trajectory: BufWriter::new(open(TRAJECTORY)?),
+            metrics: BufWriter::new(open(METRICS)?),
             line: String::new(),
         })
     }
@@ -204,8 +214,8 @@ pub struct ObjectRecorder {
 impl ObjectRecorder {
     pub fn create(dir: &Path) -> io::Result<ObjectRecorder> {
         std::fs::create_dir_all(dir)?;
-        let mut particles = BufWriter::new(File::create(dir.join("object.csv"))?);
-        let mut metrics = BufWriter::new(File::create(dir.join("object_metrics.csv"))?);
+        let mut particles = BufWriter::new(File::create(dir.join(OBJECT))?);
+        let mut metrics = BufWriter::new(File::create(dir.join(OBJECT_METRICS))?);
         writeln!(particles, "{OBJECT_HEADER}")?;
         writeln!(metrics, "{OBJECT_METRICS_HEADER}")?;
         Ok(ObjectRecorder { particles, metrics, line: String::new() })
@@ -215,8 +225,8 @@ impl ObjectRecorder {
     pub fn append(dir: &Path) -> io::Result<ObjectRecorder> {
         let open = |name: &str| OpenOptions::new().append(true).open(dir.join(name));
         Ok(ObjectRecorder {
-            particles: BufWriter::new(open("object.csv")?),
-            metrics: BufWriter::new(open("object_metrics.csv")?),
+            particles: BufWriter::new(open(OBJECT)?),
+            metrics: BufWriter::new(open(OBJECT_METRICS)?),
             line: String::new(),
         })
     }
@@ -272,7 +282,7 @@ impl Records {
         let rec = Recorder::create(dir, dim)?;
         let obj = if object { Some(ObjectRecorder::create(dir)?) } else { None };
         let events = if events {
-            let f = OpenOptions::new().create(true).append(true).open(dir.join("events.jsonl"))?;
+            let f = OpenOptions::new().create(true).append(true).open(dir.join(EVENTS))?;
             f.set_len(0)?;
             Some(f)
         } else {
@@ -285,7 +295,7 @@ impl Records {
     pub fn append(dir: &Path, dim: Dim, object: bool) -> io::Result<Records> {
         let rec = Recorder::append(dir, dim)?;
         let obj = if object { Some(ObjectRecorder::append(dir)?) } else { None };
-        let events = Some(OpenOptions::new().create(true).append(true).open(dir.join("events.jsonl"))?);
+        let events = Some(OpenOptions::new().create(true).append(true).open(dir.join(EVENTS))?);
         Ok(Records { dir: dir.to_path_buf(), rec, obj, events })
     }
 
@@ -328,6 +338,6 @@ impl Records {
         if let Some(o) = self.obj.as_mut() {
             o.flush()?;
         }
-        write_json_atomic(&self.dir.join("summary.json"), s)
+        write_json_atomic(&self.dir.join(SUMMARY), s)
     }
 }

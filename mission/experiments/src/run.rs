@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use mission::law::{Metrics, Vec3};
 use mission::Mission;
 use sim_world::object::{ElasticObject, ObjectDeformation};
+use sim_world::records::{MetricsReader, Positions, RecordsDir, RecordsError};
 use sim_world::{Sample, Simulation};
 
 use crate::{ExperimentError, Runner};
@@ -113,35 +114,19 @@ impl Trace {
         if !matches!(st.code(), Some(0 | 1)) {
             return Err(failed(format!("mission run failed ({st})")));
         }
-        let read_text = |name: &str| {
-            let path = out.join(name);
-            std::fs::read_to_string(&path).map_err(ExperimentError::io("reading", &path))
-        };
-        let read = |name: &str| -> Result<Vec<Vec<f64>>, ExperimentError> {
-            read_text(name)?
-                .lines()
-                .skip(1)
-                .map(|l| {
-                    l.split(',').map(|x| x.parse::<f64>().map_err(|e| failed(format!("{name}: {l}: {e}")))).collect()
-                })
-                .collect()
-        };
-        let n = mission.n();
-        let traj = read("trajectory.csv")?;
-        let met = read("metrics.csv")?;
+        let records = |e: RecordsError| failed(e.to_string());
+        let rd = RecordsDir::open(&out).map_err(records)?;
+        let samples = rd.trajectory(mission).and_then(Positions::read_all).map_err(records)?;
+        let rows = rd.metrics().and_then(MetricsReader::read_all).map_err(records)?;
         let f = mission.formation();
         let mut tr = Trace { dt: mission.dt(), reached: vec![None; mission.targets.len()], ..Trace::default() };
-        for (step, m) in traj.chunks(n).zip(&met) {
-            let q: Vec<Vec3> =
-                step.iter().map(|r| Vec3::new(r[2], r[3], if r.len() > 4 { r[4] } else { 0.0 })).collect();
-            let target = m[5] as usize;
-            tr.t.push(m[0]);
-            tr.metrics.push(f.snapshot(&q, &mission.targets[target].target).metrics(&q));
-            tr.target.push(target);
+        for ((_, q), m) in samples.into_iter().zip(&rows) {
+            tr.t.push(m.t);
+            tr.metrics.push(f.snapshot(&q, &mission.targets[m.target].target).metrics(&q));
+            tr.target.push(m.target);
             tr.q.push(q);
         }
-        let summary: sim_world::summary::Summary =
-            serde_json::from_str(&read_text("summary.json")?).map_err(|e| failed(format!("summary.json: {e}")))?;
+        let summary = rd.summary().map_err(records)?;
         for (k, t) in summary.targets.iter().enumerate() {
             if k < tr.reached.len() {
                 tr.reached[k] = t.time_s;
@@ -150,10 +135,8 @@ impl Trace {
         if let Some(spec) = &mission.object {
             let rest = ElasticObject::from_spec(spec, &mission.start);
             let measure = sim_world::object::ShapeMeasure::new(rest.rest());
-            let parts = read("object.csv")?;
-            let per = rest.positions().len();
-            for step in parts.chunks(per) {
-                let x: Vec<Vec3> = step.iter().map(|r| Vec3::new(r[2], r[3], 0.0)).collect();
+            let parts = rd.object(rest.positions().len()).and_then(Positions::read_all).map_err(records)?;
+            for (_, x) in parts {
                 tr.object_def.push(measure.deformation(&x));
                 tr.object.push(x);
             }
