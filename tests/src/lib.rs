@@ -195,17 +195,11 @@ pub fn zenoh_args(listen: u16, connect: Option<u16>) -> Vec<String> {
     a
 }
 
-/// Reads a CSV file into its header and rows of numbers.
+/// Reads a record CSV file (`trajectory.csv`, `metrics.csv`, `object.csv`, …) into its header
+/// and rows of numbers, with the records' own reader (`sim_world::records`): a torn last line
+/// is left out, anything else the writer would not write fails the test, naming file and line.
 pub fn read_csv(path: &Path) -> (String, Vec<Vec<f64>>) {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
-    let mut lines = text.lines();
-    let header = lines.next().unwrap_or("").to_string();
-    let rows = lines
-        .map(|l| {
-            l.split(',').map(|x| x.parse::<f64>().unwrap_or_else(|_| panic!("bad number {x:?} in {l:?}"))).collect()
-        })
-        .collect();
-    (header, rows)
+    sim_world::records::Table::read_all(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()))
 }
 
 /// The arguments of `mission run FILE --out OUT` followed by `extra`.

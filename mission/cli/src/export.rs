@@ -26,14 +26,16 @@
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{BufRead, BufReader, BufWriter};
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use mission::event::{Event, EventRecord};
 use mission::exit::BadInput;
-use mission::{Dim, Formation, Mission, Target, Vec3};
+use mission::{Formation, Mission, Target, Vec3};
 use serde_json::{json, Value};
+use sim_world::record;
+use sim_world::records::{EventLine, MetricsReader, Positions, Problem, RecordsDir, RecordsError};
 
 /// The team in 3D: `foxglove.SceneUpdate`.
 pub const ROBOTS: &str = "/robots";
@@ -62,7 +64,7 @@ pub struct Written {
 /// Errors: a missing or malformed record is a [`BadInput`] naming the file and the line; so
 /// is a `file` that cannot be created; a failure to write is any other error.
 pub fn write_mcap(dir: &Path, file: &Path) -> anyhow::Result<Written> {
-    let records = Records::open(dir)?;
+    let records = Records::open(dir).map_err(records_error)?;
     let mut tmp_name = file.as_os_str().to_owned();
     tmp_name.push(".tmp");
     let tmp = PathBuf::from(tmp_name);
@@ -91,15 +93,23 @@ fn bad(msg: String) -> anyhow::Error {
     BadInput(msg).into()
 }
 
+/// A records error as the command reports it: the user's to fix (status 2, the message naming
+/// the file and line) unless reading itself failed.
+pub fn records_error(e: RecordsError) -> anyhow::Error {
+    if e.is_bad_input() {
+        BadInput(e.to_string()).into()
+    } else {
+        e.into()
+    }
+}
+
 /// The records of one run, opened and checked up to what is streamed (the two CSV files are
 /// read a sample at a time: a long run of a large team does not fit in memory as a whole).
 struct Records {
     mission: Mission,
     formation: Formation,
-    trajectory: Csv,
-    metrics: Csv,
-    /// Column of t, γ, ‖e_0‖, e_θ, e_s and the target index in `metrics.csv`.
-    metric_cols: [usize; 6],
+    trajectory: Positions,
+    metrics: MetricsReader,
     /// Every line of `events.jsonl` (none when the run had no nodes), in file order, with its
     /// line number and the time it is shown at.
     events: Vec<(usize, u64, EventRecord)>,
@@ -110,51 +120,22 @@ struct Records {
 }
 
 impl Records {
-    fn open(dir: &Path) -> anyhow::Result<Records> {
-        if !dir.is_dir() {
-            return Err(bad(format!(
-                "{} is not a records directory (of `mission run` or `mission simulate`): no such directory",
-                dir.display()
-            )));
-        }
-        let mission_path = dir.join("mission.toml");
-        let text = std::fs::read_to_string(&mission_path).map_err(|e| {
-            bad(format!(
-                "{} is not a records directory: cannot read {}: {e} (`mission run` and `mission simulate` \
-                 write it)",
-                dir.display(),
-                mission_path.display()
-            ))
-        })?;
-        let mission = Mission::parse(&mission_path.display().to_string(), &text).map_err(|e| bad(e.to_string()))?;
-        let (trajectory, header) = Csv::open(&dir.join("trajectory.csv"))?;
-        let want = sim_world::record::trajectory_header(mission.dim);
-        if header != want {
-            return Err(bad(format!(
-                "{} line 1: the header is {header:?}, a {}D mission's is {want:?}",
-                trajectory.path.display(),
-                mission.dim.n()
-            )));
-        }
-        let (metrics, header) = Csv::open(&dir.join("metrics.csv"))?;
-        let names: Vec<&str> = header.split(',').collect();
-        let col = |name: &str| {
-            names.iter().position(|c| *c == name).ok_or_else(|| {
-                bad(format!("{} line 1: no column {name:?} in the header {header:?}", metrics.path.display()))
-            })
-        };
-        let metric_cols = [col("t")?, col("gamma")?, col("e0")?, col("e_theta")?, col("e_s")?, col("target")?];
-        let events = read_events(&dir.join("events.jsonl"))?;
+    fn open(dir: &Path) -> Result<Records, RecordsError> {
+        let rd = RecordsDir::open(dir)?;
+        let mission = rd.mission()?;
+        let trajectory = rd.trajectory(&mission)?;
+        let metrics = rd.metrics()?;
+        let events_path = rd.file(record::EVENTS);
+        let events = timed_events(&events_path, rd.events()?.strict()?)?;
         let mut retargets = BTreeMap::new();
         let mut live_sets = Vec::new();
         for (line, at, e) in &events {
             match &e.event {
                 Event::Retarget { target, goal, .. } => {
-                    goal.check().map_err(|err| {
-                        bad(format!(
-                            "{} line {line}: a retarget to an invalid target: {err}",
-                            dir.join("events.jsonl").display()
-                        ))
+                    goal.check().map_err(|err| RecordsError::Line {
+                        path: events_path.clone(),
+                        line: *line,
+                        problem: Problem::Event(format!("a retarget to an invalid target: {err}")),
                     })?;
                     retargets.insert(*target, goal.spec().target);
                 }
@@ -164,7 +145,7 @@ impl Records {
         }
         live_sets.sort_by_key(|(at, _)| *at);
         let formation = mission.formation();
-        Ok(Records { mission, formation, trajectory, metrics, metric_cols, events, retargets, live_sets })
+        Ok(Records { mission, formation, trajectory, metrics, events, retargets, live_sets })
     }
 
     /// The goal of target `j`: the mission file's `j`-th, else the one a retarget added as `j`
@@ -217,32 +198,24 @@ impl Records {
         let mut ghost: Option<(usize, Vec<Vec3>)> = None;
         let mut samples = 0u64;
         let mut logged = 0u64;
-        while let Some(t) = self.trajectory.sample(self.mission.dim, &mut q)? {
-            let [mt, gamma, e0, etheta, es, target] = self.metrics.row_cols(self.metric_cols)?.ok_or_else(|| {
-                bad(format!(
-                    "{} ends at sample {samples}, {} goes on (t = {t})",
-                    self.metrics.path.display(),
-                    self.trajectory.path.display()
-                ))
-            })?;
-            if mt != t {
+        let (traj_path, met_path) =
+            (self.trajectory.table().path().display().to_string(), self.metrics.table().path().display().to_string());
+        while let Some(t) = self.trajectory.next_sample(&mut q).map_err(records_error)? {
+            let m =
+                self.metrics.next_row().map_err(records_error)?.ok_or_else(|| {
+                    bad(format!("{met_path} ends at sample {samples}, {traj_path} goes on (t = {t})"))
+                })?;
+            let line = self.metrics.table().line();
+            if m.t != t {
                 return Err(bad(format!(
-                    "{} line {}: t = {mt}, but the sample of {} there has t = {t}",
-                    self.metrics.path.display(),
-                    self.metrics.line,
-                    self.trajectory.path.display()
+                    "{met_path} line {line}: t = {}, but the sample of {traj_path} there has t = {t}",
+                    m.t
                 )));
             }
             let at = nanos(t).ok_or_else(|| {
-                bad(format!("{} line {}: t = {t} is not a time", self.trajectory.path.display(), self.trajectory.line))
+                bad(format!("{traj_path} line {}: t = {t} is not a time", self.trajectory.table().line()))
             })?;
-            let j = index(target).ok_or_else(|| {
-                bad(format!(
-                    "{} line {}: target {target} is not an index",
-                    self.metrics.path.display(),
-                    self.metrics.line
-                ))
-            })?;
+            let j = m.target;
             while let Some((_, set)) = self.live_sets.get(next_live).filter(|(from, _)| *from <= at) {
                 live.iter_mut().for_each(|l| *l = false);
                 for &i in set {
@@ -255,10 +228,8 @@ impl Records {
             if ghost.as_ref().is_none_or(|(k, _)| *k != j) {
                 let target = self.target(j).ok_or_else(|| {
                     bad(format!(
-                        "{} line {}: target {j} is neither one of the {} targets of mission.toml nor a retarget of \
-                         events.jsonl or of its schedule",
-                        self.metrics.path.display(),
-                        self.metrics.line,
+                        "{met_path} line {line}: target {j} is neither one of the {} targets of mission.toml nor a \
+                         retarget of events.jsonl or of its schedule",
                         self.mission.targets.len()
                     ))
                 })?;
@@ -273,23 +244,19 @@ impl Records {
             emit(&mut w, ch.poses, at, &poses_message(at, &q))?;
             let metrics = json!({
                 "t": t,
-                "gamma": gamma,
-                "e0": e0,
-                "etheta": etheta,
-                "es": es,
+                "gamma": m.gamma,
+                "e0": m.e0,
+                "etheta": m.e_theta,
+                "es": m.e_s,
                 "target": j,
                 "live": live.iter().filter(|l| **l).count(),
             });
             emit(&mut w, ch.metrics, at, &metrics)?;
             samples += 1;
         }
-        if self.metrics.next_line()?.is_some() {
-            return Err(bad(format!(
-                "{} line {}: more samples than {} has ({samples})",
-                self.metrics.path.display(),
-                self.metrics.line,
-                self.trajectory.path.display()
-            )));
+        if self.metrics.next_row().map_err(records_error)?.is_some() {
+            let line = self.metrics.table().line();
+            return Err(bad(format!("{met_path} line {line}: more samples than {traj_path} has ({samples})")));
         }
         for (line, at_e, e) in events {
             emit(&mut w, ch.events, at_e, &log_message(at_e, line, &e))?;
@@ -313,11 +280,6 @@ struct Channels {
 fn nanos(t: f64) -> Option<u64> {
     let ns = (t * 1e9).round();
     (t.is_finite() && (0.0..=u64::MAX as f64 / 2.0).contains(&ns)).then_some(ns as u64)
-}
-
-/// A CSV number that holds an index (the robot, the target).
-fn index(x: f64) -> Option<usize> {
-    (x.fract() == 0.0 && (0.0..=u32::MAX as f64).contains(&x)).then_some(x as usize)
 }
 
 /// `{sec, nsec}`, Foxglove's time.
@@ -363,31 +325,23 @@ fn log_message(at: u64, line: usize, e: &EventRecord) -> Value {
     })
 }
 
-/// Reads `events.jsonl` (a run without nodes, the ideal simulator's, has none: no events) and
-/// gives each line the time it is shown at. A line the world wrote has its simulated time; one
-/// `mission run` wrote itself (a fault it applied) has only the wall clock, and is shown at the
-/// simulated time of the latest world line at or before it on that clock (the same host's):
-/// never later than what the world had recorded when it happened.
-fn read_events(path: &Path) -> anyhow::Result<Vec<(usize, u64, EventRecord)>> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(bad(format!("cannot read {}: {e}", path.display()))),
-    };
+/// Gives each line of `events.jsonl` (a run without nodes, the ideal simulator's, has none) the
+/// time it is shown at. A line the world wrote has its simulated time; one `mission run` wrote
+/// itself (a fault it applied) has only the wall clock, and is shown at the simulated time of
+/// the latest world line at or before it on that clock (the same host's): never later than
+/// what the world had recorded when it happened.
+fn timed_events(path: &Path, lines: Vec<EventLine>) -> Result<Vec<(usize, u64, EventRecord)>, RecordsError> {
     let mut out = Vec::new();
-    for (k, l) in text.lines().enumerate() {
-        if l.trim().is_empty() {
-            continue;
-        }
-        let e: EventRecord =
-            serde_json::from_str(l).map_err(|err| bad(format!("{} line {}: {err}", path.display(), k + 1)))?;
+    for EventLine { line, record: e } in lines {
         let at = match e.t {
-            Some(t) => {
-                Some(nanos(t).ok_or_else(|| bad(format!("{} line {}: t = {t} is not a time", path.display(), k + 1)))?)
-            }
+            Some(t) => Some(nanos(t).ok_or_else(|| RecordsError::Line {
+                path: path.to_path_buf(),
+                line,
+                problem: Problem::Event(format!("t = {t} is not a time")),
+            })?),
             None => None,
         };
-        out.push((k + 1, at, e));
+        out.push((line, at, e));
     }
     let mut clock: Vec<(u64, u64)> = out.iter().filter_map(|(_, at, e)| Some((e.unix_ms, (*at)?))).collect();
     clock.sort_unstable();
@@ -401,97 +355,6 @@ fn read_events(path: &Path) -> anyhow::Result<Vec<(usize, u64, EventRecord)>> {
             (line, at, e)
         })
         .collect())
-}
-
-/// A CSV record file, read a row at a time.
-struct Csv {
-    path: PathBuf,
-    lines: std::io::Lines<BufReader<File>>,
-    /// The line last read (1: the header).
-    line: usize,
-    row: Vec<f64>,
-}
-
-impl Csv {
-    /// Opens `path` and reads its header.
-    fn open(path: &Path) -> anyhow::Result<(Csv, String)> {
-        let f = File::open(path).map_err(|e| {
-            bad(format!(
-                "cannot read {}: {e} (a records directory of `mission run` or `mission simulate` holds it)",
-                path.display()
-            ))
-        })?;
-        let mut csv = Csv { path: path.to_path_buf(), lines: BufReader::new(f).lines(), line: 0, row: Vec::new() };
-        let header = csv.next_line()?.ok_or_else(|| bad(format!("{} is empty: no header", path.display())))?;
-        Ok((csv, header.trim_end().to_string()))
-    }
-
-    fn next_line(&mut self) -> anyhow::Result<Option<String>> {
-        match self.lines.next() {
-            None => Ok(None),
-            Some(l) => {
-                self.line += 1;
-                l.map(Some).map_err(|e| bad(format!("cannot read {} line {}: {e}", self.path.display(), self.line)))
-            }
-        }
-    }
-
-    /// The next row's numbers (none at the end).
-    fn row(&mut self) -> anyhow::Result<Option<&[f64]>> {
-        let Some(l) = self.next_line()? else { return Ok(None) };
-        self.row.clear();
-        for x in l.trim_end().split(',') {
-            let v: f64 = x
-                .parse()
-                .map_err(|_| bad(format!("{} line {}: {x:?} is not a number", self.path.display(), self.line)))?;
-            self.row.push(v);
-        }
-        Ok(Some(self.row.as_slice()))
-    }
-
-    /// The next row's columns `cols`, copied out (none at the end).
-    fn row_cols<const K: usize>(&mut self, cols: [usize; K]) -> anyhow::Result<Option<[f64; K]>> {
-        let (path, line) = (self.path.display().to_string(), self.line + 1);
-        let Some(r) = self.row()? else { return Ok(None) };
-        let mut out = [0.0; K];
-        for (o, &c) in out.iter_mut().zip(&cols) {
-            *o = *r
-                .get(c)
-                .ok_or_else(|| bad(format!("{path} line {line}: {} columns, the header has more", r.len())))?;
-        }
-        Ok(Some(out))
-    }
-
-    /// The next sample of `trajectory.csv` (one row per robot, in id order, all at one t) into
-    /// `q`; its t, or none at the end.
-    fn sample(&mut self, dim: Dim, q: &mut [Vec3]) -> anyhow::Result<Option<f64>> {
-        let cols = 2 + dim.n();
-        let mut t0 = None;
-        for (i, qi) in q.iter_mut().enumerate() {
-            let (path, line) = (self.path.display().to_string(), self.line + 1);
-            let Some(r) = self.row()? else {
-                return match t0 {
-                    None => Ok(None),
-                    Some(t) => Err(bad(format!("{path} ends inside the sample at t = {t}: robot {i} is missing"))),
-                };
-            };
-            if r.len() != cols {
-                return Err(bad(format!("{path} line {line}: {} columns, a {}D record has {cols}", r.len(), dim.n())));
-            }
-            if index(r[1]) != Some(i) {
-                return Err(bad(format!("{path} line {line}: robot {}, expected robot {i} (rows in id order)", r[1])));
-            }
-            let t = *t0.get_or_insert(r[0]);
-            if r[0] != t {
-                return Err(bad(format!("{path} line {line}: t = {}, but robot 0 of this sample has t = {t}", r[0])));
-            }
-            *qi = Vec3::new(r[2], r[3], if cols == 5 { r[4] } else { 0.0 });
-            if !qi.iter().all(|x| x.is_finite()) {
-                return Err(bad(format!("{path} line {line}: a position that is not finite")));
-            }
-        }
-        Ok(t0)
-    }
 }
 
 /// How the team is drawn: sizes from the shape's RMS radius ρ, so a shape of 10 cm and one of
@@ -811,8 +674,5 @@ mod tests {
         assert_eq!(nanos(-1.0), None);
         assert_eq!(nanos(f64::NAN), None);
         assert_eq!(nanos(f64::INFINITY), None);
-        assert_eq!(index(3.0), Some(3));
-        assert_eq!(index(2.5), None);
-        assert_eq!(index(-1.0), None);
     }
 }

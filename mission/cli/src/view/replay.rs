@@ -5,19 +5,20 @@
 //! who was live (`live-set`), whom the watchdog stopped and let go, whether the live sub-team
 //! was in tolerance, and the goals of retargets (target indices past the mission's own). A
 //! long run is thinned to at most [`MAX_POINTS`] positions, every stride-th sample (and the
-//! last), so the page stays light; the records are read once, line by line.
+//! last), so the page stays light; the records are read once, a sample at a time, by
+//! `sim_world::records`.
 
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use mission::event::{Event, EventRecord, Source};
 use mission::exit::BadInput;
-use mission::{Mission, TargetSpec};
+use mission::{Mission, TargetSpec, Vec3};
 use serde_json::{json, Value};
-use sim_world::record::{trajectory_header, METRICS_HEADER};
+use sim_world::record;
+use sim_world::records::{self, MetricsReader, Positions, RecordsDir, RecordsError};
+
+use crate::export::records_error;
 
 use super::{scene_json, target_json, timeline_entry};
 
@@ -50,131 +51,81 @@ pub struct Records {
     pub bad_events: usize,
 }
 
-fn missing(path: &Path, why: &str) -> anyhow::Error {
-    BadInput(format!("{}: no such file: {why}", path.display())).into()
-}
-
-/// Reads `dir`'s records; `mission_file` stands in for a missing `mission.toml`.
+/// Reads `dir`'s records; `mission_file` stands in for a missing `mission.toml`. The run may
+/// still be going on: a torn last line, and a sample whose rows are not all written yet, are
+/// where its records end for now.
 pub fn load(dir: &Path, mission_file: Option<&Path>) -> anyhow::Result<Records> {
-    if !dir.is_dir() {
-        return Err(BadInput(format!(
-            "{}: no such directory (give a records directory of mission run)",
-            dir.display()
+    let rd = RecordsDir::open(dir).map_err(records_error)?;
+    let mission_path = mission_file.map(Path::to_path_buf).unwrap_or_else(|| rd.file(record::MISSION));
+    let mission = records::read_mission(&mission_path).map_err(|e| match e {
+        RecordsError::Missing(p) => BadInput(format!(
+            "{}: no such file: a run's records directory holds its mission (for records without one, give \
+             --mission FILE)",
+            p.display()
         ))
-        .into());
-    }
-    let mission_path = mission_file.map(Path::to_path_buf).unwrap_or_else(|| dir.join("mission.toml"));
-    if !mission_path.is_file() {
-        return Err(missing(
-            &mission_path,
-            "a run's records directory holds its mission (for records without one, give --mission FILE)",
-        ));
-    }
-    let mission = Mission::load(&mission_path)?;
-    let traj = dir.join("trajectory.csv");
-    let metrics = dir.join("metrics.csv");
-    for p in [&traj, &metrics] {
-        if !p.is_file() {
-            return Err(missing(p, "not a records directory, or one whose run has not started"));
-        }
-    }
-    let (mut frames, samples) = read_trajectory(&traj, &mission)?;
-    if frames.is_empty() {
-        return Err(BadInput(format!("{}: no complete sample recorded yet", traj.display())).into());
-    }
-    read_metrics(&metrics, &traj, &mut frames)?;
-    let events_path = dir.join("events.jsonl");
-    let (events, bad_events) = match std::fs::read_to_string(&events_path) {
-        Ok(text) => EventRecord::parse_lines(&text),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => (Vec::new(), 0),
-        Err(e) => return Err(e).with_context(|| format!("reading {}", events_path.display())),
+        .into(),
+        e => records_error(e),
+    })?;
+    let none_yet = || -> anyhow::Error {
+        let path = rd.file(record::TRAJECTORY);
+        BadInput(format!("{}: no complete sample recorded yet", path.display())).into()
     };
-    Ok(Records { dir: dir.to_path_buf(), mission, frames, samples, events, bad_events })
-}
-
-fn open(path: &Path) -> anyhow::Result<BufReader<File>> {
-    Ok(BufReader::new(File::open(path).with_context(|| format!("opening {}", path.display()))?))
-}
-
-/// Reads one line; `None` at the end, and for a last line without its newline (a row being
-/// written when we looked).
-fn next_line(r: &mut impl BufRead, line: &mut String) -> anyhow::Result<Option<()>> {
-    line.clear();
-    if r.read_line(line)? == 0 || !line.ends_with('\n') {
-        return Ok(None);
+    let traj = match rd.trajectory(&mission) {
+        Ok(t) => t,
+        Err(RecordsError::Empty(_)) => return Err(none_yet()),
+        Err(e) => return Err(records_error(e)),
+    };
+    let (mut frames, samples) = read_trajectory(traj, &mission)?;
+    if frames.is_empty() {
+        return Err(none_yet());
     }
-    Ok(Some(()))
-}
-
-fn bad_line(path: &Path, lineno: usize, what: String) -> anyhow::Error {
-    BadInput(format!("{} line {lineno}: {what}", path.display())).into()
+    match rd.metrics() {
+        Ok(m) => read_metrics(m, &rd.file(record::TRAJECTORY), &mut frames)?,
+        // Its first rows may not be flushed yet: the frames go without metrics.
+        Err(RecordsError::Empty(_)) => {}
+        Err(e) => return Err(records_error(e)),
+    }
+    let ev = rd.events().map_err(records_error)?;
+    let bad_events = ev.unparsed.len() + usize::from(ev.torn);
+    let events = ev.lines.into_iter().map(|l| l.record).collect();
+    Ok(Records { dir: dir.to_path_buf(), mission, frames, samples, events, bad_events })
 }
 
 /// Reads trajectory.csv's complete samples, every stride-th (and the last) kept; returns them
 /// and how many there were.
-fn read_trajectory(path: &Path, m: &Mission) -> anyhow::Result<(Vec<Sample>, u64)> {
+fn read_trajectory(mut traj: Positions, m: &Mission) -> anyhow::Result<(Vec<Sample>, u64)> {
     let n = m.n();
-    let mut r = open(path)?;
-    let mut line = String::new();
-    if next_line(&mut r, &mut line)?.is_none() {
-        return Ok((Vec::new(), 0));
-    }
-    let want = trajectory_header(m.dim);
-    if line.trim_end() != want {
-        return Err(bad_line(path, 1, format!("header {:?}, this mission's is {want:?}", line.trim_end())));
-    }
-    let columns = want.split(',').count();
-    let size = std::fs::metadata(path).map(|md| md.len()).unwrap_or(0);
+    let size = std::fs::metadata(traj.table().path()).map(|md| md.len()).unwrap_or(0);
+    let header_bytes = traj.table().bytes_read();
     let max_frames = (MAX_POINTS / n).clamp(2, MAX_SAMPLES) as u64;
     let mut stride: Option<u64> = None;
-    let mut group_bytes = 0u64;
     let (mut kept, mut held): (Vec<Sample>, Option<Sample>) = (Vec::new(), None);
-    let (mut k, mut lineno) = (0u64, 1usize);
-    let mut cur = Sample { k: 0, t: 0.0, q: Vec::with_capacity(n), metrics: None };
-    while next_line(&mut r, &mut line)?.is_some() {
-        lineno += 1;
-        group_bytes += line.len() as u64;
-        let cells: Vec<&str> = line.trim_end().split(',').collect();
-        if cells.len() != columns {
-            return Err(bad_line(path, lineno, format!("{} columns, the header has {columns}", cells.len())));
-        }
-        let num = |s: &str| s.parse::<f64>().ok().filter(|x| x.is_finite());
-        let (Some(t), Ok(robot)) = (num(cells[0]), cells[1].parse::<usize>()) else {
-            return Err(bad_line(path, lineno, format!("not a row t,robot,…: {:?}", line.trim_end())));
+    let mut k = 0u64;
+    let mut q = vec![Vec3::zeros(); n];
+    loop {
+        let t = match traj.next_sample(&mut q) {
+            Ok(Some(t)) => t,
+            // The end, or a sample the world is still writing.
+            Ok(None) | Err(RecordsError::Unfinished { .. }) => break,
+            Err(e) => return Err(records_error(e)),
         };
-        let xyz: Option<Vec<f64>> = cells[2..].iter().map(|&c| num(c)).collect();
-        let Some(mut xyz) = xyz else {
-            return Err(bad_line(path, lineno, format!("a coordinate is not a finite number: {:?}", line.trim_end())));
-        };
-        xyz.resize(3, 0.0);
-        if robot != cur.q.len() {
-            return Err(bad_line(path, lineno, format!("robot {robot} where robot {} was due", cur.q.len())));
+        // The stride, from the first sample's size: the file holds about size/bytes samples.
+        let group_bytes = traj.table().bytes_read() - header_bytes;
+        let s = *stride.get_or_insert_with(|| (size / group_bytes.max(1)).div_ceil(max_frames).max(1));
+        if kept.len() as u64 >= 2 * max_frames {
+            // The first sample was longer than most: thin what is kept, double the stride.
+            kept = kept.into_iter().step_by(2).collect();
+            stride = Some(2 * s);
         }
-        if robot == 0 {
-            cur.t = t;
-        } else if t != cur.t {
-            return Err(bad_line(path, lineno, format!("t = {t} within the sample of t = {}", cur.t)));
+        let s = stride.unwrap_or(s);
+        let done = Sample { k, t, q: q.iter().map(|p| [p.x, p.y, p.z]).collect(), metrics: None };
+        if k.is_multiple_of(s) {
+            kept.push(done);
+            held = None;
+        } else {
+            held = Some(done);
         }
-        cur.q.push([xyz[0], xyz[1], xyz[2]]);
-        if cur.q.len() == n {
-            // The stride, from the first sample's size: the file holds about size/bytes samples.
-            let s = *stride.get_or_insert_with(|| (size / group_bytes.max(1)).div_ceil(max_frames).max(1));
-            if kept.len() as u64 >= 2 * max_frames {
-                // The first sample was longer than most: thin what is kept, double the stride.
-                kept = kept.into_iter().step_by(2).collect();
-                stride = Some(2 * s);
-            }
-            let s = stride.unwrap_or(s);
-            let done =
-                std::mem::replace(&mut cur, Sample { k: k + 1, t: 0.0, q: Vec::with_capacity(n), metrics: None });
-            if k % s == 0 {
-                kept.push(done);
-                held = None;
-            } else {
-                held = Some(done);
-            }
-            k += 1;
-        }
+        k += 1;
     }
     kept.extend(held);
     Ok((kept, k))
@@ -182,35 +133,24 @@ fn read_trajectory(path: &Path, m: &Mission) -> anyhow::Result<(Vec<Sample>, u64
 
 /// Gives each kept sample its row of metrics.csv (the same index; the same t, or the records
 /// are not one run's).
-fn read_metrics(path: &Path, traj: &Path, frames: &mut [Sample]) -> anyhow::Result<()> {
-    let mut r = open(path)?;
-    let mut line = String::new();
-    if next_line(&mut r, &mut line)?.is_none() {
-        return Ok(());
-    }
-    if line.trim_end() != METRICS_HEADER {
-        return Err(bad_line(path, 1, format!("header {:?}, expected {METRICS_HEADER:?}", line.trim_end())));
-    }
+fn read_metrics(mut metrics: MetricsReader, traj: &Path, frames: &mut [Sample]) -> anyhow::Result<()> {
     let mut next = frames.iter_mut().peekable();
     let mut k = 0u64;
     while let Some(f) = next.peek_mut() {
-        if next_line(&mut r, &mut line)?.is_none() {
-            break;
-        }
+        let Some(row) = metrics.next_row().map_err(records_error)? else { break };
         if k == f.k {
-            let lineno = k as usize + 2;
-            let cells: Vec<f64> = line.trim_end().split(',').filter_map(|c| c.parse().ok()).collect();
-            let &[t, g, e0, eth, es, target] = &cells[..] else {
-                return Err(bad_line(path, lineno, format!("not a row {METRICS_HEADER}: {:?}", line.trim_end())));
-            };
+            let t = row.t;
             if (t - f.t).abs() > 1e-9 * t.abs().max(1.0) {
-                return Err(bad_line(
-                    path,
-                    lineno,
-                    format!("t = {t}, but sample {k} of {} has t = {} (records of two runs?)", traj.display(), f.t),
-                ));
+                return Err(BadInput(format!(
+                    "{} line {}: t = {t}, but sample {k} of {} has t = {} (records of two runs?)",
+                    metrics.table().path().display(),
+                    metrics.table().line(),
+                    traj.display(),
+                    f.t
+                ))
+                .into());
             }
-            f.metrics = Some(([g, e0, eth, es], target as u32));
+            f.metrics = Some(([row.gamma, row.e0, row.e_theta, row.e_s], row.target as u32));
             next.next();
         }
         k += 1;
@@ -349,6 +289,7 @@ fn target_of(boot: &Value, i: usize) -> Option<mission::law::Target> {
 mod tests {
     use super::*;
     use mission::wire::WireTarget;
+    use sim_world::record::METRICS_HEADER;
 
     fn dir(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("deformo-view-{name}-{}", std::process::id()));
