@@ -6,8 +6,8 @@
 //!
 //! Two sources feed the same page:
 //! - **live** (`live.rs`): a read-only Zenoh observer of a running team, fed by the world's
-//!   `frame` and `log` keys; the page gets its state with the HTML and then follows it as
-//!   server-sent events;
+//!   `frame` and `log` keys, into the hub (`hub.rs`) the server (`http.rs`) reads; the page
+//!   gets its state with the HTML and then follows it as server-sent events;
 //! - **replay** (`replay.rs`): a records directory, sent whole with the page, with a time
 //!   slider (`?t=SECONDS` opens it at a chosen time).
 //!
@@ -17,6 +17,7 @@
 //! format is the processes'.
 
 mod http;
+mod hub;
 mod live;
 mod replay;
 
@@ -116,7 +117,7 @@ fn watch_team(mut zenoh: ZenohArgs, team: &str, addr: &str) -> anyhow::Result<Ex
     zenoh.to_config()?;
     let bound = http::bind(addr, "--addr")?;
     let url = bound.url.clone();
-    let hub = live::Hub::new(team, None, format!("team {team} via {}", zenoh.connect.join(", ")));
+    let hub = hub::Hub::new(team, None, format!("team {team} via {}", zenoh.connect.join(", ")));
     let served = http::serve(bound, http::Content::Live(hub.clone()))?;
     eprintln!("view: {url} — team {team} (read-only observer); Ctrl-C to stop");
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;

@@ -16,7 +16,7 @@ use anyhow::Context;
 use mission::exit::BadInput;
 use tiny_http::{Header, Request, Response, Server};
 
-use super::live::Hub;
+use super::hub::Hub;
 
 /// At most this many event streams at once (each holds a thread): a page is one; more than a
 /// few dozen watchers of one team is a mistake or an attack, answered 503.
