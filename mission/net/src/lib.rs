@@ -1,9 +1,17 @@
 //! The team's Zenoh network: the Zenoh arguments every binary shares (the letters of zenoh's
-//! own examples), session setup and the id-claim protocol. The key expressions themselves are
-//! pure and live in [`mission::keys`] (re-exported here).
+//! own examples) and session setup; the agent's decisions on the network as sans-I/O machines,
+//! each with its thin driver — the id claim ([`claim`]), the mission fetch ([`fetch`]), a
+//! session's life ([`session`]) and the re-dialler ([`redial`]). The key expressions themselves
+//! are pure and live in [`mission::keys`] (re-exported here).
 
+pub mod claim;
 pub mod driver;
+pub mod fetch;
 pub mod process;
+pub mod session;
+
+pub use claim::ClaimError;
+pub use fetch::{fetch_mission, FetchError};
 
 use std::path::PathBuf;
 use std::str::FromStr;
@@ -84,10 +92,15 @@ pub const DIAL_TIMEOUT_MS: u64 = 1000;
 /// Why the network could not be set up.
 #[derive(Debug, thiserror::Error)]
 pub enum NetError {
-    /// The user's to fix (exit status 2): a malformed endpoint, option or config file, a port
-    /// already in use.
+    /// The user's to fix (exit status 2): a malformed endpoint, option or config file, a
+    /// listener that cannot be made.
     #[error("{0}")]
     Bad(#[source] BadInput),
+    /// A listen endpoint's port is in use (exit status 2 too): at start the user's to fix; for
+    /// a process's next session, maybe its old session's listener not released yet
+    /// ([`session::SessionLife`] retries it for a while).
+    #[error("{0}")]
+    AddressInUse(#[source] BadInput),
     #[error("zenoh: {0}")]
     Zenoh(String),
 }
@@ -247,12 +260,31 @@ impl ZenohArgs {
         opened.await.map_err(|e| self.open_error(e))
     }
 
+    /// Zenoh's error, typed. Zenoh reports a listener it could not make as text only
+    /// (zenoh-link-tcp's `new_listener`: "Can not create a new TCP listener bound to …", the
+    /// OS error formatted inside), so this is the one place that reads it.
     fn open_error(&self, e: zenoh::Error) -> NetError {
         let msg = e.to_string();
-        if msg.contains("Address already in use") || msg.contains("Can not create a new TCP listener") {
-            return bad(format!("cannot listen on {:?}: {msg}", self.listen));
+        let what = || BadInput(format!("cannot listen on {:?}: {msg}", self.listen_endpoints().unwrap_or_default()));
+        if msg.contains("Address already in use") || msg.contains("AddrInUse") {
+            return NetError::AddressInUse(what());
+        }
+        if msg.contains("Can not create a new TCP listener") || msg.contains("Can not create a new TLS listener") {
+            return NetError::Bad(what());
         }
         NetError::Zenoh(format!("opening the session: {msg}"))
+    }
+
+    /// Whether this process re-dials the peers it lost ([`redial`]): a peer does (a cut longer
+    /// than the lease closes links for good in Zenoh 1.10); a client's router is re-dialled by
+    /// Zenoh itself.
+    pub fn redials(&self) -> bool {
+        self.mode != Some(Mode::Client)
+    }
+
+    /// Zenoh's lease in this process (s): `--lease-ms`, or Zenoh's default.
+    pub fn lease_s(&self) -> f64 {
+        self.lease_ms.unwrap_or(ZENOH_LEASE_MS) as f64 / 1000.0
     }
 
     /// Opens the session.
@@ -260,283 +292,6 @@ impl ZenohArgs {
         let config = self.to_config()?;
         linger::Unlinger::ensure();
         zenoh::open(config).await.map_err(|e| self.open_error(e))
-    }
-}
-
-/// Why an id could not be claimed.
-#[derive(Debug, thiserror::Error)]
-pub enum ClaimError {
-    /// The requested id is held (or being claimed first) by another session.
-    #[error("robot id {id} is already taken by the agent with zenoh id {holder}; refusing to run a duplicate")]
-    Taken { id: u32, holder: String },
-    /// `--id auto` found no free id.
-    #[error("no free robot id: all {n} ids of the mission are taken")]
-    Full { n: usize },
-    /// Another agent won the same id at the same moment and has the lower zid.
-    #[error("robot id {id} was won at the same moment by the agent with zenoh id {holder}")]
-    Twin { id: u32, holder: String },
-    #[error("zenoh: {0}")]
-    Zenoh(String),
-}
-
-/// The (id, zid) pairs of the tokens matching `key` right now.
-async fn tokens_now(session: &zenoh::Session, keys: &Keys, key: String) -> Result<Vec<Token>, ClaimError> {
-    let replies = session
-        .liveliness()
-        .get(key)
-        .timeout(std::time::Duration::from_millis(500))
-        .await
-        .map_err(|e| ClaimError::Zenoh(e.to_string()))?;
-    let mut out = Vec::new();
-    while let Ok(r) = replies.recv_async().await {
-        if let Ok(s) = r.result() {
-            if let Some(t) = keys.parse_token(s.key_expr().as_str()) {
-                out.push(t);
-            }
-        }
-    }
-    Ok(out)
-}
-
-/// A robot id this session won, still held by its claim token: the caller declares what it
-/// receives on, then [`Claim::go_live`] declares the holder token, which the world and the
-/// peers act on at once.
-pub struct Claim {
-    id: u32,
-    token: zenoh::liveliness::LivelinessToken,
-}
-
-impl Claim {
-    pub fn id(&self) -> u32 {
-        self.id
-    }
-
-    /// Declares `alive/<id>/<zid>`, drops the claim, and looks once more after a short while:
-    /// should another claimant have won the id at the same moment, the higher zid yields
-    /// ([`ClaimError::Twin`]; an `--id auto` agent claims again).
-    pub async fn go_live(
-        self,
-        session: &zenoh::Session,
-        keys: &Keys,
-        settle: std::time::Duration,
-    ) -> Result<zenoh::liveliness::LivelinessToken, ClaimError> {
-        let me = session.zid().to_string();
-        let id = self.id;
-        let token = session
-            .liveliness()
-            .declare_token(keys.alive(id, &me))
-            .await
-            .map_err(|e| ClaimError::Zenoh(e.to_string()))?;
-        drop(self.token);
-        tokio::time::sleep(settle / 4).await;
-        let twin = tokens_now(session, keys, keys.alive_id(id)).await?.into_iter().find_map(|t| match t {
-            Token::Robot { zid, .. } if zid < me => Some(zid),
-            _ => None,
-        });
-        match twin {
-            Some(holder) => Err(ClaimError::Twin { id, holder }),
-            None => Ok(token),
-        }
-    }
-}
-
-/// Claims a robot id for this session (see [`Claim`]).
-///
-/// `want = Some(i)` claims id i, waiting up to `wait` while another session holds it, then
-/// fails with [`ClaimError::Taken`]; `None` claims a free id:
-/// each claimant starts from a different free id (chosen by its Zenoh id), so that a hundred
-/// agents started at once settle in a round or two instead of all claiming the lowest free id
-/// and winning it one per round; with one id free, that is the one claimed.
-///
-/// The protocol: look at the live tokens; declare a `claim/<i>/<zid>` token; wait `settle`
-/// (long enough for the gossip of a fresh peer to reach everyone); then look again, at the
-/// claims and holders of i **in one query** (a winner declares its holder token before it
-/// drops its claim, so one snapshot always shows it one way or the other; two queries in a row
-/// could miss both). A live holder of i always wins (so a running agent is never disturbed by
-/// a newcomer); between two claimants settling at once, the lower zid wins. The winner then
-/// declares `alive/<i>/<zid>` with [`Claim::go_live`].
-pub async fn claim_id(
-    session: &zenoh::Session,
-    keys: &Keys,
-    n: usize,
-    want: Option<u32>,
-    settle: std::time::Duration,
-    wait: std::time::Duration,
-) -> Result<Claim, ClaimError> {
-    let me = session.zid().to_string();
-    // A fixed id held by another session is waited for, up to `wait`, before it is refused:
-    // a holder token that never moves a robot may be a forgery (open mode), and must not stop
-    // a real robot for good; a real duplicate is still refused, `wait` later.
-    let give_up = std::time::Instant::now() + wait;
-    let mut told = false;
-    // Where in the free ids this claimant starts: its zid is random, so claimants spread.
-    let spread = u64::from_str_radix(&me[..me.len().min(15)], 16).unwrap_or(0);
-    let mut lost: std::collections::BTreeSet<u32> = std::collections::BTreeSet::new();
-    let z = |e: zenoh::Error| ClaimError::Zenoh(e.to_string());
-    loop {
-        let live = tokens_now(session, keys, keys.alive_all()).await?;
-        let held = |id: u32| {
-            live.iter().find_map(|t| match t {
-                Token::Robot { id: i, zid } if *i == id && *zid != me => Some(zid.clone()),
-                _ => None,
-            })
-        };
-        let id = match want {
-            Some(i) => {
-                if let Some(holder) = held(i) {
-                    if std::time::Instant::now() >= give_up {
-                        return Err(ClaimError::Taken { id: i, holder });
-                    }
-                    if !std::mem::replace(&mut told, true) {
-                        tracing::warn!(id = i, %holder, wait_s = wait.as_secs_f64(), "robot id held by another session; waiting for it to go");
-                    }
-                    tokio::time::sleep(settle.min(std::time::Duration::from_millis(500))).await;
-                    continue;
-                }
-                i
-            }
-            None => {
-                let free: Vec<u32> = (0..n as u32).filter(|&i| held(i).is_none() && !lost.contains(&i)).collect();
-                if free.is_empty() {
-                    return Err(ClaimError::Full { n });
-                }
-                free[(spread % free.len() as u64) as usize]
-            }
-        };
-        let claim = session.liveliness().declare_token(keys.claim(id, &me)).await.map_err(z)?;
-        tokio::time::sleep(settle).await;
-        let seen = tokens_now(session, keys, keys.tokens_of_id(id)).await?;
-        tracing::debug!(id, ?seen, me = %me, "claim settled");
-        let holder = seen.iter().find_map(|t| match t {
-            Token::Robot { zid, .. } if *zid != me => Some(zid.clone()),
-            _ => None,
-        });
-        let rival = seen.iter().find_map(|t| match t {
-            Token::Claim { zid, .. } if *zid < me => Some(zid.clone()),
-            _ => None,
-        });
-        if let Some(other) = holder.clone().or(rival) {
-            drop(claim);
-            match (want, holder) {
-                (Some(_), Some(_)) if std::time::Instant::now() >= give_up => {
-                    return Err(ClaimError::Taken { id, holder: other })
-                }
-                // A rival claim of our fixed id, not a holder: it either goes live (and we
-                // refuse, above, next round) or goes away — a claim token that lingers without
-                // ever going live is a forgery, and must not make a real robot exit.
-                (Some(_), _) => {
-                    tracing::warn!(id, rival = %other, "another session holds or claims this id; claiming again");
-                    tokio::time::sleep(settle).await;
-                    continue;
-                }
-                (None, _) => {
-                    lost.insert(id);
-                    continue;
-                }
-            }
-        }
-        return Ok(Claim { id, token: claim });
-    }
-}
-
-/// Why the mission could not be fetched.
-#[derive(Debug, thiserror::Error)]
-pub enum FetchError {
-    #[error("could not fetch the mission: no world answered on key {key} within {timeout_s:.0} s (is the world running and reachable?)")]
-    NoAnswer { key: String, timeout_s: f64 },
-    /// The world served a mission this build refuses (the user's to fix: exit status 2).
-    #[error("{0}")]
-    Mission(#[source] mission::SpecError),
-    #[error("zenoh get: {0}")]
-    Zenoh(String),
-}
-
-/// Asks the world for the mission until `timeout`, saying in the log that it waits.
-///
-/// Only a session that holds the world's liveliness token (`alive/world/<zid>`) is asked and
-/// believed: a reply is taken only if Zenoh says that session sent it, the mission is named
-/// as the team, and it passes every check of a mission file (its upper bounds included).
-/// Anything else is refused and logged, and asking goes on (issue 11: any peer could answer
-/// before, and a fake `rate_hz = 1e10` panicked every agent).
-pub async fn fetch_mission(
-    session: &zenoh::Session,
-    keys: &Keys,
-    timeout: std::time::Duration,
-) -> Result<mission::Mission, FetchError> {
-    let deadline = std::time::Instant::now() + timeout;
-    let mut said = false;
-    let mut refused: Option<mission::SpecError> = None;
-    loop {
-        let worlds: Vec<String> = tokens_now(session, keys, keys.alive_worlds())
-            .await
-            .map_err(|e| FetchError::Zenoh(e.to_string()))?
-            .into_iter()
-            .filter_map(|t| match t {
-                Token::World { zid } => Some(zid),
-                _ => None,
-            })
-            .collect();
-        if !worlds.is_empty() {
-            // With nobody serving the key, `get` ends at once with no reply: retry until the deadline.
-            // Every reply, not Zenoh's one per key (its merge would let a forger's win).
-            let replies = session
-                .get(keys.mission())
-                .consolidation(zenoh::query::ConsolidationMode::None)
-                .timeout(std::time::Duration::from_secs(1))
-                .await
-                .map_err(|e| FetchError::Zenoh(e.to_string()))?;
-            let mut accepted: Vec<(String, mission::Mission)> = Vec::new();
-            while let Ok(reply) = replies.recv_async().await {
-                let from = reply.replier_id().map(|g| g.zid().to_string());
-                let Ok(sample) = reply.result() else { continue };
-                if !from.as_ref().is_some_and(|z| worlds.contains(z)) {
-                    tracing::warn!(from = ?from, worlds = ?worlds, "a mission reply from a session that holds no world token: refused");
-                    continue;
-                }
-                if sample.payload().len() > mission::wire::MAX_MESSAGE_BYTES {
-                    tracing::warn!(bytes = sample.payload().len(), "an oversized mission reply: refused");
-                    continue;
-                }
-                let bytes = sample.payload().to_bytes();
-                // The mission's size is unknown before it is parsed: validate the team only.
-                match mission::wire::decode(&bytes, keys.team(), usize::MAX) {
-                    Ok(mission::wire::Body::Mission { toml }) => {
-                        let source = format!("mission from {} (world {})", keys.mission(), from.unwrap_or_default());
-                        match mission::Mission::parse(&source, &toml) {
-                            Ok(m) if m.name == keys.team() => accepted.push((toml, m)),
-                            Ok(m) => {
-                                tracing::warn!(name = %m.name, team = %keys.team(), "a mission of another name: refused")
-                            }
-                            Err(e) => {
-                                tracing::warn!(error = %e, "a mission that does not validate: refused");
-                                refused = Some(e);
-                            }
-                        }
-                    }
-                    Ok(_) => tracing::warn!("unexpected reply on {}", keys.mission()),
-                    Err(e) => tracing::warn!(error = %e, "undecodable mission reply"),
-                }
-            }
-            // Two sessions holding a world token and serving different missions: believe
-            // neither, and ask again (the forger's, or a stale world's, goes away).
-            match accepted.as_slice() {
-                [(text, m), rest @ ..] if rest.iter().all(|(t, _)| t == text) => return Ok(m.clone()),
-                [] => {}
-                _ => tracing::warn!(n = accepted.len(), "world-token holders serve different missions; asking again"),
-            }
-        }
-        if std::time::Instant::now() >= deadline {
-            // The world's own mission failing our checks is the user's to fix (exit status 2).
-            return Err(match refused {
-                Some(e) => FetchError::Mission(e),
-                None => FetchError::NoAnswer { key: keys.mission(), timeout_s: timeout.as_secs_f64() },
-            });
-        }
-        if !said {
-            tracing::info!(key = %keys.mission(), "waiting for the world to serve the mission");
-            said = true;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(200)).await;
     }
 }
 

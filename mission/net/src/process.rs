@@ -2,6 +2,7 @@
 //! parsing, logging, the tokio runtime, and the mapping of errors to exit statuses
 //! (0 success, 2 bad input, 1 anything else).
 
+use std::error::Error;
 use std::future::Future;
 use std::process::ExitCode;
 
@@ -67,8 +68,12 @@ pub fn lean_zenoh_runtime(secure: bool) {
 }
 
 /// Runs `main` on a one-worker tokio runtime (zenoh refuses the current-thread one) and turns
-/// its error into a one-line message and an exit status.
-pub fn block_on(main: impl Future<Output = anyhow::Result<ExitCode>>) -> ExitCode {
+/// its error into a one-line message and an exit status. Any error type that boxes into a
+/// standard error will do (a binary's `anyhow::Error`, this crate's typed errors).
+pub fn block_on<E>(main: impl Future<Output = Result<ExitCode, E>>) -> ExitCode
+where
+    E: Into<Box<dyn Error + Send + Sync + 'static>>,
+{
     let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
@@ -78,7 +83,7 @@ pub fn block_on(main: impl Future<Output = anyhow::Result<ExitCode>>) -> ExitCod
     };
     match rt.block_on(main) {
         Ok(code) => code,
-        Err(e) => exit_with(&e),
+        Err(e) => exit_with(e.into().as_ref()),
     }
 }
 
@@ -102,10 +107,28 @@ pub fn exit_with_parent() {
 }
 
 /// Prints an error on one line and returns its exit status ([`mission::exit::describe`]).
-pub fn exit_with(e: &anyhow::Error) -> ExitCode {
-    let (status, msg) = mission::exit::describe(e.as_ref());
+pub fn exit_with(e: &(dyn Error + 'static)) -> ExitCode {
+    let (status, msg) = mission::exit::describe(e);
     eprintln!("error: {msg}");
     ExitCode::from(status)
 }
 
 pub use mission::spec::limits::{millis_arg, seconds_arg};
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("opening")]
+    struct Outer(#[source] crate::NetError);
+
+    #[test]
+    fn an_error_from_any_layer_keeps_its_exit_status() {
+        let bad = Outer(crate::NetError::AddressInUse(BadInput("port 7448 in use".into())));
+        assert_eq!(block_on(async { Err::<ExitCode, _>(bad) }), ExitCode::from(2));
+        let other = Outer(crate::NetError::Zenoh("boom".into()));
+        assert_eq!(block_on(async { Err::<ExitCode, _>(other) }), ExitCode::from(1));
+        assert_eq!(block_on(async { Ok::<_, crate::NetError>(ExitCode::SUCCESS) }), ExitCode::SUCCESS);
+    }
+}

@@ -203,8 +203,8 @@ impl Directory {
 pub struct Redial {
     task: tokio::task::JoinHandle<()>,
     dir: Arc<Mutex<Directory>>,
-    deaf: Arc<tokio::sync::Notify>,
-    _sub: zenoh::pubsub::Subscriber<()>,
+    deaf: tokio::sync::mpsc::Receiver<String>,
+    sub: Option<zenoh::pubsub::Subscriber<()>>,
 }
 
 impl Drop for Redial {
@@ -260,8 +260,7 @@ impl Redial {
         let publisher = session.declare_publisher(keys.where_(&me)).await?;
         let announcement = locators.join("\n");
         let session = session.clone();
-        let deaf = Arc::new(tokio::sync::Notify::new());
-        let told = deaf.clone();
+        let (told, deaf) = tokio::sync::mpsc::channel(1);
         let task = tokio::spawn(async move {
             let mut said = false;
             let mut tick = tokio::time::interval(PERIOD);
@@ -277,7 +276,7 @@ impl Redial {
                 if let Some(peer) = lock(&dir).deaf(now, deaf_after).filter(|_| !said) {
                     tracing::warn!(%peer, "linked to a peer but hearing nothing from it for {deaf_after} s: a new session");
                     said = true;
-                    told.notify_one();
+                    let _ = told.try_send(peer);
                 }
                 for (zid, locs) in due {
                     let (rt, dir) = (runtime.clone(), dir.clone());
@@ -292,13 +291,25 @@ impl Redial {
                 }
             }
         });
-        Ok(Redial { task, dir: kept, deaf, _sub: sub })
+        Ok(Redial { task, dir: kept, deaf, sub: Some(sub) })
     }
 
     /// Resolves once this session is found deaf to a peer it is linked to
-    /// ([`Directory::deaf`]): the caller opens a new session.
-    pub async fn deaf(&self) {
-        self.deaf.notified().await
+    /// ([`Directory::deaf`]), with that peer's Zenoh id: the caller opens a new session. Once
+    /// per session.
+    pub async fn deaf(&mut self) -> String {
+        match self.deaf.recv().await {
+            Some(peer) => peer,
+            None => std::future::pending().await,
+        }
+    }
+
+    /// Test hook: stops hearing the peers' announcements, the links kept — what a session
+    /// whose declarations the peers lost goes through ([`Directory::deaf`] then finds it deaf).
+    /// The end-to-end test of the cure deafens an agent this way (`agent --test-deafen-s`).
+    #[doc(hidden)]
+    pub fn deafen(&mut self) {
+        self.sub = None;
     }
 
     /// The directory, for the next session of this process.

@@ -348,7 +348,7 @@ pub async fn observe(hub: Arc<Hub>, zenoh: ZenohArgs, fetch: bool) -> anyhow::Re
     let session = loop {
         match zenoh.open().await {
             Ok(s) => break s,
-            Err(NetError::Bad(b)) => return Err(b.into()),
+            Err(NetError::Bad(b) | NetError::AddressInUse(b)) => return Err(b.into()),
             Err(e) => hub.set_session(false, Some(format!("connecting to {endpoints}: {e}"))),
         }
         if hub.is_closed() {

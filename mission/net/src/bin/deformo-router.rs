@@ -42,7 +42,7 @@ fn main() -> ExitCode {
         process::exit_with_parent();
     }
     if args.zenoh.mode.is_some_and(|m| m != Mode::Router) {
-        return process::exit_with(&process::BadInput("deformo-router runs in --mode router only".into()).into());
+        return process::exit_with(&process::BadInput("deformo-router runs in --mode router only".into()));
     }
     args.zenoh.mode = Some(Mode::Router);
     process::block_on(async move {
@@ -69,6 +69,6 @@ fn main() -> ExitCode {
             }
         }
         let _ = session.close().await;
-        Ok(ExitCode::SUCCESS)
+        Ok::<_, anyhow::Error>(ExitCode::SUCCESS)
     })
 }
