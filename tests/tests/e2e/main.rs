@@ -3,6 +3,7 @@
 //! eight. The container suite (`tests/tests/docker.rs`) stays a binary of its own, so that
 //! cargo runs it after these, never beside them: its seven containers already fill two cores.
 
+mod deaf;
 mod forgery;
 mod mcap;
 mod resilience;
