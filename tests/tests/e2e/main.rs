@@ -4,6 +4,7 @@
 //! cargo runs it after these, never beside them: its seven containers already fill two cores.
 
 mod architecture;
+mod deaf;
 mod forgery;
 mod mcap;
 mod resilience;
