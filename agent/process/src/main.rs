@@ -12,7 +12,7 @@ mod wiring;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use agent::node::AgentNode;
@@ -145,7 +145,7 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
     let mission = Arc::new(mission);
     let mut stop = Stop::new(args.exit_with_parent).context("SIGTERM handler")?;
     let wake = Arc::new(tokio::sync::Notify::new());
-    let (mut robot, mut known, mut deafen) = (None, None, args.test_deafen_s);
+    let (mut robot, mut known, mut deafen): (Option<Arc<Mutex<Robot>>>, _, _) = (None, None, args.test_deafen_s);
     // One round per session (see mission_net::session).
     loop {
         let (session, runtime) = opened;

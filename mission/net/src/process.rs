@@ -113,7 +113,6 @@ pub fn exit_with(e: &(dyn Error + 'static)) -> ExitCode {
     ExitCode::from(status)
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -337,7 +337,6 @@ impl Hub {
 #[cfg(test)]
 mod tests {
     use std::path::Path;
-    use std::time::Duration;
 
     use super::*;
     use mission::wire::{encode, WireTarget};
@@ -414,8 +413,9 @@ mod tests {
     fn a_stream_from_an_unknown_id_starts_with_a_snapshot() {
         let hub = hub();
         hub.frame_bytes(&frame(1, 1));
+        // Whether the follower starts before or after the close, an id this server never gave
+        // gets the snapshot first (then the end): no need to wait for it to start.
         let follower = stream(&hub, Some("another-server-7".into()));
-        std::thread::sleep(Duration::from_millis(50));
         hub.close();
         let text = follower.join().unwrap();
         assert!(text.starts_with("retry: 1000\n\nid: "), "{text}");
