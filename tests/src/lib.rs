@@ -33,6 +33,18 @@ pub fn bin_dir() -> &'static Path {
         if profile_dir.file_name().is_some_and(|n| n == "release") {
             cmd.arg("--release");
         }
+        // Not the variables cargo sets for a test run (the package's CARGO_PKG_*, CARGO_MANIFEST_*,
+        // its LD_LIBRARY_PATH …): the inner cargo must see the outer one's environment, or it
+        // takes zenoh's fingerprint for stale and compiles it again (seen: four minutes).
+        for (k, _) in std::env::vars_os() {
+            let k = k.to_string_lossy();
+            let cargo_set = ["CARGO_PKG_", "CARGO_MANIFEST_", "CARGO_BIN_", "CARGO_CRATE_", "CARGO_TARGET_TMPDIR"]
+                .iter()
+                .any(|p| k.starts_with(p));
+            if cargo_set || k == "CARGO_PRIMARY_PACKAGE" || k == "OUT_DIR" || k == "LD_LIBRARY_PATH" {
+                cmd.env_remove(k.as_ref());
+            }
+        }
         if let Some(target) = profile_dir.parent() {
             cmd.env("CARGO_TARGET_DIR", target);
         }
