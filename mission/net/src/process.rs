@@ -68,11 +68,14 @@ pub fn lean_zenoh_runtime(secure: bool) {
 }
 
 /// Runs `main` on a one-worker tokio runtime (zenoh refuses the current-thread one) and turns
-/// its error into a one-line message and an exit status. Any error type that boxes into a
-/// standard error will do (a binary's `anyhow::Error`, this crate's typed errors).
+/// its error into a one-line message and an exit status. Any error that can be seen as a
+/// standard error will do: a binary's `anyhow::Error`, or a boxed typed error. Seen, not
+/// converted: `anyhow::Error` boxed into a `Box<dyn Error>` hides its root error's type (the
+/// box is anyhow's wrapper, whose `source()` skips the root), so a `BadInput` came out as
+/// exit 1 instead of 2; its `as_ref()` is the root itself.
 pub fn block_on<E>(main: impl Future<Output = Result<ExitCode, E>>) -> ExitCode
 where
-    E: Into<Box<dyn Error + Send + Sync + 'static>>,
+    E: AsRef<dyn Error + Send + Sync + 'static>,
 {
     let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build() {
         Ok(rt) => rt,
@@ -83,7 +86,7 @@ where
     };
     match rt.block_on(main) {
         Ok(code) => code,
-        Err(e) => exit_with(e.into().as_ref()),
+        Err(e) => exit_with(e.as_ref()),
     }
 }
 
@@ -123,10 +126,11 @@ mod tests {
 
     #[test]
     fn an_error_from_any_layer_keeps_its_exit_status() {
+        type Boxed = Box<dyn Error + Send + Sync>;
         let bad = Outer(crate::NetError::AddressInUse(BadInput("port 7448 in use".into())));
-        assert_eq!(block_on(async { Err::<ExitCode, _>(bad) }), ExitCode::from(2));
+        assert_eq!(block_on(async { Err::<ExitCode, Boxed>(Box::new(bad)) }), ExitCode::from(2));
         let other = Outer(crate::NetError::Zenoh("boom".into()));
-        assert_eq!(block_on(async { Err::<ExitCode, _>(other) }), ExitCode::from(1));
-        assert_eq!(block_on(async { Ok::<_, crate::NetError>(ExitCode::SUCCESS) }), ExitCode::SUCCESS);
+        assert_eq!(block_on(async { Err::<ExitCode, Boxed>(Box::new(other)) }), ExitCode::from(1));
+        assert_eq!(block_on(async { Ok::<_, Boxed>(ExitCode::SUCCESS) }), ExitCode::SUCCESS);
     }
 }
