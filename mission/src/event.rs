@@ -63,7 +63,8 @@ pub enum Event {
     WorldEnd { converged: bool, interrupted: bool },
 
     // ---- applied by `mission run` (or the simulator's fault schedule)
-    /// A fault of the schedule was applied (`at_s` after the world started stepping).
+    /// A fault of the schedule was applied (`at_s`: its time in the schedule, simulated
+    /// seconds; the record's `t` says when it was applied).
     Fault { action: FaultKind, at_s: f64 },
 }
 
@@ -131,13 +132,16 @@ pub enum RetargetBy {
 pub enum Source {
     World,
     Agent,
+    /// `mission run`, which applies the fault schedule to processes with signals.
     MissionRun,
+    /// The in-process team of `mission simulate`, which applies the fault schedule itself.
+    Simulator,
 }
 
 /// One line of `events.jsonl`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EventRecord {
-    /// Simulated time when the world recorded it (none for `mission run`'s own lines).
+    /// Simulated time when the world recorded it (for a fault, when it was applied).
     pub t: Option<f64>,
     /// When the observer saw it: ms since the Unix epoch on the observer's clock.
     pub unix_ms: u64,

@@ -7,11 +7,13 @@
 //! - [`node`]: the world node, the whole protocol of the world process, sans I/O;
 //! - [`team`]: the world node and the agent nodes on a deterministic in-process network;
 //! - [`sim`]: the simulator (`mission simulate`): the closed form, or the team of nodes;
+//! - [`faults`]: the fault engine, stepped by the world node in simulated time;
 //! - [`record`], [`summary`], [`rundir`]: the run's files and their typed contents;
 //!   [`records`], their one reader.
 //!
 //! Only the world holds true positions; a robot's controller sees them only through sensing.
 
+pub mod faults;
 pub mod node;
 pub mod object;
 pub mod physics;

@@ -27,9 +27,10 @@ use mission::link::{DelayQueue, LinkModel};
 pub use mission::node::{Input, Transmit};
 use mission::rng::{stream, Rng};
 use mission::wire::{self, Body, Counters, WireTarget};
-use mission::Mission;
+use mission::{FaultAction, FaultError, Mission};
 use serde::{Deserialize, Serialize};
 
+use crate::faults::{self, Due, Stamp, Supervisor};
 use crate::reach::{Progress, Reach, Sample};
 use crate::record::{ObjectSample, Record, RecordLengths};
 use crate::summary::{FinalErrors, Latency, Mode, Outage, Status, Summary, WorldStats};
@@ -69,6 +70,11 @@ pub struct WorldConfig {
     /// Simulated seconds between the [`Body::Frame`]s for observers (`mission view`), which
     /// also get every event as a [`Body::Log`]; `None` publishes neither (the simulator).
     pub frame_every_s: Option<f64>,
+    /// Who applies the mission's `[[fault]]` schedule: the world hands each fault out when it
+    /// is due ([`Output::Fault`]; in lockstep it holds the fault's tick until the fault is
+    /// reported applied, [`WorldNode::fault_applied`]) and reports them in the summary.
+    /// `None`: nobody does, and the world ignores the schedule.
+    pub faults: Option<Source>,
 }
 
 impl WorldConfig {
@@ -83,6 +89,7 @@ impl WorldConfig {
             status_every_s: None,
             unix_origin_ms,
             frame_every_s: Some(FRAME_EVERY_S),
+            faults: None,
         }
     }
 }
@@ -103,6 +110,9 @@ pub enum Output {
     Checkpoint(Box<Checkpoint>),
     /// Print a status line.
     Status(Status),
+    /// A fault of the schedule is due: apply it, then report it ([`WorldNode::fault_applied`]).
+    /// Handed out again every [`faults::REANNOUNCE_S`] until reported.
+    Fault(Box<Due>),
     /// The run is over: write `summary.json` and exit (0 if `converged`).
     Done(Box<Summary>),
 }
@@ -128,6 +138,9 @@ pub struct Checkpoint {
     /// The world outages so far.
     #[serde(default)]
     pub outages: Vec<Outage>,
+    /// The faults of the schedule applied so far.
+    #[serde(default)]
+    pub faults: Vec<Stamp>,
 }
 
 impl Checkpoint {
@@ -166,6 +179,8 @@ pub enum WorldError {
     LockstepLink,
     #[error("the checkpoint does not fit the mission: {0}")]
     Checkpoint(#[from] Mismatch),
+    #[error("fault schedule: {0}")]
+    Schedule(#[from] FaultError),
 }
 
 /// Events an agent may report, sustained (per second) and in a burst: its own are a few per
@@ -246,6 +261,21 @@ pub struct WorldNode {
     outputs: VecDeque<Output>,
     /// The last operator retargets' announcements, to answer a repeated request again.
     announced: VecDeque<Body>,
+    /// The fault schedule, when a runner applies it.
+    sup: Option<Supervisor>,
+    /// Lockstep: the fault the world waits for before it goes on (at a tick's start, or while
+    /// a hung robot stalls the tick).
+    held: Option<Hold>,
+    /// The events the fault reports read (kept only with a schedule).
+    history: Vec<EventRecord>,
+}
+
+/// A fault the lockstep world waits for.
+#[derive(Clone, Copy, Debug)]
+struct Hold {
+    index: usize,
+    /// Held before tick k began (else in the middle of a stalled tick).
+    boundary: bool,
 }
 
 /// How many answered retarget requests are remembered.
@@ -259,6 +289,10 @@ impl WorldNode {
         }
         let n = mission.n();
         let w = &mission.world;
+        let sup = match cfg.faults {
+            Some(source) => Some(Supervisor::new(faults::schedule(mission.faults.clone(), n, w.duration_s)?, source)),
+            None => None,
+        };
         let mut node = WorldNode {
             epoch: cfg.unix_origin_ms + (now * 1000.0).round().max(0.0) as u64,
             sensed_tick: vec![None; n],
@@ -294,6 +328,9 @@ impl WorldNode {
             transmits: VecDeque::new(),
             outputs: VecDeque::new(),
             announced: VecDeque::new(),
+            sup,
+            held: None,
+            history: Vec::new(),
             cfg,
             mission,
         };
@@ -314,6 +351,9 @@ impl WorldNode {
         node.stats.counters = ck.counters;
         node.stats.dropped_by_reason = ck.dropped_by_reason.clone();
         node.wait_for = ck.live.len();
+        if let Some(s) = node.sup.as_mut() {
+            s.restore(&ck.faults);
+        }
         let resumed = node.unix_ms(now);
         node.outages = ck.outages.clone();
         let duration_s = resumed.saturating_sub(ck.unix_ms) as f64 / 1000.0;
@@ -361,6 +401,50 @@ impl WorldNode {
     /// The robots the world counts as live: a token, and not stopped by the watchdog.
     pub fn live(&self) -> Vec<u32> {
         self.alive.iter().copied().filter(|&i| !self.stopped[i as usize]).collect()
+    }
+
+    /// The sample of the tick begun last (Q_k measured).
+    pub fn sample(&self) -> Option<&Sample> {
+        self.last_sample.as_ref()
+    }
+
+    /// The runner applied fault `stamp.index` of the schedule (handed out as [`Output::Fault`],
+    /// or one of a world crash's outage): the world records its one event and, in lockstep,
+    /// goes on once the fault has taken effect on the team (a killed robot's token gone, a
+    /// restarted one's back). A repeated report is ignored.
+    pub fn fault_applied(&mut self, now: f64, stamp: Stamp) {
+        if let Some(rec) = self.sup.as_mut().and_then(|s| s.applied(stamp.index, stamp.t, stamp.unix_ms)) {
+            rec.event.log(rec.source, rec.id);
+            self.record(rec);
+        }
+        self.drive(now);
+    }
+
+    /// How many robots' tokens a waiting world waits for before it steps (an in-process team
+    /// that resumes its world knows who is up; a process waits for those live at its
+    /// checkpoint, or `wait_agents_s`).
+    pub fn expect_agents(&mut self, n: usize) {
+        self.wait_for = n;
+    }
+
+    /// Whether fault `index` of the schedule was reported applied.
+    pub fn is_fault_applied(&self, index: usize) -> bool {
+        self.sup.as_ref().is_some_and(|s| s.is_applied(index))
+    }
+
+    /// The events the fault reports read, so far (what a resumed world is given back).
+    pub fn history(&self) -> &[EventRecord] {
+        &self.history
+    }
+
+    /// A resumed world takes in what its earlier incarnations recorded (`events.jsonl`): the
+    /// events for the fault reports, and the faults already applied.
+    pub fn adopt_history(&mut self, events: &[EventRecord]) {
+        let Some(s) = self.sup.as_mut().filter(|s| !s.is_empty()) else { return };
+        s.adopt(events);
+        let mut old: Vec<EventRecord> = events.iter().filter(|e| faults::is_reported(e)).cloned().collect();
+        old.append(&mut self.history);
+        self.history = old;
     }
 
     /// Feeds one input received at `now`.
@@ -428,7 +512,8 @@ impl WorldNode {
             Phase::Stepping { .. } => Some(self.tick_time(self.k() + 1)),
             Phase::Done => return None,
         };
-        due.into_iter().chain([phase]).flatten().min_by(f64::total_cmp)
+        let faults = self.sup.as_ref().and_then(Supervisor::poll_timeout);
+        due.into_iter().chain([phase, faults]).flatten().min_by(f64::total_cmp)
     }
 
     // ---- inputs
@@ -548,6 +633,16 @@ impl WorldNode {
             }
         }
         while let Phase::Stepping { .. } = self.phase {
+            if let Some(h) = self.held {
+                if !self.settled(h.index) {
+                    break;
+                }
+                self.held = None;
+                if h.boundary {
+                    self.begin_tick(now);
+                    continue;
+                }
+            }
             let due = now >= self.tick_time(self.k() + 1);
             if self.cfg.lockstep {
                 let live = self.live();
@@ -557,6 +652,9 @@ impl WorldNode {
                     self.sensing(now);
                 } else if !self.lockstep_ready() && now >= self.sent + LOCKSTEP_RESEND_S {
                     self.sensing(now);
+                }
+                if self.stalled_fault(now) {
+                    continue;
                 }
                 if !self.lockstep_ready() || (self.cfg.paced && !due) {
                     if now >= self.next_log {
@@ -570,6 +668,53 @@ impl WorldNode {
             }
             self.end_tick(now);
         }
+        if let Some(s) = self.sup.as_mut() {
+            for d in s.reannounce(now) {
+                self.outputs.push_back(Output::Fault(Box::new(d)));
+            }
+        }
+    }
+
+    /// Hands out the faults due before tick k begins; in lockstep the tick waits for the first
+    /// (true: held).
+    fn fault_gate(&mut self, now: f64) -> bool {
+        let t = self.world.time();
+        let Some(sup) = self.sup.as_mut() else { return false };
+        while let Some(d) = sup.poll_due(t, now) {
+            let index = d.index;
+            self.outputs.push_back(Output::Fault(Box::new(d)));
+            if self.cfg.lockstep {
+                self.held = Some(Hold { index, boundary: true });
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Lockstep: while the tick waits for a robot the schedule hung, simulated time stands
+    /// still and the schedule runs on the runner's clock; a fault due so is handed out and
+    /// waited for (true: held).
+    fn stalled_fault(&mut self, now: f64) -> bool {
+        let (k, t) = (self.k(), self.world.time());
+        let Some(sup) = self.sup.as_mut() else { return false };
+        let cmds = &self.cmds;
+        let hung = self.members.iter().any(|&i| sup.is_hung(i) && cmds[i as usize].is_none_or(|c| c.tick != k));
+        sup.set_stalled(hung, t, now);
+        let Some(d) = hung.then(|| sup.poll_due(t, now)).flatten() else { return false };
+        self.held = Some(Hold { index: d.index, boundary: false });
+        self.outputs.push_back(Output::Fault(Box::new(d)));
+        true
+    }
+
+    /// Whether fault `index` was applied and has taken effect on what the world sees.
+    fn settled(&self, index: usize) -> bool {
+        let Some(sup) = &self.sup else { return true };
+        sup.is_applied(index)
+            && match sup.schedule()[index].action {
+                FaultAction::Kill(i) => !self.alive.contains(&i),
+                FaultAction::Restart(i) => self.alive.contains(&i),
+                _ => true,
+            }
     }
 
     /// The wall (driver) time at which tick `k` starts.
@@ -590,6 +735,9 @@ impl WorldNode {
     /// (or finish).
     fn begin_tick(&mut self, now: f64) {
         let Phase::Stepping { k0, .. } = self.phase else { return };
+        if self.fault_gate(now) {
+            return;
+        }
         let k = self.k();
         if let Some(every_s) = self.cfg.checkpoint_every_s {
             let every = ((every_s / self.mission.dt()).round() as u64).max(1);
@@ -764,11 +912,12 @@ impl WorldNode {
             lockstep: self.cfg.lockstep,
             full_duration: self.cfg.full_duration,
             outages: self.outages.clone(),
+            faults: self.sup.as_ref().map(|s| s.stamps().to_vec()).unwrap_or_default(),
         }
     }
 
     fn finish(&mut self, now: f64, interrupted: bool) {
-        let last = match self.last_sample.take() {
+        let last = match self.last_sample.clone() {
             Some(s) => s,
             None => {
                 let live = self.live();
@@ -798,8 +947,8 @@ impl WorldNode {
             messages: self.stats.clone(),
             outages: self.outages.clone(),
             loop_latency_ms: Some(Latency::of(&self.latency)),
-            faults: Vec::new(),
-            faults_not_applied: Vec::new(),
+            faults: self.sup.as_ref().map(|s| s.reports(&self.history)).unwrap_or_default(),
+            faults_not_applied: self.sup.as_ref().map(Supervisor::not_applied).unwrap_or_default(),
             security: None,
         };
         self.transmits.retain(|t| matches!(t.topic, Topic::Frame | Topic::Log | Topic::TargetNow));
@@ -822,6 +971,9 @@ impl WorldNode {
 
     /// One line for `events.jsonl`, and for observers.
     fn record(&mut self, rec: EventRecord) {
+        if self.sup.as_ref().is_some_and(|s| !s.is_empty()) && faults::is_reported(&rec) {
+            self.history.push(rec.clone());
+        }
         if self.cfg.frame_every_s.is_some() {
             self.transmits.push_back(Transmit { topic: Topic::Log, body: Body::Log { record: rec.clone() } });
         }

@@ -10,9 +10,10 @@
 //! and delay, dropout, faults and membership follow the runtime's own code. With perfect links
 //! the team runs in lockstep — the same numbers as `mission run --lockstep` —, with delay or
 //! dropout it runs free-running on the virtual clock (lockstep refuses those).
+//!
+//! The library reads no clock: [`simulate_as`] is given the wall clock for `wall_time_s`.
 
 use std::path::Path;
-use std::time::Instant;
 
 use mission::law::{Formation, Vec3};
 use mission::Mission;
@@ -21,7 +22,7 @@ use crate::node::Output;
 use crate::object::{ElasticObject, ObjectDeformation};
 use crate::reach::{Progress, Reach, Sample};
 use crate::record::{ObjectSample, Record, Records};
-use crate::summary::{fault_reports, FinalErrors, Mode, Summary};
+use crate::summary::{FinalErrors, Mode, Summary};
 use crate::team::{Team, TeamError};
 use crate::world::World;
 
@@ -37,7 +38,7 @@ struct Closed {
 
 enum Engine {
     Closed(Box<Closed>),
-    Team { team: Box<Team>, lockstep: bool, last: Option<Box<Record>> },
+    Team { team: Box<Team>, lockstep: bool },
 }
 
 /// A simulation, stepped one control tick at a time.
@@ -75,7 +76,7 @@ impl Simulation {
     /// The world and agent nodes on the in-process network.
     pub fn team(mission: &Mission, lockstep: bool) -> Result<Simulation, TeamError> {
         let team = Box::new(Team::new(mission, lockstep)?);
-        Ok(Simulation { engine: Engine::Team { team, lockstep, last: None } })
+        Ok(Simulation { engine: Engine::Team { team, lockstep } })
     }
 
     pub fn mission(&self) -> &Mission {
@@ -155,17 +156,11 @@ impl Simulation {
     pub fn observe(&mut self) -> Sample {
         match &mut self.engine {
             Engine::Closed(c) => c.reach.sample(c.world.k(), c.world.time(), c.world.positions(), &c.all),
-            Engine::Team { team, last, .. } => {
-                // The world node measured tick k when it began it.
-                let k = team.world().k();
-                // Stepping, only the records matter: events and the summary are for `simulate`.
-                while let Some(o) = team.poll_output() {
-                    match o {
-                        Output::Record(r) if r.sample.k == k => *last = Some(r),
-                        _ => {}
-                    }
-                }
-                last.as_ref().map(|r| r.sample.clone()).expect("the world records every tick it begins")
+            Engine::Team { team, .. } => {
+                // Stepping, the outputs are for `simulate`: the world node measured tick k when
+                // it began it.
+                while team.poll_output().is_some() {}
+                team.world().sample().cloned().expect("the world samples every tick it begins")
             }
         }
     }
@@ -186,15 +181,21 @@ impl Simulation {
 }
 
 /// Runs a mission for its whole duration, writing the records (and, for the team of nodes,
-/// `events.jsonl`) into `out` when given.
+/// `events.jsonl`) into `out` when given. No clock is given: `wall_time_s` is 0.
 pub fn simulate(mission: &Mission, out: Option<&Path>) -> Result<Summary, SimulateError> {
-    simulate_as(mission, out, false)
+    simulate_as(mission, out, false, &|| 0.0)
 }
 
 /// [`simulate`], forcing the team of nodes to run free-running (as `mission run` does by
-/// default) when `free_running`, even with perfect links or an ideal world.
-pub fn simulate_as(mission: &Mission, out: Option<&Path>, free_running: bool) -> Result<Summary, SimulateError> {
-    let started = Instant::now();
+/// default) when `free_running`, even with perfect links or an ideal world; `wall_clock`
+/// (seconds, any origin) measures `wall_time_s`.
+pub fn simulate_as(
+    mission: &Mission,
+    out: Option<&Path>,
+    free_running: bool,
+    wall_clock: &dyn Fn() -> f64,
+) -> Result<Summary, SimulateError> {
+    let started = wall_clock();
     let mut sim = if free_running { Simulation::team(mission, false)? } else { Simulation::new(mission)? };
     let io = |source| SimulateError::Io { dir: out.map(Path::to_path_buf).unwrap_or_default(), source };
     let mut records = match out {
@@ -246,7 +247,6 @@ pub fn simulate_as(mission: &Mission, out: Option<&Path>, free_running: bool) ->
             }
         }
         Engine::Team { team, .. } => {
-            let mut events = Vec::new();
             let mut done = None;
             loop {
                 while let Some(o) = team.poll_output() {
@@ -260,13 +260,9 @@ pub fn simulate_as(mission: &Mission, out: Option<&Path>, free_running: bool) ->
                             if let Some(w) = records.as_mut() {
                                 w.event(&e).map_err(io)?;
                             }
-                            // Kept for the fault reports only (a 1 000-robot run has tens of MB).
-                            if !mission.faults.is_empty() {
-                                events.push(e);
-                            }
                         }
                         Output::Done(s) => done = Some(*s),
-                        Output::Checkpoint(_) | Output::Status(_) => {}
+                        Output::Checkpoint(_) | Output::Status(_) | Output::Fault(_) => {}
                     }
                 }
                 if done.is_some() {
@@ -274,12 +270,11 @@ pub fn simulate_as(mission: &Mission, out: Option<&Path>, free_running: bool) ->
                 }
                 team.step();
             }
-            let mut s = done.expect("the world ends every run with its summary");
-            s.faults = fault_reports(team.applied(), &events);
-            s
+            // The world's summary is whole: its fault reports included.
+            done.expect("the world ends every run with its summary")
         }
     };
-    summary.wall_time_s = started.elapsed().as_secs_f64();
+    summary.wall_time_s = wall_clock() - started;
     if let Some(r) = records.as_mut() {
         r.finish(&summary).map_err(io)?;
     }

@@ -6,17 +6,23 @@
 //! The network itself is perfect and instantaneous: what the mission's `[world]` section says
 //! about links is emulated inside the nodes, as in the processes. Messages are delivered in the
 //! order they were sent; timers fire in time order (ties: world first, then by robot id), so a
-//! run is a function of the mission and its seed. Faults act on the agents as the processes'
-//! signals do: `kill` removes an agent and its liveliness token, `restart` starts a fresh agent
-//! with the same id (claimed at once: there is no rival here), `stop` freezes an agent (its
-//! token stays; what is sent to it waits, as in a socket buffer), `cont` thaws it.
+//! run is a function of the mission and its seed. The world node hands out the faults of the
+//! `[[fault]]` schedule when they are due in simulated time ([`crate::faults`]); the team
+//! applies them as `mission run`'s signals do and reports each back: `kill` removes an agent and
+//! its liveliness token, `restart` starts a fresh agent with the same id (claimed at once: there
+//! is no rival here), `stop` freezes an agent (its token stays; what is sent to it waits, as in
+//! a socket buffer), `cont` thaws it. `kill-world` drops the world node (what it sent is lost,
+//! and the records since its last checkpoint with it, as a resumed process cuts them);
+//! `resume-world` builds a new one from that checkpoint (`WorldNode::resume`), with the events
+//! the old one had kept for the fault reports. The faults of an outage are applied on the
+//! virtual clock, (at_s − the crash's at_s) after the crash.
 
 use std::cmp::{Ordering, Reverse};
 use std::collections::{BinaryHeap, VecDeque};
 
 use agent::node::AgentNode;
 use agent::AgentConfig;
-use mission::event::{Event, EventRecord, Source};
+use mission::event::{EventRecord, Source};
 use mission::keys::{Keys, Topic};
 use mission::link::DelayQueue;
 use mission::rng::Rng;
@@ -25,9 +31,9 @@ use mission::{FaultAction, FaultSpec, Mission};
 
 use mission::node::{Input, Transmit};
 
-use crate::node::{Output, WorldConfig, WorldError, WorldNode};
+use crate::faults::{self, Due, Stamp};
+use crate::node::{Checkpoint, Output, WorldConfig, WorldError, WorldNode};
 use crate::object::ElasticObject;
-use crate::summary::Applied;
 
 /// The Unix time the virtual clock starts at in event stamps (0: stamps are virtual ms).
 const UNIX_ORIGIN_MS: u64 = 0;
@@ -37,7 +43,7 @@ const UNIX_ORIGIN_MS: u64 = 0;
 pub enum TeamError {
     #[error(transparent)]
     World(#[from] WorldError),
-    #[error("fault {0}@{1}s: a world crash is a process fault (run it with `mission run`)")]
+    #[error("fault {0}@{1}s: the world is never resumed after it (add a resume-world)")]
     WorldFault(&'static str, f64),
     #[error("fault schedule: {0}")]
     Schedule(#[from] mission::FaultError),
@@ -110,8 +116,21 @@ pub struct Team {
     /// A network that is not perfect (tests): each message takes latency ± jitter (s).
     bus: Option<(f64, f64, Rng)>,
     in_flight: DelayQueue<Msg>,
-    faults: VecDeque<FaultSpec>,
-    applied: Vec<Applied>,
+    world_cfg: WorldConfig,
+    /// Faults the world handed out, to apply once the instant has settled.
+    dues: VecDeque<Due>,
+    /// Every fault applied, for a resumed world.
+    stamps: Vec<Stamp>,
+    /// The world is down (crashed): the faults of its outage, on the virtual clock
+    /// `(at, index, fault, t)`.
+    down: bool,
+    plan: VecDeque<(f64, usize, FaultSpec, f64)>,
+    /// The world's last checkpoint, and the events it kept for the fault reports.
+    checkpoint: Option<Box<Checkpoint>>,
+    history: Vec<EventRecord>,
+    /// With a world crash in the schedule: the records since the last checkpoint, which a
+    /// crash loses (as the process's records are cut back to it on resume).
+    since_checkpoint: Option<Vec<Output>>,
     outputs: VecDeque<Output>,
 }
 
@@ -123,27 +142,30 @@ impl Team {
     }
 
     fn new_inner(mission: &Mission, lockstep: bool, bus: Option<(f64, f64, Rng)>) -> Result<Team, TeamError> {
-        let mut faults: Vec<FaultSpec> = mission.faults.clone();
-        faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
-        FaultSpec::validate_schedule(&faults, mission.n(), mission.world.duration_s)?;
-        if let Some(f) = faults.iter().find(|f| f.action.robot().is_none()) {
+        let faults = faults::schedule(mission.faults.clone(), mission.n(), mission.world.duration_s)?;
+        // A world crash needs its resume here: nothing else would ever end the run.
+        let last_world = faults.iter().rfind(|f| f.action.robot().is_none());
+        if let Some(f) = last_world.filter(|f| f.action == FaultAction::KillWorld) {
             return Err(TeamError::WorldFault(f.action.name(), f.at_s));
         }
+        let crashes = last_world.is_some();
         let cfg = WorldConfig {
             lockstep,
             paced: true,
             full_duration: true,
             // Every agent starts at once: the world steps when the last token is in.
             wait_agents_s: f64::INFINITY,
-            checkpoint_every_s: None,
+            // Only a crash needs them (in memory), at the process's default interval.
+            checkpoint_every_s: crashes.then_some(0.25),
             status_every_s: None,
             unix_origin_ms: UNIX_ORIGIN_MS,
             frame_every_s: None,
+            faults: Some(Source::Simulator),
         };
         let n = mission.n();
         let mut team = Team {
             keys: Keys::new(&mission.name),
-            world: WorldNode::new(mission.clone(), cfg, 0.0)?,
+            world: WorldNode::new(mission.clone(), cfg.clone(), 0.0)?,
             agents: (0..n).map(|_| Slot::Dead).collect(),
             generation: vec![0; n],
             cfg: AgentConfig::for_mission(mission),
@@ -154,8 +176,14 @@ impl Team {
             fifo: VecDeque::new(),
             bus,
             in_flight: DelayQueue::default(),
-            faults: faults.into(),
-            applied: Vec::new(),
+            world_cfg: cfg,
+            dues: VecDeque::new(),
+            stamps: Vec::new(),
+            down: false,
+            plan: VecDeque::new(),
+            checkpoint: None,
+            history: Vec::new(),
+            since_checkpoint: crashes.then(Vec::new),
             outputs: VecDeque::new(),
             shared: std::sync::Arc::new(mission.clone()),
             mission: mission.clone(),
@@ -168,6 +196,7 @@ impl Team {
         team.world.handle_timeout(0.0);
         team.after_world();
         team.settle();
+        team.apply_dues();
         Ok(team)
     }
 
@@ -210,9 +239,14 @@ impl Team {
         self.world.set_object(object);
     }
 
-    /// The faults applied so far, with their virtual times.
-    pub fn applied(&self) -> &[Applied] {
-        &self.applied
+    /// The faults applied so far, with their simulated times and virtual-clock stamps.
+    pub fn applied(&self) -> &[Stamp] {
+        &self.stamps
+    }
+
+    /// Whether the world is down (between a crash and its resume).
+    pub fn is_world_down(&self) -> bool {
+        self.down
     }
 
     /// The world's next output (records, events, the summary), in order.
@@ -220,8 +254,8 @@ impl Team {
         self.outputs.pop_front()
     }
 
-    /// Advances until the world has stepped once more or is done. Returns false when it was
-    /// already done.
+    /// Advances until the world has stepped once more (or was resumed from a checkpoint, at an
+    /// earlier tick) or is done. Returns false when it did not step forward.
     pub fn step(&mut self) -> bool {
         let k = self.world.k();
         while !self.world.is_done() && self.world.k() == k {
@@ -252,22 +286,23 @@ impl Team {
                 None => break None,
             }
         };
+        let next_fault = self.plan.front().map(|p| p.0);
         if let Some(at) = self.in_flight.next_due() {
-            if next_timer.is_none_or(|t| at < t.at) && self.faults.front().is_none_or(|f| at < f.at_s) {
+            if next_timer.is_none_or(|t| at < t.at) && next_fault.is_none_or(|f| at < f) {
                 self.now = self.now.max(at);
                 while let Some(m) = self.in_flight.pop_due(self.now) {
                     self.fifo.push_back(m);
                 }
                 self.settle();
+                self.apply_dues();
                 return true;
             }
         }
-        let next_fault = self.faults.front().map(|f| f.at_s);
         match (next_timer, next_fault) {
             (_, Some(at)) if next_timer.is_none_or(|t| at <= t.at) => {
                 self.now = self.now.max(at);
-                let f = self.faults.pop_front().expect("peeked");
-                self.apply(f);
+                let (_, index, f, t) = self.plan.pop_front().expect("peeked");
+                self.apply_planned(index, f, t);
             }
             (Some(t), _) => {
                 self.timers.pop();
@@ -291,6 +326,7 @@ impl Team {
             (None, Some(_)) => unreachable!("handled by the first arm"),
         }
         self.settle();
+        self.apply_dues();
         true
     }
 
@@ -314,6 +350,8 @@ impl Team {
             let round: Vec<Msg> = self.fifo.drain(..).collect();
             for m in round {
                 match m {
+                    // A crashed world receives nothing.
+                    Msg::ToWorld(..) if self.down => {}
                     Msg::ToWorld(topic, body) => {
                         self.world.handle(now, Input::Typed { topic, body });
                         self.after_world();
@@ -359,7 +397,24 @@ impl Team {
             }
         }
         while let Some(o) = self.world.poll_output() {
-            self.outputs.push_back(o);
+            match (o, self.since_checkpoint.as_mut()) {
+                (Output::Fault(d), _) => {
+                    if !self.world.is_fault_applied(d.index) && self.dues.iter().all(|x| x.index != d.index) {
+                        self.dues.push_back(*d);
+                    }
+                }
+                (Output::Checkpoint(ck), buffer) => {
+                    self.outputs.extend(buffer.map(std::mem::take).unwrap_or_default());
+                    self.checkpoint = Some(ck.clone());
+                    self.outputs.push_back(Output::Checkpoint(ck));
+                }
+                (o @ Output::Record(_), Some(buffer)) => buffer.push(o),
+                (o @ Output::Done(_), buffer) => {
+                    self.outputs.extend(buffer.map(std::mem::take).unwrap_or_default());
+                    self.outputs.push_back(o);
+                }
+                (o, _) => self.outputs.push_back(o),
+            }
         }
         if let Some(at) = self.world.poll_timeout() {
             if at < self.scheduled_world {
@@ -421,7 +476,9 @@ impl Team {
     fn start_agent(&mut self, i: u32) {
         self.generation[i as usize] += 1;
         let mut a = AgentNode::new(self.shared.clone(), i, self.cfg, self.now, UNIX_ORIGIN_MS);
-        a.handle(self.now, Input::Liveliness { key: &self.keys.alive_world("sim-world"), up: true });
+        if !self.down {
+            a.handle(self.now, Input::Liveliness { key: &self.keys.alive_world("sim-world"), up: true });
+        }
         for j in 0..self.agents.len() as u32 {
             if j != i && !matches!(self.agents[j as usize], Slot::Dead) {
                 a.handle(self.now, Input::Liveliness { key: &self.keys.alive(j, &self.zid(j)), up: true });
@@ -436,8 +493,10 @@ impl Team {
     /// Robot `i`'s token appeared or vanished: tell the world and every other agent.
     fn token(&mut self, i: u32, up: bool) {
         let key = self.keys.alive(i, &self.zid(i));
-        self.world.handle(self.now, Input::Liveliness { key: &key, up });
-        self.after_world();
+        if !self.down {
+            self.world.handle(self.now, Input::Liveliness { key: &key, up });
+            self.after_world();
+        }
         for j in 0..self.agents.len() as u32 {
             if j == i {
                 continue;
@@ -455,17 +514,99 @@ impl Team {
         }
     }
 
-    fn apply(&mut self, f: FaultSpec) {
-        let unix_ms = UNIX_ORIGIN_MS + (self.now * 1000.0).round() as u64;
-        self.applied.push(Applied { fault: f, unix_ms });
-        self.outputs.push_back(Output::Event(EventRecord {
-            t: None,
-            unix_ms,
-            source: Source::MissionRun,
-            id: f.action.robot(),
-            event: Event::Fault { action: f.action.kind(), at_s: f.at_s },
-        }));
-        match f.action {
+    /// Applies the faults the world handed out, in order, each after what the last caused.
+    fn apply_dues(&mut self) {
+        while let Some(d) = self.dues.pop_front() {
+            self.apply(d);
+            self.settle();
+        }
+    }
+
+    fn stamp(&self, index: usize, t: f64) -> Stamp {
+        Stamp { index, t, unix_ms: UNIX_ORIGIN_MS + (self.now * 1000.0).round() as u64 }
+    }
+
+    /// A fault the world handed out: applied, then reported to it.
+    fn apply(&mut self, d: Due) {
+        let stamp = self.stamp(d.index, d.t);
+        self.stamps.push(stamp);
+        if d.fault.action == FaultAction::KillWorld {
+            self.crash(&d);
+            return;
+        }
+        self.act(d.fault.action);
+        if !self.down {
+            self.world.fault_applied(self.now, stamp);
+            self.after_world();
+        }
+    }
+
+    /// A fault of an outage, due on the virtual clock.
+    fn apply_planned(&mut self, index: usize, f: FaultSpec, t: f64) {
+        self.stamps.push(self.stamp(index, t));
+        if f.action == FaultAction::ResumeWorld {
+            self.resume();
+        } else {
+            self.act(f.action);
+        }
+    }
+
+    /// The world process dies: its node is dropped (the records since its checkpoint with it),
+    /// every agent sees its token vanish, and the outage's faults are put on the clock.
+    fn crash(&mut self, d: &Due) {
+        self.down = true;
+        self.history = self.world.history().to_vec();
+        if let Some(b) = self.since_checkpoint.as_mut() {
+            b.clear();
+        }
+        self.scheduled_world = f64::INFINITY;
+        self.plan = d.outage.iter().map(|&(after, j, f)| (self.now + after, j, f, d.t)).collect();
+        self.world_token(false);
+    }
+
+    /// The world process starts again from its last checkpoint (afresh without one), given back
+    /// what it kept for the reports and told of every fault applied, then sees the tokens alive.
+    fn resume(&mut self) {
+        let built = match &self.checkpoint {
+            Some(ck) => WorldNode::resume(self.mission.clone(), self.world_cfg.clone(), ck, self.now),
+            None => WorldNode::new(self.mission.clone(), self.world_cfg.clone(), self.now),
+        };
+        let mut w = built.expect("the world resumes from its own checkpoint of the same mission");
+        w.adopt_history(&self.history);
+        let up: Vec<u32> =
+            (0..self.agents.len() as u32).filter(|&j| !matches!(self.agents[j as usize], Slot::Dead)).collect();
+        w.expect_agents(up.len());
+        self.world = w;
+        self.down = false;
+        for s in self.stamps.clone() {
+            self.world.fault_applied(self.now, s);
+        }
+        for j in up {
+            let key = self.keys.alive(j, &self.zid(j));
+            self.world.handle(self.now, Input::Liveliness { key: &key, up: true });
+        }
+        self.after_world();
+        self.world_token(true);
+    }
+
+    /// The world's token appeared or vanished, for every agent.
+    fn world_token(&mut self, up: bool) {
+        let key = self.keys.alive_world("sim-world");
+        for j in 0..self.agents.len() as u32 {
+            match &mut self.agents[j as usize] {
+                Slot::Running(a) => {
+                    a.handle(self.now, Input::Liveliness { key: &key, up });
+                    self.after_agent(j);
+                }
+                Slot::Stopped(a, _) => a.handle(self.now, Input::Liveliness { key: &key, up }),
+                Slot::Dead => {}
+            }
+        }
+    }
+
+    /// What a fault does to an agent's process.
+    fn act(&mut self, action: FaultAction) {
+        match action {
             FaultAction::Kill(i) => {
                 if !matches!(self.agents[i as usize], Slot::Dead) {
                     self.agents[i as usize] = Slot::Dead;
@@ -496,7 +637,8 @@ impl Team {
                     self.after_agent(i);
                 }
             }
-            FaultAction::KillWorld | FaultAction::ResumeWorld => unreachable!("refused by Team::new"),
+            // A crash is handled whole by `crash`, a resume only ever comes in its outage.
+            FaultAction::KillWorld | FaultAction::ResumeWorld => {}
         }
     }
 }

@@ -201,8 +201,11 @@ fn a_hung_agent_is_dropped_stopped_by_the_watchdog_and_taken_back() {
 #[test]
 fn a_fault_schedule_the_simulator_cannot_run_is_refused() {
     let mut m = mission("hexagon.toml", 2.0);
-    m.faults = faults(&["kill-world@1s", "resume-world@2s"]);
+    // A world crash is simulated (issue 21), but one never resumed would end nothing.
+    m.faults = faults(&["kill-world@1s", "resume-world@1.5s", "kill-world@2s"]);
     assert!(matches!(Team::new(&m, true), Err(TeamError::WorldFault("kill-world", _))));
+    m.faults = faults(&["kill-world@1s", "resume-world@2s"]);
+    assert!(Team::new(&m, true).is_ok());
     m.faults = faults(&["cont:1@1s", "kill:9@2s"]);
     assert!(matches!(Team::new(&m, true), Err(TeamError::Schedule(_))));
     let mut m = mission("hexagon.toml", 2.0);
@@ -236,7 +239,7 @@ fn simulate_writes_events_and_fault_reports_for_a_fault_schedule() {
 fn free_running_simulate_times_a_hang_as_the_processes_do() {
     let mut m = mission("hexagon.toml", 8.0);
     m.faults = faults(&["stop:4@3s", "cont:4@5s"]);
-    let s = sim_world::simulate_as(&m, None, true).unwrap();
+    let s = sim_world::simulate_as(&m, None, true, &|| 0.0).unwrap();
     assert_eq!(s.mode, sim_world::summary::Mode::FreeRunning);
     let stop = &s.faults[0];
     // The peers' stale timeout (250 ms) and the world's watchdog (100 ms), as measured on
@@ -293,4 +296,85 @@ fn a_scheduled_retarget_switches_the_world_and_every_agent_at_one_tick() {
         assert_eq!(p.reached_at.len(), n + 2);
         assert!(p.reached_at[n].is_none() && p.reached_at[n + 1].is_some(), "{file}: {p:?}");
     }
+}
+
+/// Every tick's N rows once, in order, and nothing else.
+fn assert_records_whole(dir: &std::path::Path, n: usize, steps: u64) {
+    let text = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+    let rows: Vec<(f64, usize)> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let mut c = l.split(',');
+            (c.next().unwrap().parse().unwrap(), c.next().unwrap().parse().unwrap())
+        })
+        .collect();
+    assert_eq!(rows.len() as u64, (steps + 1) * n as u64, "not every tick once");
+    for (k, tick) in rows.chunks(n).enumerate() {
+        assert!(tick.iter().enumerate().all(|(i, r)| r.1 == i && r.0 == tick[0].0), "tick {k} torn");
+        assert!((tick[0].0 - k as f64 * 0.01).abs() < 1e-9, "row of tick {k} is at t = {}", tick[0].0);
+    }
+}
+
+/// Issue 21: a world crash is simulated: the world node dropped at its fault's tick and rebuilt
+/// from its last in-memory checkpoint, the records since then lost as a resumed process cuts
+/// them, the outage's faults applied on the virtual clock; the summary the world writes is
+/// whole.
+#[test]
+fn a_world_crash_in_memory_resumes_from_the_last_checkpoint_and_loses_no_record() {
+    let mut m = mission("hexagon.toml", 4.0);
+    m.faults = faults(&["kill-world@1s", "kill:2@1.2s", "resume-world@1.5s", "restart:2@2s"]);
+    let dir = std::env::temp_dir().join(format!("sim-world-team-crash-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let s = sim_world::simulate(&m, Some(&dir)).unwrap();
+    assert_records_whole(&dir, 6, m.steps());
+    assert_eq!(s.steps, m.steps());
+    // Held before tick 100 began, the world had last checkpointed at tick 75.
+    assert_eq!(s.outages.len(), 1, "{s:?}");
+    assert_eq!(s.outages[0].resumed_at_k, 75);
+    assert!((s.outages[0].duration_s - 0.75).abs() < 1e-9, "{:?}", s.outages[0]);
+    assert!(s.faults_not_applied.is_empty(), "{s:?}");
+    assert_eq!(s.faults.len(), 4, "{s:?}");
+    assert!(s.faults[0].detection_s.is_some(), "no agent saw the world go: {:?}", s.faults[0]);
+    assert!(s.faults[2].detection_s.is_some(), "no agent saw it come back: {:?}", s.faults[2]);
+    let (events, _) = EventRecord::parse_lines(&std::fs::read_to_string(dir.join("events.jsonl")).unwrap());
+    let fault_ts: Vec<(Option<f64>, Source)> =
+        events.iter().filter(|e| matches!(e.event, Event::Fault { .. })).map(|e| (e.t, e.source)).collect();
+    // Simulated time stood still during the outage; the restart came at t = 2.0 of the
+    // resumed world.
+    let sim = Source::Simulator;
+    assert_eq!(fault_ts, [(Some(1.0), sim), (Some(1.0), sim), (Some(1.0), sim), (Some(2.0), sim)]);
+    assert_eq!(s.final_live, vec![0, 1, 2, 3, 4, 5]);
+    let back: sim_world::summary::Summary =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(back, s);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Issue 21: in lockstep a hung robot stalls the tick; simulated time stands still, and the
+/// schedule goes on on the runner's clock, so its `cont` comes and the run ends.
+#[test]
+fn a_hang_in_lockstep_stalls_simulated_time_until_its_cont() {
+    let mut m = mission("hexagon.toml", 3.0);
+    m.faults = faults(&["stop:3@1s", "kill:1@1.5s", "cont:3@2s", "kill:4@2.5s"]);
+    let mut team = Team::new(&m, true).unwrap();
+    let events = run(&mut team);
+    assert_eq!(team.world().k(), m.steps());
+    let ts: Vec<f64> = events.iter().filter(|e| matches!(e.event, Event::Fault { .. })).map(|e| e.t.unwrap()).collect();
+    assert_eq!(ts, [1.0, 1.0, 1.0, 2.5]);
+    // On the virtual clock, the faults of the stall came at their distances from the hang.
+    let ms: Vec<u64> = team.applied().iter().map(|s| s.unix_ms).collect();
+    assert_eq!(ms[1] - ms[0], 500);
+    assert_eq!(ms[2] - ms[0], 1000);
+    assert_eq!(team.world().live(), vec![0, 2, 3, 5]);
+}
+
+#[test]
+fn the_shipped_faults_demo_runs_in_simulate() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../missions/faults-demo.toml");
+    let m = Mission::load(&path).unwrap();
+    let s = sim_world::simulate(&m, None).unwrap();
+    assert!(s.faults_not_applied.is_empty(), "{s:?}");
+    assert_eq!(s.faults.len(), 6);
+    assert!(s.converged, "{s:?}");
 }

@@ -176,7 +176,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 .with_context(|| format!("writing {}/mission.toml", out.display()))?;
             // An ideal run writes no events.jsonl: an earlier run's must not pass for this one's.
             let _ = std::fs::remove_file(out.join("events.jsonl"));
-            let s = match sim_world::simulate_as(&m, Some(&out), free_running) {
+            let started = std::time::Instant::now();
+            let wall = move || started.elapsed().as_secs_f64();
+            let s = match sim_world::simulate_as(&m, Some(&out), free_running, &wall) {
                 Err(sim_world::SimulateError::Mission(e)) => {
                     return Err(BadInput(format!("{}: {e}", file.display())).into())
                 }
