@@ -253,6 +253,83 @@ pub fn is_reported(e: &EventRecord) -> bool {
     )
 }
 
+// ---- random schedules (`mission campaign`)
+
+/// What a random schedule may contain.
+#[derive(Clone, Copy, Debug)]
+pub struct Draw {
+    /// How many faults (an even number is drawn: each fault is undone by the next of its pair).
+    pub faults: (usize, usize),
+    /// Every fault is undone by then (simulated s).
+    pub deadline_s: f64,
+    /// Whether world crashes are drawn.
+    pub world: bool,
+}
+
+/// Draws a schedule of kill/restart, stop/cont and (with `draw.world`) kill-world/resume-world
+/// pairs for a team of `n` robots, each pair undone before `draw.deadline_s`, at most n − 2
+/// robots down at once and a world crash overlapping no other fault. Times are whole ticks of
+/// `dt`. The same `seed` gives the same schedule.
+pub fn draw_schedule(n: usize, dt: f64, draw: Draw, seed: u64) -> Vec<FaultSpec> {
+    let mut rng = mission::rng::Rng::stream(seed, 0xFA17);
+    let pick =
+        |rng: &mut mission::rng::Rng, lo: usize, hi: usize| lo + (rng.next_u64() % (hi - lo + 1) as u64) as usize;
+    let want = pick(&mut rng, draw.faults.0, draw.faults.1) / 2;
+    let tick = |x: f64| (x / dt).round() * dt;
+    // Each pair: (from, to, robot or None for the world).
+    let mut pairs: Vec<(f64, f64, Option<u32>, bool)> = Vec::new();
+    let overlaps = |a: (f64, f64), b: (f64, f64)| a.0 <= b.1 + dt && b.0 <= a.1 + dt;
+    let mut tries = 0;
+    while pairs.len() < want && tries < 10_000 {
+        tries += 1;
+        let world = draw.world && rng.chance(0.15);
+        let kill = rng.chance(0.5);
+        let len = tick(if world {
+            rng.range(0.3, 1.0)
+        } else if kill {
+            rng.range(0.3, 1.5)
+        } else {
+            rng.range(0.1, 0.8)
+        });
+        let from = tick(rng.range(0.2, (draw.deadline_s - len).max(0.3)));
+        let span = (from, from + len);
+        if span.1 > draw.deadline_s || len < dt {
+            continue;
+        }
+        if world {
+            if pairs.iter().all(|p| !overlaps(span, (p.0, p.1))) {
+                pairs.push((span.0, span.1, None, false));
+            }
+            continue;
+        }
+        let robot = pick(&mut rng, 0, n - 1) as u32;
+        let clash = pairs.iter().any(|p| overlaps(span, (p.0, p.1)) && (p.2.is_none() || p.2 == Some(robot)));
+        // At most n − 2 down at once: count those down at any instant of the span.
+        let down = |x: f64| pairs.iter().filter(|p| p.2.is_some() && p.0 <= x + dt && x <= p.1 + dt).count();
+        let crowded = pairs
+            .iter()
+            .map(|p| p.0)
+            .chain([span.0])
+            .filter(|&x| x >= span.0 && x <= span.1)
+            .any(|x| down(x) + 1 > n - 2);
+        if !clash && !crowded && down(span.0) + 1 <= n - 2 {
+            pairs.push((span.0, span.1, Some(robot), kill));
+        }
+    }
+    let mut out = Vec::new();
+    for (from, to, robot, kill) in pairs {
+        let (a, b) = match robot {
+            None => (FaultAction::KillWorld, FaultAction::ResumeWorld),
+            Some(i) if kill => (FaultAction::Kill(i), FaultAction::Restart(i)),
+            Some(i) => (FaultAction::Stop(i), FaultAction::Cont(i)),
+        };
+        out.push(FaultSpec { at_s: from, action: a });
+        out.push(FaultSpec { at_s: to, action: b });
+    }
+    out.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+    out
+}
+
 // ---- the lines between the world process and `mission run`
 
 /// A fault in a pipe's line.
@@ -386,6 +463,36 @@ mod tests {
         }
         assert!(r.poll_due(2.5, 0.0).is_none(), "an outage fault again");
         assert_eq!(r.poll_due(4.0, 0.0).map(|d| d.index), Some(4));
+    }
+
+    #[test]
+    fn a_drawn_schedule_is_valid_undone_by_its_deadline_and_never_takes_more_than_n_minus_2() {
+        let draw = Draw { faults: (12, 16), deadline_s: 4.0, world: true };
+        let mut worlds = 0;
+        for seed in 0..300 {
+            let f = draw_schedule(8, 0.01, draw, seed);
+            assert!((12..=16).contains(&f.len()), "seed {seed}: {} faults", f.len());
+            assert_eq!(draw_schedule(8, 0.01, draw, seed), f, "seed {seed}: not a function of its seed");
+            schedule(f.clone(), 8, 4.0).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+            let mut down = BTreeSet::new();
+            let mut world_down = false;
+            for x in &f {
+                match x.action {
+                    FaultAction::Kill(i) | FaultAction::Stop(i) => assert!(down.insert(i), "seed {seed}: {i} twice"),
+                    FaultAction::Restart(i) | FaultAction::Cont(i) => assert!(down.remove(&i), "seed {seed}"),
+                    FaultAction::KillWorld => {
+                        worlds += 1;
+                        assert!(down.is_empty(), "seed {seed}: a crash during another fault");
+                        world_down = true;
+                    }
+                    FaultAction::ResumeWorld => world_down = false,
+                }
+                assert!(down.len() <= 6, "seed {seed}: {} down", down.len());
+                assert!(!(world_down && !down.is_empty()), "seed {seed}: a fault during the outage");
+            }
+            assert!(down.is_empty() && !world_down, "seed {seed}: not undone");
+        }
+        assert!(worlds > 30, "world crashes are drawn ({worlds})");
     }
 
     #[test]

@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use mission::event::EventRecord;
 use mission::exit::BadInput;
 use mission::Mission;
 
@@ -37,6 +38,9 @@ pub struct RunDir {
     pub records: Records,
     /// The checkpoint to continue from, for a resumed run.
     pub checkpoint: Option<Checkpoint>,
+    /// A resumed run with a fault schedule: the events recorded so far (its fault reports
+    /// read them, and they say which faults were applied).
+    pub history: Vec<EventRecord>,
 }
 
 impl RunDir {
@@ -52,7 +56,7 @@ impl RunDir {
         let _ = std::fs::remove_file(out.join("summary.json"));
         let records =
             Records::create(out, mission.dim, mission.object.is_some(), true).map_err(io("creating the records"))?;
-        Ok(RunDir { mission, text, dir: out.to_path_buf(), records, checkpoint: None })
+        Ok(RunDir { mission, text, dir: out.to_path_buf(), records, checkpoint: None, history: Vec::new() })
     }
 
     /// Whether the run recorded in `dir` is of the mission file `file` (the same text): a
@@ -120,7 +124,11 @@ impl RunDir {
         }
         let records =
             Records::append(dir, mission.dim, l.object_bytes.is_some()).map_err(io("reopening the records"))?;
-        Ok(RunDir { mission, text, dir: dir.to_path_buf(), records, checkpoint: Some(ck) })
+        let history = match mission.faults.is_empty() {
+            true => Vec::new(),
+            false => EventRecord::parse_lines(&std::fs::read_to_string(dir.join("events.jsonl")).unwrap_or_default()).0,
+        };
+        Ok(RunDir { mission, text, dir: dir.to_path_buf(), records, checkpoint: Some(ck), history })
     }
 
     /// Writes a checkpoint: the records are synced first and their lengths put in it, then it

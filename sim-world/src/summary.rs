@@ -1,4 +1,4 @@
-//! `summary.json` and the status line: the typed contract between the world (which writes
+//! `summary.json` and the status line: the typed contract between the world (which alone writes
 //! them) and `mission run`, `mission bench` and the experiments (which read them back).
 
 use std::collections::BTreeMap;
@@ -113,7 +113,7 @@ pub struct Summary {
     #[serde(default)]
     pub outages: Vec<Outage>,
     pub loop_latency_ms: Option<Latency>,
-    /// Per fault of the schedule, what it did (filled by `mission run` and the simulator).
+    /// Per fault of the schedule applied, what it did (the world reads its events for it).
     #[serde(default)]
     pub faults: Vec<FaultReport>,
     /// Faults of the schedule that never fired because the run ended first.
