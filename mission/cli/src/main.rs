@@ -1,5 +1,5 @@
 //! `mission`: the user's command. `check` a mission file, `simulate` it centrally, `run` it as a
-//! team of real processes, reproduce the paper's `experiment`s, `bench` the runtime, `export`
+//! team of real processes, try a `campaign` of random faults, reproduce the paper's `experiment`s, `bench` the runtime, `export`
 //! a run's records for Foxglove, `view` a team or its records in a web browser.
 //!
 //! Exit status: 0 success, 2 bad input (something the user must fix), 1 anything else.
@@ -12,6 +12,7 @@ use clap::{Parser, Subcommand};
 use mission::Mission;
 
 mod bench;
+mod campaign;
 mod check;
 mod experiment;
 mod export;
@@ -53,6 +54,9 @@ enum Command {
     },
     /// Run the team for real: one sim-world and N agent processes over Zenoh on this machine.
     Run(run::RunArgs),
+    /// Run a fault campaign: random schedules of kills, restarts, hangs and world crashes, each
+    /// checked (exit 1 naming the seeds that failed).
+    Campaign(campaign::CampaignArgs),
     /// Watch a team in a web browser: join a running one as a read-only observer (--team), or
     /// replay a records directory (DIR) with a time slider.
     View(view::ViewArgs),
@@ -160,6 +164,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 export::after_run(&out, &f)?;
             }
             Ok(code)
+        }
+        Command::Campaign(args) => {
+            let m = load(&args.file)?;
+            campaign::campaign(args, m)
         }
         Command::Export { dir, mcap } => {
             let w = export::write_mcap(&dir, &mcap)?;

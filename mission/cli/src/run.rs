@@ -3,10 +3,18 @@
 //! (`--topology router`), or each a Zenoh peer on its own port (`--topology mesh`) — shows a
 //! live progress line, and stops them all at the end or on Ctrl-C.
 //!
+//! Faults: the world (`sim-world --supervised`) hands out each fault of the schedule when it
+//! is due in simulated time (`FAULT` lines on its stdout, written so that they never block its
+//! loop); this command applies it with a signal or a new process and reports it back on the
+//! world's stdin (`APPLIED`); in lockstep the world holds the fault's tick until then. A world
+//! crash's line carries the faults of its outage, applied here on the wall clock. The world
+//! records each fault's event and writes the whole `summary.json`: this command only reads it.
+//!
 //! No orphans, ever: children are killed when their handle drops (`kill_on_drop`), are stopped
 //! by pid with SIGTERM (then SIGKILL after a grace period) at the end, and watch their parent
 //! (`--exit-with-parent`) so that even a SIGKILLed `mission run` leaves nothing behind.
 
+use std::collections::VecDeque;
 use std::io::{IsTerminal, Write};
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
@@ -17,14 +25,14 @@ use anyhow::{bail, Context};
 use mission::Mission;
 use nix::sys::signal::{self, Signal};
 use nix::unistd::Pid;
-use tokio::io::{AsyncBufReadExt, BufReader};
-use tokio::process::{Child, ChildStdout, Command};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::process::{Child, ChildStdin, ChildStdout, Command};
 
-use mission::event::{Event, EventRecord, Source};
 use mission::exit::BadInput;
 use mission::{FaultAction as Action, FaultSpec as Fault};
 use mission_net::tls::{Credentials, Identity, Want};
-use sim_world::summary::{fault_reports, Applied, Status, Summary};
+use sim_world::faults::{Due, Stamp};
+use sim_world::summary::{Status, Summary};
 
 /// Options of `mission run`.
 #[derive(clap::Args, Debug, Clone)]
@@ -53,8 +61,8 @@ pub struct RunArgs {
     #[arg(long, short)]
     pub quiet: bool,
     /// Inject a fault, e.g. `kill:2@5s`, `restart:2@12s`, `stop:4@3s`, `cont:4@7s`,
-    /// `kill-world@9s`, `resume-world@11s` (seconds after the world starts stepping;
-    /// repeatable; added to the mission file's `[[fault]]` list).
+    /// `kill-world@9s`, `resume-world@11s` (simulated seconds; repeatable; added to the mission
+    /// file's `[[fault]]` list).
     #[arg(long = "fault", value_name = "SPEC", value_parser = Fault::parse)]
     pub faults: Vec<Fault>,
     /// How the processes are linked. `router`: one `deformo-router` on this host, the world and
@@ -157,6 +165,8 @@ pub fn run(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> {
 
 /// How to start each process of the team.
 struct Launcher {
+    /// The mission the world runs (the file given, or a copy with the `--fault`s added).
+    mission_file: PathBuf,
     world_bin: PathBuf,
     agent_bin: PathBuf,
     logs: PathBuf,
@@ -172,12 +182,12 @@ struct Launcher {
 }
 
 impl Launcher {
-    fn world(&self, args: &RunArgs, resume: bool) -> anyhow::Result<(Proc, Lines)> {
+    fn world(&self, args: &RunArgs, resume: bool) -> anyhow::Result<(Proc, Lines, ChildStdin)> {
         let mut cmd = Command::new(&self.world_bin);
         if resume {
             cmd.arg("--resume").arg(&args.out);
         } else {
-            cmd.arg(&args.file).arg("--out").arg(&args.out);
+            cmd.arg(&self.mission_file).arg("--out").arg(&args.out);
             if args.lockstep {
                 cmd.arg("--lockstep");
             }
@@ -186,13 +196,14 @@ impl Launcher {
             }
         }
         self.link(cmd.as_std_mut(), None, "world");
-        cmd.args(["--status", "--exit-with-parent"]);
+        cmd.args(["--status", "--supervised", "--exit-with-parent"]);
         let log = self.logs.join(if resume { "world-resumed.log" } else { "world.log" });
         let file = std::fs::OpenOptions::new().create(true).append(true).open(&log).context("opening the world log")?;
-        cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(file).kill_on_drop(true);
+        cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(file).kill_on_drop(true);
         let mut child = cmd.spawn().with_context(|| format!("starting {}", self.world_bin.display()))?;
         let stdout = child.stdout.take().context("world stdout")?;
-        Ok((Proc { name: "sim-world".into(), child, log }, BufReader::new(stdout).lines()))
+        let stdin = child.stdin.take().context("world stdin")?;
+        Ok((Proc { name: "sim-world".into(), child, log }, BufReader::new(stdout).lines(), stdin))
     }
 
     fn agent(&mut self, i: usize) -> anyhow::Result<Proc> {
@@ -273,27 +284,52 @@ async fn next_line(lines: &mut Option<Lines>) -> std::io::Result<Option<String>>
     }
 }
 
-/// Appends one line to events.jsonl (one write, O_APPEND: it never interleaves with the
-/// world's own lines).
-fn log_fault(out: &Path, f: &Fault, unix_ms: u64) {
-    let e = EventRecord {
-        t: None,
-        unix_ms,
-        source: Source::MissionRun,
-        id: f.action.robot(),
-        event: Event::Fault { action: f.action.kind(), at_s: f.at_s },
-    };
-    if let Ok(mut file) = std::fs::OpenOptions::new().create(true).append(true).open(out.join("events.jsonl")) {
-        let _ = file.write_all(e.to_line().as_bytes());
+/// Tells the world that a fault was applied (a world that is gone is not told).
+async fn report(world_in: &mut Option<ChildStdin>, stamp: Stamp) {
+    if let Some(w) = world_in.as_mut() {
+        let _ = w.write_all(format!("{}\n", stamp.to_line()).as_bytes()).await;
+        let _ = w.flush().await;
     }
+}
+
+/// Applies an agent's fault with signals (or a new process).
+async fn act(action: Action, agents: &mut [Option<Proc>], launch: &mut Launcher) -> anyhow::Result<()> {
+    match action {
+        Action::Kill(i) => {
+            if let Some(p) = agents[i as usize].as_mut() {
+                p.signal(Signal::SIGKILL);
+                let _ = p.child.wait().await;
+            }
+        }
+        Action::Restart(i) => {
+            if let Some(mut old) = agents[i as usize].take() {
+                if old.child.try_wait().ok().flatten().is_none() {
+                    old.signal(Signal::SIGKILL);
+                    let _ = old.child.wait().await;
+                }
+            }
+            agents[i as usize] = Some(launch.agent(i as usize)?);
+        }
+        Action::Stop(i) => {
+            if let Some(p) = &agents[i as usize] {
+                p.signal(Signal::SIGSTOP)
+            }
+        }
+        Action::Cont(i) => {
+            if let Some(p) = &agents[i as usize] {
+                p.signal(Signal::SIGCONT)
+            }
+        }
+        Action::KillWorld | Action::ResumeWorld => {}
+    }
+    Ok(())
 }
 
 async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> {
     let n = mission.n();
-    let mut faults: Vec<Fault> = mission.faults.clone();
-    faults.extend(args.faults.iter().copied());
-    faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
-    Fault::validate_schedule(&faults, n, mission.world.duration_s)?;
+    let mut all: Vec<Fault> = mission.faults.clone();
+    all.extend(args.faults.iter().copied());
+    sim_world::faults::schedule(all.clone(), n, mission.world.duration_s)?;
     if args.lockstep && !mission.world.is_link_ideal() {
         return Err(BadInput(format!("{}: {}", args.file.display(), sim_world::node::WorldError::LockstepLink)).into());
     }
@@ -326,7 +362,17 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
         None
     };
     let proto = if certs.is_some() { "tls" } else { "tcp" };
+    // The world knows the schedule from its mission: the `--fault`s go into a copy of it.
+    let mission_file = if args.faults.is_empty() {
+        args.file.clone()
+    } else {
+        let path = launch_logs(&args).join("mission-with-faults.toml");
+        let with = Mission { faults: all, ..mission.clone() };
+        std::fs::write(&path, with.to_toml()).with_context(|| format!("writing {}", path.display()))?;
+        path
+    };
     let mut launch = Launcher {
+        mission_file,
         world_bin: binary(&dir, "sim-world")?,
         agent_bin: binary(&dir, "agent")?,
         logs,
@@ -340,7 +386,7 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
     };
     // The web view observes through the hub (the `observer` identity in secure mode); its
     // port is bound now, so that a taken one is refused before any process starts.
-    let view = match &args.view {
+    let _view = match &args.view {
         Some(addr) => Some(crate::view::Live::for_run(addr, &mission, &launch.hub_ep, launch.certs.as_deref())?),
         None => None,
     };
@@ -351,8 +397,9 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
         Topology::Router => Some(launch.router(&dir).await?),
         Topology::Mesh => None,
     };
-    let (mut world, l) = launch.world(&args, false)?;
+    let (mut world, l, win) = launch.world(&args, false)?;
     let mut lines = Some(l);
+    let mut world_in = Some(win);
     let mut agents: Vec<Option<Proc>> = Vec::with_capacity(n);
     for i in 0..n {
         agents.push(Some(launch.agent(i)?));
@@ -362,30 +409,25 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
     let mut last_print = Instant::now() - Duration::from_secs(10);
     let mut interrupted = false;
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
-    // Fault times count from the world's first STATUS line (it is stepping by then).
-    let mut t0: Option<tokio::time::Instant> = None;
-    let mut pending = faults.into_iter().peekable();
-    let mut applied: Vec<Applied> = Vec::new();
+    // The first status line: the world is stepping.
+    let mut stepping = false;
+    let mut stamps: Vec<Stamp> = Vec::new();
+    // While the world is down: its outage's faults, at their instants on the wall clock.
     let mut world_down = false;
+    let mut plan: VecDeque<(tokio::time::Instant, usize, Fault, f64)> = VecDeque::new();
     let stall = Duration::from_secs_f64(args.stall_timeout_s);
     // The world waits up to 30 s for its agents before it steps (`sim-world --wait-agents-s`).
     let mut progress_by = tokio::time::Instant::now() + Duration::from_secs(30) + stall;
     let mut stalled: Option<String> = None;
+    let far = || tokio::time::Instant::now() + Duration::from_secs(3600);
     let world_status = loop {
-        let next_fault = match (t0, pending.peek()) {
-            (Some(t0), Some(f)) => t0 + Duration::from_secs_f64(f.at_s),
-            _ => tokio::time::Instant::now() + Duration::from_secs(3600),
-        };
-        let stall_at = if world_down || stalled.is_some() {
-            tokio::time::Instant::now() + Duration::from_secs(3600)
-        } else {
-            progress_by
-        };
+        let next_planned = plan.front().map_or_else(far, |p| p.0);
+        let stall_at = if world_down || stalled.is_some() { far() } else { progress_by };
         tokio::select! {
             _ = tokio::time::sleep_until(stall_at) => {
                 // Nothing stepped for too long: stop the world (it writes its summary, marked
                 // interrupted) and say what it was waiting for.
-                let what = if t0.is_none() { "its team (no tick stepped yet)" } else { "the commands of a tick" };
+                let what = if stepping { "the commands of a tick" } else { "its team (no tick stepped yet)" };
                 stalled = Some(format!(
                     "the world made no progress for {:.0} s while waiting for {what}; its log {}:\n{}",
                     stall.as_secs_f64(),
@@ -395,13 +437,36 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
                 world.signal(Signal::SIGTERM);
             }
             line = next_line(&mut lines) => match line {
+                Ok(Some(l)) if world_down => drop(l),
                 Ok(Some(l)) => {
                     if let Some(json) = l.strip_prefix("STATUS ") {
-                        t0.get_or_insert_with(tokio::time::Instant::now);
+                        stepping = true;
                         progress_by = tokio::time::Instant::now() + stall;
                         if !args.quiet && (tty || last_print.elapsed() >= Duration::from_secs(2)) {
                             progress(json, tty);
                             last_print = Instant::now();
+                        }
+                    } else if let Some(d) = Due::parse_line(&l) {
+                        if let Some(s) = stamps.iter().find(|s| s.index == d.index) {
+                            // Handed out again before our report reached the world.
+                            report(&mut world_in, *s).await;
+                            continue;
+                        }
+                        if tty && !args.quiet {
+                            eprintln!();
+                        }
+                        eprintln!("fault at t = {:.2} s: {}", d.t, describe(&d.fault));
+                        let stamp = Stamp { index: d.index, t: d.t, unix_ms: unix_ms_now() };
+                        stamps.push(stamp);
+                        if d.fault.action == Action::KillWorld {
+                            world_down = true;
+                            world.signal(Signal::SIGKILL);
+                            world_in = None;
+                            let at = tokio::time::Instant::now();
+                            plan = d.outage.iter().map(|&(after, j, f)| (at + Duration::from_secs_f64(after), j, f, d.t)).collect();
+                        } else {
+                            act(d.fault.action, &mut agents, &mut launch).await?;
+                            report(&mut world_in, stamp).await;
                         }
                     }
                 }
@@ -409,54 +474,30 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
                 _ => {
                     let st = world.child.wait().await?;
                     lines = None;
-                    if !(world_down && pending.clone().any(|f| f.action == Action::ResumeWorld)) {
+                    if !(world_down && plan.iter().any(|p| p.2.action == Action::ResumeWorld)) {
                         break st;
                     }
                 }
             },
-            _ = tokio::time::sleep_until(next_fault) => {
-                let Some(f) = pending.next() else { continue };
-                let unix_ms = unix_ms_now();
-                log_fault(&args.out, &f, unix_ms);
-                if let Some(v) = &view {
-                    v.fault(&f, unix_ms);
+            _ = tokio::time::sleep_until(next_planned) => {
+                let Some((_, index, f, t)) = plan.pop_front() else { continue };
+                eprintln!("fault during the world's outage: {}", describe(&f));
+                stamps.push(Stamp { index, t, unix_ms: unix_ms_now() });
+                if f.action == Action::ResumeWorld {
+                    let _ = world.child.wait().await;
+                    let (w, l, win) = launch.world(&args, true)?;
+                    world = w;
+                    lines = Some(l);
+                    world_in = Some(win);
+                    world_down = false;
+                    // Everything applied so far: the resumed world takes what it did not know.
+                    for s in stamps.clone() {
+                        report(&mut world_in, s).await;
+                    }
+                    progress_by = tokio::time::Instant::now() + Duration::from_secs(30) + stall;
+                } else {
+                    act(f.action, &mut agents, &mut launch).await?;
                 }
-                if tty && !args.quiet {
-                    eprintln!();
-                }
-                eprintln!("fault at {:.1} s: {}{}", f.at_s, f.action.name(), f.action.robot().map(|i| format!(" robot {i}")).unwrap_or_default());
-                match f.action {
-                    Action::Kill(i) => {
-                        if let Some(p) = agents[i as usize].as_mut() {
-                            p.signal(Signal::SIGKILL);
-                            let _ = p.child.wait().await;
-                        }
-                    }
-                    Action::Restart(i) => {
-                        if let Some(mut old) = agents[i as usize].take() {
-                            if old.child.try_wait().ok().flatten().is_none() {
-                                old.signal(Signal::SIGKILL);
-                                let _ = old.child.wait().await;
-                            }
-                        }
-                        agents[i as usize] = Some(launch.agent(i as usize)?);
-                    }
-                    Action::Stop(i) => { if let Some(p) = &agents[i as usize] { p.signal(Signal::SIGSTOP) } }
-                    Action::Cont(i) => { if let Some(p) = &agents[i as usize] { p.signal(Signal::SIGCONT) } }
-                    Action::KillWorld => {
-                        world_down = true;
-                        world.signal(Signal::SIGKILL);
-                    }
-                    Action::ResumeWorld => {
-                        let _ = world.child.wait().await;
-                        let (w, l) = launch.world(&args, true)?;
-                        world = w;
-                        lines = Some(l);
-                        world_down = false;
-                        progress_by = tokio::time::Instant::now() + Duration::from_secs(30) + stall;
-                    }
-                }
-                applied.push(Applied { fault: f, unix_ms });
             }
             _ = tokio::signal::ctrl_c() => {
                 interrupted = true;
@@ -481,10 +522,11 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
         stop_all(std::slice::from_mut(r)).await;
     }
 
+    // The world's summary is whole (its fault reports included): read, never rewritten.
     let summary_path = args.out.join("summary.json");
     let summary: Option<Summary> =
         std::fs::read_to_string(&summary_path).ok().and_then(|s| serde_json::from_str(&s).ok());
-    let Some(mut summary) = summary else {
+    let Some(summary) = summary else {
         bail!(
             "the world ended ({world_status}) without writing {}; see {}:\n{}",
             summary_path.display(),
@@ -499,23 +541,15 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
             }
         }
     }
-    // A fault the run ended before (it converged early, or a lockstep run outpaced the wall
-    // clock the schedule counts in) is reported, never dropped.
-    let not_applied: Vec<Fault> = pending.collect();
-    for f in &not_applied {
+    // A fault the run ended before (it converged early, or stalled) is reported, never dropped.
+    for f in &summary.faults_not_applied {
         eprintln!(
-            "warning: fault {}@{}s was not applied: the run ended first (at {:.1} s of stepping)",
+            "warning: fault {}@{}s was not applied{}: the run ended first (at t = {:.2} s)",
             f.action.name(),
             f.at_s,
-            t0.map_or(0.0, |t| t.elapsed().as_secs_f64())
+            f.robot.map(|r| format!(" (robot {r})")).unwrap_or_default(),
+            summary.sim_time_s
         );
-    }
-    if !applied.is_empty() || !not_applied.is_empty() {
-        let text = std::fs::read_to_string(args.out.join("events.jsonl")).unwrap_or_default();
-        let (events, _) = EventRecord::parse_lines(&text);
-        summary.faults = fault_reports(&applied, &events);
-        summary.faults_not_applied = not_applied.iter().map(Into::into).collect();
-        sim_world::record::write_json_atomic(&summary_path, &summary).context("writing summary.json")?;
     }
     if let Some(why) = stalled {
         print_summary(&summary, &args.out);
@@ -530,6 +564,16 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
     } else {
         ExitCode::from(1)
     })
+}
+
+/// `kill robot 2`, `kill-world`.
+fn describe(f: &Fault) -> String {
+    format!("{}{}", f.action.name(), f.action.robot().map(|i| format!(" robot {i}")).unwrap_or_default())
+}
+
+/// Where `mission run` keeps its processes' logs.
+fn launch_logs(args: &RunArgs) -> PathBuf {
+    args.out.join("logs")
 }
 
 fn unix_ms_now() -> u64 {

@@ -7,20 +7,22 @@
 //! ended without reaching every target).
 
 mod disk;
+mod pipe;
 
-use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
 use clap::Parser;
+use mission::event::Source;
 use mission::exit::BadInput;
 use mission::keys::Topic;
 use mission::wire::{self, Body};
 use mission_net::driver::{control_publisher, deadline, declare_incoming, Inbox, Lane, Stop};
 use mission_net::tls::{acl_denied, Identity, Want};
 use mission_net::{args, process, Keys, ZenohArgs};
+use sim_world::faults::Stamp;
 use sim_world::node::{Output, WorldConfig, WorldNode};
 use sim_world::rundir::RunDir;
 use sim_world::summary::Security;
@@ -63,6 +65,11 @@ struct Args {
     /// Print a JSON status line (prefixed `STATUS `) on stdout twice a second.
     #[arg(long)]
     status: bool,
+    /// The parent applies the mission's fault schedule (`mission run`): each fault is handed
+    /// out on stdout when due in simulated time (`FAULT {json}`) and reported back on stdin
+    /// (`APPLIED {json}`); a lockstep tick waits for its faults; summary.json reports them.
+    #[arg(long)]
+    supervised: bool,
     /// Exit when the process that started this one exits (used by `mission run`).
     #[arg(long)]
     exit_with_parent: bool,
@@ -120,12 +127,19 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
         status_every_s: args.status.then_some(0.5),
         unix_origin_ms: mission_net::unix_ms(),
         frame_every_s: Some(sim_world::node::FRAME_EVERY_S),
+        faults: args.supervised.then_some(Source::MissionRun),
     };
     let mut node = match &dir.checkpoint {
         Some(ck) => WorldNode::resume(mission.clone(), cfg, ck, now()),
         None => WorldNode::new(mission.clone(), cfg, now()),
     }
     .map_err(|e| BadInput(e.to_string()))?;
+    node.adopt_history(&dir.history);
+    let mut lines = pipe::Lines::start().context("starting the stdout writer")?;
+    let mut stdin = match args.supervised {
+        true => Some(pipe::stdin_lines()),
+        false => None,
+    };
 
     let keys = Keys::new(&mission.name);
     args.zenoh.secure(Want::Exactly(Identity::World), Some(&mission.name))?;
@@ -186,11 +200,8 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
                 Output::Record(r) => disk.write(disk::Write::Record(r))?,
                 Output::Event(e) => disk.write(disk::Write::Event(e))?,
                 Output::Checkpoint(ck) => disk.write(disk::Write::Checkpoint(ck))?,
-                Output::Status(s) => {
-                    let mut out = std::io::stdout().lock();
-                    let _ = writeln!(out, "STATUS {}", serde_json::to_string(&s)?);
-                    let _ = out.flush();
-                }
+                Output::Status(s) => lines.send(format!("STATUS {}", serde_json::to_string(&s)?)),
+                Output::Fault(d) => lines.send(d.to_line()),
                 Output::Done(mut s) => {
                     s.security =
                         Some(if args.zenoh.credentials.is_some() { Security::MutualTls } else { Security::Open });
@@ -208,6 +219,11 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
                     node.handle(now(), d);
                 }
                 node.handle(now(), a.input())
+            }
+            Some(l) = async { stdin.as_mut()?.recv().await } => {
+                if let Some(stamp) = Stamp::parse_line(&l) {
+                    node.fault_applied(now(), stamp);
+                }
             }
             Ok(q) = queryable.recv_async() => {
                 if let Err(e) = q.reply(keys.mission(), mission_reply.clone()).await {

@@ -5,6 +5,7 @@
 
 mod architecture;
 mod deaf;
+mod faults;
 mod forgery;
 mod mcap;
 mod resilience;

@@ -9,9 +9,8 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
 
-use mission::event::{Event, EventRecord, Source};
 use mission::wire;
-use mission::{FaultSpec, Mission};
+use mission::Mission;
 use mission_net::tls::{Identity, Want};
 use mission_net::{Keys, NetError, ZenohArgs};
 use zenoh::sample::SampleKind;
@@ -131,18 +130,6 @@ impl Live {
         });
         eprintln!("view: {url} (the live web view of this run)");
         Ok(Live { hub, served, task })
-    }
-
-    /// A fault `mission run` applied (it writes those lines to events.jsonl itself: they are
-    /// not on the world's `log`).
-    pub fn fault(&self, f: &FaultSpec, unix_ms: u64) {
-        self.hub.event(&EventRecord {
-            t: None,
-            unix_ms,
-            source: Source::MissionRun,
-            id: f.action.robot(),
-            event: Event::Fault { action: f.action.kind(), at_s: f.at_s },
-        });
     }
 }
 

@@ -1,0 +1,81 @@
+//! Issue 21: one fault engine, one meaning of a fault's time. A random schedule run on real
+//! processes in lockstep is applied whole, each fault at its simulated time, and gives the
+//! same membership events, agent by agent, as the same schedule in `mission simulate`.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Duration;
+
+use deformo_tests::*;
+use mission::event::{Event, EventRecord};
+use mission::FaultAction;
+use sim_world::faults::{draw_schedule, Draw};
+
+fn events(out: &Path) -> Vec<EventRecord> {
+    EventRecord::parse_lines(&std::fs::read_to_string(out.join("events.jsonl")).unwrap_or_default()).0
+}
+
+/// Agent id → the member lists it computed with, in order.
+fn memberships(evs: &[EventRecord]) -> BTreeMap<u32, Vec<Vec<u32>>> {
+    let mut m: BTreeMap<u32, Vec<Vec<u32>>> = BTreeMap::new();
+    for e in evs {
+        if let (Some(id), Event::Membership { members, .. }) = (e.id, &e.event) {
+            m.entry(id).or_default().push(members.clone());
+        }
+    }
+    m
+}
+
+/// Each fault's (kind, robot, at_s, t applied), in the order recorded.
+fn faults(evs: &[EventRecord]) -> Vec<(String, Option<u32>, f64, Option<f64>)> {
+    evs.iter()
+        .filter_map(|e| match e.event {
+            Event::Fault { action, at_s } => Some((action.name().to_string(), e.id, at_s, e.t)),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_random_8_robot_schedule_is_applied_whole_in_lockstep_with_the_membership_of_simulate() {
+    let dir = test_dir("faults-random");
+    let team = team("faults-random");
+    let mut m = mission_for("bar8.toml", &team, "duration_s = 12.0");
+    assert_eq!(m.n(), 8);
+    // The first seed whose 12–16 faults hold every kind: kills, restarts, hangs, a world crash.
+    let draw = Draw { faults: (12, 16), deadline_s: 4.0, world: true };
+    let schedule = (0..)
+        .map(|seed| draw_schedule(8, m.dt(), draw, seed))
+        .find(|f| {
+            let has = |p: fn(&FaultAction) -> bool| f.iter().any(|x| p(&x.action));
+            f.len() >= 12
+                && has(|a| matches!(a, FaultAction::KillWorld))
+                && has(|a| matches!(a, FaultAction::Stop(_)))
+                && has(|a| matches!(a, FaultAction::Kill(_)))
+        })
+        .unwrap();
+    m.faults = schedule.clone();
+    let file = write_mission(&dir, &m);
+    let sim_out = dir.join("sim");
+    let (st, said) = run_to_end(
+        "simulate",
+        &bin("mission"),
+        &["simulate".into(), file.display().to_string(), "--out".into(), sim_out.display().to_string()],
+        &dir,
+        Duration::from_secs(120),
+    );
+    assert!(st.code().is_some(), "simulate crashed: {said}");
+    let run_out = dir.join("run");
+    let args = run_args(&file, &run_out, &["--lockstep", "--full-duration", "--quiet"]);
+    let (st, said) = run_to_end("run", &bin("mission"), &args, &dir, Duration::from_secs(240));
+    assert!(st.code().is_some(), "mission run crashed: {said}");
+    let s = read_json(&run_out.join("summary.json"));
+    assert!(s["faults_not_applied"].is_null(), "faults not applied: {s:#}\n{said}");
+    assert_eq!(s["faults"].as_array().map(Vec::len), Some(schedule.len()), "{s:#}");
+    let (a, b) = (events(&sim_out), events(&run_out));
+    // Every fault at its simulated time in both, recorded once.
+    assert_eq!(faults(&a), faults(&b), "the faults' times differ\n{said}");
+    assert_eq!(faults(&a).len(), schedule.len());
+    let (ma, mb) = (memberships(&a), memberships(&b));
+    assert_eq!(ma, mb, "membership differs: simulate {ma:?}\nrun {mb:?}\n{said}");
+}
