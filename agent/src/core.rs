@@ -17,17 +17,21 @@ use std::sync::Arc;
 
 use mission::event::Event;
 use mission::law::{Formation, KrickSums, Target, Vec3};
-use mission::{Dim, Mission};
+use mission::{Dim, Mission, Predict};
+
+use crate::predict::Predictor;
 
 /// What happened.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Input {
     /// The world (incarnation `epoch`) sensed this robot at tick `tick`.
     /// `goal` is the active target the world sensed this tick for (a retarget takes effect for
-    /// every robot at the tick the world switched).
-    Sensed { epoch: u64, tick: u64, pos: Vec3, goal: Target, lockstep: bool, members: Vec<u32> },
-    /// Peer `id` broadcast its position of tick `tick` of world epoch `epoch`.
-    Pose { id: u32, epoch: u64, tick: u64, pos: Vec3 },
+    /// every robot at the tick the world switched). `held`: the tick of our command the world
+    /// held then (for [`crate::predict`]).
+    Sensed { epoch: u64, tick: u64, pos: Vec3, goal: Target, lockstep: bool, members: Vec<u32>, held: Option<u64> },
+    /// Peer `id` broadcast its position of tick `tick` of world epoch `epoch`, and `vel`, the
+    /// command it sent last.
+    Pose { id: u32, epoch: u64, tick: u64, pos: Vec3, vel: Vec3 },
     /// Peer `id`'s liveliness token appeared.
     PeerUp(u32),
     /// Peer `id`'s liveliness token vanished.
@@ -41,8 +45,9 @@ pub enum Input {
 /// What to do.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Output {
-    /// Broadcast our position (sensed at world tick `tick` of `epoch`) to the team.
-    Pose { epoch: u64, tick: u64, pos: Vec3 },
+    /// Broadcast our position (sensed at world tick `tick` of `epoch`) to the team, with the
+    /// command we sent last.
+    Pose { epoch: u64, tick: u64, pos: Vec3, vel: Vec3 },
     /// Send our velocity command, computed from our sensing of tick `tick` of `epoch`, to the
     /// world.
     Command { epoch: u64, tick: u64, vel: Vec3 },
@@ -81,6 +86,8 @@ struct Entry {
     /// latest, its tick compares with nothing, so any pose of the current epoch replaces it).
     tick: Option<u64>,
     pos: Vec3,
+    /// The peer's command when it broadcast (for the prediction).
+    vel: Vec3,
     /// When we received it (driver time, s).
     at: f64,
 }
@@ -141,6 +148,10 @@ pub struct AgentCore {
     hold: Hold,
     affine_dropped: bool,
     world_up: bool,
+    /// The positions the law is given, predicted to when our command acts (issue 23).
+    predictor: Predictor,
+    /// The command we sent last (what our pose tells the peers).
+    last_vel: Vec3,
 }
 
 impl AgentCore {
@@ -150,6 +161,7 @@ impl AgentCore {
         let n = mission.n();
         assert!((id as usize) < n, "agent id {id} outside 0..{n}");
         let pose_slack = pose_slack(&mission);
+        let predictor = Predictor::new(mission.prediction, mission.dt());
         AgentCore {
             mission,
             id,
@@ -171,6 +183,8 @@ impl AgentCore {
             hold: Hold::NoSensing,
             affine_dropped: false,
             world_up: false,
+            predictor,
+            last_vel: Vec3::zeros(),
         }
     }
 
@@ -205,6 +219,7 @@ impl AgentCore {
     /// the peers' ticks of the old one compare with nothing any more, and the poses that came
     /// early for this one are taken in if their ticks are plausible.
     fn new_epoch(&mut self, epoch: u64, tick: u64) {
+        self.predictor.reset();
         let slack = self.pose_slack;
         let mut refused = 0;
         for (j, (slot, early)) in self.table.iter_mut().zip(self.early.iter_mut()).enumerate() {
@@ -231,7 +246,7 @@ impl AgentCore {
     /// publish to `out`.
     pub fn handle(&mut self, now: f64, input: Input, out: &mut Vec<Output>) {
         match input {
-            Input::Sensed { epoch, tick, pos, goal, lockstep, members } => {
+            Input::Sensed { epoch, tick, pos, goal, lockstep, members, held } => {
                 if self.mission.dim == Dim::D2 && (goal.centroid.z != 0.0 || goal.axis != Vec3::z()) {
                     // A 2D team keeps z ≡ 0 exactly; a goal off the plane is not the world's.
                     self.refuse("target-not-planar");
@@ -251,6 +266,7 @@ impl AgentCore {
                 }
                 self.lockstep = lockstep;
                 self.own = Some(Own { epoch, tick, pos, goal, at: now });
+                self.predictor.sensed(tick, held);
                 if lockstep && !members.contains(&self.id) {
                     // The world does not count us in this tick's team yet (a robot whose
                     // token it has not seen): nothing to compute, no membership to report —
@@ -259,7 +275,7 @@ impl AgentCore {
                 }
                 if lockstep {
                     // Lockstep: the peers need our tick-k pose before anyone can command.
-                    out.push(Output::Pose { epoch, tick, pos });
+                    out.push(Output::Pose { epoch, tick, pos, vel: self.last_vel });
                     let members: Vec<u32> = members.into_iter().filter(|&m| (m as usize) < self.table.len()).collect();
                     self.set_members(now, members, out);
                     self.pending = Some(tick);
@@ -274,14 +290,14 @@ impl AgentCore {
                     // to the world does not wait behind N − 1 pose writes.
                     self.refresh_members(now, out);
                     self.command(tick, out);
-                    out.push(Output::Pose { epoch, tick, pos });
+                    out.push(Output::Pose { epoch, tick, pos, vel: self.last_vel });
                 }
             }
-            Input::Pose { id, epoch, tick, pos } => {
+            Input::Pose { id, epoch, tick, pos, vel } => {
                 if id == self.id || id as usize >= self.table.len() {
                     return;
                 }
-                let entry = Entry { epoch, tick: Some(tick), pos, at: now };
+                let entry = Entry { epoch, tick: Some(tick), pos, vel, at: now };
                 let Some(own_tick) = self.own.as_ref().filter(|o| o.epoch == epoch).map(|o| o.tick) else {
                     // Before our first sensing, or of an epoch not ours: set aside until we
                     // know (see `new_epoch`).
@@ -422,24 +438,33 @@ impl AgentCore {
         let epoch = own.epoch;
         if self.members.len() < 2 || !self.members.contains(&self.id) {
             self.set_hold(Hold::TooFewLive, out);
-            out.push(Output::Command { epoch, tick, vel: Vec3::zeros() });
+            self.send(epoch, tick, Vec3::zeros(), out);
             return;
         }
-        let Some(f) = &self.formation else {
+        if self.formation.is_none() {
             self.set_hold(Hold::BadShape, out);
-            out.push(Output::Command { epoch, tick, vel: Vec3::zeros() });
+            self.send(epoch, tick, Vec3::zeros(), out);
             return;
-        };
-        // The sub-team's positions, in a buffer kept across ticks.
+        }
+        // The sub-team's positions, in a buffer kept across ticks: as they arrived, or
+        // predicted to the tick our command acts (`predict`; none: exactly as they arrived).
         let mut q = std::mem::take(&mut self.q);
         q.clear();
+        let p = &mut self.predictor;
+        let acting = if p.mode() == Predict::None { tick } else { p.acting_tick(tick) };
+        let p = &self.predictor;
         q.extend(self.members.iter().map(|&j| {
             if j == self.id {
-                own.pos
+                p.own(tick, own.pos, acting)
             } else {
-                self.table[j as usize].map(|e| e.pos).unwrap_or(own.pos)
+                match self.table[j as usize] {
+                    Some(Entry { tick: Some(k), pos, vel, .. }) => p.peer(k, pos, vel, acting),
+                    Some(e) => e.pos,
+                    None => own.pos,
+                }
             }
         }));
+        let f = self.formation.as_ref().expect("checked above");
         let me = self.members.iter().position(|&j| j == self.id).expect("self is a member");
         let target = own.goal;
         let ctl = &self.mission.controller;
@@ -448,6 +473,13 @@ impl AgentCore {
         let vel = ctl.command(&s, ks.as_ref(), me, q[me]);
         self.q = q;
         self.set_hold(Hold::None, out);
+        self.send(epoch, tick, vel, out);
+    }
+
+    /// Our command of `tick`, remembered for the prediction and for our next pose.
+    fn send(&mut self, epoch: u64, tick: u64, vel: Vec3, out: &mut Vec<Output>) {
+        self.predictor.sent(tick, vel);
+        self.last_vel = vel;
         out.push(Output::Command { epoch, tick, vel });
     }
 

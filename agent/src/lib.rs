@@ -5,12 +5,14 @@
 //!   paper's global controller, from its own sensed position and its peers' broadcasts;
 //! - [`node`]: [`AgentNode`], the whole protocol around it (decoding, emulated link, timers,
 //!   counters, events kept while the world is down), run by the `agent` binary's driver and by
-//!   the simulator's in-process network alike.
+//!   the simulator's in-process network alike;
+//! - [`predict`]: the positions the law is given, predicted over the loop's delay (issue 23).
 //!
 //! The agent never sees another robot's position from the world.
 
 pub mod core;
 pub mod node;
+pub mod predict;
 
 pub use crate::core::{AgentConfig, AgentCore, Input, Output};
 pub use crate::node::{AgentNode, Transmit};

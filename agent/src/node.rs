@@ -41,7 +41,7 @@ pub struct AgentNode {
     id: u32,
     link: LinkModel,
     net_rng: Rng,
-    delayed: DelayQueue<(u32, u64, u64, Vec3)>,
+    delayed: DelayQueue<(u32, u64, u64, Vec3, Vec3)>,
     tokens: TokenTable,
     /// Who holds a world token (several: a forgery, or a world and its stale twin).
     worlds: TokenTable,
@@ -179,8 +179,8 @@ impl AgentNode {
             let (_, t) = self.deferred_pose.take().expect("checked");
             self.transmits.push_back(t);
         }
-        while let Some((id, epoch, tick, pos)) = self.delayed.pop_due(now) {
-            self.core.handle(now, CoreInput::Pose { id, epoch, tick, pos }, &mut self.out);
+        while let Some((id, epoch, tick, pos, vel)) = self.delayed.pop_due(now) {
+            self.core.handle(now, CoreInput::Pose { id, epoch, tick, pos, vel }, &mut self.out);
         }
         if now >= self.next_tick {
             self.core.handle(now, CoreInput::Tick, &mut self.out);
@@ -238,22 +238,23 @@ impl AgentNode {
 
     fn body(&mut self, now: f64, topic: Topic, body: &Body) {
         match (topic, body) {
-            (Topic::Sense(i), Body::Sensed { epoch, tick, pos, goal, lockstep, members, .. }) if i == self.id => {
-                let (epoch, tick, pos, goal, lockstep, members) =
-                    (*epoch, *tick, *pos, goal.spec().target, *lockstep, members.clone());
-                let input = CoreInput::Sensed { epoch, tick, pos: wire::from_wire(pos), goal, lockstep, members };
+            (Topic::Sense(i), Body::Sensed { epoch, tick, pos, goal, lockstep, members, held, .. }) if i == self.id => {
+                let (epoch, tick, pos, goal, lockstep, members, held) =
+                    (*epoch, *tick, *pos, goal.spec().target, *lockstep, members.clone(), *held);
+                let input = CoreInput::Sensed { epoch, tick, pos: wire::from_wire(pos), goal, lockstep, members, held };
                 self.core.handle(now, input, &mut self.out);
             }
-            (Topic::Pose(_), &Body::Pose { id, epoch, tick, pos }) if id != self.id => {
+            (Topic::Pose(_), &Body::Pose { id, epoch, tick, pos, vel }) if id != self.id => {
+                let (pos, vel) = (wire::from_wire(pos), wire::from_wire(vel));
                 // The team link's emulated delay and loss, applied on reception.
                 match self.link.draw_s(&mut self.net_rng) {
                     None => self.drop_msg("emulated-loss"),
                     Some(d) if d > 0.0 => {
                         self.counters.delayed += 1;
-                        self.delayed.push(now + d, (id, epoch, tick, wire::from_wire(pos)));
+                        self.delayed.push(now + d, (id, epoch, tick, pos, vel));
                     }
                     Some(_) => {
-                        let pose = CoreInput::Pose { id, epoch, tick, pos: wire::from_wire(pos) };
+                        let pose = CoreInput::Pose { id, epoch, tick, pos, vel };
                         self.core.handle(now, pose, &mut self.out)
                     }
                 }
@@ -269,8 +270,8 @@ impl AgentNode {
         let id = self.id;
         for o in std::mem::take(&mut self.out) {
             let t = match o {
-                CoreOutput::Pose { epoch, tick, pos } => {
-                    let body = Body::Pose { id, epoch, tick, pos: wire::to_wire(pos) };
+                CoreOutput::Pose { epoch, tick, pos, vel } => {
+                    let body = Body::Pose { id, epoch, tick, pos: wire::to_wire(pos), vel: wire::to_wire(vel) };
                     let t = Transmit { topic: Topic::Pose(id), body };
                     if self.core.is_lockstep() || self.pose_delay <= 0.0 {
                         t
@@ -344,6 +345,7 @@ mod tests {
             goal: GOAL,
             lockstep: false,
             members: vec![],
+            held: None,
         }
     }
 
@@ -384,14 +386,22 @@ mod tests {
         a.handle(0.0, Input::Liveliness { key: &keys.alive(1, "z1"), up: true });
         a.handle(
             0.99,
-            Input::Typed { topic: Topic::Pose(1), body: Body::Pose { id: 1, epoch: 1, tick: 0, pos: [1.0, 0.0, 0.0] } },
+            Input::Typed {
+                topic: Topic::Pose(1),
+                body: Body::Pose { id: 1, epoch: 1, tick: 0, pos: [1.0, 0.0, 0.0], vel: [0.0; 3] },
+            },
         );
         a.handle_timeout(0.995);
         drain(&mut a);
         a.handle(1.0, Input::Typed { topic: Topic::Sense(0), body: sensed(7) });
-        let now: Vec<Topic> =
-            drain(&mut a).into_iter().map(|t| t.topic).filter(|t| !matches!(t, Topic::Event(_))).collect();
-        assert_eq!(now, [Topic::Cmd(0)], "the command alone leaves with the sensing");
+        let out: Vec<Transmit> = drain(&mut a).into_iter().filter(|t| !matches!(t.topic, Topic::Event(_))).collect();
+        assert_eq!(
+            out.iter().map(|t| t.topic).collect::<Vec<_>>(),
+            [Topic::Cmd(0)],
+            "the command alone leaves with the sensing"
+        );
+        let Body::Command { vel, .. } = out[0].body else { panic!("{:?}", out[0].body) };
+        assert!(vel != [0.0; 3], "a team of two at distinct places moves");
         // The broadcast is due half a period (10 ms at 100 Hz) after the sensing.
         let due = a.poll_timeout().unwrap();
         assert!(due <= 1.005 + 1e-12, "the node does not ask to be woken for its pose: {due}");
@@ -400,7 +410,8 @@ mod tests {
         a.handle_timeout(1.005);
         let poses: Vec<Body> =
             drain(&mut a).into_iter().filter(|t| t.topic == Topic::Pose(0)).map(|t| t.body).collect();
-        assert_eq!(poses, [Body::Pose { id: 0, epoch: 1, tick: 7, pos: [0.0; 3] }]);
+        // It carries the command that left (the peers' prediction extrapolates with it).
+        assert_eq!(poses, [Body::Pose { id: 0, epoch: 1, tick: 7, pos: [0.0; 3], vel }]);
 
         // Lockstep: the pose goes at once (the team waits for it), with no command yet.
         let mut b = AgentNode::new(m.clone(), 0, AgentConfig::for_mission(&m), 0.0, 0);
@@ -415,6 +426,7 @@ mod tests {
             goal: GOAL,
             lockstep: true,
             members: vec![0, 1],
+            held: None,
         };
         b.handle(0.5, Input::Typed { topic: Topic::Sense(0), body: lock });
         let out: Vec<Topic> =
@@ -436,6 +448,7 @@ mod tests {
             goal: GOAL,
             lockstep: true,
             members: vec![0, 1],
+            held: None,
         };
         c.handle(0.5, Input::Typed { topic: Topic::Sense(2), body: early });
         assert!(drain(&mut c).is_empty(), "an agent outside the world's team spoke");
@@ -450,7 +463,7 @@ mod tests {
         a.handle(0.99, Input::Liveliness { key: &Keys::new("t").alive(1, "z"), up: true });
         a.handle(0.995, Input::Typed { topic: Topic::Sense(0), body: sensed(1) });
         drain(&mut a);
-        let pose = Body::Pose { id: 1, epoch: 1, tick: 3, pos: [1.0, 0.0, 0.0] };
+        let pose = Body::Pose { id: 1, epoch: 1, tick: 3, pos: [1.0, 0.0, 0.0], vel: [0.0; 3] };
         a.handle(1.0, Input::Typed { topic: Topic::Pose(1), body: pose.clone() });
         assert_eq!(a.counters().delayed, 1);
         let due = a.poll_timeout().unwrap();
@@ -487,7 +500,7 @@ mod tests {
         a.handle(0.0, Input::Liveliness { key: &keys.alive(1, "z1"), up: true });
         let pose = |epoch, tick, x| Input::Typed {
             topic: Topic::Pose(1),
-            body: Body::Pose { id: 1, epoch, tick, pos: [x, 0.0, 0.0] },
+            body: Body::Pose { id: 1, epoch, tick, pos: [x, 0.0, 0.0], vel: [0.0; 3] },
         };
         let sense = |epoch, tick| Input::Typed {
             topic: Topic::Sense(0),
@@ -501,6 +514,7 @@ mod tests {
                 goal: GOAL,
                 lockstep: false,
                 members: vec![],
+                held: None,
             },
         };
         a.handle(0.0, sense(1, 10));

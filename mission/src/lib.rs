@@ -29,6 +29,6 @@ pub mod wire;
 
 pub use law::{Controller, Dim, Formation, Gains, Law, Metrics, Snapshot, Target, Vec3};
 pub use spec::{
-    FaultAction, FaultError, FaultKind, FaultSpec, Mission, MissionBuilder, ObjectKind, ObjectSpec, Retarget,
-    SpecError, TargetKeys, TargetSpec, Tolerance, WorldSpec,
+    FaultAction, FaultError, FaultKind, FaultSpec, Mission, MissionBuilder, ObjectKind, ObjectSpec, Predict,
+    Prediction, Retarget, SpecError, TargetKeys, TargetSpec, Tolerance, WorldSpec,
 };

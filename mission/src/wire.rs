@@ -17,7 +17,7 @@ use crate::law::Vec3;
 use crate::spec::limits;
 
 /// The protocol version this build speaks. Bump it on any change of [`Envelope`] or [`Body`].
-pub const WIRE_VERSION: u16 = 4;
+pub const WIRE_VERSION: u16 = 5;
 
 /// Commands faster than this (m/s) are implausible and dropped: the missions' speed bound,
 /// [`limits::MAX_SPEED`] (which says how it was chosen).
@@ -44,7 +44,9 @@ pub enum Body {
     /// old ones, and a forged tick cannot outlive the epoch it was forged in. Version 3.
     /// `goal` is the active target itself (version 4): the agents steer by what the world
     /// says this tick, so a retarget takes effect for everyone at the tick the world chose,
-    /// whatever the order in which other messages arrive.
+    /// whatever the order in which other messages arrive. `held` (version 5) is the tick of
+    /// this robot's command the world held when it sensed (none yet: `None`): the loop's delay
+    /// in the world's own ticks, for the agents' prediction (`agent::predict`).
     Sensed {
         id: u32,
         epoch: u64,
@@ -55,9 +57,11 @@ pub enum Body {
         goal: WireTarget,
         lockstep: bool,
         members: Vec<u32>,
+        held: Option<u64>,
     },
-    /// Robot `id` → team: its position as sensed at world tick `tick` of world epoch `epoch`.
-    Pose { id: u32, epoch: u64, tick: u64, pos: [f64; 3] },
+    /// Robot `id` → team: its position as sensed at world tick `tick` of world epoch `epoch`,
+    /// and (version 5) `vel`, the velocity command it sent last (for its peers' prediction).
+    Pose { id: u32, epoch: u64, tick: u64, pos: [f64; 3], vel: [f64; 3] },
     /// Robot `id` → world: its velocity command computed from its sensing of tick `tick` of
     /// world epoch `epoch`.
     Command { id: u32, epoch: u64, tick: u64, vel: [f64; 3] },
@@ -285,6 +289,16 @@ fn check_pos(p: &[f64; 3]) -> Result<(), WireError> {
     Ok(())
 }
 
+fn check_vel(vel: &[f64; 3]) -> Result<(), WireError> {
+    if !vel.iter().all(|x| x.is_finite()) {
+        return Err(WireError::NotFinite);
+    }
+    if Vec3::from(*vel).norm() > MAX_PLAUSIBLE_SPEED {
+        return Err(WireError::Implausible("velocity too large"));
+    }
+    Ok(())
+}
+
 fn validate(body: &Body, n: usize) -> Result<(), WireError> {
     match body {
         Body::Sensed { id, t, pos, members, goal, .. } => {
@@ -302,19 +316,14 @@ fn validate(body: &Body, n: usize) -> Result<(), WireError> {
             }
             Ok(())
         }
-        Body::Pose { id, pos, .. } => {
+        Body::Pose { id, pos, vel, .. } => {
             check_id(*id, n)?;
-            check_pos(pos)
+            check_pos(pos)?;
+            check_vel(vel)
         }
         Body::Command { id, vel, .. } => {
             check_id(*id, n)?;
-            if !vel.iter().all(|x| x.is_finite()) {
-                return Err(WireError::NotFinite);
-            }
-            if Vec3::from(*vel).norm() > MAX_PLAUSIBLE_SPEED {
-                return Err(WireError::Implausible("velocity too large"));
-            }
-            Ok(())
+            check_vel(vel)
         }
         Body::Event { id, event, .. } => {
             check_id(*id, n)?;
@@ -401,7 +410,7 @@ mod tests {
     use super::*;
 
     fn pose() -> Body {
-        Body::Pose { id: 2, epoch: 1, tick: 7, pos: [1.0, -2.5, 0.0] }
+        Body::Pose { id: 2, epoch: 1, tick: 7, pos: [1.0, -2.5, 0.0], vel: [0.0; 3] }
     }
 
     #[test]
@@ -416,6 +425,7 @@ mod tests {
             goal: WireTarget { centroid: [1.0, 2.0, 0.0], theta: 0.5, axis: [0.0, 0.0, 1.0], scale: 2.0, hold_s: 0.0 },
             lockstep: true,
             members: vec![0, 1, 3],
+            held: None,
         };
         assert_eq!(decode(&encode("t", &b), "t", 4).unwrap(), b);
     }
@@ -433,7 +443,7 @@ mod tests {
         let mut v2 = bincode::serde::encode_to_vec(WIRE_VERSION + 1, config()).unwrap();
         v2.extend_from_slice(&good[1..]);
         assert!(matches!(decode(&v2, "team", 3), Err(WireError::Version { got }) if got == WIRE_VERSION + 1));
-        let nan = encode("team", &Body::Pose { id: 0, epoch: 1, tick: 0, pos: [f64::NAN, 0.0, 0.0] });
+        let nan = encode("team", &Body::Pose { id: 0, epoch: 1, tick: 0, pos: [f64::NAN, 0.0, 0.0], vel: [0.0; 3] });
         assert_eq!(decode(&nan, "team", 3), Err(WireError::NotFinite));
         let fast = encode("team", &Body::Command { id: 0, epoch: 1, tick: 0, vel: [1e9, 0.0, 0.0] });
         assert!(matches!(decode(&fast, "team", 3), Err(WireError::Implausible(_))));

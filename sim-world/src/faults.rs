@@ -312,7 +312,7 @@ pub fn draw_schedule(n: usize, dt: f64, draw: Draw, seed: u64) -> Vec<FaultSpec>
             .chain([span.0])
             .filter(|&x| x >= span.0 && x <= span.1)
             .any(|x| down(x) + 1 > n - 2);
-        if !clash && !crowded && down(span.0) + 1 <= n - 2 {
+        if !clash && !crowded && down(span.0) < n - 2 {
             pairs.push((span.0, span.1, Some(robot), kill));
         }
     }
@@ -488,7 +488,7 @@ mod tests {
                     FaultAction::ResumeWorld => world_down = false,
                 }
                 assert!(down.len() <= 6, "seed {seed}: {} down", down.len());
-                assert!(!(world_down && !down.is_empty()), "seed {seed}: a fault during the outage");
+                assert!(!world_down || down.is_empty(), "seed {seed}: a fault during the outage");
             }
             assert!(down.is_empty() && !world_down, "seed {seed}: not undone");
         }

@@ -126,7 +126,11 @@ impl RunDir {
             Records::append(dir, mission.dim, l.object_bytes.is_some()).map_err(io("reopening the records"))?;
         let history = match mission.faults.is_empty() {
             true => Vec::new(),
-            false => EventRecord::parse_lines(&std::fs::read_to_string(dir.join("events.jsonl")).unwrap_or_default()).0,
+            false => crate::records::Events::read(&dir.join(record::EVENTS))
+                .map_err(|e| bad(format!("--resume {}: {e}", dir.display())))?
+                .records()
+                .cloned()
+                .collect(),
         };
         Ok(RunDir { mission, text, dir: dir.to_path_buf(), records, checkpoint: Some(ck), history })
     }

@@ -29,7 +29,7 @@ import time
 
 import zenoh
 
-WIRE_VERSION = 4
+WIRE_VERSION = 5
 
 
 def varint(x):
@@ -61,14 +61,21 @@ def goal(centroid=(0.0, 0.0, 0.0), theta=0.0, axis=(0.0, 0.0, 1.0), scale=1.0, h
     return f64s(*centroid) + f64s(theta) + f64s(*axis) + f64s(scale, hold_s)
 
 
-def sensed(team, i, epoch, tick, pos=(0.0, 0.0, 0.0), members=()):
+def option(x):
+    """bincode 2's Option<u64>: 0 for None, 1 then the value."""
+    return b"\x00" if x is None else b"\x01" + varint(x)
+
+
+def sensed(team, i, epoch, tick, pos=(0.0, 0.0, 0.0), members=(), held=None):
     body = varint(i) + varint(epoch) + varint(tick) + f64s(0.0) + f64s(*pos) + varint(0) + goal() + b"\x00"
     body += varint(len(members)) + b"".join(varint(m) for m in members)
+    body += option(held)  # version 5: the tick of the robot's command the world held
     return message(team, 0, body)
 
 
-def pose(team, i, epoch, tick, pos=(0.0, 0.0, 0.0)):
-    return message(team, 1, varint(i) + varint(epoch) + varint(tick) + f64s(*pos))
+def pose(team, i, epoch, tick, pos=(0.0, 0.0, 0.0), vel=(0.0, 0.0, 0.0)):
+    # version 5: the robot's last command after its position
+    return message(team, 1, varint(i) + varint(epoch) + varint(tick) + f64s(*pos) + f64s(*vel))
 
 
 def command(team, i, epoch, tick, vel=(0.0, 0.0, 0.0)):

@@ -12,6 +12,8 @@ use anyhow::Context;
 use mission::Mission;
 use sim_world::faults::{draw_schedule, Draw};
 use sim_world::node::Output;
+use sim_world::reach::Reach;
+use sim_world::records::RecordsDir;
 use sim_world::team::Team;
 
 /// Options of `mission campaign`.
@@ -146,34 +148,43 @@ fn run_processes(mission: &Mission, seed: u64, faults: (usize, usize), dir: &Pat
         .status()
         .context("running mission run")?;
     let mut outcome = Outcome { seed, faults: m.faults.len(), applied: 0, ticks: 0, failure: None };
-    let summary: Option<sim_world::summary::Summary> =
-        std::fs::read_to_string(out.join("summary.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
-    let Some(s) = summary else {
-        outcome.failure = Some(format!("no summary ({st}); see {}", run_dir.join("run.log").display()));
-        return Ok(outcome);
+    let log = run_dir.join("run.log");
+    let records = RecordsDir::open(&out).and_then(|r| Ok((r.summary()?, r.trajectory(&m)?)));
+    let (s, mut trajectory) = match records {
+        Ok(r) => r,
+        Err(e) => {
+            outcome.failure = Some(format!("no records ({st}): {e}; see {}", log.display()));
+            return Ok(outcome);
+        }
     };
     outcome.applied = s.faults.len();
+    // Every tick once, N rows each, in order: the reader refuses a sample of fewer rows, and
+    // each sample's t must be the next tick's.
     let mut ticks = Ticks { next: 0, error: None };
-    let text = std::fs::read_to_string(out.join("trajectory.csv")).unwrap_or_default();
-    let mut rows: Vec<(f64, usize)> = Vec::new();
-    for l in text.lines().skip(1) {
-        let mut c = l.split(',');
-        let t = c.next().and_then(|x| x.parse().ok()).unwrap_or(f64::NAN);
-        match rows.last_mut() {
-            Some((t0, count)) if *t0 == t => *count += 1,
-            _ => rows.push((t, 1)),
+    // The last sample measured as the world measures (sim_world::reach), the whole team live.
+    let mut reach = Reach::new(&m);
+    let all: Vec<u32> = (0..m.n() as u32).collect();
+    let mut end_inside = false;
+    let mut q = vec![mission::law::Vec3::zeros(); m.n()];
+    loop {
+        match trajectory.next_sample(&mut q) {
+            Ok(Some(t)) => {
+                let k = (t / m.dt()).round() as u64;
+                ticks.row(if (k as f64 * m.dt() - t).abs() < 1e-9 { k } else { u64::MAX }, m.n(), m.n());
+                end_inside = reach.sample(k, t, &q, &all).inside;
+            }
+            Ok(None) => break,
+            Err(e) => {
+                ticks.error.get_or_insert(format!("records torn: {e}"));
+                break;
+            }
         }
     }
-    for (k, (t, count)) in rows.iter().enumerate() {
-        let k_of_t = (t / m.dt()).round() as u64;
-        ticks.row(if k_of_t == k as u64 { k_of_t } else { u64::MAX }, *count, m.n());
-    }
-    outcome.ticks = ticks.next.min(rows.len() as u64);
-    let end_inside = s.final_errors.gamma.is_finite() && s.targets.iter().all(|t| t.time_s.is_some());
+    outcome.ticks = ticks.next.min(m.steps() + 1);
     outcome.failure = ticks
         .error
-        .or_else(|| check(&m, &s, end_inside, s.final_live.len(), rows.len() as u64))
-        .or_else(|| (!st.success()).then(|| format!("mission run exited with {st}")));
+        .or_else(|| check(&m, &s, end_inside, s.final_live.len(), ticks.next))
+        .or_else(|| (!st.success()).then(|| format!("mission run exited with {st}; see {}", log.display())));
     Ok(outcome)
 }
 

@@ -182,10 +182,12 @@ struct Launcher {
 }
 
 impl Launcher {
-    fn world(&self, args: &RunArgs, resume: bool) -> anyhow::Result<(Proc, Lines, ChildStdin)> {
+    /// The world: a fresh one, or (`resume`: how many agents are running) the crashed one
+    /// resumed, waiting for that many agents before it steps, as the simulator's does.
+    fn world(&self, args: &RunArgs, resume: Option<usize>) -> anyhow::Result<(Proc, Lines, ChildStdin)> {
         let mut cmd = Command::new(&self.world_bin);
-        if resume {
-            cmd.arg("--resume").arg(&args.out);
+        if let Some(running) = resume {
+            cmd.arg("--resume").arg(&args.out).arg("--expect-agents").arg(running.to_string());
         } else {
             cmd.arg(&self.mission_file).arg("--out").arg(&args.out);
             if args.lockstep {
@@ -197,7 +199,7 @@ impl Launcher {
         }
         self.link(cmd.as_std_mut(), None, "world");
         cmd.args(["--status", "--supervised", "--exit-with-parent"]);
-        let log = self.logs.join(if resume { "world-resumed.log" } else { "world.log" });
+        let log = self.logs.join(if resume.is_some() { "world-resumed.log" } else { "world.log" });
         let file = std::fs::OpenOptions::new().create(true).append(true).open(&log).context("opening the world log")?;
         cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(file).kill_on_drop(true);
         let mut child = cmd.spawn().with_context(|| format!("starting {}", self.world_bin.display()))?;
@@ -397,7 +399,7 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
         Topology::Router => Some(launch.router(&dir).await?),
         Topology::Mesh => None,
     };
-    let (mut world, l, win) = launch.world(&args, false)?;
+    let (mut world, l, win) = launch.world(&args, None)?;
     let mut lines = Some(l);
     let mut world_in = Some(win);
     let mut agents: Vec<Option<Proc>> = Vec::with_capacity(n);
@@ -485,7 +487,8 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
                 stamps.push(Stamp { index, t, unix_ms: unix_ms_now() });
                 if f.action == Action::ResumeWorld {
                     let _ = world.child.wait().await;
-                    let (w, l, win) = launch.world(&args, true)?;
+                    let running = agents.iter_mut().flatten().filter_map(|p| p.child.try_wait().ok()).filter(Option::is_none).count();
+                    let (w, l, win) = launch.world(&args, Some(running))?;
                     world = w;
                     lines = Some(l);
                     world_in = Some(win);

@@ -3,10 +3,11 @@
 
 use super::error::{Ctx, SpecError};
 use super::fault::FaultSpec;
-use super::model::{Mission, Tolerance, WorldSpec};
+use super::model::{Mission, Prediction, Tolerance, WorldSpec};
 use super::object::{raw_object, ObjectSpec};
 use super::raw::{
-    default_rate, raw_control, raw_fault, raw_point, raw_tolerance, raw_world, RawMission, RawPoints, RawTarget,
+    default_rate, raw_control, raw_fault, raw_point, raw_tolerance, raw_world, RawControl, RawMission, RawPoints,
+    RawTarget,
 };
 use super::validate::validate;
 use crate::law::{Dim, Gains, Law, Vec3};
@@ -65,6 +66,7 @@ pub struct MissionBuilder {
     targets: Vec<TargetKeys>,
     gains: Option<Gains>,
     rate_hz: Option<f64>,
+    prediction: Option<Prediction>,
     tolerance: Option<Tolerance>,
     world: WorldSpec,
     object: Option<ObjectSpec>,
@@ -83,6 +85,7 @@ impl MissionBuilder {
             targets: Vec::new(),
             gains: None,
             rate_hz: None,
+            prediction: None,
             tolerance: None,
             world: WorldSpec::default(),
             object: None,
@@ -117,6 +120,12 @@ impl MissionBuilder {
     /// `control.rate_hz`.
     pub fn rate_hz(mut self, rate_hz: f64) -> MissionBuilder {
         self.rate_hz = Some(rate_hz);
+        self
+    }
+
+    /// `control.predict` and `control.predict_horizon_s`.
+    pub fn prediction(mut self, p: Prediction) -> MissionBuilder {
+        self.prediction = Some(p);
         self
     }
 
@@ -189,7 +198,11 @@ impl MissionBuilder {
                     hold_s: t.hold_s,
                 })
                 .collect(),
-            control: raw_control(self.law, self.gains.as_ref(), self.rate_hz.unwrap_or_else(default_rate)),
+            control: RawControl {
+                predict: self.prediction.map(|p| p.mode.name().to_string()),
+                predict_horizon_s: self.prediction.map(|p| p.horizon_s),
+                ..raw_control(self.law, self.gains.as_ref(), self.rate_hz.unwrap_or_else(default_rate))
+            },
             tolerance: self.tolerance.as_ref().map(raw_tolerance),
             world: Some(raw_world(&self.world)),
             object: self.object.as_ref().map(raw_object),

@@ -31,7 +31,7 @@ mod validate;
 pub use builder::{MissionBuilder, TargetKeys};
 pub use error::SpecError;
 pub use fault::{FaultAction, FaultError, FaultKind, FaultSpec};
-pub use model::{Mission, Retarget, TargetSpec, Tolerance, WorldSpec};
+pub use model::{Mission, Predict, Prediction, Retarget, TargetSpec, Tolerance, WorldSpec};
 pub use object::{ObjectKind, ObjectSpec};
 pub use validate::validate_team_name;
 

@@ -118,6 +118,54 @@ impl WorldSpec {
     }
 }
 
+/// `[control] predict`: what the agents predict to ride out the loop's delay (issue 23,
+/// beyond the paper; `agent::predict` says how).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Predict {
+    /// The paper's law on the positions as they arrive (the default).
+    #[default]
+    None,
+    /// Every peer extrapolated, from its pose's tick and command, to when our command acts.
+    Peers,
+    /// The peers, and our own position too from the commands still on their way (a Smith
+    /// predictor).
+    Full,
+}
+
+impl Predict {
+    pub const ALL: [(Predict, &'static str); 3] =
+        [(Predict::None, "none"), (Predict::Peers, "peers"), (Predict::Full, "full")];
+
+    pub fn name(self) -> &'static str {
+        Predict::ALL.iter().find(|(p, _)| *p == self).map(|(_, n)| *n).unwrap_or("none")
+    }
+
+    pub fn from_name(name: &str) -> Option<Predict> {
+        Predict::ALL.iter().find(|(_, n)| *n == name).map(|(p, _)| *p)
+    }
+}
+
+/// The agents' prediction: its kind and how far ahead it may reach.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Prediction {
+    pub mode: Predict,
+    /// No position is predicted further ahead than this (s; `control.predict_horizon_s`,
+    /// default [`Prediction::DEFAULT_HORIZON_S`]); past it, it is used as it arrived.
+    pub horizon_s: f64,
+}
+
+impl Prediction {
+    /// 1 s: the loop of a 200 ms one-way radio with jitter is ~½ s, and a peer's pose is older
+    /// by its own broadcast's delay.
+    pub const DEFAULT_HORIZON_S: f64 = 1.0;
+}
+
+impl Default for Prediction {
+    fn default() -> Self {
+        Prediction { mode: Predict::None, horizon_s: Prediction::DEFAULT_HORIZON_S }
+    }
+}
+
 /// A validated mission: the shape, where the robots start, the targets in order, the
 /// controller and the world.
 #[derive(Clone, Debug)]
@@ -131,6 +179,8 @@ pub struct Mission {
     pub start: Vec<Vec3>,
     pub targets: Vec<TargetSpec>,
     pub controller: Controller,
+    /// What the agents predict (`[control] predict`); none by default.
+    pub prediction: Prediction,
     /// Control rate in Hz; the sampled-data tick is dt = 1/rate_hz.
     pub rate_hz: f64,
     pub tolerance: Tolerance,

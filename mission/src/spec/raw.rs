@@ -6,7 +6,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::fault::FaultSpec;
-use super::model::{Mission, Tolerance, WorldSpec};
+use super::model::{Mission, Predict, Prediction, Tolerance, WorldSpec};
 use super::object::{raw_object, RawObject};
 use crate::law::{Dim, Gains, Law, Vec3};
 
@@ -40,7 +40,11 @@ impl Mission {
                     hold_s: t.hold_s,
                 })
                 .collect(),
-            control: raw_control(self.controller.law, Some(&self.controller.gains), self.rate_hz),
+            control: RawControl {
+                predict: (self.prediction.mode != Predict::None).then(|| self.prediction.mode.name().to_string()),
+                predict_horizon_s: (self.prediction != Prediction::default()).then_some(self.prediction.horizon_s),
+                ..raw_control(self.controller.law, Some(&self.controller.gains), self.rate_hz)
+            },
             tolerance: Some(raw_tolerance(&self.tolerance)),
             world: Some(raw_world(&self.world)),
             object: self.object.as_ref().map(raw_object),
@@ -139,6 +143,8 @@ pub(super) struct RawControl {
     pub(super) alpha_hd: Option<f64>,
     #[serde(default = "default_rate")]
     pub(super) rate_hz: f64,
+    pub(super) predict: Option<String>,
+    pub(super) predict_horizon_s: Option<f64>,
 }
 
 pub(super) fn default_rate() -> f64 {
@@ -192,6 +198,8 @@ pub(super) fn raw_control(law: Law, gains: Option<&Gains>, rate_hz: f64) -> RawC
         alpha_s: gains.map(|g| g.alpha_s),
         alpha_hd: gains.map(|g| g.alpha_hd),
         rate_hz,
+        predict: None,
+        predict_horizon_s: None,
     }
 }
 

@@ -5,7 +5,7 @@
 use super::error::{Ctx, SpecError};
 use super::fault::{unknown_fault, FaultAction, FaultKind, FaultSpec};
 use super::limits;
-use super::model::{Mission, Retarget, TargetSpec, Tolerance, WorldSpec};
+use super::model::{Mission, Predict, Prediction, Retarget, TargetSpec, Tolerance, WorldSpec};
 use super::object::validate_object;
 use super::raw::{RawMission, RawWorld};
 use crate::law::{Controller, Dim, Formation, Gains, Law, ShapeError, Target, Vec3};
@@ -77,6 +77,16 @@ pub(super) fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError
         ));
     }
     let rate_hz = cx.positive("control.rate_hz", c.rate_hz)?;
+    let mode = match c.predict.as_deref() {
+        None => Predict::None,
+        Some(name) => Predict::from_name(name).ok_or_else(|| {
+            let names: Vec<&str> = Predict::ALL.iter().map(|(_, n)| *n).collect();
+            cx.err("control.predict", format!("unknown prediction {name:?}; expected one of {}", names.join(", ")))
+        })?,
+    };
+    let horizon_s =
+        cx.positive("control.predict_horizon_s", c.predict_horizon_s.unwrap_or(Prediction::DEFAULT_HORIZON_S))?;
+    let prediction = Prediction { mode, horizon_s };
 
     // Targets.
     if raw.target.is_empty() {
@@ -157,6 +167,7 @@ pub(super) fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError
         start,
         targets,
         controller: Controller { law, gains },
+        prediction,
         rate_hz,
         tolerance,
         world,
@@ -260,6 +271,7 @@ fn check_upper_bounds(cx: &Ctx<'_>, m: &Mission) -> Result<(), SpecError> {
         at_most(&format!("control.{name}"), x, MAX_GAIN)?;
     }
     at_most("control.rate_hz", m.rate_hz, MAX_RATE_HZ)?;
+    at_most("control.predict_horizon_s", m.prediction.horizon_s, MAX_DURATION_S)?;
     for (k, t) in m.targets.iter().enumerate() {
         at_most(&format!("target[{k}].centroid"), t.target.centroid.amax(), MAX_COORD_M)?;
         at_most(&format!("target[{k}].scale"), t.target.scale, MAX_SCALE)?;

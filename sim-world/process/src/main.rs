@@ -59,6 +59,11 @@ struct Args {
     /// Seconds to wait for every robot's agent before starting with those present.
     #[arg(long, default_value_t = 30.0, value_parser = args::seconds_arg)]
     wait_agents_s: f64,
+    /// How many robots' agents to wait for before stepping (at most `--wait-agents-s`).
+    /// Default: every robot of the mission, or a resumed run's robots live at its checkpoint;
+    /// `mission run` says how many it has running when it resumes a world it crashed.
+    #[arg(long, value_name = "N")]
+    expect_agents: Option<usize>,
     /// Keep running until the mission's duration even after every target is reached.
     #[arg(long)]
     full_duration: bool,
@@ -134,6 +139,9 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
         None => WorldNode::new(mission.clone(), cfg, now()),
     }
     .map_err(|e| BadInput(e.to_string()))?;
+    if let Some(n) = args.expect_agents {
+        node.expect_agents(n.min(mission.n()));
+    }
     node.adopt_history(&dir.history);
     let mut lines = pipe::Lines::start().context("starting the stdout writer")?;
     let mut stdin = match args.supervised {

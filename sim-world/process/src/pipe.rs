@@ -50,9 +50,9 @@ pub fn stdin_lines() -> tokio::sync::mpsc::UnboundedReceiver<String> {
     let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
     let spawned = std::thread::Builder::new().name("stdin".into()).spawn(move || {
         for line in std::io::stdin().lock().lines() {
-            match line {
-                Ok(l) if tx.send(l).is_ok() => {}
-                _ => return,
+            let Ok(l) = line else { return };
+            if tx.send(l).is_err() {
+                return;
             }
         }
     });

@@ -26,15 +26,22 @@ use mission::law::Vec3;
 use mission::link::{DelayQueue, LinkModel};
 pub use mission::node::{Input, Transmit};
 use mission::rng::{stream, Rng};
-use mission::wire::{self, Body, Counters, WireTarget};
-use mission::{FaultAction, FaultError, Mission};
-use serde::{Deserialize, Serialize};
+use mission::wire::{self, Body, WireTarget};
+use mission::{FaultError, Mission};
 
-use crate::faults::{self, Due, Stamp, Supervisor};
+use crate::faults::{self, Due, Supervisor};
 use crate::reach::{Progress, Reach, Sample};
 use crate::record::{ObjectSample, Record, RecordLengths};
 use crate::summary::{FinalErrors, Latency, Mode, Outage, Status, Summary, WorldStats};
-use crate::world::{watchdog_s, Mismatch, World, WorldState};
+use crate::world::{watchdog_s, Mismatch, World};
+
+mod checkpoint;
+mod schedule;
+#[cfg(test)]
+mod tests;
+
+pub use checkpoint::Checkpoint;
+use schedule::Hold;
 
 /// How many recent sensing publications per robot are remembered for latency matching.
 const LATENCY_WINDOW: usize = 64;
@@ -115,58 +122,6 @@ pub enum Output {
     Fault(Box<Due>),
     /// The run is over: write `summary.json` and exit (0 if `converged`).
     Done(Box<Summary>),
-}
-
-/// Everything the world needs to continue a run after a crash.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Checkpoint {
-    /// The tick whose sample has NOT been recorded yet, the positions, the object.
-    #[serde(flatten)]
-    pub world: WorldState,
-    pub progress: Progress,
-    pub net_rng: Rng,
-    pub counters: Counters,
-    pub dropped_by_reason: std::collections::BTreeMap<String, u64>,
-    /// Robots live when the checkpoint was taken.
-    pub live: Vec<u32>,
-    /// Filled by the driver after syncing the records.
-    #[serde(flatten)]
-    pub lengths: RecordLengths,
-    pub unix_ms: u64,
-    pub lockstep: bool,
-    pub full_duration: bool,
-    /// The world outages so far.
-    #[serde(default)]
-    pub outages: Vec<Outage>,
-    /// The faults of the schedule applied so far.
-    #[serde(default)]
-    pub faults: Vec<Stamp>,
-}
-
-impl Checkpoint {
-    /// Whether this checkpoint fits `mission` (robots, targets, object, finite numbers).
-    pub fn check(&self, mission: &Mission) -> Result<(), Mismatch> {
-        World::new(mission).check(&self.world)?;
-        let p = &self.progress;
-        let n_targets = mission.targets.len() + p.added.len();
-        if p.reached_at.len() != n_targets
-            || p.active >= n_targets
-            || p.scheduled != mission.retargets.len()
-            || p.scheduled_done > p.scheduled
-        {
-            return Err(Mismatch("its targets do not match the mission's".into()));
-        }
-        if p.added.iter().any(|g| g.check().is_err()) {
-            return Err(Mismatch("a retarget in it is not a valid target".into()));
-        }
-        if let Some(&i) = self.live.iter().find(|&&i| i as usize >= mission.n()) {
-            return Err(Mismatch(format!("robot {i} is live in it but outside the mission")));
-        }
-        if self.world.k > mission.steps() {
-            return Err(Mismatch(format!("its tick {} is past the mission's last, {}", self.world.k, mission.steps())));
-        }
-        Ok(())
-    }
 }
 
 /// Why a world cannot start.
@@ -268,14 +223,6 @@ pub struct WorldNode {
     held: Option<Hold>,
     /// The events the fault reports read (kept only with a schedule).
     history: Vec<EventRecord>,
-}
-
-/// A fault the lockstep world waits for.
-#[derive(Clone, Copy, Debug)]
-struct Hold {
-    index: usize,
-    /// Held before tick k began (else in the middle of a stalled tick).
-    boundary: bool,
 }
 
 /// How many answered retarget requests are remembered.
@@ -406,45 +353,6 @@ impl WorldNode {
     /// The sample of the tick begun last (Q_k measured).
     pub fn sample(&self) -> Option<&Sample> {
         self.last_sample.as_ref()
-    }
-
-    /// The runner applied fault `stamp.index` of the schedule (handed out as [`Output::Fault`],
-    /// or one of a world crash's outage): the world records its one event and, in lockstep,
-    /// goes on once the fault has taken effect on the team (a killed robot's token gone, a
-    /// restarted one's back). A repeated report is ignored.
-    pub fn fault_applied(&mut self, now: f64, stamp: Stamp) {
-        if let Some(rec) = self.sup.as_mut().and_then(|s| s.applied(stamp.index, stamp.t, stamp.unix_ms)) {
-            rec.event.log(rec.source, rec.id);
-            self.record(rec);
-        }
-        self.drive(now);
-    }
-
-    /// How many robots' tokens a waiting world waits for before it steps (an in-process team
-    /// that resumes its world knows who is up; a process waits for those live at its
-    /// checkpoint, or `wait_agents_s`).
-    pub fn expect_agents(&mut self, n: usize) {
-        self.wait_for = n;
-    }
-
-    /// Whether fault `index` of the schedule was reported applied.
-    pub fn is_fault_applied(&self, index: usize) -> bool {
-        self.sup.as_ref().is_some_and(|s| s.is_applied(index))
-    }
-
-    /// The events the fault reports read, so far (what a resumed world is given back).
-    pub fn history(&self) -> &[EventRecord] {
-        &self.history
-    }
-
-    /// A resumed world takes in what its earlier incarnations recorded (`events.jsonl`): the
-    /// events for the fault reports, and the faults already applied.
-    pub fn adopt_history(&mut self, events: &[EventRecord]) {
-        let Some(s) = self.sup.as_mut().filter(|s| !s.is_empty()) else { return };
-        s.adopt(events);
-        let mut old: Vec<EventRecord> = events.iter().filter(|e| faults::is_reported(e)).cloned().collect();
-        old.append(&mut self.history);
-        self.history = old;
     }
 
     /// Feeds one input received at `now`.
@@ -675,48 +583,6 @@ impl WorldNode {
         }
     }
 
-    /// Hands out the faults due before tick k begins; in lockstep the tick waits for the first
-    /// (true: held).
-    fn fault_gate(&mut self, now: f64) -> bool {
-        let t = self.world.time();
-        let Some(sup) = self.sup.as_mut() else { return false };
-        while let Some(d) = sup.poll_due(t, now) {
-            let index = d.index;
-            self.outputs.push_back(Output::Fault(Box::new(d)));
-            if self.cfg.lockstep {
-                self.held = Some(Hold { index, boundary: true });
-                return true;
-            }
-        }
-        false
-    }
-
-    /// Lockstep: while the tick waits for a robot the schedule hung, simulated time stands
-    /// still and the schedule runs on the runner's clock; a fault due so is handed out and
-    /// waited for (true: held).
-    fn stalled_fault(&mut self, now: f64) -> bool {
-        let (k, t) = (self.k(), self.world.time());
-        let Some(sup) = self.sup.as_mut() else { return false };
-        let cmds = &self.cmds;
-        let hung = self.members.iter().any(|&i| sup.is_hung(i) && cmds[i as usize].is_none_or(|c| c.tick != k));
-        sup.set_stalled(hung, t, now);
-        let Some(d) = hung.then(|| sup.poll_due(t, now)).flatten() else { return false };
-        self.held = Some(Hold { index: d.index, boundary: false });
-        self.outputs.push_back(Output::Fault(Box::new(d)));
-        true
-    }
-
-    /// Whether fault `index` was applied and has taken effect on what the world sees.
-    fn settled(&self, index: usize) -> bool {
-        let Some(sup) = &self.sup else { return true };
-        sup.is_applied(index)
-            && match sup.schedule()[index].action {
-                FaultAction::Kill(i) => !self.alive.contains(&i),
-                FaultAction::Restart(i) => self.alive.contains(&i),
-                _ => true,
-            }
-    }
-
     /// The wall (driver) time at which tick `k` starts.
     fn tick_time(&self, k: u64) -> f64 {
         match self.phase {
@@ -840,6 +706,7 @@ impl WorldNode {
                     goal: WireTarget::from(&self.reach.active_target()),
                     lockstep: self.cfg.lockstep,
                     members: members.clone(),
+                    held: self.cmds[i].map(|c| c.tick),
                 },
             };
             sent += 1;
@@ -978,225 +845,5 @@ impl WorldNode {
             self.transmits.push_back(Transmit { topic: Topic::Log, body: Body::Log { record: rec.clone() } });
         }
         self.outputs.push_back(Output::Event(rec));
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn mission(world: &str) -> Mission {
-        let text = format!(
-            "name = \"t\"\n[shape]\npoints = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]\n[[target]]\ncentroid = [2.0, 0.0]\n\
-             [control]\nlaw = \"decoupled\"\nrate_hz = 100.0\n[world]\n{world}\n"
-        );
-        Mission::parse("t.toml", &text).unwrap()
-    }
-
-    fn cfg(lockstep: bool) -> WorldConfig {
-        WorldConfig { wait_agents_s: 0.0, ..WorldConfig::process(lockstep, true, 0) }
-    }
-
-    fn outputs(w: &mut WorldNode) -> Vec<Output> {
-        std::iter::from_fn(|| w.poll_output()).collect()
-    }
-
-    #[test]
-    fn a_checkpoint_comes_every_quarter_second_of_simulated_time_before_its_ticks_record() {
-        let mut w = WorldNode::new(mission("duration_s = 1.0"), cfg(false), 0.0).unwrap();
-        let mut seen = Vec::new();
-        let mut now = 0.0;
-        while !w.is_done() {
-            w.handle_timeout(now);
-            for o in outputs(&mut w) {
-                match o {
-                    Output::Checkpoint(ck) => seen.push(format!("ck{}", ck.world.k)),
-                    Output::Record(r) if r.sample.k % 25 == 0 => seen.push(format!("rec{}", r.sample.k)),
-                    _ => {}
-                }
-            }
-            while w.poll_transmit().is_some() {}
-            now = w.poll_timeout().unwrap_or(now);
-        }
-        assert_eq!(seen, ["ck0", "rec0", "ck25", "rec25", "ck50", "rec50", "ck75", "rec75", "ck100", "rec100"]);
-    }
-
-    #[test]
-    fn what_cannot_be_trusted_is_dropped_and_counted_by_reason() {
-        let m = mission("");
-        let mut w = WorldNode::new(m.clone(), cfg(false), 0.0).unwrap();
-        let e = w.epoch();
-        let cmd = |id, tick| wire::encode("t", &Body::Command { id, epoch: e, tick, vel: [0.1, 0.0, 0.0] });
-        w.handle(0.0, Input::Message { key: "deformo/t/cmd/1", payload: &[0xff; 9] });
-        w.handle(0.0, Input::Message { key: "deformo/t/cmd/2", payload: &cmd(1, 0) });
-        w.handle(0.0, Input::Message { key: "deformo/t/stats/1", payload: &cmd(1, 0) });
-        w.handle(0.0, Input::Message { key: "deformo/t/nonsense", payload: &cmd(1, 0) });
-        w.handle(
-            0.0,
-            Input::Message {
-                key: "deformo/t/cmd/1",
-                payload: &wire::encode("other", &Body::Command { id: 1, epoch: e, tick: 0, vel: [0.0; 3] }),
-            },
-        );
-        let r = &w.stats().dropped_by_reason;
-        assert_eq!(r.get("key-mismatch"), Some(&1));
-        assert_eq!(r.get("wrong-body-for-key"), Some(&1));
-        assert_eq!(r.get("bad-key"), Some(&1));
-        assert_eq!(r.get("team"), Some(&1));
-        assert_eq!(w.stats().counters.dropped, 5);
-        assert!(matches!(WorldNode::new(mission("dropout = 0.1"), cfg(true), 0.0), Err(WorldError::LockstepLink)));
-    }
-
-    /// Issue 11: `Command { tick: u64::MAX }` used to lock robot i out of its own agent's
-    /// commands for good (a newer tick always won). A command is now taken only for a tick the
-    /// world has sensed for that robot, in the world's own epoch.
-    #[test]
-    fn a_forged_tick_or_epoch_cannot_lock_a_robot_out() {
-        let m = mission("duration_s = 1.0");
-        let keys = Keys::new("t");
-        let mut w = WorldNode::new(m, cfg(false), 0.0).unwrap();
-        for i in 0..3 {
-            w.handle(0.0, Input::Liveliness { key: &keys.alive(i, "z"), up: true });
-        }
-        while w.poll_transmit().is_some() {}
-        let e = w.epoch();
-        let msg = |epoch, tick, vx| wire::encode("t", &Body::Command { id: 1, epoch, tick, vel: [vx, 0.0, 0.0] });
-        w.handle(0.001, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e, u64::MAX, 5.0) });
-        w.handle(0.001, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e, 1, 5.0) });
-        w.handle(0.001, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e + 1, 0, 5.0) });
-        // The real agent's command for tick 0 is taken, and moves robot 1 as it says.
-        w.handle(0.002, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e, 0, 1.0) });
-        let x0 = w.world().positions()[1].x;
-        w.handle_timeout(0.01);
-        assert_eq!(w.k(), 1);
-        assert!((w.world().positions()[1].x - x0 - 0.01).abs() < 1e-12, "robot 1 did not follow its command");
-        let r = &w.stats().dropped_by_reason;
-        assert_eq!(r.get("unsensed-tick"), Some(&2));
-        assert_eq!(r.get("epoch"), Some(&1));
-        // Tick 1's sensing is out: a command for tick 1 is now a sensed tick.
-        while w.poll_transmit().is_some() {}
-        w.handle(0.011, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e, 1, 2.0) });
-        assert_eq!(w.stats().dropped_by_reason.get("unsensed-tick"), Some(&2));
-    }
-
-    #[test]
-    fn an_agents_events_are_rate_limited() {
-        let mut w = WorldNode::new(mission(""), WorldConfig { wait_agents_s: 30.0, ..cfg(false) }, 0.0).unwrap();
-        outputs(&mut w);
-        let ev = wire::encode("t", &Body::Event { id: 2, unix_ms: 1, event: Event::WorldUp {} });
-        for _ in 0..(EVENT_BURST as usize + 10) {
-            w.handle(0.0, Input::Message { key: "deformo/t/event/2", payload: &ev });
-        }
-        let recorded = outputs(&mut w).iter().filter(|o| matches!(o, Output::Event(r) if r.id == Some(2))).count();
-        assert_eq!(recorded, EVENT_BURST as usize);
-        assert_eq!(w.stats().dropped_by_reason.get("event-rate"), Some(&10));
-        // A second later the allowance has grown back by the sustained rate.
-        for _ in 0..(EVENT_RATE_PER_S as usize + 5) {
-            w.handle(1.0, Input::Message { key: "deformo/t/event/2", payload: &ev });
-        }
-        assert_eq!(w.stats().dropped_by_reason.get("event-rate"), Some(&15));
-    }
-
-    #[test]
-    fn lockstep_waits_for_every_members_command_and_resends_to_latecomers() {
-        let m = mission("");
-        let keys = Keys::new("t");
-        let mut w = WorldNode::new(m, WorldConfig { wait_agents_s: 30.0, ..cfg(true) }, 0.0).unwrap();
-        for i in 0..3 {
-            w.handle(0.0, Input::Liveliness { key: &keys.alive(i, "z"), up: true });
-        }
-        assert!(w.is_stepping());
-        let sense = |w: &mut WorldNode| {
-            std::iter::from_fn(|| w.poll_transmit()).filter(|t| matches!(t.topic, Topic::Sense(_))).count()
-        };
-        assert_eq!(sense(&mut w), 3);
-        let e = w.epoch();
-        let cmd =
-            |id| Input::Typed { topic: Topic::Cmd(id), body: Body::Command { id, epoch: e, tick: 0, vel: [0.0; 3] } };
-        w.handle(0.01, cmd(0));
-        w.handle(0.01, cmd(1));
-        assert_eq!(w.k(), 0, "stepped without robot 2's command");
-        // Nobody answers for a while: tick 0's sensing goes out again (a latecomer hears it).
-        let due = w.poll_timeout().unwrap();
-        assert!(due <= LOCKSTEP_RESEND_S + 1e-9, "{due}");
-        w.handle_timeout(due);
-        assert_eq!(sense(&mut w), 3);
-        w.handle(0.3, cmd(2));
-        assert_eq!(w.k(), 1);
-    }
-}
-
-#[cfg(test)]
-mod retarget_tests {
-    use super::*;
-
-    fn world() -> WorldNode {
-        let text =
-            "name = \"t\"\n[shape]\npoints = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]\n[[target]]\ncentroid = [2.0, 0.0]\n\
-                    [control]\nlaw = \"decoupled\"\nrate_hz = 100.0\n";
-        let m = Mission::parse("t.toml", text).unwrap();
-        let mut w =
-            WorldNode::new(m, WorldConfig { wait_agents_s: 0.0, ..WorldConfig::process(false, true, 0) }, 0.0).unwrap();
-        w.handle(0.0, Input::Liveliness { key: "deformo/t/alive/0/z", up: true });
-        w
-    }
-
-    fn goal(x: f64, z: f64) -> WireTarget {
-        WireTarget { centroid: [x, 1.0, z], theta: 0.3, axis: [0.0, 0.0, 1.0], scale: 2.0, hold_s: 0.0 }
-    }
-
-    fn drain(w: &mut WorldNode) -> Vec<Transmit> {
-        std::iter::from_fn(|| w.poll_transmit()).collect()
-    }
-
-    #[test]
-    fn an_operator_request_takes_effect_at_the_next_tick_for_everyone_once() {
-        let mut w = world();
-        drain(&mut w);
-        let ask = |w: &mut WorldNode, nonce, g| {
-            let payload = wire::encode("t", &Body::Retarget { nonce, goal: g });
-            w.handle(0.001, Input::Message { key: "deformo/t/target", payload: &payload });
-        };
-        ask(&mut w, 7, goal(3.0, 0.0));
-        ask(&mut w, 7, goal(3.0, 0.0)); // asked again before the tick: still one request
-        assert!(drain(&mut w).is_empty(), "nothing changes before the next tick");
-        w.handle_timeout(0.0101);
-        let out = drain(&mut w);
-        let announced: Vec<&Body> = out.iter().filter(|t| t.topic == Topic::TargetNow).map(|t| &t.body).collect();
-        assert!(
-            matches!(announced[..], [Body::Retargeted { nonce: 7, index: 1, tick: 1, .. }]),
-            "one announcement of target 1 from tick 1: {announced:?}"
-        );
-        // Tick 1's sensing carries the new goal and index.
-        let sensed = out.iter().find(|t| t.topic == Topic::Sense(0)).expect("tick 1's sensing");
-        assert!(matches!(&sensed.body, Body::Sensed { tick: 1, target: 1, goal: g, .. } if *g == goal(3.0, 0.0)));
-        let events: Vec<Output> = std::iter::from_fn(|| w.poll_output()).collect();
-        let retargets = events
-            .iter()
-            .filter(|o| {
-                matches!(
-                    o,
-                    Output::Event(EventRecord {
-                        event: Event::Retarget { target: 1, tick: 1, by: RetargetBy::Operator, nonce: 7, .. },
-                        ..
-                    })
-                )
-            })
-            .count();
-        assert_eq!(retargets, 1);
-        // The operator did not hear the answer and asks again: the same answer, no new target.
-        ask(&mut w, 7, goal(3.0, 0.0));
-        let again = drain(&mut w);
-        assert!(matches!(
-            again[..],
-            [Transmit { topic: Topic::TargetNow, body: Body::Retargeted { nonce: 7, index: 1, tick: 1, .. } }]
-        ));
-        w.handle_timeout(0.0201);
-        assert_eq!(w.progress().reached_at.len(), 2, "one retarget, not two");
-        // A goal off the plane of a 2D team is refused and counted.
-        ask(&mut w, 8, goal(3.0, 1.0));
-        w.handle_timeout(0.0301);
-        assert_eq!(w.progress().reached_at.len(), 2);
-        assert_eq!(w.stats().dropped_by_reason.get("target-not-planar"), Some(&1));
     }
 }

@@ -1,0 +1,100 @@
+//! The world node's side of the fault schedule ([`crate::faults::Supervisor`]): handing out
+//! the faults due at a tick's start, holding a lockstep tick until a fault is applied and has
+//! taken effect, and a hung robot's stall of simulated time.
+
+use mission::event::EventRecord;
+use mission::FaultAction;
+
+use super::{Output, WorldNode};
+use crate::faults::{self, Stamp};
+
+/// A fault the lockstep world waits for.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Hold {
+    pub(super) index: usize,
+    /// Held before tick k began (else in the middle of a stalled tick).
+    pub(super) boundary: bool,
+}
+
+impl WorldNode {
+    /// The runner applied fault `stamp.index` of the schedule (handed out as [`Output::Fault`],
+    /// or one of a world crash's outage): the world records its one event and, in lockstep,
+    /// goes on once the fault has taken effect on the team (a killed robot's token gone, a
+    /// restarted one's back). A repeated report is ignored.
+    pub fn fault_applied(&mut self, now: f64, stamp: Stamp) {
+        if let Some(rec) = self.sup.as_mut().and_then(|s| s.applied(stamp.index, stamp.t, stamp.unix_ms)) {
+            rec.event.log(rec.source, rec.id);
+            self.record(rec);
+        }
+        self.drive(now);
+    }
+
+    /// How many robots' tokens a waiting world waits for before it steps (an in-process team
+    /// that resumes its world knows who is up; a process waits for those live at its
+    /// checkpoint, or `wait_agents_s`).
+    pub fn expect_agents(&mut self, n: usize) {
+        self.wait_for = n;
+    }
+
+    /// Whether fault `index` of the schedule was reported applied.
+    pub fn is_fault_applied(&self, index: usize) -> bool {
+        self.sup.as_ref().is_some_and(|s| s.is_applied(index))
+    }
+
+    /// The events the fault reports read, so far (what a resumed world is given back).
+    pub fn history(&self) -> &[EventRecord] {
+        &self.history
+    }
+
+    /// A resumed world takes in what its earlier incarnations recorded (`events.jsonl`): the
+    /// events for the fault reports, and the faults already applied.
+    pub fn adopt_history(&mut self, events: &[EventRecord]) {
+        let Some(s) = self.sup.as_mut().filter(|s| !s.is_empty()) else { return };
+        s.adopt(events);
+        let mut old: Vec<EventRecord> = events.iter().filter(|e| faults::is_reported(e)).cloned().collect();
+        old.append(&mut self.history);
+        self.history = old;
+    }
+
+    /// Hands out the faults due before tick k begins; in lockstep the tick waits for the first
+    /// (true: held).
+    pub(super) fn fault_gate(&mut self, now: f64) -> bool {
+        let t = self.world.time();
+        let Some(sup) = self.sup.as_mut() else { return false };
+        while let Some(d) = sup.poll_due(t, now) {
+            let index = d.index;
+            self.outputs.push_back(Output::Fault(Box::new(d)));
+            if self.cfg.lockstep {
+                self.held = Some(Hold { index, boundary: true });
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Lockstep: while the tick waits for a robot the schedule hung, simulated time stands
+    /// still and the schedule runs on the runner's clock; a fault due so is handed out and
+    /// waited for (true: held).
+    pub(super) fn stalled_fault(&mut self, now: f64) -> bool {
+        let (k, t) = (self.k(), self.world.time());
+        let Some(sup) = self.sup.as_mut() else { return false };
+        let cmds = &self.cmds;
+        let hung = self.members.iter().any(|&i| sup.is_hung(i) && cmds[i as usize].is_none_or(|c| c.tick != k));
+        sup.set_stalled(hung, t, now);
+        let Some(d) = hung.then(|| sup.poll_due(t, now)).flatten() else { return false };
+        self.held = Some(Hold { index: d.index, boundary: false });
+        self.outputs.push_back(Output::Fault(Box::new(d)));
+        true
+    }
+
+    /// Whether fault `index` was applied and has taken effect on what the world sees.
+    pub(super) fn settled(&self, index: usize) -> bool {
+        let Some(sup) = &self.sup else { return true };
+        sup.is_applied(index)
+            && match sup.schedule()[index].action {
+                FaultAction::Kill(i) => !self.alive.contains(&i),
+                FaultAction::Restart(i) => self.alive.contains(&i),
+                _ => true,
+            }
+    }
+}

@@ -1,0 +1,217 @@
+//! The world node's unit tests.
+
+use super::*;
+
+fn mission(world: &str) -> Mission {
+    let text = format!(
+        "name = \"t\"\n[shape]\npoints = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]\n[[target]]\ncentroid = [2.0, 0.0]\n\
+         [control]\nlaw = \"decoupled\"\nrate_hz = 100.0\n[world]\n{world}\n"
+    );
+    Mission::parse("t.toml", &text).unwrap()
+}
+
+fn cfg(lockstep: bool) -> WorldConfig {
+    WorldConfig { wait_agents_s: 0.0, ..WorldConfig::process(lockstep, true, 0) }
+}
+
+fn outputs(w: &mut WorldNode) -> Vec<Output> {
+    std::iter::from_fn(|| w.poll_output()).collect()
+}
+
+#[test]
+fn a_checkpoint_comes_every_quarter_second_of_simulated_time_before_its_ticks_record() {
+    let mut w = WorldNode::new(mission("duration_s = 1.0"), cfg(false), 0.0).unwrap();
+    let mut seen = Vec::new();
+    let mut now = 0.0;
+    while !w.is_done() {
+        w.handle_timeout(now);
+        for o in outputs(&mut w) {
+            match o {
+                Output::Checkpoint(ck) => seen.push(format!("ck{}", ck.world.k)),
+                Output::Record(r) if r.sample.k % 25 == 0 => seen.push(format!("rec{}", r.sample.k)),
+                _ => {}
+            }
+        }
+        while w.poll_transmit().is_some() {}
+        now = w.poll_timeout().unwrap_or(now);
+    }
+    assert_eq!(seen, ["ck0", "rec0", "ck25", "rec25", "ck50", "rec50", "ck75", "rec75", "ck100", "rec100"]);
+}
+
+#[test]
+fn what_cannot_be_trusted_is_dropped_and_counted_by_reason() {
+    let m = mission("");
+    let mut w = WorldNode::new(m.clone(), cfg(false), 0.0).unwrap();
+    let e = w.epoch();
+    let cmd = |id, tick| wire::encode("t", &Body::Command { id, epoch: e, tick, vel: [0.1, 0.0, 0.0] });
+    w.handle(0.0, Input::Message { key: "deformo/t/cmd/1", payload: &[0xff; 9] });
+    w.handle(0.0, Input::Message { key: "deformo/t/cmd/2", payload: &cmd(1, 0) });
+    w.handle(0.0, Input::Message { key: "deformo/t/stats/1", payload: &cmd(1, 0) });
+    w.handle(0.0, Input::Message { key: "deformo/t/nonsense", payload: &cmd(1, 0) });
+    w.handle(
+        0.0,
+        Input::Message {
+            key: "deformo/t/cmd/1",
+            payload: &wire::encode("other", &Body::Command { id: 1, epoch: e, tick: 0, vel: [0.0; 3] }),
+        },
+    );
+    let r = &w.stats().dropped_by_reason;
+    assert_eq!(r.get("key-mismatch"), Some(&1));
+    assert_eq!(r.get("wrong-body-for-key"), Some(&1));
+    assert_eq!(r.get("bad-key"), Some(&1));
+    assert_eq!(r.get("team"), Some(&1));
+    assert_eq!(w.stats().counters.dropped, 5);
+    assert!(matches!(WorldNode::new(mission("dropout = 0.1"), cfg(true), 0.0), Err(WorldError::LockstepLink)));
+}
+
+/// Issue 11: `Command { tick: u64::MAX }` used to lock robot i out of its own agent's
+/// commands for good (a newer tick always won). A command is now taken only for a tick the
+/// world has sensed for that robot, in the world's own epoch.
+#[test]
+fn a_forged_tick_or_epoch_cannot_lock_a_robot_out() {
+    let m = mission("duration_s = 1.0");
+    let keys = Keys::new("t");
+    let mut w = WorldNode::new(m, cfg(false), 0.0).unwrap();
+    for i in 0..3 {
+        w.handle(0.0, Input::Liveliness { key: &keys.alive(i, "z"), up: true });
+    }
+    while w.poll_transmit().is_some() {}
+    let e = w.epoch();
+    let msg = |epoch, tick, vx| wire::encode("t", &Body::Command { id: 1, epoch, tick, vel: [vx, 0.0, 0.0] });
+    w.handle(0.001, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e, u64::MAX, 5.0) });
+    w.handle(0.001, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e, 1, 5.0) });
+    w.handle(0.001, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e + 1, 0, 5.0) });
+    // The real agent's command for tick 0 is taken, and moves robot 1 as it says.
+    w.handle(0.002, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e, 0, 1.0) });
+    let x0 = w.world().positions()[1].x;
+    w.handle_timeout(0.01);
+    assert_eq!(w.k(), 1);
+    assert!((w.world().positions()[1].x - x0 - 0.01).abs() < 1e-12, "robot 1 did not follow its command");
+    let r = &w.stats().dropped_by_reason;
+    assert_eq!(r.get("unsensed-tick"), Some(&2));
+    assert_eq!(r.get("epoch"), Some(&1));
+    // Tick 1's sensing is out: a command for tick 1 is now a sensed tick.
+    while w.poll_transmit().is_some() {}
+    w.handle(0.011, Input::Message { key: "deformo/t/cmd/1", payload: &msg(e, 1, 2.0) });
+    assert_eq!(w.stats().dropped_by_reason.get("unsensed-tick"), Some(&2));
+}
+
+#[test]
+fn an_agents_events_are_rate_limited() {
+    let mut w = WorldNode::new(mission(""), WorldConfig { wait_agents_s: 30.0, ..cfg(false) }, 0.0).unwrap();
+    outputs(&mut w);
+    let ev = wire::encode("t", &Body::Event { id: 2, unix_ms: 1, event: Event::WorldUp {} });
+    for _ in 0..(EVENT_BURST as usize + 10) {
+        w.handle(0.0, Input::Message { key: "deformo/t/event/2", payload: &ev });
+    }
+    let recorded = outputs(&mut w).iter().filter(|o| matches!(o, Output::Event(r) if r.id == Some(2))).count();
+    assert_eq!(recorded, EVENT_BURST as usize);
+    assert_eq!(w.stats().dropped_by_reason.get("event-rate"), Some(&10));
+    // A second later the allowance has grown back by the sustained rate.
+    for _ in 0..(EVENT_RATE_PER_S as usize + 5) {
+        w.handle(1.0, Input::Message { key: "deformo/t/event/2", payload: &ev });
+    }
+    assert_eq!(w.stats().dropped_by_reason.get("event-rate"), Some(&15));
+}
+
+#[test]
+fn lockstep_waits_for_every_members_command_and_resends_to_latecomers() {
+    let m = mission("");
+    let keys = Keys::new("t");
+    let mut w = WorldNode::new(m, WorldConfig { wait_agents_s: 30.0, ..cfg(true) }, 0.0).unwrap();
+    for i in 0..3 {
+        w.handle(0.0, Input::Liveliness { key: &keys.alive(i, "z"), up: true });
+    }
+    assert!(w.is_stepping());
+    let sense = |w: &mut WorldNode| {
+        std::iter::from_fn(|| w.poll_transmit()).filter(|t| matches!(t.topic, Topic::Sense(_))).count()
+    };
+    assert_eq!(sense(&mut w), 3);
+    let e = w.epoch();
+    let cmd = |id| Input::Typed { topic: Topic::Cmd(id), body: Body::Command { id, epoch: e, tick: 0, vel: [0.0; 3] } };
+    w.handle(0.01, cmd(0));
+    w.handle(0.01, cmd(1));
+    assert_eq!(w.k(), 0, "stepped without robot 2's command");
+    // Nobody answers for a while: tick 0's sensing goes out again (a latecomer hears it).
+    let due = w.poll_timeout().unwrap();
+    assert!(due <= LOCKSTEP_RESEND_S + 1e-9, "{due}");
+    w.handle_timeout(due);
+    assert_eq!(sense(&mut w), 3);
+    w.handle(0.3, cmd(2));
+    assert_eq!(w.k(), 1);
+}
+
+/// An operator's retargets.
+mod retarget {
+    use super::*;
+
+    fn world() -> WorldNode {
+        let text =
+            "name = \"t\"\n[shape]\npoints = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]\n[[target]]\ncentroid = [2.0, 0.0]\n\
+                    [control]\nlaw = \"decoupled\"\nrate_hz = 100.0\n";
+        let m = Mission::parse("t.toml", text).unwrap();
+        let mut w =
+            WorldNode::new(m, WorldConfig { wait_agents_s: 0.0, ..WorldConfig::process(false, true, 0) }, 0.0).unwrap();
+        w.handle(0.0, Input::Liveliness { key: "deformo/t/alive/0/z", up: true });
+        w
+    }
+
+    fn goal(x: f64, z: f64) -> WireTarget {
+        WireTarget { centroid: [x, 1.0, z], theta: 0.3, axis: [0.0, 0.0, 1.0], scale: 2.0, hold_s: 0.0 }
+    }
+
+    fn drain(w: &mut WorldNode) -> Vec<Transmit> {
+        std::iter::from_fn(|| w.poll_transmit()).collect()
+    }
+
+    #[test]
+    fn an_operator_request_takes_effect_at_the_next_tick_for_everyone_once() {
+        let mut w = world();
+        drain(&mut w);
+        let ask = |w: &mut WorldNode, nonce, g| {
+            let payload = wire::encode("t", &Body::Retarget { nonce, goal: g });
+            w.handle(0.001, Input::Message { key: "deformo/t/target", payload: &payload });
+        };
+        ask(&mut w, 7, goal(3.0, 0.0));
+        ask(&mut w, 7, goal(3.0, 0.0)); // asked again before the tick: still one request
+        assert!(drain(&mut w).is_empty(), "nothing changes before the next tick");
+        w.handle_timeout(0.0101);
+        let out = drain(&mut w);
+        let announced: Vec<&Body> = out.iter().filter(|t| t.topic == Topic::TargetNow).map(|t| &t.body).collect();
+        assert!(
+            matches!(announced[..], [Body::Retargeted { nonce: 7, index: 1, tick: 1, .. }]),
+            "one announcement of target 1 from tick 1: {announced:?}"
+        );
+        // Tick 1's sensing carries the new goal and index.
+        let sensed = out.iter().find(|t| t.topic == Topic::Sense(0)).expect("tick 1's sensing");
+        assert!(matches!(&sensed.body, Body::Sensed { tick: 1, target: 1, goal: g, .. } if *g == goal(3.0, 0.0)));
+        let events: Vec<Output> = std::iter::from_fn(|| w.poll_output()).collect();
+        let retargets = events
+            .iter()
+            .filter(|o| {
+                matches!(
+                    o,
+                    Output::Event(EventRecord {
+                        event: Event::Retarget { target: 1, tick: 1, by: RetargetBy::Operator, nonce: 7, .. },
+                        ..
+                    })
+                )
+            })
+            .count();
+        assert_eq!(retargets, 1);
+        // The operator did not hear the answer and asks again: the same answer, no new target.
+        ask(&mut w, 7, goal(3.0, 0.0));
+        let again = drain(&mut w);
+        assert!(matches!(
+            again[..],
+            [Transmit { topic: Topic::TargetNow, body: Body::Retargeted { nonce: 7, index: 1, tick: 1, .. } }]
+        ));
+        w.handle_timeout(0.0201);
+        assert_eq!(w.progress().reached_at.len(), 2, "one retarget, not two");
+        // A goal off the plane of a 2D team is refused and counted.
+        ask(&mut w, 8, goal(3.0, 1.0));
+        w.handle_timeout(0.0301);
+        assert_eq!(w.progress().reached_at.len(), 2);
+        assert_eq!(w.stats().dropped_by_reason.get("target-not-planar"), Some(&1));
+    }
+}
