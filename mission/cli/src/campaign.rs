@@ -142,7 +142,7 @@ fn run_processes(mission: &Mission, seed: u64, faults: (usize, usize), dir: &Pat
         .arg(&file)
         .arg("--out")
         .arg(&out)
-        .args(["--lockstep", "--full-duration", "--quiet"])
+        .args(["--lockstep", "--full-duration", "--quiet", "--exit-with-parent"])
         .stdout(std::process::Stdio::null())
         .stderr(std::fs::File::create(run_dir.join("run.log"))?)
         .status()

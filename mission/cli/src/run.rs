@@ -81,6 +81,10 @@ pub struct RunArgs {
     /// comes).
     #[arg(long, default_value_t = 30.0, value_parser = mission_net::args::seconds_arg)]
     pub stall_timeout_s: f64,
+    /// Exit when the process that started this one exits (`mission campaign --processes`),
+    /// taking the team with it.
+    #[arg(long, hide = true)]
+    pub exit_with_parent: bool,
     /// Secure mode: make throw-away certificates for the team in DIR/certs (`mission certs`)
     /// and run every process with `--tls` (mutual TLS on every link, each identity's access
     /// rules enforced on receipt). Without it the team's loopback ports are open to any
@@ -159,6 +163,9 @@ fn binary(dir: &Path, name: &str) -> anyhow::Result<PathBuf> {
 
 /// Runs the team; returns the exit code (0 every target reached, 1 otherwise, 130 on Ctrl-C).
 pub fn run(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> {
+    if args.exit_with_parent {
+        mission_net::process::exit_with_parent();
+    }
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(run_async(args, mission))
 }

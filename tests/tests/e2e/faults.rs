@@ -79,3 +79,39 @@ fn a_random_8_robot_schedule_is_applied_whole_in_lockstep_with_the_membership_of
     let (ma, mb) = (memberships(&a), memberships(&b));
     assert_eq!(ma, mb, "membership differs: simulate {ma:?}\nrun {mb:?}\n{said}");
 }
+
+/// Issue 21: the campaign on processes (a handful of seeds: each is a whole `mission run
+/// --lockstep` of the hexagon) passes and prints one row per seed; in the simulator, a mission
+/// too short to re-form after its faults fails, exit 1, naming every seed and how to replay one.
+#[test]
+fn a_campaign_on_processes_passes_and_a_failing_one_names_its_seeds() {
+    let dir = test_dir("campaign");
+    let team = team("campaign");
+    let file = write_mission(&dir, &mission_for("hexagon.toml", &team, "duration_s = 9.0"));
+    let args: Vec<String> = ["campaign", &file.display().to_string(), "--runs", "3", "--seed", "40", "--processes"]
+        .iter()
+        .map(|s| s.to_string())
+        .chain(["--out".into(), dir.join("runs").display().to_string()])
+        .collect();
+    let (st, said) = run_to_end("campaign", &bin("mission"), &args, &dir, Duration::from_secs(240));
+    assert_eq!(st.code(), Some(0), "{said}");
+    for seed in 40..43 {
+        assert!(said.lines().any(|l| l.trim_start().starts_with(&format!("{seed} ")) && l.ends_with("ok")), "{said}");
+    }
+    assert!(said.contains("3 runs, all passed"), "{said}");
+
+    let short = write_mission(&dir, &mission_for("hexagon.toml", &format!("{team}-short"), "duration_s = 1.5"));
+    let args: Vec<String> =
+        ["campaign", &short.display().to_string(), "--runs", "4", "--seed", "7"].iter().map(|s| s.to_string()).collect();
+    let (st, said) = run_to_end("campaign-short", &bin("mission"), &args, &dir, Duration::from_secs(60));
+    assert_eq!(st.code(), Some(1), "{said}");
+    assert!(said.contains("4 of 4 runs failed, seeds: 7, 8, 9, 10"), "{said}");
+    assert!(said.contains("--runs 1 --seed 7"), "{said}");
+    assert!(said.contains("not re-formed"), "{said}");
+
+    // Bad input is exit 2, naming it.
+    let args: Vec<String> = ["campaign", "/no/such/mission.toml"].iter().map(|s| s.to_string()).collect();
+    let (st, said) = run_to_end("campaign-bad", &bin("mission"), &args, &dir, Duration::from_secs(30));
+    assert_eq!(st.code(), Some(2), "{said}");
+    assert!(said.contains("/no/such/mission.toml"), "{said}");
+}
