@@ -29,9 +29,9 @@ pub enum Input {
     /// every robot at the tick the world switched). `held`: the tick of our command the world
     /// held then (for [`crate::predict`]).
     Sensed { epoch: u64, tick: u64, pos: Vec3, goal: Target, lockstep: bool, members: Vec<u32>, held: Option<u64> },
-    /// Peer `id` broadcast its position of tick `tick` of world epoch `epoch`, and `vel`, the
-    /// command it sent last.
-    Pose { id: u32, epoch: u64, tick: u64, pos: Vec3, vel: Vec3 },
+    /// Peer `id` broadcast its position of tick `tick` of world epoch `epoch` (predicted for
+    /// tick `tick + ahead`), and `vel`, the command it sent last.
+    Pose { id: u32, epoch: u64, tick: u64, pos: Vec3, vel: Vec3, ahead: u32 },
     /// Peer `id`'s liveliness token appeared.
     PeerUp(u32),
     /// Peer `id`'s liveliness token vanished.
@@ -45,9 +45,9 @@ pub enum Input {
 /// What to do.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Output {
-    /// Broadcast our position (sensed at world tick `tick` of `epoch`) to the team, with the
-    /// command we sent last.
-    Pose { epoch: u64, tick: u64, pos: Vec3, vel: Vec3 },
+    /// Broadcast our position (sensed at world tick `tick` of `epoch`; with `predict = "full"`
+    /// predicted for tick `tick + ahead`) to the team, with the command we sent last.
+    Pose { epoch: u64, tick: u64, pos: Vec3, vel: Vec3, ahead: u32 },
     /// Send our velocity command, computed from our sensing of tick `tick` of `epoch`, to the
     /// world.
     Command { epoch: u64, tick: u64, vel: Vec3 },
@@ -86,8 +86,10 @@ struct Entry {
     /// latest, its tick compares with nothing, so any pose of the current epoch replaces it).
     tick: Option<u64>,
     pos: Vec3,
-    /// The peer's command when it broadcast (for the prediction).
+    /// The peer's command when it broadcast, and how many ticks ahead of `tick` its position
+    /// was predicted (for the prediction).
     vel: Vec3,
+    ahead: u32,
     /// When we received it (driver time, s).
     at: f64,
 }
@@ -152,6 +154,8 @@ pub struct AgentCore {
     predictor: Predictor,
     /// The command we sent last (what our pose tells the peers).
     last_vel: Vec3,
+    /// Scratch of the rollout: per member, the tick its position is for and its command.
+    known: Vec<(u64, Vec3)>,
 }
 
 impl AgentCore {
@@ -185,6 +189,7 @@ impl AgentCore {
             world_up: false,
             predictor,
             last_vel: Vec3::zeros(),
+            known: Vec::new(),
         }
     }
 
@@ -275,7 +280,7 @@ impl AgentCore {
                 }
                 if lockstep {
                     // Lockstep: the peers need our tick-k pose before anyone can command.
-                    out.push(Output::Pose { epoch, tick, pos, vel: self.last_vel });
+                    out.push(Output::Pose { epoch, tick, pos, vel: self.last_vel, ahead: 0 });
                     let members: Vec<u32> = members.into_iter().filter(|&m| (m as usize) < self.table.len()).collect();
                     self.set_members(now, members, out);
                     self.pending = Some(tick);
@@ -289,15 +294,15 @@ impl AgentCore {
                     // Free-running: the command first, then the broadcast, so that the loop
                     // to the world does not wait behind N − 1 pose writes.
                     self.refresh_members(now, out);
-                    self.command(tick, out);
-                    out.push(Output::Pose { epoch, tick, pos, vel: self.last_vel });
+                    let (pos, ahead) = self.command(tick, out);
+                    out.push(Output::Pose { epoch, tick, pos, vel: self.last_vel, ahead });
                 }
             }
-            Input::Pose { id, epoch, tick, pos, vel } => {
+            Input::Pose { id, epoch, tick, pos, vel, ahead } => {
                 if id == self.id || id as usize >= self.table.len() {
                     return;
                 }
-                let entry = Entry { epoch, tick: Some(tick), pos, vel, at: now };
+                let entry = Entry { epoch, tick: Some(tick), pos, vel, ahead, at: now };
                 let Some(own_tick) = self.own.as_ref().filter(|o| o.epoch == epoch).map(|o| o.tick) else {
                     // Before our first sensing, or of an epoch not ours: set aside until we
                     // know (see `new_epoch`).
@@ -428,37 +433,51 @@ impl AgentCore {
         let Some(k) = self.pending else { return };
         if self.missing == 0 {
             self.pending = None;
-            self.command(k, out);
+            self.command(k, out); // lockstep broadcast its pose before: every prediction is the identity there
         }
     }
 
-    /// Computes and emits our column u_i for the sensing of `tick`.
-    fn command(&mut self, tick: u64, out: &mut Vec<Output>) {
-        let Some(own) = self.own.clone() else { return };
+    /// Computes and emits our column u_i for the sensing of `tick`; returns the position to
+    /// broadcast and how many ticks ahead of `tick` it is (with `predict = "full"` our own
+    /// prediction for when this command acts, else the sensed one and 0).
+    fn command(&mut self, tick: u64, out: &mut Vec<Output>) -> (Vec3, u32) {
+        let Some(own) = self.own.clone() else { return (Vec3::zeros(), 0) };
         let epoch = own.epoch;
+        // When this command will act, and where we will be then (`predict`; none: now, here).
+        let p = &mut self.predictor;
+        let acting = if p.mode() == Predict::None { tick } else { p.acting_tick(tick) };
+        let me_then = self.predictor.own(tick, own.pos, acting);
+        let broadcast = match self.predictor.mode() {
+            Predict::Full => (me_then, (acting - tick).min(u32::MAX as u64) as u32),
+            _ => (own.pos, 0),
+        };
         if self.members.len() < 2 || !self.members.contains(&self.id) {
             self.set_hold(Hold::TooFewLive, out);
             self.send(epoch, tick, Vec3::zeros(), out);
-            return;
+            return broadcast;
         }
         if self.formation.is_none() {
             self.set_hold(Hold::BadShape, out);
             self.send(epoch, tick, Vec3::zeros(), out);
-            return;
+            return broadcast;
         }
         // The sub-team's positions, in a buffer kept across ticks: as they arrived, or
-        // predicted to the tick our command acts (`predict`; none: exactly as they arrived).
+        // predicted to the tick our command acts (none: exactly as they arrived).
         let mut q = std::mem::take(&mut self.q);
         q.clear();
-        let p = &mut self.predictor;
-        let acting = if p.mode() == Predict::None { tick } else { p.acting_tick(tick) };
+        let full = self.predictor.mode() == Predict::Full;
         let p = &self.predictor;
         q.extend(self.members.iter().map(|&j| {
             if j == self.id {
-                p.own(tick, own.pos, acting)
+                if full {
+                    own.pos
+                } else {
+                    me_then
+                }
             } else {
                 match self.table[j as usize] {
-                    Some(Entry { tick: Some(k), pos, vel, .. }) => p.peer(k, pos, vel, acting),
+                    Some(Entry { pos, .. }) if full => pos,
+                    Some(Entry { tick: Some(k), pos, vel, ahead, .. }) => p.peer(k + ahead as u64, pos, vel, acting),
                     Some(e) => e.pos,
                     None => own.pos,
                 }
@@ -468,12 +487,23 @@ impl AgentCore {
         let me = self.members.iter().position(|&j| j == self.id).expect("self is a member");
         let target = own.goal;
         let ctl = &self.mission.controller;
+        if full {
+            // Every member rolled forward to `acting` with the law as the model (see `predict`).
+            let table = &self.table;
+            self.known.clear();
+            self.known.extend(self.members.iter().map(|&j| match table[j as usize] {
+                Some(Entry { tick: Some(k), vel, ahead, .. }) if j != self.id => (k + ahead as u64, vel),
+                _ => (acting, Vec3::zeros()),
+            }));
+            self.predictor.rollout(f, ctl, &target, tick, acting, me, &mut self.known, &mut q);
+        }
         let s = f.snapshot(&q, &target);
         let ks = ctl.needs_krick_sums().then(|| KrickSums::new(f, &s, &q));
         let vel = ctl.command(&s, ks.as_ref(), me, q[me]);
         self.q = q;
         self.set_hold(Hold::None, out);
         self.send(epoch, tick, vel, out);
+        broadcast
     }
 
     /// Our command of `tick`, remembered for the prediction and for our next pose.

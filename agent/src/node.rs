@@ -41,7 +41,7 @@ pub struct AgentNode {
     id: u32,
     link: LinkModel,
     net_rng: Rng,
-    delayed: DelayQueue<(u32, u64, u64, Vec3, Vec3)>,
+    delayed: DelayQueue<(u32, u64, u64, Vec3, Vec3, u32)>,
     tokens: TokenTable,
     /// Who holds a world token (several: a forgery, or a world and its stale twin).
     worlds: TokenTable,
@@ -179,8 +179,8 @@ impl AgentNode {
             let (_, t) = self.deferred_pose.take().expect("checked");
             self.transmits.push_back(t);
         }
-        while let Some((id, epoch, tick, pos, vel)) = self.delayed.pop_due(now) {
-            self.core.handle(now, CoreInput::Pose { id, epoch, tick, pos, vel }, &mut self.out);
+        while let Some((id, epoch, tick, pos, vel, ahead)) = self.delayed.pop_due(now) {
+            self.core.handle(now, CoreInput::Pose { id, epoch, tick, pos, vel, ahead }, &mut self.out);
         }
         if now >= self.next_tick {
             self.core.handle(now, CoreInput::Tick, &mut self.out);
@@ -244,17 +244,17 @@ impl AgentNode {
                 let input = CoreInput::Sensed { epoch, tick, pos: wire::from_wire(pos), goal, lockstep, members, held };
                 self.core.handle(now, input, &mut self.out);
             }
-            (Topic::Pose(_), &Body::Pose { id, epoch, tick, pos, vel }) if id != self.id => {
+            (Topic::Pose(_), &Body::Pose { id, epoch, tick, pos, vel, ahead }) if id != self.id => {
                 let (pos, vel) = (wire::from_wire(pos), wire::from_wire(vel));
                 // The team link's emulated delay and loss, applied on reception.
                 match self.link.draw_s(&mut self.net_rng) {
                     None => self.drop_msg("emulated-loss"),
                     Some(d) if d > 0.0 => {
                         self.counters.delayed += 1;
-                        self.delayed.push(now + d, (id, epoch, tick, pos, vel));
+                        self.delayed.push(now + d, (id, epoch, tick, pos, vel, ahead));
                     }
                     Some(_) => {
-                        let pose = CoreInput::Pose { id, epoch, tick, pos, vel };
+                        let pose = CoreInput::Pose { id, epoch, tick, pos, vel, ahead };
                         self.core.handle(now, pose, &mut self.out)
                     }
                 }
@@ -270,8 +270,8 @@ impl AgentNode {
         let id = self.id;
         for o in std::mem::take(&mut self.out) {
             let t = match o {
-                CoreOutput::Pose { epoch, tick, pos, vel } => {
-                    let body = Body::Pose { id, epoch, tick, pos: wire::to_wire(pos), vel: wire::to_wire(vel) };
+                CoreOutput::Pose { epoch, tick, pos, vel, ahead } => {
+                    let body = Body::Pose { id, epoch, tick, pos: wire::to_wire(pos), vel: wire::to_wire(vel), ahead };
                     let t = Transmit { topic: Topic::Pose(id), body };
                     if self.core.is_lockstep() || self.pose_delay <= 0.0 {
                         t
@@ -388,7 +388,7 @@ mod tests {
             0.99,
             Input::Typed {
                 topic: Topic::Pose(1),
-                body: Body::Pose { id: 1, epoch: 1, tick: 0, pos: [1.0, 0.0, 0.0], vel: [0.0; 3] },
+                body: Body::Pose { id: 1, epoch: 1, tick: 0, pos: [1.0, 0.0, 0.0], vel: [0.0; 3], ahead: 0 },
             },
         );
         a.handle_timeout(0.995);
@@ -411,7 +411,7 @@ mod tests {
         let poses: Vec<Body> =
             drain(&mut a).into_iter().filter(|t| t.topic == Topic::Pose(0)).map(|t| t.body).collect();
         // It carries the command that left (the peers' prediction extrapolates with it).
-        assert_eq!(poses, [Body::Pose { id: 0, epoch: 1, tick: 7, pos: [0.0; 3], vel }]);
+        assert_eq!(poses, [Body::Pose { id: 0, epoch: 1, tick: 7, pos: [0.0; 3], vel, ahead: 0 }]);
 
         // Lockstep: the pose goes at once (the team waits for it), with no command yet.
         let mut b = AgentNode::new(m.clone(), 0, AgentConfig::for_mission(&m), 0.0, 0);
@@ -463,7 +463,7 @@ mod tests {
         a.handle(0.99, Input::Liveliness { key: &Keys::new("t").alive(1, "z"), up: true });
         a.handle(0.995, Input::Typed { topic: Topic::Sense(0), body: sensed(1) });
         drain(&mut a);
-        let pose = Body::Pose { id: 1, epoch: 1, tick: 3, pos: [1.0, 0.0, 0.0], vel: [0.0; 3] };
+        let pose = Body::Pose { id: 1, epoch: 1, tick: 3, pos: [1.0, 0.0, 0.0], vel: [0.0; 3], ahead: 0 };
         a.handle(1.0, Input::Typed { topic: Topic::Pose(1), body: pose.clone() });
         assert_eq!(a.counters().delayed, 1);
         let due = a.poll_timeout().unwrap();
@@ -500,7 +500,7 @@ mod tests {
         a.handle(0.0, Input::Liveliness { key: &keys.alive(1, "z1"), up: true });
         let pose = |epoch, tick, x| Input::Typed {
             topic: Topic::Pose(1),
-            body: Body::Pose { id: 1, epoch, tick, pos: [x, 0.0, 0.0], vel: [0.0; 3] },
+            body: Body::Pose { id: 1, epoch, tick, pos: [x, 0.0, 0.0], vel: [0.0; 3], ahead: 0 },
         };
         let sense = |epoch, tick| Input::Typed {
             topic: Topic::Sense(0),

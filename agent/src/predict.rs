@@ -32,7 +32,7 @@
 
 use std::collections::VecDeque;
 
-use mission::law::Vec3;
+use mission::law::{Controller, Formation, Target, Vec3};
 pub use mission::{Predict, Prediction};
 
 /// How many loop-delay measurements the median is taken over.
@@ -51,6 +51,9 @@ pub struct Predictor {
     loops: VecDeque<u64>,
     /// Scratch for the median.
     sorted: Vec<u64>,
+    /// Scratch: our held commands over the prediction, the law's commands of a rollout tick.
+    path: Vec<Vec3>,
+    cmds: Vec<Vec3>,
 }
 
 impl Predictor {
@@ -64,6 +67,8 @@ impl Predictor {
             sent: VecDeque::new(),
             loops: VecDeque::with_capacity(LOOP_WINDOW),
             sorted: Vec::with_capacity(LOOP_WINDOW),
+            path: Vec::new(),
+            cmds: Vec::new(),
         }
     }
 
@@ -120,35 +125,101 @@ impl Predictor {
 
     /// Our own position at the acting tick `acting`, from the sensed `pos` of tick `tick`
     /// ([`Predict::Full`] only; else, or past the horizon, `pos` itself).
-    pub fn own(&self, tick: u64, pos: Vec3, acting: u64) -> Vec3 {
-        if self.cfg.mode != Predict::Full || acting <= tick || acting - tick > self.horizon {
+    pub fn own(&mut self, tick: u64, pos: Vec3, acting: u64) -> Vec3 {
+        if !self.own_path(tick, acting) {
             return pos;
         }
-        // The world holds each tick's command until a newer one arrives: over [m, m + 1) for
-        // m = tick … acting − 1 it applies our command of tick m − (acting − tick), or, where
-        // that one was lost or not sent, the latest before it.
+        pos + self.dt * self.path.iter().sum::<Vec3>()
+    }
+
+    /// Fills `path` with the command the world will apply to us over [m, m + 1), for m = tick
+    /// … acting − 1; false (and empty) when no prediction is made. The world holds each
+    /// command until a newer one arrives: over [m, m + 1) it applies our command of tick
+    /// m − (acting − tick), or, where that one was lost or not sent, the latest before it.
+    fn own_path(&mut self, tick: u64, acting: u64) -> bool {
+        self.path.clear();
+        if self.cfg.mode != Predict::Full || acting <= tick || acting - tick > self.horizon {
+            return false;
+        }
         let lag = acting - tick;
-        let mut p = pos;
         let mut it = self.sent.iter().peekable();
-        let mut held: Option<Vec3> = None;
+        let mut held = Vec3::zeros();
         for m in tick..acting {
             let from = m.saturating_sub(lag);
             while let Some(&&(k, v)) = it.peek() {
                 if k > from {
                     break;
                 }
-                held = Some(v);
+                held = v;
                 it.next();
             }
-            if let Some(v) = held {
-                p += self.dt * v;
-            }
+            self.path.push(held);
         }
-        p
+        true
     }
 
-    /// Peer `pos` of tick `tick` moving at `vel`, at the acting tick `acting` ([`Predict::Peers`]
-    /// and [`Predict::Full`]; else, or past the horizon either way, `pos` itself).
+    /// [`Predict::Full`]: the sub-team's positions at the acting tick, rolled forward with
+    /// the law itself as the model of what every peer will do. `q` holds, per member, its
+    /// latest position, and `known` the tick that position is for and the command acting from
+    /// it (a peer's own prediction for when its command acts, from its pose); `me` is our
+    /// index, whose position is that of our sensing of `tick`. From the oldest of those ticks
+    /// to `acting`, every tick: we move by the command the world holds for us (the commands on
+    /// their way, as [`Predictor::own`]), a peer by its known command at its tick and by the
+    /// law on the rolled-out positions after it (its own Smith prediction makes its later
+    /// commands those of the law); a member whose tick has not come yet waits there. A member
+    /// past the horizon is used as it is; one ahead of `acting` is brought back along its
+    /// command.
+    #[allow(clippy::too_many_arguments)]
+    pub fn rollout(
+        &mut self,
+        f: &Formation,
+        ctl: &Controller,
+        goal: &Target,
+        tick: u64,
+        acting: u64,
+        me: usize,
+        known: &mut [(u64, Vec3)],
+        q: &mut [Vec3],
+    ) {
+        if !self.own_path(tick, acting) {
+            return;
+        }
+        known[me].0 = tick;
+        for (j, (at, vel)) in known.iter_mut().enumerate() {
+            if j == me {
+                continue;
+            }
+            if at.abs_diff(acting) > self.horizon {
+                *at = acting;
+            } else if *at > acting {
+                q[j] -= (*at - acting) as f64 * self.dt * *vel;
+                *at = acting;
+            }
+        }
+        let start = known.iter().map(|k| k.0).min().unwrap_or(acting);
+        for m in start..acting {
+            ctl.commands(f, goal, q, &mut self.cmds);
+            for (j, &(at, vel)) in known.iter().enumerate() {
+                let u = if j == me {
+                    if m < tick {
+                        continue;
+                    }
+                    self.path[(m - tick) as usize]
+                } else if m == at {
+                    vel
+                } else if m > at {
+                    self.cmds[j]
+                } else {
+                    continue;
+                };
+                q[j] += self.dt * u;
+            }
+        }
+    }
+
+    /// Peer `pos` of tick `tick` (its sensing's tick, plus how far ahead it predicted itself)
+    /// moving at `vel`, at the acting tick `acting` ([`Predict::Peers`] and [`Predict::Full`];
+    /// else, or past the horizon either way, `pos` itself).
     pub fn peer(&self, tick: u64, pos: Vec3, vel: Vec3, acting: u64) -> Vec3 {
         if self.cfg.mode == Predict::None || tick.abs_diff(acting) > self.horizon {
             return pos;

@@ -59,9 +59,11 @@ pub enum Body {
         members: Vec<u32>,
         held: Option<u64>,
     },
-    /// Robot `id` → team: its position as sensed at world tick `tick` of world epoch `epoch`,
-    /// and (version 5) `vel`, the velocity command it sent last (for its peers' prediction).
-    Pose { id: u32, epoch: u64, tick: u64, pos: [f64; 3], vel: [f64; 3] },
+    /// Robot `id` → team: its position as sensed at world tick `tick` of world epoch `epoch`.
+    /// Version 5, for the peers' prediction (`agent::predict`): `vel`, the command it sent
+    /// last, and `ahead`: with `predict = "full"` the position is the robot's own prediction for
+    /// tick `tick + ahead`, when that command starts acting (0: as sensed).
+    Pose { id: u32, epoch: u64, tick: u64, pos: [f64; 3], vel: [f64; 3], ahead: u32 },
     /// Robot `id` → world: its velocity command computed from its sensing of tick `tick` of
     /// world epoch `epoch`.
     Command { id: u32, epoch: u64, tick: u64, vel: [f64; 3] },
@@ -410,7 +412,7 @@ mod tests {
     use super::*;
 
     fn pose() -> Body {
-        Body::Pose { id: 2, epoch: 1, tick: 7, pos: [1.0, -2.5, 0.0], vel: [0.0; 3] }
+        Body::Pose { id: 2, epoch: 1, tick: 7, pos: [1.0, -2.5, 0.0], vel: [0.0; 3], ahead: 0 }
     }
 
     #[test]
@@ -443,7 +445,10 @@ mod tests {
         let mut v2 = bincode::serde::encode_to_vec(WIRE_VERSION + 1, config()).unwrap();
         v2.extend_from_slice(&good[1..]);
         assert!(matches!(decode(&v2, "team", 3), Err(WireError::Version { got }) if got == WIRE_VERSION + 1));
-        let nan = encode("team", &Body::Pose { id: 0, epoch: 1, tick: 0, pos: [f64::NAN, 0.0, 0.0], vel: [0.0; 3] });
+        let nan = encode(
+            "team",
+            &Body::Pose { id: 0, epoch: 1, tick: 0, pos: [f64::NAN, 0.0, 0.0], vel: [0.0; 3], ahead: 0 },
+        );
         assert_eq!(decode(&nan, "team", 3), Err(WireError::NotFinite));
         let fast = encode("team", &Body::Command { id: 0, epoch: 1, tick: 0, vel: [1e9, 0.0, 0.0] });
         assert!(matches!(decode(&fast, "team", 3), Err(WireError::Implausible(_))));

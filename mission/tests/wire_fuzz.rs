@@ -22,7 +22,7 @@ fn valid_bodies() -> Vec<Body> {
             members: vec![0, 2, 5],
             held: None,
         },
-        Body::Pose { id: 5, epoch: 1, tick: 1, pos: [0.5, 0.25, 3.0], vel: [0.0; 3] },
+        Body::Pose { id: 5, epoch: 1, tick: 1, pos: [0.5, 0.25, 3.0], vel: [0.0; 3], ahead: 0 },
         Body::Command { id: 0, epoch: 1, tick: 99, vel: [0.1, 0.2, -0.3] },
         Body::Event { id: 1, unix_ms: 5, event: mission::event::Event::HoldTooFewLive { members: vec![0, 1] } },
         Body::Stats {
@@ -109,13 +109,13 @@ proptest! {
 
     #[test]
     fn any_finite_pose_in_range_round_trips(id in 0u32..6, tick in any::<u64>(), x in -1e5f64..1e5, y in -1e5f64..1e5, z in -1e5f64..1e5) {
-        let b = Body::Pose { id, epoch: tick ^ 1, tick, pos: [x, y, z], vel: [0.0; 3] };
+        let b = Body::Pose { id, epoch: tick ^ 1, tick, pos: [x, y, z], vel: [0.0; 3], ahead: 0 };
         prop_assert_eq!(wire::decode(&wire::encode(TEAM, &b), TEAM, N), Ok(b));
     }
 
     #[test]
     fn out_of_range_ids_and_non_finite_numbers_are_refused(id in 6u32.., bad in prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY)]) {
-        let far = wire::encode(TEAM, &Body::Pose { id, epoch: 1, tick: 0, pos: [0.0; 3], vel: [0.0; 3] });
+        let far = wire::encode(TEAM, &Body::Pose { id, epoch: 1, tick: 0, pos: [0.0; 3], vel: [0.0; 3], ahead: 0 });
         prop_assert!(matches!(wire::decode(&far, TEAM, N), Err(WireError::IdOutOfRange { .. })), "id {} accepted", id);
         let nan = wire::encode(TEAM, &Body::Command { id: 0, epoch: 1, tick: 0, vel: [bad, 0.0, 0.0] });
         prop_assert_eq!(wire::decode(&nan, TEAM, N), Err(WireError::NotFinite));

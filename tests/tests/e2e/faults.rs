@@ -101,8 +101,10 @@ fn a_campaign_on_processes_passes_and_a_failing_one_names_its_seeds() {
     assert!(said.contains("3 runs, all passed"), "{said}");
 
     let short = write_mission(&dir, &mission_for("hexagon.toml", &format!("{team}-short"), "duration_s = 1.5"));
-    let args: Vec<String> =
-        ["campaign", &short.display().to_string(), "--runs", "4", "--seed", "7"].iter().map(|s| s.to_string()).collect();
+    let args: Vec<String> = ["campaign", &short.display().to_string(), "--runs", "4", "--seed", "7"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
     let (st, said) = run_to_end("campaign-short", &bin("mission"), &args, &dir, Duration::from_secs(60));
     assert_eq!(st.code(), Some(1), "{said}");
     assert!(said.contains("4 of 4 runs failed, seeds: 7, 8, 9, 10"), "{said}");

@@ -323,7 +323,8 @@ mod hostile {
             x ^= x << 17;
             x
         };
-        let good_pose = wire::encode(team, &Body::Pose { id: 1, epoch: 1, tick: 1, pos: [0.0; 3], vel: [0.0; 3] });
+        let good_pose =
+            wire::encode(team, &Body::Pose { id: 1, epoch: 1, tick: 1, pos: [0.0; 3], vel: [0.0; 3], ahead: 0 });
         let mut sent = 0;
         while !stop.load(Ordering::Relaxed) && sent < 20_000 {
             let i = (rand() % 6) as u32;
@@ -345,19 +346,29 @@ mod hostile {
                     k(&format!("pose/{i}")),
                     wire::encode(
                         "another-team",
-                        &Body::Pose { id: i, epoch: 1, tick: 1, pos: [9.0; 3], vel: [0.0; 3] },
+                        &Body::Pose { id: i, epoch: 1, tick: 1, pos: [9.0; 3], vel: [0.0; 3], ahead: 0 },
                     ),
                 ),
                 (k("cmd/77"), wire::encode(team, &Body::Command { id: 77, epoch: 1, tick: 1, vel: [0.1; 3] })),
                 (
                     k("pose/77"),
-                    wire::encode(team, &Body::Pose { id: 77, epoch: 1, tick: 1, pos: [0.1; 3], vel: [0.0; 3] }),
+                    wire::encode(
+                        team,
+                        &Body::Pose { id: 77, epoch: 1, tick: 1, pos: [0.1; 3], vel: [0.0; 3], ahead: 0 },
+                    ),
                 ),
                 (
                     k(&format!("pose/{i}")),
                     wire::encode(
                         team,
-                        &Body::Pose { id: i, epoch: 1, tick: u64::MAX, pos: [f64::NAN, 0.0, 0.0], vel: [0.0; 3] },
+                        &Body::Pose {
+                            id: i,
+                            epoch: 1,
+                            tick: u64::MAX,
+                            pos: [f64::NAN, 0.0, 0.0],
+                            vel: [0.0; 3],
+                            ahead: 0,
+                        },
                     ),
                 ),
                 (

@@ -64,8 +64,10 @@ async fn main() -> anyhow::Result<()> {
         Role::Ping { count, interval_ms } => {
             let pub_ = publisher(ping_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
             let sub = session.declare_subscriber(pong_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-            let payload =
-                wire::encode("zping", &Body::Pose { id: 1, epoch: 1, tick: 0, pos: [1.0, 2.0, 0.0], vel: [0.0; 3] });
+            let payload = wire::encode(
+                "zping",
+                &Body::Pose { id: 1, epoch: 1, tick: 0, pos: [1.0, 2.0, 0.0], vel: [0.0; 3], ahead: 0 },
+            );
             // Warm up until the pong answers (discovery), up to 10 s.
             let deadline = Instant::now() + Duration::from_secs(10);
             loop {
