@@ -303,9 +303,71 @@ mod tests {
         assert_eq!(acting, tick + l - 1);
         let predicted = q.own(tick, x[tick as usize], acting);
         assert!((predicted - x[acting as usize]).norm() < 1e-12, "{predicted} vs {}", x[acting as usize]);
+        assert!((q.own(tick, x[tick as usize], acting) - predicted).norm() < 1e-15, "own is a function");
         // Peers-only prediction leaves our own position as sensed.
         let mut r = predictor(Predict::Peers);
         r.sent(25, u(25));
         assert_eq!(r.own(tick, x[tick as usize], acting), x[tick as usize]);
+    }
+
+    /// The rollout against the team it models: peers that follow the law on the true
+    /// positions every tick, and us moving by the commands we already sent. Given every peer
+    /// as of tick `tick` (with its command of that tick) and our sensing of `tick`, the rollout
+    /// lands on the team's true positions at the acting tick.
+    #[test]
+    fn the_rollout_lands_on_a_team_that_follows_the_law() {
+        use mission::law::{Dim, Gains, Law};
+        let shape: Vec<Vec3> = (0..6)
+            .map(|i| {
+                let a = i as f64 * std::f64::consts::TAU / 6.0;
+                Vec3::new(a.cos(), a.sin(), 0.0)
+            })
+            .collect();
+        let f = Formation::new(Dim::D2, &shape).unwrap();
+        let gains = Gains { alpha_h: 1.0, alpha_g: 10.0, alpha_0: 1.0, alpha_theta: 1.0, alpha_s: 1.0, alpha_hd: 1.0 };
+        let ctl = Controller { law: Law::Decoupled, gains };
+        let goal = Target::new(Vec3::new(4.0, 2.0, 0.0), 0.5, Vec3::z(), 1.5);
+        let (dt, l, me) = (0.01, 6u64, 2usize);
+        let ours = |k: u64| Vec3::new(0.2 * (k as f64 * 0.3).cos(), -0.1, 0.0);
+        // The true team: x(m + 1) = x(m) + dt·u(m), peers by the law, we by our command of
+        // tick m − (L − 1) (none before).
+        let mut x: Vec<Vec<Vec3>> =
+            vec![[[-2.0, -1.0], [3.0, 2.5], [-0.5, 3.0], [2.5, -1.5], [-3.0, 1.5], [1.0, -3.0]]
+                .iter()
+                .map(|p| Vec3::new(p[0], p[1], 0.0))
+                .collect()];
+        let mut law = Vec::new();
+        let mut laws = Vec::new();
+        for m in 0..40u64 {
+            ctl.commands(&f, &goal, &x[m as usize], &mut law);
+            laws.push(law.clone());
+            let mut next = x[m as usize].clone();
+            for (j, p) in next.iter_mut().enumerate() {
+                *p += dt * if j == me { m.checked_sub(l - 1).map_or(Vec3::zeros(), ours) } else { law[j] };
+            }
+            x.push(next);
+        }
+        let tick = 20u64;
+        let mut p = Predictor::new(Prediction { mode: Predict::Full, horizon_s: 1.0 }, dt);
+        for k in 0..tick {
+            p.sent(k, ours(k));
+            p.sensed(k, k.checked_sub(l));
+        }
+        let acting = p.acting_tick(tick);
+        assert_eq!(acting, tick + l - 1);
+        let mut q = x[tick as usize].clone();
+        let mut known: Vec<(u64, Vec3)> = (0..6).map(|j| (tick, laws[tick as usize][j])).collect();
+        p.rollout(&f, &ctl, &goal, tick, acting, me, &mut known, &mut q);
+        for (j, (got, want)) in q.iter().zip(&x[acting as usize]).enumerate() {
+            assert!((got - want).norm() < 1e-12, "robot {j}: {got} vs {want}");
+        }
+        // Without prediction, or past the horizon, nothing moves.
+        let mut none = Predictor::new(Prediction { mode: Predict::None, horizon_s: 1.0 }, dt);
+        let mut q0 = x[tick as usize].clone();
+        none.rollout(&f, &ctl, &goal, tick, acting, me, &mut known, &mut q0);
+        assert_eq!(q0, x[tick as usize]);
+        let mut short = Predictor::new(Prediction { mode: Predict::Full, horizon_s: 0.02 }, dt);
+        short.rollout(&f, &ctl, &goal, tick, acting, me, &mut known, &mut q0);
+        assert_eq!(q0, x[tick as usize]);
     }
 }

@@ -378,3 +378,57 @@ fn the_shipped_faults_demo_runs_in_simulate() {
     assert_eq!(s.faults.len(), 6);
     assert!(s.converged, "{s:?}");
 }
+
+/// Issue 23: on the same seed, the hexagon at 150 ms one-way delay (a loop of ~300 ms: the
+/// fastest mode's a·τ ≈ 3.3, past π/2) diverges with the paper's law on the positions as they
+/// arrive, and reaches its target with the agents' prediction (`predict = "full"`), hardly later
+/// than without any delay. Extrapolating the peers alone (`peers`) is not enough: our own
+/// position's delay, the law's dominant term, remains — it diverges too.
+#[test]
+fn prediction_holds_the_hexagon_together_at_150_ms_where_the_plain_law_diverges() {
+    let base = |predict: mission::Predict| {
+        let mut m = mission("hexagon.toml", 12.0);
+        m.world.delay_ms = 150.0;
+        m.world.seed = 3;
+        // The watchdog must outlast the loop, or it, not the law, decides.
+        m.world.watchdog_ms = Some(1000.0);
+        m.prediction = mission::Prediction { mode: predict, ..Default::default() };
+        m
+    };
+    let reached = |m: &Mission| -> (Option<f64>, f64) {
+        let s = sim_world::simulate(m, None).unwrap();
+        (s.targets[0].time_s, s.final_errors.gamma)
+    };
+    let (undelayed, _) = reached(&Mission {
+        world: mission::WorldSpec { delay_ms: 0.0, ..base(mission::Predict::None).world },
+        ..base(mission::Predict::None)
+    });
+    let undelayed = undelayed.expect("the undelayed hexagon reaches its target");
+    let (none, gamma_none) = reached(&base(mission::Predict::None));
+    assert!(none.is_none() && !(gamma_none < 1e3), "no prediction: reached {none:?}, γ = {gamma_none}");
+    let (peers, _) = reached(&base(mission::Predict::Peers));
+    assert!(peers.is_none(), "peers only: reached at {peers:?}");
+    let (full, gamma_full) = reached(&base(mission::Predict::Full));
+    let full = full.unwrap_or_else(|| panic!("full prediction: not reached, γ = {gamma_full}"));
+    assert!(full <= 1.5 * undelayed, "full prediction: reached at {full} s, undelayed at {undelayed} s");
+    assert!(gamma_full < 1e-6, "γ = {gamma_full}");
+}
+
+/// Issue 23: with `predict = "full"` a lockstep team is still exactly the closed form (every
+/// prediction is the identity there: the loop is one tick and every pose of the same tick).
+#[test]
+fn full_prediction_in_lockstep_is_still_exactly_the_closed_form() {
+    let mut m = mission("hexagon.toml", 2.0);
+    m.prediction = mission::Prediction { mode: mission::Predict::Full, ..Default::default() };
+    let mut team = Team::with_bus_delay(&m, true, 0.003, 0.002, 1).unwrap();
+    let mut sim = Simulation::closed_form(&m);
+    for k in 0..=m.steps() {
+        assert_eq!(team.world().world().positions(), sim.positions(), "positions differ at step {k}");
+        while team.poll_output().is_some() {}
+        if k == m.steps() {
+            break;
+        }
+        assert!(team.step(), "lockstep stalled at tick {k}");
+        sim.step();
+    }
+}

@@ -45,6 +45,12 @@ fn mission(text: &str, limited: bool, seed: u64, duration_s: Option<f64>) -> Res
     m.with_world(&world)
 }
 
+/// The similarity law's fingertips (U_γ + U_0 + U_Hd) without the hand's limits, for
+/// `duration_s`: the stability map's 3D mission.
+pub(super) fn similarity(seed: u64, duration_s: f64) -> Result<Mission, SpecError> {
+    mission(SIMILARITY, false, seed, Some(duration_s))
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct Outcome {
     pub law: &'static str,

@@ -21,6 +21,7 @@ pub mod plot;
 pub mod polygon;
 pub mod run;
 mod sheet;
+mod stability;
 
 /// Which experiment to run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -37,25 +38,35 @@ pub enum Name {
     DirectionErrors,
     /// Beyond the paper: message delay and dropout swept for the hexagon and the sheet.
     Network,
+    /// Beyond the paper: the stability map, delay × dropout × the agents' prediction.
+    Stability,
     /// All of the above, in order.
     All,
 }
 
 impl Name {
     /// Every name, `all` last: the values a command line offers.
-    pub const ALL: [Name; 7] = [
+    pub const ALL: [Name; 8] = [
         Name::LargeDeformation,
         Name::Sheet,
         Name::Bar,
         Name::Fingertips,
         Name::DirectionErrors,
         Name::Network,
+        Name::Stability,
         Name::All,
     ];
 
     /// Every single experiment, in the order `all` runs them.
-    pub const EACH: [Name; 6] =
-        [Name::LargeDeformation, Name::Sheet, Name::Bar, Name::Fingertips, Name::DirectionErrors, Name::Network];
+    pub const EACH: [Name; 7] = [
+        Name::LargeDeformation,
+        Name::Sheet,
+        Name::Bar,
+        Name::Fingertips,
+        Name::DirectionErrors,
+        Name::Network,
+        Name::Stability,
+    ];
 
     /// The directory name (the CLI spelling).
     pub fn dir(self) -> &'static str {
@@ -66,6 +77,7 @@ impl Name {
             Name::Fingertips => "fingertips",
             Name::DirectionErrors => "direction-errors",
             Name::Network => "network",
+            Name::Stability => "stability",
             Name::All => "all",
         }
     }
@@ -81,6 +93,7 @@ impl Name {
             Name::Fingertips => "Sec. VI-D: five fingertips in 3D with dead zones and speed limits",
             Name::DirectionErrors => "Sec. V-E: commands rotated by random angles up to 0°–120°",
             Name::Network => "Beyond the paper: message delay and dropout swept for the hexagon and the sheet",
+            Name::Stability => "Beyond the paper: the stability map, delay × dropout × prediction, against a·τ = π/2",
             Name::All => "All of the above, in order",
         }
     }
@@ -90,7 +103,7 @@ impl Name {
     /// and loss, which the runtime's deterministic (lockstep) mode has not, and a free-running
     /// sweep would not be reproducible.
     pub fn runs_on_runtime(self) -> bool {
-        !matches!(self, Name::DirectionErrors | Name::Network | Name::All)
+        !matches!(self, Name::DirectionErrors | Name::Network | Name::Stability | Name::All)
     }
 }
 
@@ -222,6 +235,7 @@ fn run_one(name: Name, opts: &Options, dir: &Path) -> Result<Vec<String>, Experi
         Name::Fingertips => fingertips::run(opts, dir)?.summary(),
         Name::DirectionErrors => direction::run(opts, dir)?.summary(),
         Name::Network => network::run(opts, dir)?.summary(),
+        Name::Stability => stability::run(opts, dir)?.summary(),
         Name::All => unreachable!("expanded by run"),
     })
 }
@@ -261,7 +275,7 @@ mod tests {
         let out = d.0.join("out");
         let runner = Runner::Runtime { mission_bin: "/nonexistent/mission".into(), scratch: out.join("scratch") };
         let opts = Options { out: out.clone(), seed: 1, quick: true, runner };
-        for name in [Name::DirectionErrors, Name::Network, Name::All] {
+        for name in [Name::DirectionErrors, Name::Network, Name::Stability, Name::All] {
             let r = run(name, &opts, |_| panic!("{name:?} ran"));
             assert!(matches!(r, Err(ExperimentError::Refused(_))), "{name:?}: {r:?}");
             assert!(!out.exists(), "{name:?}: nothing may be written");

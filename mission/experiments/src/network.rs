@@ -79,7 +79,7 @@ pub struct Cell {
     pub max_gamma_obj: f64,
 }
 
-fn cell(m: &Mission) -> Result<Cell, ExperimentError> {
+pub(super) fn cell(m: &Mission) -> Result<Cell, ExperimentError> {
     let shape = m.shape.clone();
     let mut bounds: Option<(usize, DistanceBounds)> = None;
     let mut worst = f64::NEG_INFINITY;

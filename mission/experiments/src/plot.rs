@@ -368,6 +368,24 @@ pub fn heatmap(
     values: &[Vec<Option<f64>>],
     text: &dyn Fn(Option<f64>) -> String,
 ) -> Result<(), ExperimentError> {
+    heatmap_marked(path, title, x_name, x_labels, y_name, y_labels, values, text, None)
+}
+
+/// [`heatmap`] with a dashed vertical line at column position `mark.0` (0 is the centre of the
+/// first column, 1 of the second, fractions in between; a value off the columns is drawn at
+/// the edge), labelled `mark.1` — a theoretical boundary over measured cells.
+#[allow(clippy::too_many_arguments)]
+pub fn heatmap_marked(
+    path: &Path,
+    title: &str,
+    x_name: &str,
+    x_labels: &[String],
+    y_name: &str,
+    y_labels: &[String],
+    values: &[Vec<Option<f64>>],
+    text: &dyn Fn(Option<f64>) -> String,
+    mark: Option<(f64, &str)>,
+) -> Result<(), ExperimentError> {
     let nx = x_labels.len() as i32;
     let ny = y_labels.len() as i32;
     let root = SVGBackend::new(path, (90 * nx as u32 + 140, 60 * ny as u32 + 130)).into_drawing_area();
@@ -434,6 +452,26 @@ pub fn heatmap(
                     )))
                     .map_err(dbg)?;
             }
+        }
+        if let Some((at, label)) = mark {
+            // Pixel x of the column centres' line, interpolated between segment edges: centre i
+            // is halfway between edges i and i + 1.
+            let edge = |i: i32| chart.backend_coord(&(SegmentValue::Exact(i), SegmentValue::Exact(0))).0 as f64;
+            let at = at.clamp(-0.5, nx as f64 - 0.5) + 0.5;
+            let i = (at.floor() as i32).min(nx - 1);
+            let x = (edge(i) + (at - i as f64) * (edge(i + 1) - edge(i))).round() as i32;
+            let top = chart.backend_coord(&(SegmentValue::Exact(0), SegmentValue::Exact(ny))).1;
+            let bottom = chart.backend_coord(&(SegmentValue::Exact(0), SegmentValue::Exact(0))).1;
+            let (y0, y1) = (top.min(bottom), top.max(bottom));
+            let mut y = y0;
+            while y < y1 {
+                root.draw(&PathElement::new(vec![(x, y), (x, (y + 8).min(y1))], BLUE.stroke_width(3))).map_err(dbg)?;
+                y += 14;
+            }
+            // Right of the line, or left of it near the right edge (7 px a character).
+            let lx = if at > nx as f64 - 1.0 { x - 4 - 7 * label.chars().count() as i32 } else { x + 4 };
+            root.draw(&Text::new(label.to_string(), (lx, y0 + 2), ("sans-serif", 13).into_font().color(&BLUE)))
+                .map_err(dbg)?;
         }
         Ok(())
     };

@@ -5,6 +5,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use deformo_tests::*;
+use mission::Mission;
 
 /// Relative agreement of two numbers: |a − b| ≤ tol · max(1, |b|).
 fn close(a: f64, b: f64, tol: f64) -> bool {
@@ -455,4 +456,48 @@ fn lockstep_with_scheduled_retargets_equals_simulate() {
     let s = lockstep_equals_simulate_with("hexagon-retarget.toml", "ls-retarget", "duration_s = 3.0", &[]);
     let targets = s["targets"].as_array().expect("targets");
     assert_eq!(targets.len(), 3, "the first target and two retargets: {s:#}");
+}
+
+/// Issue 23: real processes over a slow, lossy radio — 200 ms one-way on every link (the world's
+/// sensing and the commands, emulated by the world; the agents' broadcasts, by each agent), 50 ms
+/// jitter, half the messages lost. With the agents' prediction (`predict = "full"`) the hexagon
+/// reaches its target; the paper's law alone diverges there (the in-process test and
+/// EXPERIMENTS.md's stability map).
+#[test]
+fn mission_run_with_full_prediction_reaches_the_hexagon_at_200_ms_and_half_the_messages_lost() {
+    let dir = test_dir("predict-run");
+    let team = team("predict-run");
+    let mut m = mission_for(
+        "hexagon.toml",
+        &team,
+        "duration_s = 14.0\nseed = 5\ndelay_ms = 200.0\njitter_ms = 50.0\ndropout = 0.5\nwatchdog_ms = 1000.0",
+    );
+    m.prediction = mission::Prediction { mode: mission::Predict::Full, ..Default::default() };
+    let file = write_mission(&dir, &m);
+    let out = dir.join("out");
+    let (st, said) =
+        run_to_end("run", &bin("mission"), &run_args(&file, &out, &["--quiet"]), &dir, Duration::from_secs(120));
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(st.code(), Some(0), "{said}\n{s:#}");
+    let reached = s["targets"][0]["time_s"].as_f64().unwrap_or_else(|| panic!("not reached: {s:#}"));
+    assert_eq!(s["converged"], true, "{s:#}");
+    let lost = s["messages"]["dropped_by_reason"]["emulated-loss"].as_u64().unwrap_or(0);
+    assert!(lost > 1000, "the world's links lost only {lost} messages: {s:#}");
+    // Against the same hexagon without delay or loss (simulated: the undelayed loop is the
+    // closed form's).
+    let ideal = Mission { world: mission::WorldSpec { duration_s: 14.0, ..Default::default() }, ..m.clone() };
+    let ideal_file = dir.join("ideal.toml");
+    std::fs::write(&ideal_file, ideal.to_toml()).unwrap();
+    let ideal_out = dir.join("ideal");
+    let args =
+        ["simulate".to_string(), ideal_file.display().to_string(), "--out".into(), ideal_out.display().to_string()];
+    let (st, said) = run_to_end("simulate", &bin("mission"), &args, &dir, Duration::from_secs(60));
+    assert_eq!(st.code(), Some(0), "{said}");
+    let undelayed = read_json(&ideal_out.join("summary.json"))["targets"][0]["time_s"].as_f64().expect("undelayed");
+    eprintln!(
+        "measured: the hexagon at 200 ± 50 ms one-way, 50 % loss, predict = full, on processes: reached at {reached:.2} s, \
+         {:.2}× the undelayed {undelayed:.2} s",
+        reached / undelayed
+    );
+    assert!(reached <= 2.0 * undelayed, "reached at {reached} s, undelayed at {undelayed} s");
 }
