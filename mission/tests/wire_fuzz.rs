@@ -20,9 +20,9 @@ fn valid_bodies() -> Vec<Body> {
             goal: GOAL,
             lockstep: true,
             members: vec![0, 2, 5],
-            held: None,
+            held: Some(3),
         },
-        Body::Pose { id: 5, epoch: 1, tick: 1, pos: [0.5, 0.25, 3.0], vel: [0.0; 3], ahead: 0 },
+        Body::Pose { id: 5, epoch: 1, tick: 1, pos: [0.5, 0.25, 3.0], vel: [0.3, -0.2, 0.1], ahead: 41 },
         Body::Command { id: 0, epoch: 1, tick: 99, vel: [0.1, 0.2, -0.3] },
         Body::Event { id: 1, unix_ms: 5, event: mission::event::Event::HoldTooFewLive { members: vec![0, 1] } },
         Body::Stats {
@@ -64,7 +64,10 @@ fn assert_trustworthy(b: &Body) {
             assert!((*id as usize) < N && finite(pos) && t.is_finite());
             assert!(members.iter().all(|m| (*m as usize) < N));
         }
-        Body::Pose { id, pos, .. } => assert!((*id as usize) < N && finite(pos)),
+        Body::Pose { id, pos, vel, .. } => {
+            assert!((*id as usize) < N && finite(pos) && finite(vel));
+            assert!(vel.iter().map(|v| v * v).sum::<f64>().sqrt() <= wire::MAX_PLAUSIBLE_SPEED);
+        }
         Body::Command { id, vel, .. } => {
             assert!((*id as usize) < N && finite(vel));
             assert!(vel.iter().map(|v| v * v).sum::<f64>().sqrt() <= wire::MAX_PLAUSIBLE_SPEED);
@@ -108,9 +111,20 @@ proptest! {
     }
 
     #[test]
-    fn any_finite_pose_in_range_round_trips(id in 0u32..6, tick in any::<u64>(), x in -1e5f64..1e5, y in -1e5f64..1e5, z in -1e5f64..1e5) {
-        let b = Body::Pose { id, epoch: tick ^ 1, tick, pos: [x, y, z], vel: [0.0; 3], ahead: 0 };
+    fn any_finite_pose_in_range_round_trips(id in 0u32..6, tick in any::<u64>(), x in -1e5f64..1e5, y in -1e5f64..1e5, z in -1e5f64..1e5, v in -500f64..500.0, ahead in any::<u32>()) {
+        let b = Body::Pose { id, epoch: tick ^ 1, tick, pos: [x, y, z], vel: [v, -v / 2.0, 0.0], ahead };
         prop_assert_eq!(wire::decode(&wire::encode(TEAM, &b), TEAM, N), Ok(b));
+    }
+
+    /// Version 5's fields: any `held` stamp round-trips; a pose's velocity is checked as a
+    /// command's is.
+    #[test]
+    fn version_5_fields_round_trip_and_a_pose_velocity_is_checked(held in proptest::option::of(any::<u64>()), fast in 1001f64..1e9, bad in prop_oneof![Just(f64::NAN), Just(f64::INFINITY)]) {
+        let b = Body::Sensed { id: 1, epoch: 2, tick: 3, t: 0.03, pos: [0.0; 3], target: 0, goal: GOAL, lockstep: false, members: vec![], held };
+        prop_assert_eq!(wire::decode(&wire::encode(TEAM, &b), TEAM, N), Ok(b));
+        let p = |vel| wire::encode(TEAM, &Body::Pose { id: 1, epoch: 1, tick: 0, pos: [0.0; 3], vel, ahead: 0 });
+        prop_assert!(matches!(wire::decode(&p([fast, 0.0, 0.0]), TEAM, N), Err(WireError::Implausible(_))));
+        prop_assert_eq!(wire::decode(&p([0.0, bad, 0.0]), TEAM, N), Err(WireError::NotFinite));
     }
 
     #[test]

@@ -405,7 +405,11 @@ fn prediction_holds_the_hexagon_together_at_150_ms_where_the_plain_law_diverges(
     });
     let undelayed = undelayed.expect("the undelayed hexagon reaches its target");
     let (none, gamma_none) = reached(&base(mission::Predict::None));
-    assert!(none.is_none() && !(gamma_none < 1e3), "no prediction: reached {none:?}, γ = {gamma_none}");
+    // Diverged: γ grew past any size (or is no number at all).
+    assert!(
+        none.is_none() && (gamma_none.is_nan() || gamma_none >= 1e3),
+        "no prediction: reached {none:?}, γ = {gamma_none}"
+    );
     let (peers, _) = reached(&base(mission::Predict::Peers));
     assert!(peers.is_none(), "peers only: reached at {peers:?}");
     let (full, gamma_full) = reached(&base(mission::Predict::Full));
