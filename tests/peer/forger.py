@@ -73,9 +73,11 @@ def sensed(team, i, epoch, tick, pos=(0.0, 0.0, 0.0), members=(), held=None):
     return message(team, 0, body)
 
 
-def pose(team, i, epoch, tick, pos=(0.0, 0.0, 0.0), vel=(0.0, 0.0, 0.0)):
-    # version 5: the robot's last command after its position
-    return message(team, 1, varint(i) + varint(epoch) + varint(tick) + f64s(*pos) + f64s(*vel))
+def pose(team, i, epoch, tick, pos=(0.0, 0.0, 0.0), vel=(0.0, 0.0, 0.0), ahead=0):
+    # version 5: the robot's last command after its position, then how many ticks ahead of
+    # `tick` the position is (its own prediction; 0: as sensed)
+    body = varint(i) + varint(epoch) + varint(tick) + f64s(*pos) + f64s(*vel) + varint(ahead)
+    return message(team, 1, body)
 
 
 def command(team, i, epoch, tick, vel=(0.0, 0.0, 0.0)):

@@ -18,6 +18,7 @@ use mission::{Dim, Gains, Law, Mission, MissionBuilder, SpecError, TargetKeys, V
 use serde_json::json;
 use sim_world::summary::Summary;
 
+use crate::procstat::{per_tick, sample_team, strace_counts, PerTick, ProcSample};
 use crate::progress::{Plain, Progress};
 
 /// Options of `mission bench`.
@@ -60,6 +61,11 @@ pub struct BenchArgs {
     /// With --secure: how many open/secure pairs per team size.
     #[arg(long, default_value_t = 2)]
     pub rounds: usize,
+    /// Profiling mode: count every system call of one agent (agent 0) with `strace -c -f`
+    /// over the middle of each run (strace slows it: the latencies of that run are not a
+    /// measurement).
+    #[arg(long)]
+    pub strace: bool,
 }
 
 fn exe_dir() -> anyhow::Result<PathBuf> {
@@ -85,76 +91,6 @@ fn ring_mission(name: &str, n: usize, seconds: f64, rate_hz: f64) -> Result<Miss
         .rate_hz(rate_hz)
         .duration_s(seconds)
         .build()
-}
-
-/// One look at a process of the team in /proc.
-#[derive(Clone, Debug)]
-struct ProcSample {
-    pid: u32,
-    role: &'static str,
-    /// User + system CPU time so far, in clock ticks.
-    cpu_ticks: u64,
-    threads: u64,
-    rss_kb: u64,
-}
-
-/// What /proc says of one process: (its command name, parent pid, user + system CPU ticks,
-/// threads, resident kB).
-fn read_proc(dir: &Path) -> Option<(String, u64, u64, u64, u64)> {
-    // /proc/PID/stat: the command in parentheses, then the state (field 3), the parent (4),
-    // … utime (14) and stime (15).
-    let stat = std::fs::read_to_string(dir.join("stat")).ok()?;
-    let (head, rest) = stat.rsplit_once(')')?;
-    let comm = head.split_once('(')?.1.to_string();
-    let f: Vec<u64> = rest.split_whitespace().map(|x| x.parse().unwrap_or(0)).collect();
-    let status = std::fs::read_to_string(dir.join("status")).ok()?;
-    let field = |name: &str| -> Option<u64> {
-        status
-            .lines()
-            .find(|l| l.starts_with(name))
-            .and_then(|l| l.split_whitespace().nth(1))
-            .and_then(|x| x.parse().ok())
-    };
-    Some((comm, *f.get(1)?, f.get(11)? + f.get(12)?, field("Threads:")?, field("VmRSS:")?))
-}
-
-/// The processes of one run: its world and agents (their command lines name the team) and the
-/// router that `mission run` (pid `run_pid`) started.
-fn sample_team(needle: &str, run_pid: u32) -> Vec<ProcSample> {
-    let mut out = Vec::new();
-    let Ok(dir) = std::fs::read_dir("/proc") else { return out };
-    for e in dir.flatten() {
-        let p = e.path();
-        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse().ok()) else { continue };
-        let Some((comm, ppid, cpu_ticks, threads, rss_kb)) = read_proc(&p) else { continue };
-        let cmd = std::fs::read(p.join("cmdline"))
-            .map(|c| String::from_utf8_lossy(&c).replace('\0', " "))
-            .unwrap_or_default();
-        let role = if comm == "deformo-router" && ppid == run_pid as u64 {
-            "router"
-        } else if !cmd.contains(needle) {
-            continue;
-        } else if cmd.contains("--team") {
-            "agent"
-        } else if cmd.contains("--status") {
-            "world"
-        } else {
-            continue;
-        };
-        out.push(ProcSample { pid, role, cpu_ticks, threads, rss_kb });
-    }
-    out
-}
-
-/// CPU use (% of one core) of each process between two samples `secs` apart.
-fn cpu_percent(a: &[ProcSample], b: &[ProcSample], secs: f64) -> Vec<(&'static str, f64)> {
-    let tck = nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK).ok().flatten().unwrap_or(100) as f64;
-    b.iter()
-        .filter_map(|y| {
-            let x = a.iter().find(|x| x.pid == y.pid)?;
-            Some((y.role, (y.cpu_ticks.saturating_sub(x.cpu_ticks)) as f64 / tck / secs * 100.0))
-        })
-        .collect()
 }
 
 /// The raw round trip between two `deformo-zping` processes: peer to peer, or (`via_router`)
@@ -320,11 +256,23 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         // the run, and its middle (from 80 % to 20 % before the end) is what is reported.
         let run_pid = child.id();
         let mut samples: Vec<(Instant, Vec<ProcSample>)> = Vec::new();
+        let mut straced = None;
+        let started = Instant::now();
         let status = loop {
             if let Some(st) = child.try_wait()? {
                 break st;
             }
-            samples.push((Instant::now(), sample_team(&name, run_pid)));
+            let now = sample_team(&name, run_pid);
+            // Profiling: once the team steps (past its startup, a third of the way in), one
+            // agent's system calls for a third of the run.
+            if args.strace && straced.is_none() && started.elapsed().as_secs_f64() > args.seconds / 3.0 {
+                if let Some(a) = now.iter().find(|p| p.role == "agent") {
+                    let secs = args.seconds / 3.0;
+                    let file = args.out.join(format!("strace-{tag}.txt"));
+                    straced = Some(strace_counts(a.pid, secs, &file).map(|c| (c, secs)));
+                }
+            }
+            samples.push((Instant::now(), now));
             std::thread::park_timeout(Duration::from_secs(1));
         };
         let end = Instant::now();
@@ -339,13 +287,36 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         let a = window(0.8).and_then(|t| samples.iter().find(|(at, _)| *at >= t));
         let b = window(0.2).and_then(|t| samples.iter().rev().find(|(at, _)| *at <= t));
         let procs = b.map(|(_, v)| v.clone()).unwrap_or_default();
-        let cpu = match (a, b) {
-            (Some((ta, va)), Some((tb, vb))) if tb > ta => cpu_percent(va, vb, (*tb - *ta).as_secs_f64()),
+        let costs = match (a, b) {
+            (Some((ta, va)), Some((tb, vb))) if tb > ta => per_tick(va, vb, (*tb - *ta).as_secs_f64(), args.rate_hz),
             _ => Vec::new(),
         };
         let of = |role: &str| -> Vec<ProcSample> { procs.iter().filter(|p| p.role == role).cloned().collect() };
-        let agent_cpu: Vec<f64> = cpu.iter().filter(|(r, _)| *r == "agent").map(|(_, c)| *c).collect();
-        let role_cpu = |role: &str| cpu.iter().find(|(r, _)| *r == role).map(|(_, c)| *c);
+        let cost_of =
+            |role: &str| -> Vec<PerTick> { costs.iter().filter(|(r, _)| *r == role).map(|(_, c)| *c).collect() };
+        let agent_cpu: Vec<f64> = cost_of("agent").iter().map(|c| c.cpu_percent).collect();
+        let role_cpu = |role: &str| cost_of(role).first().map(|c| c.cpu_percent);
+        // Per process kind and control tick: the median process's CPU time, context switches
+        // and read/write system calls.
+        let kind = |role: &str| {
+            let c = cost_of(role);
+            json!({
+                "processes": c.len(),
+                "cpu_us_per_tick": median(&c.iter().map(|x| x.cpu_us).collect::<Vec<_>>()),
+                "switches_per_tick": median(&c.iter().map(|x| x.switches).collect::<Vec<_>>()),
+                "rw_syscalls_per_tick": median(&c.iter().map(|x| x.rw_syscalls).collect::<Vec<_>>()),
+                "threads": of(role).iter().map(|p| p.threads).max(),
+            })
+        };
+        let per_tick_json = json!({ "agent": kind("agent"), "world": kind("world"), "router": kind("router") });
+        let strace_json = match &straced {
+            Some(Some(((total, top), secs))) => json!({
+                "agent_syscalls_per_tick": *total as f64 / (secs * args.rate_hz),
+                "top": top.iter().map(|(n, c)| json!({ "syscall": n, "per_tick": *c as f64 / (secs * args.rate_hz) })).collect::<Vec<_>>(),
+            }),
+            Some(None) => json!("strace failed (is it installed, with ptrace rights?)"),
+            None => serde_json::Value::Null,
+        };
         let agents = of("agent");
         let world = of("world");
         let router = of("router");
@@ -389,6 +360,8 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             "world": { "cpu_percent": role_cpu("world"), "threads": world.first().map(|p| p.threads), "rss_kb": world.first().map(|p| p.rss_kb) },
             "router": { "cpu_percent": role_cpu("router"), "threads": router.first().map(|p| p.threads), "rss_kb": router.first().map(|p| p.rss_kb) },
             "messages": counters,
+            "per_tick": per_tick_json,
+            "strace": strace_json,
         }));
         progress.done();
     }
@@ -437,6 +410,51 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             f(&a["cpu_us_per_received_message"], 1),
             f(&t["startup_s"], 2),
         )?;
+    }
+    // Issue 24's breakdown: what each kind of process spends per control tick.
+    writeln!(o)?;
+    writeln!(o, "| N | process | CPU µs / tick | context switches / tick | read+write syscalls / tick | threads | all syscalls / tick (strace, one agent) |")?;
+    writeln!(o, "|---|---|---|---|---|---|---|")?;
+    for t in &teams {
+        for role in ["agent", "world", "router"] {
+            let k = &t["per_tick"][role];
+            if k["processes"].as_u64().unwrap_or(0) == 0 {
+                continue;
+            }
+            let f = |v: &serde_json::Value, d: usize| v.as_f64().map(|x| format!("{x:.d$}")).unwrap_or("–".into());
+            let st = &t["strace"];
+            let all = if role == "agent" {
+                match st["agent_syscalls_per_tick"].as_f64() {
+                    Some(x) => {
+                        let top: Vec<String> = st["top"]
+                            .as_array()
+                            .into_iter()
+                            .flatten()
+                            .map(|e| {
+                                format!(
+                                    "{} {:.1}",
+                                    e["syscall"].as_str().unwrap_or("?"),
+                                    e["per_tick"].as_f64().unwrap_or(0.0)
+                                )
+                            })
+                            .collect();
+                        format!("{x:.1} ({})", top.join(", "))
+                    }
+                    None => st.as_str().unwrap_or("–").to_string(),
+                }
+            } else {
+                "–".into()
+            };
+            writeln!(
+                o,
+                "| {} | {role} | {} | {} | {} | {} | {all} |",
+                t["n"],
+                f(&k["cpu_us_per_tick"], 0),
+                f(&k["switches_per_tick"], 1),
+                f(&k["rw_syscalls_per_tick"], 1),
+                k["threads"],
+            )?;
+        }
     }
     Ok(())
 }

@@ -95,3 +95,46 @@ fn forgeries_of_every_kind_leave_the_team_converging_and_are_counted_by_reason()
         "the restarted agent did not refuse the forged missions:\n{agent2}"
     );
 }
+
+/// The forger's hand-written encoders (tests/peer/forger.py) byte for byte against the wire
+/// they forge, for the messages version 5 changed: a peer that fell a version behind would
+/// only be "counted as undecodable", and the forgery test above would prove nothing.
+#[test]
+fn the_forgers_encoders_speak_this_builds_wire() {
+    use mission::wire::{self, Body, WireTarget};
+    let python = peer_python();
+    let script = "import sys; sys.path.insert(0, sys.argv[1]); import forger as f; \
+                  print(f.pose('t', 1, 2, 300, (0.5, -1.0, 0.0), (0.25, 0.0, -0.5), 41).hex()); \
+                  print(f.sensed('t', 3, 2, 7, (1.0, 2.0, 0.0), (0, 3), 5).hex()); \
+                  print(f.sensed('t', 3, 2, 7).hex())";
+    let out = std::process::Command::new(&python)
+        .args(["-c", script])
+        .arg(workspace().join("tests/peer"))
+        .output()
+        .expect("running the peer's python");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let got: Vec<String> = String::from_utf8_lossy(&out.stdout).lines().map(str::to_string).collect();
+    let hex = |b: Vec<u8>| b.iter().map(|x| format!("{x:02x}")).collect::<String>();
+    let goal = WireTarget { centroid: [0.0; 3], theta: 0.0, axis: [0.0, 0.0, 1.0], scale: 1.0, hold_s: 0.0 };
+    let sensed = |pos: [f64; 3], members: Vec<u32>, held| Body::Sensed {
+        id: 3,
+        epoch: 2,
+        tick: 7,
+        t: 0.0,
+        pos,
+        target: 0,
+        goal,
+        lockstep: false,
+        members,
+        held,
+    };
+    let want = [
+        hex(wire::encode(
+            "t",
+            &Body::Pose { id: 1, epoch: 2, tick: 300, pos: [0.5, -1.0, 0.0], vel: [0.25, 0.0, -0.5], ahead: 41 },
+        )),
+        hex(wire::encode("t", &sensed([1.0, 2.0, 0.0], vec![0, 3], Some(5)))),
+        hex(wire::encode("t", &sensed([0.0; 3], vec![], None))),
+    ];
+    assert_eq!(got, want);
+}
