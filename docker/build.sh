@@ -24,7 +24,7 @@ done
 case "$bin_dir" in ''|/*) ;; *) bin_dir=$here/$bin_dir ;; esac
 bins=(agent sim-world mission deformo-router)
 if [ -z "$bin_dir" ]; then
-    cargo build --release --bins -p agent-process -p sim-world-process -p mission-cli -p mission-net
+    cargo build --release --bins -p agent-process -p sim-world-process -p mission-cli -p deformo-router
     bin_dir=${CARGO_TARGET_DIR:-target}/release
 fi
 for b in "${bins[@]}"; do

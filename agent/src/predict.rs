@@ -370,4 +370,62 @@ mod tests {
         short.rollout(&f, &ctl, &goal, tick, acting, me, &mut known, &mut q0);
         assert_eq!(q0, x[tick as usize]);
     }
+
+    /// A peer silent for longer than the staleness timeout leaves the team with prediction on,
+    /// as without it: nothing is extrapolated from a pose that old.
+    #[test]
+    fn a_stale_peer_is_dropped_not_extrapolated() {
+        use crate::core::{AgentConfig, AgentCore, Input, Output};
+        use mission::law::{Dim, Law};
+        use mission::{MissionBuilder, TargetKeys};
+        let ring: Vec<Vec3> = (0..4).map(|i| Vec3::new((i as f64).cos(), (i as f64).sin(), 0.0)).collect();
+        let m = MissionBuilder::new("stale", Dim::D2, Law::Decoupled)
+            .shape(&ring)
+            .target(TargetKeys::new(Vec3::new(1.0, 1.0, 0.0), 0.0, 1.0))
+            .prediction(Prediction { mode: Predict::Full, ..Default::default() })
+            .build()
+            .unwrap();
+        let cfg = AgentConfig::for_mission(&m);
+        let mut core = AgentCore::new(m.clone(), 0, cfg);
+        let mut out = Vec::new();
+        let goal = Target::new(Vec3::new(1.0, 1.0, 0.0), 0.0, Vec3::z(), 1.0);
+        let sensed = |tick: u64| Input::Sensed {
+            epoch: 1,
+            tick,
+            pos: Vec3::new(1.0, 0.0, 0.0),
+            goal,
+            lockstep: false,
+            members: Vec::new(),
+            held: tick.checked_sub(5),
+        };
+        let pose = |id: u32, tick: u64| Input::Pose {
+            id,
+            epoch: 1,
+            tick,
+            pos: ring[id as usize] * 1.2,
+            vel: Vec3::new(0.5, 0.0, 0.0),
+            ahead: 4,
+        };
+        for j in 1..4 {
+            core.handle(1.0, Input::PeerUp(j), &mut out);
+            core.handle(1.0, pose(j, 10), &mut out);
+        }
+        core.handle(1.0, sensed(12), &mut out);
+        assert_eq!(core.members(), [0, 1, 2, 3]);
+        // Peer 3 falls silent; the others go on.
+        let later = 1.0 + cfg.stale_after + 0.01;
+        // Our sensing first (a pose of a tick far ahead of ours would be refused as forged).
+        core.handle(later, sensed(38), &mut out);
+        for j in 1..3 {
+            core.handle(later, pose(j, 40), &mut out);
+        }
+        out.clear();
+        core.handle(later, sensed(42), &mut out);
+        assert_eq!(core.members(), [0, 1, 2], "the silent peer is still a member");
+        let cmd = out.iter().find_map(|o| match o {
+            Output::Command { tick: 42, vel, .. } => Some(*vel),
+            _ => None,
+        });
+        assert!(cmd.is_some_and(|v| v.iter().all(|x| x.is_finite()) && v.norm() > 0.0), "{out:?}");
+    }
 }

@@ -26,7 +26,8 @@ use mission_net::driver::{deadline, Stop};
 use mission_net::redial::Redial;
 use mission_net::session::{self, SessionLife, SessionStep};
 use mission_net::tls::{Identity, Want};
-use mission_net::{args, process, Keys, ZenohArgs};
+use mission_net::{Keys, ZenohArgs};
+use mission_process::{self as process, args};
 use wiring::{lock, Robot};
 
 /// One robot of a deformo team.

@@ -117,9 +117,9 @@ fn main() -> ExitCode {
     // Zenoh reads its runtime's shape from the environment at first use: set it while this
     // process still has one thread (as the network binaries do).
     match &cli.command {
-        Command::View(a) => mission_net::process::lean_zenoh_runtime(a.zenoh.tls.is_some()),
-        Command::Target(a) => mission_net::process::lean_zenoh_runtime(a.zenoh.tls.is_some()),
-        Command::Run(a) if a.view.is_some() => mission_net::process::lean_zenoh_runtime(a.secure || a.tls.is_some()),
+        Command::View(a) => mission_process::lean_zenoh_runtime(a.zenoh.tls.is_some()),
+        Command::Target(a) => mission_process::lean_zenoh_runtime(a.zenoh.tls.is_some()),
+        Command::Run(a) if a.view.is_some() => mission_process::lean_zenoh_runtime(a.secure || a.tls.is_some()),
         _ => {}
     }
     match run(cli) {

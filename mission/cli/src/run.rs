@@ -79,7 +79,7 @@ pub struct RunArgs {
     /// for this many seconds: no tick stepped while it is up (a lockstep tick that never
     /// completes), or no first tick 30 s after it should have started (an agent that never
     /// comes).
-    #[arg(long, default_value_t = 30.0, value_parser = mission_net::args::seconds_arg)]
+    #[arg(long, default_value_t = 30.0, value_parser = mission_process::args::seconds_arg)]
     pub stall_timeout_s: f64,
     /// Exit when the process that started this one exits (`mission campaign --processes`),
     /// taking the team with it.
@@ -164,7 +164,7 @@ fn binary(dir: &Path, name: &str) -> anyhow::Result<PathBuf> {
 /// Runs the team; returns the exit code (0 every target reached, 1 otherwise, 130 on Ctrl-C).
 pub fn run(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> {
     if args.exit_with_parent {
-        mission_net::process::exit_with_parent();
+        mission_process::exit_with_parent();
     }
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(run_async(args, mission))

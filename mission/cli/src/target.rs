@@ -15,9 +15,9 @@ use mission::exit::BadInput;
 use mission::keys::Keys;
 use mission::wire::{self, Body, WireTarget};
 use mission::{Dim, TargetSpec};
-use mission_net::args::seconds_arg;
 use mission_net::tls::{Identity, Want};
 use mission_net::ZenohArgs;
+use mission_process::args::seconds_arg;
 
 #[derive(clap::Args)]
 pub struct TargetArgs {

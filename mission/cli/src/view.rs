@@ -107,7 +107,7 @@ fn watch_team(mut zenoh: ZenohArgs, team: &str, addr: &str) -> anyhow::Result<Ex
         )
         .into());
     }
-    mission_net::process::init_tracing();
+    mission_process::init_tracing();
     // An observer is a leaf: a client of the router (or of the world in a mesh), listening on
     // nothing, unless told otherwise.
     if zenoh.mode.is_none() && zenoh.listen.is_empty() {

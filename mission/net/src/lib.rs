@@ -4,11 +4,9 @@
 //! session's life ([`session`]) and the re-dialler ([`redial`]). The key expressions themselves
 //! are pure and live in [`mission::keys`] (re-exported here).
 
-pub mod args;
 pub mod claim;
 pub mod driver;
 pub mod fetch;
-pub mod process;
 pub mod session;
 
 pub use claim::ClaimError;

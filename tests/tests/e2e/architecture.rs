@@ -9,10 +9,20 @@ use deformo_tests::workspace;
 
 /// The package names in `package`'s normal dependency tree (itself included).
 fn linked(package: &str) -> BTreeSet<String> {
+    tree(package, &[])
+}
+
+/// `package`'s own normal dependencies (and itself).
+fn direct(package: &str) -> BTreeSet<String> {
+    tree(package, &["--depth", "1"])
+}
+
+fn tree(package: &str, extra: &[&str]) -> BTreeSet<String> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = Command::new(cargo)
         .current_dir(workspace())
         .args(["tree", "--offline", "-e", "normal", "--prefix", "none", "--format", "{p}", "-p", package])
+        .args(extra)
         .output()
         .expect("running cargo tree");
     assert!(out.status.success(), "cargo tree -p {package} failed:\n{}", String::from_utf8_lossy(&out.stderr));
@@ -48,4 +58,16 @@ fn the_agent_does_not_link_the_physics() {
 #[test]
 fn the_experiments_link_no_network() {
     assert_links_none("deformo-experiments", &["zenoh", "tokio", "mission-net"]);
+}
+
+/// Issue 21: the team's network library sets up no logging and carries no process-level error
+/// type, nor binaries; those live in `mission-process` and `deformo-router`. (Zenoh itself
+/// links both crates: what is checked is what the library itself depends on.)
+#[test]
+fn the_network_library_depends_on_no_logging_set_up_or_anyhow() {
+    let names = direct("mission-net");
+    for f in ["tracing-subscriber", "anyhow"] {
+        assert!(!names.contains(f), "mission-net depends on {f}: {names:?}");
+    }
+    assert!(names.contains("zenoh"), "the depth-1 tree is not what it seems: {names:?}");
 }

@@ -1,5 +1,5 @@
 //! Parsers of the command-line values the binaries share (clap `value_parser`s), beside the
-//! Zenoh arguments they flatten ([`crate::ZenohArgs`]). The bounds are the domain's where it
+//! Zenoh arguments they flatten (`mission_net::ZenohArgs`). The bounds are the domain's where it
 //! has one ([`mission::spec::limits`]), so a number is limited in one place.
 
 use mission::spec::limits::MAX_DURATION_S;

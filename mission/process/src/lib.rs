@@ -1,6 +1,10 @@
-//! What the two network binaries (`agent`, `sim-world`) share around their `run`: argument
-//! parsing, logging, the tokio runtime, and the mapping of errors to exit statuses
-//! (0 success, 2 bad input, 1 anything else).
+//! What the binaries (`agent`, `sim-world`, `mission`, `deformo-router`, `deformo-zping`) share
+//! around their `run`: argument parsing, logging, the tokio runtime, and the mapping of errors
+//! to exit statuses (0 success, 2 bad input, 1 anything else); [`args`], the command-line value
+//! parsers. Out of `mission-net`, so that the team's network library carries no logging set-up
+//! or process helpers (issue 21).
+
+pub mod args;
 
 use std::error::Error;
 use std::future::Future;
@@ -22,7 +26,7 @@ pub fn parse_args<A: clap::Parser>() -> Result<A, ExitCode> {
 
 /// Logs to stderr (`RUST_LOG` filters; default `info,zenoh=warn`), coloured only on a terminal
 /// so that log files stay plain text; and counts the messages Zenoh's access control refuses
-/// ([`crate::tls::AclCounter`]: its own filter, so `RUST_LOG` does not switch it off).
+/// ([`mission_net::tls::AclCounter`]: its own filter, so `RUST_LOG` does not switch it off).
 pub fn init_tracing() {
     use tracing_subscriber::layer::SubscriberExt;
     use tracing_subscriber::util::SubscriberInitExt;
@@ -33,8 +37,8 @@ pub fn init_tracing() {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_filter(filter);
-    let acl = crate::tls::AclCounter::default().with_filter(
-        tracing_subscriber::filter::Targets::new().with_target(crate::tls::ACL_TARGET, tracing::Level::TRACE),
+    let acl = AclLayer::default().with_filter(
+        tracing_subscriber::filter::Targets::new().with_target(mission_net::tls::ACL_TARGET, tracing::Level::TRACE),
     );
     let _ = tracing_subscriber::registry().with(log).with(acl).try_init();
 }
@@ -98,7 +102,7 @@ pub fn exit_with_parent() {
     let parent = std::os::unix::process::parent_id();
     let spawned = std::thread::Builder::new().name("parent-watch".into()).spawn(move || loop {
         std::thread::park_timeout(std::time::Duration::from_millis(100));
-        if crate::parent_gone(parent) {
+        if mission_net::parent_gone(parent) {
             std::thread::park_timeout(std::time::Duration::from_secs(2));
             eprintln!("parent process {parent} is gone: exiting");
             std::process::exit(0);
@@ -116,20 +120,58 @@ pub fn exit_with(e: &(dyn Error + 'static)) -> ExitCode {
     ExitCode::from(status)
 }
 
+/// [`mission_net::tls::AclCounter`] as a tracing layer.
+#[derive(Default)]
+pub struct AclLayer(mission_net::tls::AclCounter);
+
+impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for AclLayer {
+    fn on_event(&self, event: &tracing::Event<'_>, _: tracing_subscriber::layer::Context<'_, S>) {
+        self.0.observe(event);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use mission_net::tls::acl_denied;
+
+    #[test]
+    fn the_counter_counts_refused_messages_not_cache_fills() {
+        use tracing_subscriber::layer::SubscriberExt;
+        let sub = tracing_subscriber::registry().with(AclLayer::default());
+        let before = acl_denied();
+        tracing::subscriber::with_default(sub, || {
+            // Zenoh's sequence when it meets a new key: the cache fill, nine decisions.
+            for _ in 0..2 {
+                tracing::trace!(target: "acl", "ACL (ingress): caching permissions for `{}` ...", "k/1");
+                for deny in [true, false, true, true, false, true, true, true, false] {
+                    if deny {
+                        tracing::trace!(target: "acl", "{} on {} is unauthorized to {} on {}", "z", "s", "Put", "k/1");
+                    } else {
+                        tracing::trace!(target: "acl", "{} on {} is authorized to {} on {}", "z", "s", "Put", "k/1");
+                    }
+                }
+            }
+            assert_eq!(acl_denied(), before, "cache fills are no refusals");
+            tracing::trace!(target: "acl", "Using cached result: {} is unauthorized to {} on {}", "z", "Put", "k/1");
+            tracing::trace!(target: "acl", "Using cached result: {} is authorized to {} on {}", "z", "Put", "k/1");
+            assert_eq!(acl_denied(), before + 1);
+            // A message on a key without a cache: one decision.
+            tracing::trace!(target: "acl", "{} on {} is unauthorized to {} on {}", "z", "s", "Put", "k/2");
+            assert_eq!(acl_denied(), before + 2);
+        });
+    }
 
     #[derive(Debug, thiserror::Error)]
     #[error("opening")]
-    struct Outer(#[source] crate::NetError);
+    struct Outer(#[source] mission_net::NetError);
 
     #[test]
     fn an_error_from_any_layer_keeps_its_exit_status() {
         type Boxed = Box<dyn Error + Send + Sync>;
-        let bad = Outer(crate::NetError::AddressInUse(BadInput("port 7448 in use".into())));
+        let bad = Outer(mission_net::NetError::AddressInUse(BadInput("port 7448 in use".into())));
         assert_eq!(block_on(async { Err::<ExitCode, Boxed>(Box::new(bad)) }), ExitCode::from(2));
-        let other = Outer(crate::NetError::Zenoh("boom".into()));
+        let other = Outer(mission_net::NetError::Zenoh("boom".into()));
         assert_eq!(block_on(async { Err::<ExitCode, Boxed>(Box::new(other)) }), ExitCode::from(1));
         assert_eq!(block_on(async { Ok::<_, Boxed>(ExitCode::SUCCESS) }), ExitCode::SUCCESS);
     }

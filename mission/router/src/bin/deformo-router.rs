@@ -14,7 +14,8 @@ use anyhow::Context;
 use clap::Parser;
 use mission_net::driver::Stop;
 use mission_net::tls::{acl_denied, Identity, Want};
-use mission_net::{process, Mode, ZenohArgs};
+use mission_net::{Mode, ZenohArgs};
+use mission_process as process;
 
 /// A Zenoh router for a deformo team.
 #[derive(Parser, Debug)]
