@@ -36,6 +36,7 @@ use crate::summary::{FinalErrors, Latency, Mode, Outage, Status, Summary, WorldS
 use crate::world::{watchdog_s, Mismatch, World};
 
 mod checkpoint;
+mod inputs;
 mod schedule;
 #[cfg(test)]
 mod tests;
@@ -422,101 +423,6 @@ impl WorldNode {
         };
         let faults = self.sup.as_ref().and_then(Supervisor::poll_timeout);
         due.into_iter().chain([phase, faults]).flatten().min_by(f64::total_cmp)
-    }
-
-    // ---- inputs
-
-    fn body(&mut self, now: f64, topic: Topic, body: Body) {
-        match (topic, body) {
-            (Topic::Cmd(_), Body::Command { id, epoch, tick, vel }) => {
-                if epoch != self.epoch {
-                    self.drop_msg("epoch");
-                } else if self.sensed_tick[id as usize].is_none_or(|k| tick > k) {
-                    self.drop_msg("unsensed-tick");
-                } else {
-                    self.command_in(now, id, tick, wire::from_wire(vel))
-                }
-            }
-            (Topic::Event(_), Body::Event { id, unix_ms, event }) => {
-                let (tokens, at) = &mut self.event_bucket[id as usize];
-                *tokens = (*tokens + (now - *at) * EVENT_RATE_PER_S).min(EVENT_BURST);
-                *at = now;
-                if *tokens < 1.0 {
-                    self.drop_msg("event-rate");
-                    return;
-                }
-                *tokens -= 1.0;
-                let t = Some(self.world.time());
-                self.record(EventRecord { t, unix_ms, source: Source::Agent, id: Some(id), event });
-            }
-            (Topic::Stats(_), Body::Stats { id, counters, dropped_by_reason }) => {
-                self.stats.agents.insert(id, counters);
-                if dropped_by_reason.is_empty() {
-                    self.stats.agents_dropped_by_reason.remove(&id);
-                } else {
-                    self.stats.agents_dropped_by_reason.insert(id, dropped_by_reason);
-                }
-            }
-            (Topic::Target, Body::Retarget { nonce, goal }) => {
-                self.stats.counters.received += 1;
-                // The wire checked the numbers; the dimension is the mission's.
-                let flat = goal.centroid[2] == 0.0 && goal.axis == [0.0, 0.0, 1.0];
-                if self.mission.dim == mission::Dim::D2 && !flat {
-                    self.drop_msg("target-not-planar");
-                } else if self.phase == Phase::Done {
-                    self.drop_msg("target-after-end");
-                } else if let Some(a) =
-                    self.announced.iter().find(|a| matches!(a, Body::Retargeted { nonce: n, .. } if *n == nonce))
-                {
-                    // The operator asks again (it had not heard us yet): the same answer, not a
-                    // second retarget.
-                    let body = a.clone();
-                    self.transmits.push_back(Transmit { topic: Topic::TargetNow, body });
-                } else if self.reach.requested() != Some(nonce) {
-                    tracing::info!(nonce, ?goal, "retarget requested");
-                    self.reach.request(nonce, goal.spec());
-                }
-            }
-            _ => self.drop_msg("wrong-body-for-key"),
-        }
-    }
-
-    fn token(&mut self, now: f64, id: u32, up: bool) {
-        let changed = if up { self.alive.insert(id) } else { self.alive.remove(&id) };
-        if changed {
-            self.event(now, Some(id), if up { Event::AgentUp {} } else { Event::AgentDown {} });
-        }
-    }
-
-    fn drop_msg(&mut self, reason: &str) {
-        self.stats.counters.dropped += 1;
-        *self.stats.dropped_by_reason.entry(reason.to_string()).or_default() += 1;
-    }
-
-    /// A command arrived from robot `id`: through the emulated link (loss, delay).
-    fn command_in(&mut self, now: f64, id: u32, tick: u64, vel: Vec3) {
-        self.stats.counters.received += 1;
-        match self.link.draw_s(&mut self.net_rng) {
-            None => self.drop_msg("emulated-loss"),
-            Some(d) if d > 0.0 => {
-                self.stats.counters.delayed += 1;
-                self.delayed_cmds.push(now + d, (id, tick, vel));
-            }
-            Some(_) => self.apply_command(now, id, tick, vel),
-        }
-    }
-
-    fn apply_command(&mut self, now: f64, id: u32, tick: u64, vel: Vec3) {
-        let i = id as usize;
-        if self.cmds[i].is_some_and(|c| c.tick > tick) {
-            return; // overtaken by a newer command
-        }
-        self.cmds[i] = Some(Cmd { tick, vel, at: now });
-        if let Some(&(_, at)) = self.sent_at[i].iter().find(|(t, _)| *t == tick) {
-            if self.latency.len() < LATENCY_CAP {
-                self.latency.push(now - at);
-            }
-        }
     }
 
     // ---- the loop
