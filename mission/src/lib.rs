@@ -25,6 +25,7 @@ pub mod link;
 pub mod node;
 pub mod rng;
 pub mod spec;
+pub mod unicycle;
 pub mod wire;
 
 pub use law::{Controller, Dim, Formation, Gains, Law, Metrics, Snapshot, Target, Vec3};

@@ -86,7 +86,8 @@ impl Simulation {
         }
     }
 
-    fn world(&self) -> &World {
+    /// The world model being stepped (its positions, the unicycles' headings).
+    pub fn world(&self) -> &World {
         match &self.engine {
             Engine::Closed(c) => &c.world,
             Engine::Team { team, .. } => team.world().world(),

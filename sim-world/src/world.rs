@@ -5,6 +5,7 @@
 
 use mission::law::Vec3;
 use mission::rng::{stream, Rng};
+use mission::unicycle::Unicycle;
 use mission::Mission;
 use serde::{Deserialize, Serialize};
 
@@ -41,6 +42,10 @@ pub struct World {
     /// The mission's elastic object, stepped after the robots every tick (its grasped
     /// particles follow their robots).
     object: Option<ElasticObject>,
+    /// Differential-drive robots (`kinematics = "unicycle"`): `q` holds their look-ahead
+    /// points, `headings` their θ_i.
+    unicycle: Option<Unicycle>,
+    headings: Vec<f64>,
 }
 
 /// The world's state in a checkpoint (per-robot parameters follow from the seed).
@@ -52,6 +57,9 @@ pub struct WorldState {
     /// The elastic object's particle positions and velocities, if the mission has one.
     #[serde(default)]
     pub object: Option<ObjectState>,
+    /// The unicycles' headings (rad), if the robots are unicycles.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub headings: Vec<f64>,
 }
 
 /// The elastic object's state in a checkpoint.
@@ -80,9 +88,16 @@ impl World {
             k: 0,
             dt: mission.dt(),
             substeps,
-            exact: substeps == 1 && w.is_physically_ideal(),
+            exact: substeps == 1 && w.is_physically_ideal() && w.unicycle.is_none(),
             object: mission.object.as_ref().map(|o| ElasticObject::from_spec(o, &mission.start)),
+            unicycle: w.unicycle,
+            headings: mission.start_headings.clone(),
         }
+    }
+
+    /// The unicycles' headings θ_i (rad); empty for holonomic robots.
+    pub fn headings(&self) -> &[f64] {
+        &self.headings
     }
 
     /// True positions Q_k.
@@ -140,6 +155,16 @@ impl World {
             for (q, ui) in self.q.iter_mut().zip(u) {
                 *q += *ui * self.dt;
             }
+        } else if let Some(uni) = self.unicycle {
+            // The perturbed point velocity, through the unicycle: v and ω held over each
+            // physics step (issue 22; `mission::unicycle`).
+            let h = self.dt / self.substeps as f64;
+            for _ in 0..self.substeps {
+                for (i, ((q, th), ui)) in self.q.iter_mut().zip(self.headings.iter_mut()).zip(u).enumerate() {
+                    let wanted = self.physics.velocity(i, *ui, &mut self.motion_rng);
+                    (*q, *th) = uni.step(*q, *th, uni.command(wanted, *th), h);
+                }
+            }
         } else {
             let h = self.dt / self.substeps as f64;
             for _ in 0..self.substeps {
@@ -164,6 +189,7 @@ impl World {
                 x: o.positions().iter().map(|p| mission::wire::to_wire(*p)).collect(),
                 v: o.velocities().iter().map(|p| mission::wire::to_wire(*p)).collect(),
             }),
+            headings: self.headings.clone(),
         }
     }
 
@@ -172,6 +198,7 @@ impl World {
         self.k = s.k;
         self.q = s.q.iter().map(|p| mission::wire::from_wire(*p)).collect();
         self.motion_rng = s.motion_rng.clone();
+        self.headings = s.headings.clone();
         if let (Some(obj), Some(ObjectState { x, v })) = (self.object.as_mut(), &s.object) {
             let x: Vec<Vec3> = x.iter().map(|p| mission::wire::from_wire(*p)).collect();
             let v: Vec<Vec3> = v.iter().map(|p| mission::wire::from_wire(*p)).collect();
@@ -187,6 +214,13 @@ impl World {
         }
         if s.q.iter().flatten().any(|x| !x.is_finite()) {
             return no("it holds a non-finite position".into());
+        }
+        if s.headings.len() != self.headings.len() || s.headings.iter().any(|x| !x.is_finite()) {
+            return no(format!(
+                "it has {} headings, the mission's unicycles {}",
+                s.headings.len(),
+                self.headings.len()
+            ));
         }
         match (&self.object, &s.object) {
             (Some(obj), Some(o)) if o.x.len() != obj.positions().len() || o.v.len() != o.x.len() => {

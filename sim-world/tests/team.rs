@@ -436,3 +436,33 @@ fn full_prediction_in_lockstep_is_still_exactly_the_closed_form() {
         sim.step();
     }
 }
+
+/// Issue 22: unicycles. The shipped hexagon of differential-drive robots (TurtleBot limits,
+/// every robot starting turned away) reaches its target; and the nodes in lockstep step the
+/// same unicycles as the closed form, bit for bit — one integrator (`World::step`), whichever
+/// runner.
+#[test]
+fn unicycles_reach_the_hexagon_and_lockstep_steps_them_exactly_as_the_closed_form() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../missions/hexagon-unicycle.toml");
+    let m = Mission::load(&path).unwrap();
+    assert!(m.world.unicycle.is_some() && m.start_headings.len() == 6);
+    let s = sim_world::simulate(&m, None).unwrap();
+    assert!(s.converged, "the unicycle hexagon: {:?}", s.final_errors);
+    let short = Mission { world: mission::WorldSpec { duration_s: 2.0, ..m.world.clone() }, ..m.clone() };
+    let mut team = Team::with_bus_delay(&short, true, 0.003, 0.002, 1).unwrap();
+    let mut sim = Simulation::closed_form(&short);
+    for k in 0..=short.steps() {
+        assert_eq!(team.world().world().positions(), sim.positions(), "positions differ at step {k}");
+        assert_eq!(team.world().world().headings(), sim.world().headings(), "headings differ at step {k}");
+        while team.poll_output().is_some() {}
+        if k == short.steps() {
+            break;
+        }
+        assert!(team.step(), "lockstep stalled at tick {k}");
+        sim.step();
+    }
+    // The robots turned: a unicycle cannot move sideways.
+    let turned =
+        sim.world().headings().iter().zip(&short.start_headings).filter(|(a, b)| (*a - *b).abs() > 0.1).count();
+    assert!(turned >= 3, "{:?}", sim.world().headings());
+}

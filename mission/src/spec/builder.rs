@@ -184,8 +184,8 @@ impl MissionBuilder {
         }
         let row = |p: &Vec3| raw_point(self.dim, p);
         let raw = RawMission {
-            shape: RawPoints { points: self.shape.iter().map(row).collect() },
-            start: self.start.as_ref().map(|ps| RawPoints { points: ps.iter().map(row).collect() }),
+            shape: RawPoints { points: self.shape.iter().map(row).collect(), headings_deg: None },
+            start: self.start.as_ref().map(|ps| RawPoints { points: ps.iter().map(row).collect(), headings_deg: None }),
             target: self
                 .targets
                 .iter()

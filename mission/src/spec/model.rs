@@ -5,6 +5,7 @@
 use super::fault::FaultSpec;
 use super::object::ObjectSpec;
 use crate::law::{Controller, Dim, Formation, Law, Target, Vec3};
+use crate::unicycle::Unicycle;
 
 /// Tolerances that decide when a target is reached, each relative to the target's size
 /// (s_d ρ, ρ = √(c_s/N) the shape's RMS radius) except the rotation.
@@ -72,6 +73,9 @@ pub struct WorldSpec {
     /// A robot whose last command is older than this (ms) is stopped. Default: 5 control
     /// periods, at least 100 ms.
     pub watchdog_ms: Option<f64>,
+    /// `kinematics = "unicycle"` (2D): differential-drive robots whose look-ahead points the
+    /// law drives ([`crate::unicycle`]); `None`: holonomic, q̇_i = u_i (the default).
+    pub unicycle: Option<Unicycle>,
 }
 
 impl Default for WorldSpec {
@@ -91,6 +95,7 @@ impl Default for WorldSpec {
             jitter_ms: 0.0,
             dropout: 0.0,
             watchdog_ms: None,
+            unicycle: None,
         }
     }
 }
@@ -175,8 +180,11 @@ pub struct Mission {
     pub dim: Dim,
     /// C: robot i's desired shape point (z = 0 in 2D).
     pub shape: Vec<Vec3>,
-    /// Q(0) for simulated worlds.
+    /// Q(0) for simulated worlds (with unicycles, the look-ahead points).
     pub start: Vec<Vec3>,
+    /// The unicycles' initial headings θ_i(0), radians (`[start] headings_deg`); empty for
+    /// holonomic robots, zeros when not given.
+    pub start_headings: Vec<f64>,
     pub targets: Vec<TargetSpec>,
     pub controller: Controller,
     /// What the agents predict (`[control] predict`); none by default.

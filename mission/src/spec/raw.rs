@@ -24,11 +24,15 @@ impl Mission {
     /// The validated mission back in the file's raw shape, every key written out.
     fn to_raw(&self) -> RawMission {
         let row = |p: &Vec3| raw_point(self.dim, p);
-        let rows = |ps: &[Vec3]| RawPoints { points: ps.iter().map(row).collect() };
+        let rows = |ps: &[Vec3]| RawPoints { points: ps.iter().map(row).collect(), headings_deg: None };
         RawMission {
             name: self.name.clone(),
             shape: rows(&self.shape),
-            start: Some(rows(&self.start)),
+            start: Some(RawPoints {
+                headings_deg: (!self.start_headings.is_empty())
+                    .then(|| self.start_headings.iter().map(|t| t.to_degrees()).collect()),
+                ..rows(&self.start)
+            }),
             target: self
                 .targets
                 .iter()
@@ -112,6 +116,8 @@ pub(super) struct RawFault {
 #[serde(deny_unknown_fields)]
 pub(super) struct RawPoints {
     pub(super) points: Vec<Vec<f64>>,
+    /// `[start]` only, unicycles only: θ_i(0) in degrees.
+    pub(super) headings_deg: Option<Vec<f64>>,
 }
 
 #[derive(Deserialize, Serialize)]
@@ -177,6 +183,10 @@ pub(super) struct RawWorld {
     pub(super) jitter_ms: Option<f64>,
     pub(super) dropout: Option<f64>,
     pub(super) watchdog_ms: Option<f64>,
+    pub(super) kinematics: Option<String>,
+    pub(super) lookahead_m: Option<f64>,
+    pub(super) max_linear_mps: Option<f64>,
+    pub(super) max_angular_rps: Option<f64>,
 }
 
 /// A point as a file row: two coordinates in 2D, three in 3D.
@@ -228,6 +238,10 @@ pub(super) fn raw_world(w: &WorldSpec) -> RawWorld {
         jitter_ms: Some(w.jitter_ms),
         dropout: Some(w.dropout),
         watchdog_ms: w.watchdog_ms,
+        kinematics: w.unicycle.map(|_| "unicycle".to_string()),
+        lookahead_m: w.unicycle.map(|u| u.lookahead_m),
+        max_linear_mps: w.unicycle.and_then(|u| u.max_linear_mps),
+        max_angular_rps: w.unicycle.and_then(|u| u.max_angular_rps),
     }
 }
 

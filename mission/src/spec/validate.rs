@@ -9,6 +9,7 @@ use super::model::{Mission, Predict, Prediction, Retarget, TargetSpec, Tolerance
 use super::object::validate_object;
 use super::raw::{RawMission, RawWorld};
 use crate::law::{Controller, Dim, Formation, Gains, Law, ShapeError, Target, Vec3};
+use crate::unicycle::Unicycle;
 
 pub(super) fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
     let cx = Ctx { file };
@@ -128,6 +129,31 @@ pub(super) fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError
         Some(w) => validate_world(&cx, w)?,
         None => WorldSpec::default(),
     };
+    if world.unicycle.is_some() && dim != Dim::D2 {
+        return Err(cx.err("world.kinematics", "unicycles drive in the plane: the shape must be 2D"));
+    }
+    if raw.shape.headings_deg.is_some() {
+        return Err(cx.err("shape.headings_deg", "headings are the robots' start, in [start]"));
+    }
+    let start_headings = match (raw.start.as_ref().and_then(|s| s.headings_deg.as_ref()), world.unicycle) {
+        (Some(_), None) => {
+            return Err(cx.err("start.headings_deg", "applies to [world] kinematics = \"unicycle\" only"))
+        }
+        (Some(h), Some(_)) => {
+            if h.len() != shape.len() {
+                return Err(cx.err(
+                    "start.headings_deg",
+                    format!("has {} headings but shape.points has {} robots", h.len(), shape.len()),
+                ));
+            }
+            if let Some(k) = h.iter().position(|x| !x.is_finite() || x.abs() > 360.0) {
+                return Err(cx.err(format!("start.headings_deg[{k}]"), format!("must be in [−360, 360], got {}", h[k])));
+            }
+            h.iter().map(|d| d.to_radians()).collect()
+        }
+        (None, Some(_)) => vec![0.0; shape.len()],
+        (None, None) => Vec::new(),
+    };
 
     let object = raw.object.as_ref().map(|o| validate_object(&cx, o, dim, &start)).transpose()?;
     let mut faults = Vec::with_capacity(raw.fault.len());
@@ -165,6 +191,7 @@ pub(super) fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError
         dim,
         shape,
         start,
+        start_headings,
         targets,
         controller: Controller { law, gains },
         prediction,
@@ -355,8 +382,38 @@ pub(super) fn validate_world(cx: &Ctx<'_>, w: &RawWorld) -> Result<WorldSpec, Sp
         jitter_ms: nonneg("jitter_ms", w.jitter_ms, 0.0)?,
         dropout: frac("dropout", w.dropout)?,
         watchdog_ms: opt_pos("watchdog_ms", w.watchdog_ms)?,
+        unicycle: validate_kinematics(cx, w)?,
     })
 }
+
+/// `kinematics` and the unicycle's keys, which mean nothing for holonomic robots.
+fn validate_kinematics(cx: &Ctx<'_>, w: &RawWorld) -> Result<Option<Unicycle>, SpecError> {
+    let unicycle_keys =
+        [("lookahead_m", w.lookahead_m), ("max_linear_mps", w.max_linear_mps), ("max_angular_rps", w.max_angular_rps)];
+    match w.kinematics.as_deref() {
+        None | Some("holonomic") => {
+            if let Some((name, _)) = unicycle_keys.iter().find(|(_, v)| v.is_some()) {
+                return Err(cx.err(format!("world.{name}"), "applies to kinematics = \"unicycle\" only"));
+            }
+            Ok(None)
+        }
+        Some("unicycle") => {
+            let opt = |name: &str, v: Option<f64>| v.map(|x| cx.positive(&format!("world.{name}"), x)).transpose();
+            Ok(Some(Unicycle {
+                lookahead_m: cx.positive("world.lookahead_m", w.lookahead_m.unwrap_or(DEFAULT_LOOKAHEAD_M))?,
+                max_linear_mps: opt("max_linear_mps", w.max_linear_mps)?,
+                max_angular_rps: opt("max_angular_rps", w.max_angular_rps)?,
+            }))
+        }
+        Some(other) => {
+            Err(cx.err("world.kinematics", format!("unknown kinematics {other:?}; expected holonomic or unicycle")))
+        }
+    }
+}
+
+/// The look-ahead distance when none is given (m): the Robotarium's default order of
+/// magnitude for a robot a few decimetres across.
+const DEFAULT_LOOKAHEAD_M: f64 = 0.1;
 
 /// Team names become Zenoh key segments: keep them to a safe alphabet.
 pub fn validate_team_name(name: &str) -> Result<(), String> {

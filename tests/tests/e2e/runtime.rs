@@ -228,6 +228,17 @@ fn lockstep_equals_simulate_sheet_with_its_elastic_object() {
     lockstep_equals_simulate("sheet.toml", "ls-sheet");
 }
 
+/// Issue 22: differential-drive robots step through one integrator in every runner — the
+/// world process in lockstep equals `mission simulate` for the unicycle hexagon.
+#[test]
+fn lockstep_equals_simulate_with_unicycles() {
+    lockstep_equals_simulate_in(
+        "hexagon-unicycle.toml",
+        "lock-unicycle",
+        "duration_s = 3.0\nkinematics = \"unicycle\"\nlookahead_m = 0.1\nmax_linear_mps = 0.22\nmax_angular_rps = 2.84",
+    );
+}
+
 #[test]
 fn lockstep_equals_simulate_fingertips_3d() {
     lockstep_equals_simulate("fingertips-3d-similarity.toml", "ls-finger");
