@@ -22,6 +22,7 @@ pub mod polygon;
 pub mod run;
 mod sheet;
 mod stability;
+mod unicycle;
 
 /// Which experiment to run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -40,13 +41,15 @@ pub enum Name {
     Network,
     /// Beyond the paper: the stability map, delay × dropout × the agents' prediction.
     Stability,
+    /// Beyond the paper: the hexagon by holonomic and by differential-drive robots.
+    Unicycle,
     /// All of the above, in order.
     All,
 }
 
 impl Name {
     /// Every name, `all` last: the values a command line offers.
-    pub const ALL: [Name; 8] = [
+    pub const ALL: [Name; 9] = [
         Name::LargeDeformation,
         Name::Sheet,
         Name::Bar,
@@ -54,11 +57,12 @@ impl Name {
         Name::DirectionErrors,
         Name::Network,
         Name::Stability,
+        Name::Unicycle,
         Name::All,
     ];
 
     /// Every single experiment, in the order `all` runs them.
-    pub const EACH: [Name; 7] = [
+    pub const EACH: [Name; 8] = [
         Name::LargeDeformation,
         Name::Sheet,
         Name::Bar,
@@ -66,6 +70,7 @@ impl Name {
         Name::DirectionErrors,
         Name::Network,
         Name::Stability,
+        Name::Unicycle,
     ];
 
     /// The directory name (the CLI spelling).
@@ -78,6 +83,7 @@ impl Name {
             Name::DirectionErrors => "direction-errors",
             Name::Network => "network",
             Name::Stability => "stability",
+            Name::Unicycle => "unicycle",
             Name::All => "all",
         }
     }
@@ -94,6 +100,7 @@ impl Name {
             Name::DirectionErrors => "Sec. V-E: commands rotated by random angles up to 0°–120°",
             Name::Network => "Beyond the paper: message delay and dropout swept for the hexagon and the sheet",
             Name::Stability => "Beyond the paper: the stability map, delay × dropout × prediction, against a·τ = π/2",
+            Name::Unicycle => "Beyond the paper: the hexagon by holonomic and by differential-drive robots",
             Name::All => "All of the above, in order",
         }
     }
@@ -236,6 +243,7 @@ fn run_one(name: Name, opts: &Options, dir: &Path) -> Result<Vec<String>, Experi
         Name::DirectionErrors => direction::run(opts, dir)?.summary(),
         Name::Network => network::run(opts, dir)?.summary(),
         Name::Stability => stability::run(opts, dir)?.summary(),
+        Name::Unicycle => unicycle::run(opts, dir)?.summary(),
         Name::All => unreachable!("expanded by run"),
     })
 }
