@@ -6,7 +6,6 @@
 
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::time::Duration;
 
 use serde::Serialize;
 
@@ -138,7 +137,7 @@ pub fn strace_counts(pid: u32, secs: f64, out: &Path) -> Option<(u64, Vec<(Strin
     if !(status.success() || status.code() == Some(124)) {
         return None;
     }
-    std::thread::sleep(Duration::from_millis(100));
+    // strace writes its table as it detaches, before it exits: timeout has waited for that.
     parse_strace_c(&std::fs::read_to_string(out).ok()?)
 }
 
