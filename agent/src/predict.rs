@@ -85,6 +85,10 @@ impl Predictor {
     /// The world's sensing of tick `tick` said it held our command of tick `held` (`None`:
     /// none of ours yet).
     pub fn sensed(&mut self, tick: u64, held: Option<u64>) {
+        // Off the control tick's path when nothing is predicted.
+        if self.cfg.mode == Predict::None {
+            return;
+        }
         let Some(h) = held.filter(|&h| h < tick) else { return };
         if self.loops.len() == LOOP_WINDOW {
             self.loops.pop_front();

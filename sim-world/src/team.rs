@@ -497,21 +497,7 @@ impl Team {
             self.world.handle(self.now, Input::Liveliness { key: &key, up });
             self.after_world();
         }
-        for j in 0..self.agents.len() as u32 {
-            if j == i {
-                continue;
-            }
-            match &mut self.agents[j as usize] {
-                Slot::Running(a) => {
-                    a.handle(self.now, Input::Liveliness { key: &key, up });
-                    self.after_agent(j);
-                }
-                // A frozen process learns of the token when it thaws; what it does with it is
-                // sent then (its transmits wait in its queue until `cont`).
-                Slot::Stopped(a, _) => a.handle(self.now, Input::Liveliness { key: &key, up }),
-                Slot::Dead => {}
-            }
-        }
+        self.tell_agents(&key, up, Some(i));
     }
 
     /// Applies the faults the world handed out, in order, each after what the last caused.
@@ -592,13 +578,23 @@ impl Team {
     /// The world's token appeared or vanished, for every agent.
     fn world_token(&mut self, up: bool) {
         let key = self.keys.alive_world("sim-world");
+        self.tell_agents(&key, up, None);
+    }
+
+    /// A liveliness change on `key`, for every agent but `except`. A frozen process learns of
+    /// it when it thaws; what it does with it is sent then (its transmits wait in its queue
+    /// until `cont`).
+    fn tell_agents(&mut self, key: &str, up: bool, except: Option<u32>) {
         for j in 0..self.agents.len() as u32 {
+            if Some(j) == except {
+                continue;
+            }
             match &mut self.agents[j as usize] {
                 Slot::Running(a) => {
-                    a.handle(self.now, Input::Liveliness { key: &key, up });
+                    a.handle(self.now, Input::Liveliness { key, up });
                     self.after_agent(j);
                 }
-                Slot::Stopped(a, _) => a.handle(self.now, Input::Liveliness { key: &key, up }),
+                Slot::Stopped(a, _) => a.handle(self.now, Input::Liveliness { key, up }),
                 Slot::Dead => {}
             }
         }

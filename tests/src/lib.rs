@@ -338,3 +338,22 @@ pub fn consecutive_ports(count: u16) -> u16 {
     }
     panic!("no {count} consecutive free loopback ports");
 }
+
+/// A run's `events.jsonl` through the records reader (none if there is no file; a torn last
+/// line is left out, as the reader leaves it).
+pub fn events(out: &Path) -> Vec<mission::event::EventRecord> {
+    let path = out.join(sim_world::record::EVENTS);
+    let e = sim_world::records::Events::read(&path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    e.records().cloned().collect()
+}
+
+/// Membership as each agent saw it: agent id → the member lists it computed with, in order.
+pub fn memberships(events: &[mission::event::EventRecord]) -> std::collections::BTreeMap<u32, Vec<Vec<u32>>> {
+    let mut m: std::collections::BTreeMap<u32, Vec<Vec<u32>>> = Default::default();
+    for e in events {
+        if let (Some(id), mission::event::Event::Membership { members, .. }) = (e.id, &e.event) {
+            m.entry(id).or_default().push(members.clone());
+        }
+    }
+    m
+}

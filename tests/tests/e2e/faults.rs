@@ -2,29 +2,12 @@
 //! processes in lockstep is applied whole, each fault at its simulated time, and gives the
 //! same membership events, agent by agent, as the same schedule in `mission simulate`.
 
-use std::collections::BTreeMap;
-use std::path::Path;
 use std::time::Duration;
 
 use deformo_tests::*;
 use mission::event::{Event, EventRecord};
 use mission::FaultAction;
 use sim_world::faults::{draw_schedule, Draw};
-
-fn events(out: &Path) -> Vec<EventRecord> {
-    EventRecord::parse_lines(&std::fs::read_to_string(out.join("events.jsonl")).unwrap_or_default()).0
-}
-
-/// Agent id → the member lists it computed with, in order.
-fn memberships(evs: &[EventRecord]) -> BTreeMap<u32, Vec<Vec<u32>>> {
-    let mut m: BTreeMap<u32, Vec<Vec<u32>>> = BTreeMap::new();
-    for e in evs {
-        if let (Some(id), Event::Membership { members, .. }) = (e.id, &e.event) {
-            m.entry(id).or_default().push(members.clone());
-        }
-    }
-    m
-}
 
 /// Each fault's (kind, robot, at_s, t applied), in the order recorded.
 fn faults(evs: &[EventRecord]) -> Vec<(String, Option<u32>, f64, Option<f64>)> {

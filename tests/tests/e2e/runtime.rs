@@ -172,19 +172,6 @@ fn lockstep_refuses_emulated_delay_and_dropout_with_exit_2() {
     assert_eq!(st.code(), Some(2), "{out}");
 }
 
-/// Membership as each agent saw it: agent id → the member lists it computed with, in order.
-fn memberships(events: &Path) -> std::collections::BTreeMap<u32, Vec<Vec<u32>>> {
-    let text = std::fs::read_to_string(events).unwrap_or_default();
-    let (events, _) = mission::event::EventRecord::parse_lines(&text);
-    let mut m: std::collections::BTreeMap<u32, Vec<Vec<u32>>> = Default::default();
-    for e in events {
-        if let (Some(id), mission::event::Event::Membership { members, .. }) = (e.id, e.event) {
-            m.entry(id).or_default().push(members);
-        }
-    }
-    m
-}
-
 /// A fault schedule tried in `mission simulate` gives the same membership changes, agent by
 /// agent, as the same schedule on real processes in lockstep.
 #[test]
@@ -217,7 +204,7 @@ fn a_kill_and_restart_schedule_gives_the_same_membership_events_in_simulate_and_
     ];
     let (st, out) = run_to_end("run", &bin("mission"), &args, &dir, Duration::from_secs(180));
     assert!(st.code().is_some(), "mission run crashed: {out}");
-    let (a, b) = (memberships(&sim_out.join("events.jsonl")), memberships(&run_out.join("events.jsonl")));
+    let (a, b) = (memberships(&events(&sim_out)), memberships(&events(&run_out)));
     let all: Vec<u32> = (0..6).collect();
     assert_eq!(a[&0], vec![all.clone(), vec![0, 1, 3, 4, 5], all.clone()], "simulate: {a:?}");
     assert_eq!(a, b, "membership differs: simulate {a:?}\nrun {b:?}\n{out}");
