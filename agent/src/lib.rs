@@ -6,13 +6,16 @@
 //! - [`node`]: [`AgentNode`], the whole protocol around it (decoding, emulated link, timers,
 //!   counters, events kept while the world is down), run by the `agent` binary's driver and by
 //!   the simulator's in-process network alike;
-//! - [`predict`]: the positions the law is given, predicted over the loop's delay (issue 23).
+//! - [`predict`]: the positions the law is given, predicted over the loop's delay (issue 23);
+//! - [`ros2`]: [`ros2::RobotPort`], a ROS 2 robot's topics as the node's sensing and commands,
+//!   and the dead man's switch (issue 22).
 //!
 //! The agent never sees another robot's position from the world.
 
 pub mod core;
 pub mod node;
 pub mod predict;
+pub mod ros2;
 
 pub use crate::core::{AgentConfig, AgentCore, Input, Output};
 pub use crate::node::{AgentNode, Transmit};

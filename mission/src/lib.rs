@@ -7,12 +7,13 @@
 //! - [`event`]: the typed events of a run (`events.jsonl`);
 //! - [`node`]: what the sans-I/O nodes are fed and hand back;
 //! - [`link`]: the emulated network (delay, jitter, loss) and [`rng`]: the seeded generator;
-//! - [`exit`]: the exit statuses every binary uses.
+//! - [`exit`]: the exit statuses every binary uses;
+//! - [`ros2`]: ROS 2 robots over rmw_zenoh (keys, CDR, attachment, graph tokens).
 //!
 //! This crate knows nothing of Zenoh, tokio, the command line or the wall clock; the one file
 //! it reads is a mission file ([`Mission::load`]).
 //!
-//! Its modules import only modules before them in this order (no cycle): `law`, `rng`, `keys`;
+//! Its modules import only modules before them in this order (no cycle): `law`, `rng`, `keys`, `unicycle`, `ros2`;
 //! `spec`; `exit`, `link`, `goal` (the target's wire form, private: `wire` re-exports it);
 //! `event`; `wire`; `node`.
 
@@ -24,6 +25,7 @@ pub mod law;
 pub mod link;
 pub mod node;
 pub mod rng;
+pub mod ros2;
 pub mod spec;
 pub mod unicycle;
 pub mod wire;

@@ -11,9 +11,12 @@
 //! - [`record`], [`summary`], [`rundir`]: the run's files and their typed contents;
 //!   [`records`], their one reader.
 //!
+//! - [`fleet`]: the world's robots as a ROS 2 fleet on rmw_zenoh's keys (issue 22).
+//!
 //! Only the world holds true positions; a robot's controller sees them only through sensing.
 
 pub mod faults;
+pub mod fleet;
 pub mod node;
 pub mod object;
 pub mod physics;

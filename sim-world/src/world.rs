@@ -15,6 +15,11 @@ use crate::physics::Physics;
 /// The default command watchdog: 5 control periods, but at least 100 ms (a robot on a 1 kHz
 /// loop must not be stopped by one scheduling hiccup of a shared machine).
 pub fn watchdog_s(mission: &Mission) -> f64 {
+    // A simulated ROS 2 fleet that keeps its last command, as a TurtleBot 3 does, has no
+    // watchdog: the agents' dead man's switch is what stops a robot whose agent died.
+    if mission.robots.as_ref().is_some_and(|r| r.keep_last_command) {
+        return f64::INFINITY;
+    }
     match mission.world.watchdog_ms {
         Some(ms) => ms / 1000.0,
         None => (5.0 * mission.dt()).max(0.1),

@@ -16,6 +16,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use agent::node::AgentNode;
+use agent::ros2::RobotPort;
 use agent::AgentConfig;
 use anyhow::Context;
 use clap::Parser;
@@ -122,7 +123,7 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
     };
     // The node's clock and the wall-clock time of its origin, read together: events are
     // stamped origin + node time. The session life runs on the same clock.
-    let clock = (Instant::now(), mission_net::unix_ms());
+    let clock = (Instant::now(), mission_net::unix_ms(), mission_net::unix_ns());
     let now = || clock.0.elapsed().as_secs_f64();
     let mut life = SessionLife::new(now(), !args.zenoh.listen_subnet.is_empty());
     let mut opened = session::open(&mut life, &args.zenoh, clock.0).await?;
@@ -162,7 +163,12 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
                     // lost a twin) is another robot.
                     if robot.as_ref().is_none_or(|r| lock(r).node.id() != id) {
                         let node = AgentNode::new(mission.clone(), id, cfg, now(), clock.1);
-                        robot = Some(Robot::shared(node, &team, clock.0, wake.clone()));
+                        let zid = session.zid().to_string();
+                        let port = mission
+                            .robots
+                            .as_ref()
+                            .map(|_| RobotPort::new(&mission, id, cfg.stale_after, &zid, now(), clock.2));
+                        robot = Some(Robot::shared(node, port, &team, clock.0, wake.clone()));
                     }
                     let r = robot.as_ref().expect("made above");
                     subs = Some(wiring::declare(&session, &keys, r).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?);
@@ -197,7 +203,7 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
         let why = loop {
             let due = {
                 let mut r = lock(&live);
-                let due = r.node.poll_timeout();
+                let due = r.poll_timeout();
                 r.armed = due.unwrap_or(f64::INFINITY);
                 due
             };

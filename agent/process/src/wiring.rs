@@ -5,8 +5,10 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use agent::node::{AgentNode, Input, Transmit};
+use agent::ros2::{RobotPort, RosTransmit};
 use mission::keys::Topic;
-use mission::wire;
+use mission::ros2::graph::{self, Endpoint};
+use mission::wire::{self, Body};
 use mission_net::driver::{control_publisher, declare_incoming};
 use mission_net::tls::acl_denied;
 use mission_net::Keys;
@@ -19,6 +21,10 @@ use zenoh::Wait;
 /// current session's publishers.
 pub struct Robot {
     pub node: AgentNode,
+    /// `[robots] kind = "ros2"`: the robot behind its ROS 2 topics, and the port's refusals
+    /// already handed to the node.
+    pub port: Option<RobotPort>,
+    port_dropped: std::collections::BTreeMap<&'static str, u64>,
     pubs: Option<Pubs>,
     team: String,
     clock: Instant,
@@ -36,6 +42,11 @@ struct Pubs {
     pose: Publisher<'static>,
     event: Publisher<'static>,
     stats: Publisher<'static>,
+    /// ROS 2: our robot's velocity topic, and the session for the dead man's switch's zeros on
+    /// other robots' topics (rare: put, not declared).
+    ros_cmd: Option<Publisher<'static>>,
+    session: zenoh::Session,
+    ros_keys: Option<mission::ros2::Ros2Robots>,
 }
 
 /// The subscribers and declared keys of one session (dropping them undeclares them).
@@ -49,10 +60,18 @@ pub fn lock(robot: &Mutex<Robot>) -> std::sync::MutexGuard<'_, Robot> {
 
 impl Robot {
     /// The node, shared, with nowhere to publish yet; `wake` wakes the timer loop.
-    pub fn shared(node: AgentNode, team: &str, clock: Instant, wake: Arc<tokio::sync::Notify>) -> Arc<Mutex<Robot>> {
+    pub fn shared(
+        node: AgentNode,
+        port: Option<RobotPort>,
+        team: &str,
+        clock: Instant,
+        wake: Arc<tokio::sync::Notify>,
+    ) -> Arc<Mutex<Robot>> {
         let team = team.to_string();
         Arc::new(Mutex::new(Robot {
             node,
+            port,
+            port_dropped: Default::default(),
             pubs: None,
             team,
             clock,
@@ -68,10 +87,30 @@ impl Robot {
 
     fn handle(&mut self, input: Input<'_>) {
         let now = self.now();
+        if let (Input::Liveliness { key, up }, Some(port)) = (&input, self.port.as_mut()) {
+            port.handle_liveliness(key, *up);
+        }
         self.node.handle(now, input);
         self.flush();
-        if self.node.poll_timeout().is_some_and(|t| t < self.armed) {
+        if self.poll_timeout().is_some_and(|t| t < self.armed) {
             self.wake.notify_one();
+        }
+    }
+
+    /// A sample of our robot's pose topic: the port keeps it for the next tick.
+    fn handle_pose(&mut self, payload: &[u8]) {
+        let now = self.now();
+        if let Some(port) = self.port.as_mut() {
+            port.handle_pose(now, payload);
+        }
+    }
+
+    /// When the node or the port wants to be woken (node time).
+    pub fn poll_timeout(&self) -> Option<f64> {
+        let port = self.port.as_ref().map(RobotPort::poll_timeout);
+        match (self.node.poll_timeout(), port) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
         }
     }
 
@@ -83,12 +122,32 @@ impl Robot {
             self.node.handle(now, Input::Dropped { reason: "acl", n: acl - self.acl_seen });
             self.acl_seen = acl;
         }
+        if let Some(port) = self.port.as_mut() {
+            port.handle_timeout(now);
+            let dropped: Vec<(&'static str, u64)> = port.dropped_by_reason().iter().map(|(r, n)| (*r, *n)).collect();
+            while let Some(body) = port.poll_sensing() {
+                self.node.handle(now, Input::Typed { topic: Topic::Sense(self.node.id()), body });
+            }
+            for (reason, n) in dropped {
+                let seen = self.port_dropped.entry(reason).or_default();
+                if n > *seen {
+                    self.node.handle(now, Input::Dropped { reason, n: n - *seen });
+                    *seen = n;
+                }
+            }
+        }
         self.node.handle_timeout(now);
         self.flush();
     }
 
-    /// The counters' last report, published on a clean stop.
+    /// The counters' last report, published on a clean stop; a ROS 2 robot is sent a zero
+    /// command first.
     pub fn shutdown(&mut self) {
+        let now = self.now();
+        if let Some(port) = self.port.as_mut() {
+            port.shutdown(now);
+        }
+        self.flush();
         let last = self.node.shutdown();
         self.publish(last);
     }
@@ -100,7 +159,34 @@ impl Robot {
 
     fn flush(&mut self) {
         while let Some(t) = self.node.poll_transmit() {
-            self.publish(t);
+            match (self.port.as_mut(), &t.body) {
+                // A ROS 2 robot takes the command on its own topic, through the port.
+                (Some(port), Body::Command { vel, .. }) => {
+                    let now = self.clock.elapsed().as_secs_f64();
+                    port.handle_command(now, *vel);
+                }
+                _ => self.publish(t),
+            }
+        }
+        let ros: Vec<RosTransmit> = match self.port.as_mut() {
+            Some(port) => std::iter::from_fn(|| port.poll_transmit()).collect(),
+            None => return,
+        };
+        for t in ros {
+            self.publish_ros(t);
+        }
+    }
+
+    fn publish_ros(&self, t: RosTransmit) {
+        let Some(pubs) = &self.pubs else { return };
+        let (Some(own), Some(keys)) = (&pubs.ros_cmd, &pubs.ros_keys) else { return };
+        let result = if t.robot == self.node.id() {
+            own.put(t.payload).attachment(t.attachment.to_vec()).wait()
+        } else {
+            pubs.session.put(keys.cmd_key(t.robot), t.payload).attachment(t.attachment.to_vec()).wait()
+        };
+        if let Err(e) = result {
+            tracing::warn!(robot = t.robot, error = %e, "velocity command not published");
         }
     }
 
@@ -131,8 +217,18 @@ pub async fn declare(session: &zenoh::Session, keys: &Keys, robot: &Arc<Mutex<Ro
         let r = lock(robot);
         (r.node.core().mission().n() as u32, r.node.id())
     };
+    let ros = lock(robot).node.core().mission().robots.clone();
     let peers = (0..n).filter(|&j| j != id).map(|j| keys.pose(j));
-    let incoming = declare_incoming(session, peers.chain([keys.sense(id)])).await?;
+    // A ROS 2 robot's sensing is its pose topic; the world's is `sense/<i>`.
+    let sensing = match &ros {
+        Some(r) => r.pose_key(id),
+        None => keys.sense(id),
+    };
+    let incoming = declare_incoming(session, peers.chain([sensing.clone()])).await?;
+    let ros_cmd = match &ros {
+        Some(r) => Some(control_publisher(session, r.cmd_key(id), Priority::RealTime).await?),
+        None => None,
+    };
     // The command first and at the top priority: the world waits for it; the pose broadcast
     // is for the peers' next tick.
     let pubs = Pubs {
@@ -140,6 +236,9 @@ pub async fn declare(session: &zenoh::Session, keys: &Keys, robot: &Arc<Mutex<Ro
         pose: control_publisher(session, keys.pose(id), Priority::InteractiveHigh).await?,
         event: session.declare_publisher(keys.event(id)).await?,
         stats: session.declare_publisher(keys.stats(id)).await?,
+        ros_cmd,
+        session: session.clone(),
+        ros_keys: ros.clone(),
     };
     lock(robot).pubs = Some(pubs);
 
@@ -157,7 +256,22 @@ pub async fn declare(session: &zenoh::Session, keys: &Keys, robot: &Arc<Mutex<Ro
             lock(&robot).handle(Input::Message { key: s.key_expr().as_str(), payload: &bytes });
         }
     };
-    let sense = session.declare_subscriber(keys.sense(id)).callback(on_message(robot.clone())).await?;
+    let sense = match &ros {
+        None => session.declare_subscriber(keys.sense(id)).callback(on_message(robot.clone())).await?,
+        Some(_) => {
+            let r = robot.clone();
+            session
+                .declare_subscriber(sensing)
+                .callback(move |s: zenoh::sample::Sample| {
+                    if s.payload().len() > wire::MAX_MESSAGE_BYTES {
+                        lock(&r).handle(Input::Dropped { reason: "too-large", n: 1 });
+                        return;
+                    }
+                    lock(&r).handle_pose(&s.payload().to_bytes());
+                })
+                .await?
+        }
+    };
     let poses = session
         .declare_subscriber(keys.poses())
         .allowed_origin(Locality::Remote)
@@ -172,5 +286,35 @@ pub async fn declare(session: &zenoh::Session, keys: &Keys, robot: &Arc<Mutex<Ro
             lock(&r).handle(Input::Liveliness { key: s.key_expr().as_str(), up: s.kind() == SampleKind::Put })
         })
         .await?;
-    Ok(vec![Box::new(sense), Box::new(poses), Box::new(alive), Box::new(incoming)])
+    let mut subs: Subs = vec![Box::new(sense), Box::new(poses), Box::new(alive), Box::new(incoming)];
+    if let Some(r) = &ros {
+        for token in graph_tokens(r, id, &session.zid().to_string()) {
+            subs.push(Box::new(session.liveliness().declare_token(token).await?));
+        }
+    }
+    Ok(subs)
+}
+
+/// The ROS graph's tokens of robot `id`'s agent: its node `deformo_agent` in the robot's
+/// namespace, subscribing the pose topic and publishing the velocity topic, so that
+/// `ros2 node list` and `ros2 topic info` show it.
+fn graph_tokens(r: &mission::ros2::Ros2Robots, id: u32, zid: &str) -> Vec<String> {
+    let node = graph::Node {
+        domain: r.domain_id,
+        zid: zid.into(),
+        nid: 0,
+        namespace: r.namespace_of(id),
+        name: "deformo_agent".into(),
+    };
+    vec![
+        node.token(),
+        node.endpoint(
+            Endpoint::Subscription,
+            1,
+            &r.pose_topic_of(id),
+            r.pose_type.dds(),
+            r.pose_type.hash(r.type_hash),
+        ),
+        node.endpoint(Endpoint::Publisher, 2, &r.cmd_topic_of(id), r.cmd_type.dds(), r.cmd_type.hash(r.type_hash)),
+    ]
 }

@@ -294,8 +294,13 @@ impl ZenohArgs {
     }
 }
 
-/// Milliseconds since the Unix epoch (event timestamps; the only wall-clock read of the
-/// network layer).
+/// Nanoseconds since the Unix epoch (the ROS 2 robots' clock grid and stamps; with
+/// [`unix_ms`], the only wall-clock reads of the network layer).
+pub fn unix_ns() -> i64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0)
+}
+
+/// Milliseconds since the Unix epoch (event timestamps).
 pub fn unix_ms() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0)
 }

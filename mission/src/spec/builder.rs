@@ -6,11 +6,12 @@ use super::fault::FaultSpec;
 use super::model::{Mission, Prediction, Tolerance, WorldSpec};
 use super::object::{raw_object, ObjectSpec};
 use super::raw::{
-    default_rate, raw_control, raw_fault, raw_point, raw_tolerance, raw_world, RawControl, RawMission, RawPoints,
-    RawTarget,
+    default_rate, raw_control, raw_fault, raw_point, raw_robots, raw_tolerance, raw_world, RawControl, RawMission,
+    RawPoints, RawTarget,
 };
 use super::validate::validate;
 use crate::law::{Dim, Gains, Law, Vec3};
+use crate::ros2::Ros2Robots;
 
 /// One `[[target]]` as a program writes it: the file's keys, in the file's units.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -71,6 +72,7 @@ pub struct MissionBuilder {
     world: WorldSpec,
     object: Option<ObjectSpec>,
     faults: Vec<FaultSpec>,
+    robots: Option<Ros2Robots>,
 }
 
 impl MissionBuilder {
@@ -90,7 +92,14 @@ impl MissionBuilder {
             world: WorldSpec::default(),
             object: None,
             faults: Vec::new(),
+            robots: None,
         }
+    }
+
+    /// `[robots] kind = "ros2"` with these names and types.
+    pub fn ros2_robots(mut self, robots: Ros2Robots) -> MissionBuilder {
+        self.robots = Some(robots);
+        self
     }
 
     /// C, robot i's desired shape point (`[shape] points`; z = 0 in 2D).
@@ -208,6 +217,7 @@ impl MissionBuilder {
             object: self.object.as_ref().map(raw_object),
             fault: self.faults.iter().map(raw_fault).collect(),
             retarget: Vec::new(),
+            robots: self.robots.as_ref().map(raw_robots),
             name: self.name,
         };
         validate(&file, raw)

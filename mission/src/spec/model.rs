@@ -5,6 +5,7 @@
 use super::fault::FaultSpec;
 use super::object::ObjectSpec;
 use crate::law::{Controller, Dim, Formation, Law, Target, Vec3};
+use crate::ros2::Ros2Robots;
 use crate::unicycle::Unicycle;
 
 /// Tolerances that decide when a target is reached, each relative to the target's size
@@ -201,6 +202,9 @@ pub struct Mission {
     /// target the active one, whatever the sequence of `[[target]]`s had reached — the scripted
     /// form of an operator's `mission target`.
     pub retargets: Vec<Retarget>,
+    /// `[robots] kind = "ros2"`: the agents drive ROS 2 robots over rmw_zenoh (the simulated
+    /// fleet of `sim-world`, or real ones); `None`: `sim-world`'s robots over the team's keys.
+    pub robots: Option<Ros2Robots>,
 }
 
 /// A `[[retarget]]`: `spec` becomes the active target at `at_s` simulated seconds.

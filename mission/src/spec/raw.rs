@@ -9,6 +9,7 @@ use super::fault::FaultSpec;
 use super::model::{Mission, Predict, Prediction, Tolerance, WorldSpec};
 use super::object::{raw_object, RawObject};
 use crate::law::{Dim, Gains, Law, Vec3};
+use crate::ros2::Ros2Robots;
 
 impl Mission {
     /// The mission as mission-file text that parses back to the same mission: the validated
@@ -68,6 +69,7 @@ impl Mission {
                     }
                 })
                 .collect(),
+            robots: self.robots.as_ref().map(raw_robots),
         }
     }
 }
@@ -88,6 +90,36 @@ pub(super) struct RawMission {
     pub(super) fault: Vec<RawFault>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub(super) retarget: Vec<RawRetarget>,
+    pub(super) robots: Option<RawRobots>,
+}
+
+/// `[robots]`: whose robots the agents drive (issue 22).
+#[derive(Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawRobots {
+    pub(super) kind: String,
+    pub(super) domain_id: Option<u32>,
+    pub(super) namespace: Option<String>,
+    pub(super) pose_topic: Option<String>,
+    pub(super) pose_type: Option<String>,
+    pub(super) cmd_topic: Option<String>,
+    pub(super) cmd_type: Option<String>,
+    pub(super) type_hash: Option<String>,
+    pub(super) keep_last_command: Option<bool>,
+}
+
+pub(super) fn raw_robots(r: &Ros2Robots) -> RawRobots {
+    RawRobots {
+        kind: "ros2".into(),
+        domain_id: Some(r.domain_id),
+        namespace: Some(r.namespace.clone()),
+        pose_topic: Some(r.pose_topic.clone()),
+        pose_type: Some(r.pose_type.name().into()),
+        cmd_topic: Some(r.cmd_topic.clone()),
+        cmd_type: Some(r.cmd_type.name().into()),
+        type_hash: Some(r.type_hash.name().into()),
+        keep_last_command: Some(r.keep_last_command),
+    }
 }
 
 #[derive(Deserialize, Serialize)]
@@ -266,6 +298,7 @@ mod tests {
             assert_eq!(back.world, m.world);
             assert_eq!(back.object, m.object);
             assert_eq!(back.faults, m.faults);
+            assert_eq!(back.robots, m.robots);
             assert_eq!(back.controller.gains, m.controller.gains);
             assert_eq!(back.controller.law, m.controller.law);
             assert_eq!(back.rate_hz, m.rate_hz);

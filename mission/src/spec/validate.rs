@@ -7,8 +7,9 @@ use super::fault::{unknown_fault, FaultAction, FaultKind, FaultSpec};
 use super::limits;
 use super::model::{Mission, Predict, Prediction, Retarget, TargetSpec, Tolerance, WorldSpec};
 use super::object::validate_object;
-use super::raw::{RawMission, RawWorld};
+use super::raw::{RawMission, RawRobots, RawWorld};
 use crate::law::{Controller, Dim, Formation, Gains, Law, ShapeError, Target, Vec3};
+use crate::ros2::{self, CmdType, PoseType, Ros2Robots, TypeHash};
 use crate::unicycle::Unicycle;
 
 pub(super) fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError> {
@@ -186,6 +187,22 @@ pub(super) fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError
         retargets.push(Retarget { at_s, spec });
     }
 
+    let robots = raw.robots.as_ref().map(|r| validate_robots(&cx, r)).transpose()?.flatten();
+    if robots.is_some() {
+        // The agents of ROS 2 robots hear no world: they steer to the mission's own target.
+        if targets.len() != 1 {
+            return Err(cx.err(
+                "target",
+                format!("[robots] kind = \"ros2\" needs exactly one [[target]] (got {}): no world tells the agents of the next", targets.len()),
+            ));
+        }
+        if !retargets.is_empty() {
+            return Err(
+                cx.err("retarget", "[robots] kind = \"ros2\" takes no [[retarget]]: no world tells the agents of it")
+            );
+        }
+    }
+
     let m = Mission {
         name: raw.name,
         dim,
@@ -201,6 +218,7 @@ pub(super) fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError
         object,
         faults,
         retargets,
+        robots,
     };
     check_upper_bounds(&cx, &m)?;
     Ok(m)
@@ -384,6 +402,83 @@ pub(super) fn validate_world(cx: &Ctx<'_>, w: &RawWorld) -> Result<WorldSpec, Sp
         watchdog_ms: opt_pos("watchdog_ms", w.watchdog_ms)?,
         unicycle: validate_kinematics(cx, w)?,
     })
+}
+
+/// `[robots]`: `kind = "sim"` (the default, `None`) or `"ros2"` with its names and types.
+fn validate_robots(cx: &Ctx<'_>, r: &RawRobots) -> Result<Option<Ros2Robots>, SpecError> {
+    let d = Ros2Robots::default();
+    match r.kind.as_str() {
+        "sim" => {
+            let set = [
+                ("domain_id", r.domain_id.is_some()),
+                ("namespace", r.namespace.is_some()),
+                ("pose_topic", r.pose_topic.is_some()),
+                ("pose_type", r.pose_type.is_some()),
+                ("cmd_topic", r.cmd_topic.is_some()),
+                ("cmd_type", r.cmd_type.is_some()),
+                ("type_hash", r.type_hash.is_some()),
+                ("keep_last_command", r.keep_last_command.is_some()),
+            ];
+            match set.iter().find(|(_, s)| *s) {
+                Some((name, _)) => Err(cx.err(format!("robots.{name}"), "applies to kind = \"ros2\" only")),
+                None => Ok(None),
+            }
+        }
+        "ros2" => {
+            let domain_id = r.domain_id.unwrap_or(d.domain_id);
+            if domain_id > 232 {
+                return Err(cx.err("robots.domain_id", format!("must be in 0..=232 (ROS_DOMAIN_ID), got {domain_id}")));
+            }
+            let namespace = r.namespace.clone().unwrap_or(d.namespace);
+            ros2::check_namespace_pattern(&namespace).map_err(|m| cx.err("robots.namespace", m))?;
+            let topic = |field: &str, v: &Option<String>, default: String| -> Result<String, SpecError> {
+                let t = v.clone().unwrap_or(default);
+                ros2::check_name(&t, false).map_err(|m| cx.err(format!("robots.{field}"), m))?;
+                Ok(t)
+            };
+            let pose_topic = topic("pose_topic", &r.pose_topic, d.pose_topic)?;
+            let cmd_topic = topic("cmd_topic", &r.cmd_topic, d.cmd_topic)?;
+            if pose_topic == cmd_topic {
+                return Err(cx.err("robots.cmd_topic", format!("is the pose topic too ({pose_topic:?})")));
+            }
+            let known = |names: &[&str]| names.join(", ");
+            let pose_type = match r.pose_type.as_deref() {
+                None => d.pose_type,
+                Some(n) => PoseType::from_name(n).ok_or_else(|| {
+                    let names: Vec<&str> = PoseType::ALL.iter().map(|(_, n)| *n).collect();
+                    cx.err("robots.pose_type", format!("unknown pose type {n:?}; expected one of {}", known(&names)))
+                })?,
+            };
+            let cmd_type = match r.cmd_type.as_deref() {
+                None => d.cmd_type,
+                Some(n) => CmdType::from_name(n).ok_or_else(|| {
+                    let names: Vec<&str> = CmdType::ALL.iter().map(|(_, n)| *n).collect();
+                    cx.err("robots.cmd_type", format!("unknown command type {n:?}; expected one of {}", known(&names)))
+                })?,
+            };
+            let type_hash = match r.type_hash.as_deref() {
+                None => d.type_hash,
+                Some(n) => TypeHash::from_name(n).ok_or_else(|| {
+                    cx.err(
+                        "robots.type_hash",
+                        format!("unknown type hash {n:?}; expected rihs01 (Iron and later) or humble"),
+                    )
+                })?,
+            };
+            let keep_last_command = r.keep_last_command.unwrap_or(d.keep_last_command);
+            Ok(Some(Ros2Robots {
+                domain_id,
+                namespace,
+                pose_topic,
+                pose_type,
+                cmd_topic,
+                cmd_type,
+                type_hash,
+                keep_last_command,
+            }))
+        }
+        other => Err(cx.err("robots.kind", format!("unknown kind {other:?}; expected sim or ros2"))),
+    }
 }
 
 /// `kinematics` and the unicycle's keys, which mean nothing for holonomic robots.

@@ -19,11 +19,12 @@ use mission::event::Source;
 use mission::exit::BadInput;
 use mission::keys::Topic;
 use mission::wire::{self, Body};
-use mission_net::driver::{control_publisher, deadline, declare_incoming, Inbox, Lane, Stop};
+use mission_net::driver::{control_publisher, deadline, declare_incoming, Arrival, Inbox, Lane, Stop};
 use mission_net::tls::{acl_denied, Identity, Want};
 use mission_net::{Keys, ZenohArgs};
 use mission_process::{self as process, args};
 use sim_world::faults::Stamp;
+use sim_world::fleet::Fleet;
 use sim_world::node::{Output, WorldConfig, WorldNode};
 use sim_world::rundir::RunDir;
 use sim_world::summary::Security;
@@ -151,6 +152,12 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     };
 
     let keys = Keys::new(&mission.name);
+    if mission.robots.is_some() && args.lockstep {
+        return Err(BadInput(
+            "robots.kind: a ROS 2 fleet runs on its own clock and cannot be run in lockstep (drop --lockstep)".into(),
+        )
+        .into());
+    }
     args.zenoh.secure(Want::Exactly(Identity::World), Some(&mission.name))?;
     let session = args.zenoh.open().await?;
     tracing::info!(team = %mission.name, zid = %session.zid(), "world session open");
@@ -174,6 +181,26 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     for i in 0..mission.n() as u32 {
         pubs.push(control_publisher(&session, keys.sense(i), Priority::RealTime).await.map_err(z)?);
     }
+    // `[robots] kind = "ros2"`: the robots are a ROS 2 fleet on rmw_zenoh's keys; the agents
+    // read their poses and send their velocities there, not on the team's keys.
+    let zid = session.zid().to_string();
+    let mut fleet = Fleet::new(&mission, &zid);
+    let mut fleet_pubs = Vec::new();
+    let mut fleet_tokens = Vec::new();
+    let mut fleet_dropped = std::collections::BTreeMap::<&'static str, u64>::new();
+    if let Some(f) = &fleet {
+        let cmd_keys: Vec<String> = f.cmd_keys().map(str::to_string).collect();
+        for key in cmd_keys {
+            subs.push(inbox.subscribe(&session, key, Lane::Commands, false).await.map_err(z)?);
+        }
+        let r = mission.robots.as_ref().expect("a fleet has robots");
+        for i in 0..mission.n() as u32 {
+            fleet_pubs.push(control_publisher(&session, r.pose_key(i), Priority::RealTime).await.map_err(z)?);
+        }
+        for token in f.graph_tokens(&zid, mission.n() as u32) {
+            fleet_tokens.push(session.liveliness().declare_token(token).await.map_err(z)?);
+        }
+    }
     // For observers and operators, below the control loop's priority: frames and event lines
     // may be dropped under congestion, never the loop's sensing.
     let mut side = std::collections::HashMap::new();
@@ -196,6 +223,15 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
             acl_seen = acl;
         }
         while let Some(t) = node.poll_transmit() {
+            if let (Some(f), Topic::Sense(i)) = (fleet.as_mut(), t.topic) {
+                let heading = node.world().headings().get(i as usize).copied();
+                if let Some(p) = f.pose(&t.body, heading, mission_net::unix_ns()) {
+                    if let Err(e) = fleet_pubs[i as usize].put(p.payload).attachment(p.attachment.to_vec()).await {
+                        tracing::warn!(robot = i, error = %e, "publishing a pose failed");
+                    }
+                }
+                continue;
+            }
             let publisher = match t.topic.id() {
                 Some(i) => &pubs[i as usize],
                 None => &side[&t.topic],
@@ -227,7 +263,22 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
                 for d in inbox.take_dropped() {
                     node.handle(now(), d);
                 }
-                node.handle(now(), a.input())
+                match (fleet.as_mut(), &a) {
+                    (Some(f), Arrival::Msg { key, bytes }) if f.is_cmd_key(key) => {
+                        let world = node.world();
+                        if let Some((topic, body)) = f.command(key, bytes, |i| world.headings().get(i as usize).copied()) {
+                            node.handle(now(), sim_world::node::Input::Typed { topic, body });
+                        }
+                        for (reason, n) in f.dropped_by_reason() {
+                            let seen = fleet_dropped.entry(reason).or_default();
+                            if *n > *seen {
+                                node.handle(now(), sim_world::node::Input::Dropped { reason, n: n - *seen });
+                                *seen = *n;
+                            }
+                        }
+                    }
+                    _ => node.handle(now(), a.input()),
+                }
             }
             Some(l) = async { stdin.as_mut()?.recv().await } => {
                 if let Some(stamp) = Stamp::parse_line(&l) {

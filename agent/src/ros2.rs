@@ -1,0 +1,406 @@
+//! An agent's robot behind ROS 2 topics (issue 22), sans I/O: [`RobotPort`] turns the robot's
+//! pose samples into the sensing the [`crate::AgentNode`] steers by, and the node's commands
+//! into the robot's velocity samples, each with its rmw_zenoh attachment.
+//!
+//! With no world, time is the agent's own clock: the port senses on the grid of the Unix
+//! clock's control periods, tick k = ⌊t_unix · rate_hz⌋, so that agents on one host (or on
+//! hosts whose clocks NTP keeps within a period) stamp their poses with the same ticks, as a
+//! world would. Every tick the node is given the latest pose while it is fresh; a robot whose
+//! own pose is stale gets a zero command instead, as the world's watchdog would give it, and so
+//! does a team of fewer than two live robots (the core's `TooFewLive` hold).
+//!
+//! A unicycle's pose is its axle and heading; the law steers its look-ahead point
+//! (`mission::unicycle`), so the port senses p = axle + l·(cos θ, sin θ) and maps the law's
+//! point velocity u to (v, ω) with the heading of the same pose.
+//!
+//! The dead man's switch: when a robot's agent vanishes (its liveliness token goes: a
+//! `kill -9` cannot send its own zero), the lowest-numbered live agent publishes a zero command
+//! on that robot's velocity topic every control period until an agent holds its id again. A
+//! robot whose driver keeps its last command (TurtleBot 3) then stops within a period of the
+//! token's loss.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
+
+use mission::keys::{Keys, Token, TokenTable};
+use mission::law::Vec3;
+use mission::ros2::attachment::{self, Sequence};
+use mission::ros2::{RobotPose, Ros2Robots};
+use mission::unicycle::Unicycle;
+use mission::wire::{Body, WireTarget};
+use mission::Mission;
+
+/// The epoch of a team with no world: ticks come from the Unix clock, never restart, so one
+/// epoch serves for ever. Not 0, which no world uses either.
+pub const CLOCK_EPOCH: u64 = 1;
+
+/// A velocity sample to publish: on robot `robot`'s command topic, with its attachment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RosTransmit {
+    pub robot: u32,
+    pub payload: Vec<u8>,
+    pub attachment: [u8; attachment::LEN],
+}
+
+/// One agent's ROS 2 robot.
+pub struct RobotPort {
+    id: u32,
+    robots: Ros2Robots,
+    unicycle: Option<Unicycle>,
+    goal: WireTarget,
+    rate_hz: f64,
+    stale_after: f64,
+    keys: Keys,
+    /// Node time 0 on the Unix clock (ns).
+    unix_origin_ns: i64,
+    /// The latest pose: when it came (node time), the controlled point, the heading.
+    last: Option<(f64, Vec3, f64)>,
+    /// The tick last given to the node.
+    sensed_tick: Option<u64>,
+    /// Node time of the next tick on the Unix grid.
+    next_tick: f64,
+    own: Sequence,
+    /// The dead man's switch: who holds each robot's token, which robots were seen live, and
+    /// the sequence of the zeros we publish for each.
+    tokens: TokenTable,
+    live: Vec<bool>,
+    seen: Vec<bool>,
+    switch: BTreeMap<u32, Sequence>,
+    sensing: VecDeque<Body>,
+    transmits: VecDeque<RosTransmit>,
+    dropped: BTreeMap<&'static str, u64>,
+    /// Zero commands given because our own pose was stale.
+    pub zeros_stale: u64,
+    /// Zero commands published by the switch, for robots whose agent had vanished.
+    pub zeros_switch: u64,
+}
+
+impl RobotPort {
+    /// Robot `id`'s port (the mission has `robots`), started at node time `now`, whose origin is
+    /// `unix_origin_ns` on the Unix clock; `zid` is the session's id, for the publishers' GIDs.
+    pub fn new(
+        mission: &Arc<Mission>,
+        id: u32,
+        stale_after: f64,
+        zid: &str,
+        now: f64,
+        unix_origin_ns: i64,
+    ) -> RobotPort {
+        let robots = mission.robots.clone().expect("a mission of ROS 2 robots");
+        let n = mission.n();
+        let mut port = RobotPort {
+            id,
+            robots,
+            unicycle: mission.world.unicycle,
+            goal: WireTarget::from(&mission.targets[0]),
+            rate_hz: mission.rate_hz,
+            stale_after,
+            keys: Keys::new(&mission.name),
+            unix_origin_ns,
+            last: None,
+            sensed_tick: None,
+            next_tick: now,
+            own: Sequence::new(attachment::gid(zid, id)),
+            tokens: TokenTable::default(),
+            live: vec![false; n],
+            seen: vec![false; n],
+            switch: BTreeMap::new(),
+            sensing: VecDeque::new(),
+            transmits: VecDeque::new(),
+            dropped: BTreeMap::new(),
+            zeros_stale: 0,
+            zeros_switch: 0,
+        };
+        port.live[id as usize] = true;
+        port.seen[id as usize] = true;
+        port.next_tick = port.tick_time(port.tick_at(now) + 1);
+        port
+    }
+
+    fn unix_ns(&self, now: f64) -> i64 {
+        self.unix_origin_ns + (now * 1e9) as i64
+    }
+
+    /// The Unix-grid tick at node time `now` (a millionth of a period early, so that a timer
+    /// set for a tick's time by [`RobotPort::tick_time`] is in it despite rounding).
+    fn tick_at(&self, now: f64) -> u64 {
+        (self.unix_ns(now) as f64 * 1e-9 * self.rate_hz + 1e-6).floor().max(0.0) as u64
+    }
+
+    /// Node time of tick `k`.
+    fn tick_time(&self, k: u64) -> f64 {
+        (k as f64 / self.rate_hz) - self.unix_origin_ns as f64 * 1e-9
+    }
+
+    /// The robot's pose sample, received at `now`. What does not decode is counted by reason
+    /// and dropped.
+    pub fn handle_pose(&mut self, now: f64, payload: &[u8]) {
+        match self.robots.pose_type.decode(payload) {
+            Ok(pose) => {
+                let p = self.controlled_point(&pose);
+                self.last = Some((now, p, pose.yaw));
+            }
+            Err(e) => *self.dropped.entry(e.reason()).or_default() += 1,
+        }
+    }
+
+    /// The point the law steers: a unicycle's look-ahead point, else the robot's origin.
+    fn controlled_point(&self, pose: &RobotPose) -> Vec3 {
+        match self.unicycle {
+            Some(u) => {
+                let (s, c) = pose.yaw.sin_cos();
+                Vec3::new(pose.position.x + u.lookahead_m * c, pose.position.y + u.lookahead_m * s, 0.0)
+            }
+            None => pose.position,
+        }
+    }
+
+    /// A liveliness change of the team (`alive/**`): the dead man's switch watches robots'
+    /// tokens.
+    pub fn handle_liveliness(&mut self, key: &str, up: bool) {
+        if let Some(Token::Robot { id, zid }) = self.keys.parse_token(key) {
+            if (id as usize) < self.live.len() && id != self.id {
+                if let Some(live) = self.tokens.apply(id, &zid, up) {
+                    self.live[id as usize] = live;
+                    self.seen[id as usize] |= live;
+                    if live {
+                        self.switch.remove(&id);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The node's command for our robot (`Body::Command`'s velocity): the robot's velocity
+    /// sample, or a zero while our pose is stale.
+    pub fn handle_command(&mut self, now: f64, vel: [f64; 3]) {
+        let u = Vec3::new(vel[0], vel[1], vel[2]);
+        let fresh = self.last.filter(|(at, _, _)| now - at <= self.stale_after);
+        let (linear, angular) = match (fresh, self.unicycle) {
+            (None, _) => (Vec3::zeros(), 0.0),
+            (Some((_, _, theta)), Some(uni)) => {
+                let (v, w) = uni.command(u, theta);
+                (Vec3::new(v, 0.0, 0.0), w)
+            }
+            (Some(_), None) => (u, 0.0),
+        };
+        self.push_own(now, linear, angular);
+    }
+
+    fn push_own(&mut self, now: f64, linear: Vec3, angular: f64) {
+        let ns = self.unix_ns(now);
+        let payload = self.robots.cmd_type.encode(linear, angular, ns, "base_link");
+        let attachment = self.own.next(ns);
+        self.transmits.push_back(RosTransmit { robot: self.id, payload, attachment });
+    }
+
+    /// The control tick: the node's sensing if our pose is fresh, else a zero command; and the
+    /// switch's zeros.
+    pub fn handle_timeout(&mut self, now: f64) {
+        if now < self.next_tick {
+            return;
+        }
+        let k = self.tick_at(now);
+        self.next_tick = self.tick_time(k + 1).max(now + 1e-6);
+        match self.last.filter(|(at, _, _)| now - at <= self.stale_after) {
+            Some((_, p, _)) if self.sensed_tick.is_none_or(|s| k > s) => {
+                self.sensed_tick = Some(k);
+                self.sensing.push_back(Body::Sensed {
+                    id: self.id,
+                    epoch: CLOCK_EPOCH,
+                    tick: k,
+                    t: k as f64 / self.rate_hz,
+                    pos: [p.x, p.y, p.z],
+                    target: 0,
+                    goal: self.goal,
+                    lockstep: false,
+                    members: Vec::new(),
+                    held: None,
+                });
+            }
+            Some(_) => {}
+            None => {
+                self.zeros_stale += 1;
+                self.push_own(now, Vec3::zeros(), 0.0);
+            }
+        }
+        // The switch: only the lowest-numbered live agent speaks, for every robot once seen
+        // live whose agent is gone.
+        let designated = self.live.iter().position(|&l| l) == Some(self.id as usize);
+        if designated {
+            let dead: Vec<u32> =
+                (0..self.live.len() as u32).filter(|&j| self.seen[j as usize] && !self.live[j as usize]).collect();
+            let ns = self.unix_ns(now);
+            for j in dead {
+                let payload = self.robots.cmd_type.encode(Vec3::zeros(), 0.0, ns, "base_link");
+                // One publisher GID per robot we speak for (endpoint ids past ours).
+                let seq = self
+                    .switch
+                    .entry(j)
+                    .or_insert_with(|| Sequence::new(attachment::gid("", 0x8000_0000 | (self.id << 16) | j)));
+                let attachment = seq.next(ns);
+                self.zeros_switch += 1;
+                self.transmits.push_back(RosTransmit { robot: j, payload, attachment });
+            }
+        }
+    }
+
+    /// A clean stop: one zero command for our robot.
+    pub fn shutdown(&mut self, now: f64) {
+        self.push_own(now, Vec3::zeros(), 0.0);
+    }
+
+    /// The next sensing to give the node (as `Input::Typed` on our `sense` topic).
+    pub fn poll_sensing(&mut self) -> Option<Body> {
+        self.sensing.pop_front()
+    }
+
+    /// The next velocity sample to publish.
+    pub fn poll_transmit(&mut self) -> Option<RosTransmit> {
+        self.transmits.pop_front()
+    }
+
+    /// When to call [`RobotPort::handle_timeout`] next (node time).
+    pub fn poll_timeout(&self) -> f64 {
+        self.next_tick
+    }
+
+    /// The pose samples refused, by reason.
+    pub fn dropped_by_reason(&self) -> &BTreeMap<&'static str, u64> {
+        &self.dropped
+    }
+
+    /// Robots whose agent is gone and for which the switch is speaking.
+    pub fn switched(&self) -> impl Iterator<Item = u32> + '_ {
+        self.switch.keys().copied()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mission::ros2::attachment::Attachment;
+    use mission::ros2::PoseType;
+
+    fn mission(unicycle: bool) -> Arc<Mission> {
+        let text = format!(
+            r#"
+            name = "rostest"
+            [shape]
+            points = [[0, 0], [1, 0], [0, 1]]
+            [[target]]
+            centroid = [0, 0]
+            [control]
+            law = "decoupled"
+            rate_hz = 10
+            [world]
+            {}
+            [robots]
+            kind = "ros2"
+            "#,
+            if unicycle { "kinematics = \"unicycle\"\nlookahead_m = 0.1" } else { "" }
+        );
+        Arc::new(Mission::parse("test", &text).unwrap())
+    }
+
+    fn pose(x: f64, y: f64, yaw: f64) -> Vec<u8> {
+        let p = RobotPose { position: Vec3::new(x, y, 0.0), yaw, stamp_ns: 0, linear: 0.0, angular: 0.0 };
+        PoseType::Odometry.encode(&p, 0, "odom", "base_footprint")
+    }
+
+    /// Node time 0 is Unix time 1000 s + 0.05 s: ticks of 0.1 s fall at node times 0.05, 0.15…
+    fn port(m: &Arc<Mission>, id: u32) -> RobotPort {
+        RobotPort::new(m, id, 0.25, "00ff", 0.0, 1_000_050_000_000)
+    }
+
+    #[test]
+    fn senses_the_look_ahead_point_on_the_unix_grid_and_maps_the_command() {
+        let m = mission(true);
+        let mut p = port(&m, 0);
+        assert!((p.poll_timeout() - 0.05).abs() < 1e-9, "{}", p.poll_timeout());
+        p.handle_pose(0.01, &pose(1.0, 2.0, std::f64::consts::FRAC_PI_2));
+        p.handle_timeout(0.05);
+        let Some(Body::Sensed { tick, pos, epoch, .. }) = p.poll_sensing() else { panic!("no sensing") };
+        assert_eq!((tick, epoch), (10_001, CLOCK_EPOCH));
+        assert!((pos[0] - 1.0).abs() < 1e-12 && (pos[1] - 2.1).abs() < 1e-12, "{pos:?}");
+        // u along +x at heading +y: no forward speed, a left-to-right turn ω = −u_x/l.
+        p.handle_command(0.06, [0.05, 0.0, 0.0]);
+        let t = p.poll_transmit().unwrap();
+        assert_eq!(t.robot, 0);
+        let (lin, w) = m.robots.as_ref().unwrap().cmd_type.decode(&t.payload).unwrap();
+        assert!(lin.x.abs() < 1e-12 && (w + 0.5).abs() < 1e-12, "{lin} {w}");
+        let a = Attachment::decode(&t.attachment).unwrap();
+        assert_eq!(a.sequence, 1);
+        assert_eq!(a.source_timestamp_ns, 1_000_110_000_000);
+        // The same tick is not sensed twice; the next is.
+        p.handle_timeout(0.07);
+        assert!(p.poll_sensing().is_none());
+        p.handle_timeout(p.poll_timeout());
+        assert!(matches!(p.poll_sensing(), Some(Body::Sensed { tick: 10_002, .. })));
+    }
+
+    #[test]
+    fn a_stale_pose_gets_a_zero_command_and_no_sensing() {
+        let m = mission(false);
+        let mut p = port(&m, 1);
+        p.handle_pose(0.0, &pose(1.0, 0.0, 0.0));
+        p.handle_timeout(0.05);
+        assert!(p.poll_sensing().is_some());
+        assert!(p.poll_transmit().is_none());
+        p.handle_timeout(0.35); // 0.35 s after the pose: stale
+        assert!(p.poll_sensing().is_none());
+        let t = p.poll_transmit().expect("a zero");
+        assert_eq!(m.robots.as_ref().unwrap().cmd_type.decode(&t.payload).unwrap(), (Vec3::zeros(), 0.0));
+        assert_eq!(p.zeros_stale, 1);
+        // And a command computed from an old sensing is a zero too.
+        p.handle_command(0.36, [1.0, 1.0, 0.0]);
+        let t = p.poll_transmit().unwrap();
+        assert_eq!(m.robots.as_ref().unwrap().cmd_type.decode(&t.payload).unwrap(), (Vec3::zeros(), 0.0));
+    }
+
+    #[test]
+    fn a_bad_pose_is_counted_by_reason_and_changes_nothing() {
+        let m = mission(false);
+        let mut p = port(&m, 0);
+        p.handle_pose(0.0, b"\x00\x01\x00\x00garbage");
+        p.handle_pose(0.0, b"");
+        assert_eq!(p.dropped_by_reason().get("ros2-cdr"), Some(&1));
+        assert_eq!(p.dropped_by_reason().get("ros2-encapsulation"), Some(&1));
+        p.handle_timeout(0.05);
+        assert!(p.poll_sensing().is_none(), "no pose, no sensing");
+    }
+
+    #[test]
+    fn the_lowest_live_agent_stops_a_vanished_agents_robot_until_it_is_back() {
+        let m = mission(false);
+        let keys = Keys::new("rostest");
+        let (mut a, mut b) = (port(&m, 0), port(&m, 1));
+        for p in [&mut a, &mut b] {
+            for j in 0..3 {
+                p.handle_liveliness(&keys.alive(j, &format!("z{j}")), true);
+            }
+        }
+        // Robot 2's agent is killed: only robot 0's agent (the lowest live) speaks for it.
+        a.handle_liveliness(&keys.alive(2, "z2"), false);
+        b.handle_liveliness(&keys.alive(2, "z2"), false);
+        a.handle_timeout(0.05);
+        b.handle_timeout(0.05);
+        let from_a: Vec<RosTransmit> = std::iter::from_fn(|| a.poll_transmit()).collect();
+        assert_eq!(from_a.iter().map(|t| t.robot).collect::<Vec<_>>(), vec![0, 2]); // own stale zero, robot 2's
+        assert!(std::iter::from_fn(|| b.poll_transmit()).all(|t| t.robot == 1));
+        let z = &from_a[1];
+        assert_eq!(m.robots.as_ref().unwrap().cmd_type.decode(&z.payload).unwrap(), (Vec3::zeros(), 0.0));
+        assert_eq!(Attachment::decode(&z.attachment).unwrap().sequence, 1);
+        // Robot 0's agent dies too: robot 1's takes over for both.
+        b.handle_liveliness(&keys.alive(0, "z0"), false);
+        b.handle_timeout(0.15);
+        let robots: Vec<u32> = std::iter::from_fn(|| b.poll_transmit()).map(|t| t.robot).collect();
+        assert_eq!(robots, vec![1, 0, 2]);
+        // Robot 2's agent is back: the switch leaves it alone.
+        b.handle_liveliness(&keys.alive(2, "z2b"), true);
+        b.handle_timeout(0.25);
+        let robots: Vec<u32> = std::iter::from_fn(|| b.poll_transmit()).map(|t| t.robot).collect();
+        assert_eq!(robots, vec![1, 0]);
+        assert_eq!(b.switched().collect::<Vec<_>>(), vec![0]);
+    }
+}

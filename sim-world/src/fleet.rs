@@ -1,0 +1,237 @@
+//! The simulated ROS 2 fleet (issue 22), sans I/O: the world's robots as ROS 2 robots on
+//! rmw_zenoh's keys. The world node stays the one world: [`Fleet`] only translates at its
+//! edge. Each sensing the node sends robot i becomes a sample of robot i's pose topic (a
+//! unicycle's axle, behind its sensed look-ahead point, and its heading), and each sample of
+//! robot i's velocity topic becomes the point velocity the node's `World::step` integrates: for
+//! a unicycle the inverse of the near-identity map, u = v·(cos θ, sin θ) + l·ω·(−sin θ, cos θ),
+//! which `mission::unicycle` maps back to the same (v, ω) (its limits, the robot's).
+//!
+//! A ROS 2 command names no tick: it is taken as the command of the latest tick the world
+//! sensed for that robot, as a real robot acts on its latest command.
+
+use std::collections::{BTreeMap, HashMap};
+
+use mission::keys::Topic;
+use mission::law::Vec3;
+use mission::ros2::attachment::{self, Sequence};
+use mission::ros2::graph::{self, Endpoint};
+use mission::ros2::{RobotPose, Ros2Robots};
+use mission::unicycle::Unicycle;
+use mission::wire::Body;
+use mission::Mission;
+
+/// A pose sample to publish on `key`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PoseSample {
+    pub robot: u32,
+    pub key: String,
+    pub payload: Vec<u8>,
+    pub attachment: [u8; attachment::LEN],
+}
+
+/// The fleet's side of the world's process.
+pub struct Fleet {
+    robots: Ros2Robots,
+    unicycle: Option<Unicycle>,
+    pose_keys: Vec<String>,
+    cmd_keys: HashMap<String, u32>,
+    /// The (epoch, tick) of the latest sensing of each robot.
+    sensed: Vec<Option<(u64, u64)>>,
+    seqs: Vec<Sequence>,
+    dropped: BTreeMap<&'static str, u64>,
+}
+
+impl Fleet {
+    /// The fleet of a mission with `[robots] kind = "ros2"`; `zid` is the world's session, for
+    /// the publishers' GIDs.
+    pub fn new(mission: &Mission, zid: &str) -> Option<Fleet> {
+        let robots = mission.robots.clone()?;
+        let n = mission.n() as u32;
+        Some(Fleet {
+            pose_keys: (0..n).map(|i| robots.pose_key(i)).collect(),
+            cmd_keys: (0..n).map(|i| (robots.cmd_key(i), i)).collect(),
+            sensed: vec![None; n as usize],
+            seqs: (0..n).map(|i| Sequence::new(attachment::gid(zid, 0x4000_0000 | i))).collect(),
+            unicycle: mission.world.unicycle,
+            robots,
+            dropped: BTreeMap::new(),
+        })
+    }
+
+    /// The keys the fleet's robots listen on: every robot's velocity topic.
+    pub fn cmd_keys(&self) -> impl Iterator<Item = &str> {
+        self.cmd_keys.keys().map(String::as_str)
+    }
+
+    pub fn is_cmd_key(&self, key: &str) -> bool {
+        self.cmd_keys.contains_key(key)
+    }
+
+    /// The world node's sensing of a robot (`Body::Sensed`, at heading `heading` for a unicycle)
+    /// as that robot's pose sample, stamped `unix_ns`. Anything else: `None`.
+    pub fn pose(&mut self, body: &Body, heading: Option<f64>, unix_ns: i64) -> Option<PoseSample> {
+        let Body::Sensed { id, epoch, tick, pos, .. } = body else { return None };
+        let i = *id as usize;
+        self.sensed[i] = Some((*epoch, *tick));
+        let p = Vec3::new(pos[0], pos[1], pos[2]);
+        let (position, yaw) = match (self.unicycle, heading) {
+            (Some(u), Some(theta)) => (u.axle(p, theta), theta),
+            _ => (p, 0.0),
+        };
+        let pose = RobotPose { position, yaw, stamp_ns: unix_ns, linear: 0.0, angular: 0.0 };
+        let payload = self.robots.pose_type.encode(&pose, unix_ns, "odom", "base_footprint");
+        let attachment = self.seqs[i].next(unix_ns);
+        Some(PoseSample { robot: *id, key: self.pose_keys[i].clone(), payload, attachment })
+    }
+
+    /// A sample on `key`, one of [`Fleet::cmd_keys`], as the world node's command of that robot
+    /// at heading `heading`: `None` (counted by reason) if it does not decode or the robot was
+    /// never sensed.
+    pub fn command(
+        &mut self,
+        key: &str,
+        payload: &[u8],
+        heading: impl Fn(u32) -> Option<f64>,
+    ) -> Option<(Topic, Body)> {
+        let &id = self.cmd_keys.get(key)?;
+        let (linear, w) = match self.robots.cmd_type.decode(payload) {
+            Ok(c) => c,
+            Err(e) => {
+                *self.dropped.entry(e.reason()).or_default() += 1;
+                return None;
+            }
+        };
+        let Some((epoch, tick)) = self.sensed[id as usize] else {
+            *self.dropped.entry("ros2-unsensed").or_default() += 1;
+            return None;
+        };
+        let u = match (self.unicycle, heading(id)) {
+            (Some(uni), Some(theta)) => {
+                let (s, c) = theta.sin_cos();
+                let (v, l) = (linear.x, uni.lookahead_m);
+                Vec3::new(v * c - l * w * s, v * s + l * w * c, 0.0)
+            }
+            _ => linear,
+        };
+        Some((Topic::Cmd(id), Body::Command { id, epoch, tick, vel: [u.x, u.y, u.z] }))
+    }
+
+    /// The velocity samples refused, by reason.
+    pub fn dropped_by_reason(&self) -> &BTreeMap<&'static str, u64> {
+        &self.dropped
+    }
+
+    /// The ROS graph's tokens of the fleet: a node `sim_robot` per robot, publishing its pose
+    /// and subscribing its velocity (`zid`: the world's session).
+    pub fn graph_tokens(&self, zid: &str, n: u32) -> Vec<String> {
+        let r = &self.robots;
+        let mut tokens = Vec::new();
+        for i in 0..n {
+            let nid = 3 * i;
+            let node = graph::Node {
+                domain: r.domain_id,
+                zid: zid.into(),
+                nid,
+                namespace: r.namespace_of(i),
+                name: "sim_robot".into(),
+            };
+            tokens.push(node.token());
+            let (pt, ct) = (r.pose_type, r.cmd_type);
+            tokens.push(node.endpoint(
+                Endpoint::Publisher,
+                nid + 1,
+                &r.pose_topic_of(i),
+                pt.dds(),
+                pt.hash(r.type_hash),
+            ));
+            tokens.push(node.endpoint(
+                Endpoint::Subscription,
+                nid + 2,
+                &r.cmd_topic_of(i),
+                ct.dds(),
+                ct.hash(r.type_hash),
+            ));
+        }
+        tokens
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mission::wire::WireTarget;
+
+    fn mission() -> Mission {
+        Mission::parse(
+            "test",
+            r#"
+            name = "fleet"
+            [shape]
+            points = [[0, 0], [1, 0]]
+            [[target]]
+            centroid = [0, 0]
+            [control]
+            law = "decoupled"
+            [world]
+            kinematics = "unicycle"
+            lookahead_m = 0.1
+            [robots]
+            kind = "ros2"
+            "#,
+        )
+        .unwrap()
+    }
+
+    fn sensed(id: u32, tick: u64, pos: [f64; 3]) -> Body {
+        let m = mission();
+        Body::Sensed {
+            id,
+            epoch: 9,
+            tick,
+            t: 0.0,
+            pos,
+            target: 0,
+            goal: WireTarget::from(&m.targets[0]),
+            lockstep: false,
+            members: vec![],
+            held: None,
+        }
+    }
+
+    #[test]
+    fn a_sensing_is_the_axle_behind_the_point_and_a_twist_the_point_velocity() {
+        let m = mission();
+        let mut f = Fleet::new(&m, "ab").unwrap();
+        let theta = 0.4;
+        let s = f.pose(&sensed(1, 7, [1.0, 2.0, 0.0]), Some(theta), 5).unwrap();
+        assert_eq!(s.key, m.robots.as_ref().unwrap().pose_key(1));
+        let pose = m.robots.as_ref().unwrap().pose_type.decode(&s.payload).unwrap();
+        let uni = m.world.unicycle.unwrap();
+        assert!((pose.position - uni.axle(Vec3::new(1.0, 2.0, 0.0), theta)).norm() < 1e-12);
+        assert!((pose.yaw - theta).abs() < 1e-12);
+        // What an agent would send for u, mapped back, is u again.
+        let u = Vec3::new(0.03, -0.02, 0.0);
+        let (v, w) = uni.command(u, theta);
+        let twist = m.robots.as_ref().unwrap().cmd_type.encode(Vec3::new(v, 0.0, 0.0), w, 0, "");
+        let key = m.robots.as_ref().unwrap().cmd_key(1);
+        let (topic, body) = f.command(&key, &twist, |_| Some(theta)).unwrap();
+        assert_eq!(topic, Topic::Cmd(1));
+        let Body::Command { id, epoch, tick, vel } = body else { panic!() };
+        assert_eq!((id, epoch, tick), (1, 9, 7));
+        assert!((Vec3::new(vel[0], vel[1], vel[2]) - u).norm() < 1e-15, "{vel:?}");
+    }
+
+    #[test]
+    fn what_is_not_a_command_is_counted() {
+        let m = mission();
+        let mut f = Fleet::new(&m, "ab").unwrap();
+        let key = m.robots.as_ref().unwrap().cmd_key(0);
+        let twist = m.robots.as_ref().unwrap().cmd_type.encode(Vec3::zeros(), 0.0, 0, "");
+        assert!(f.command(&key, &twist, |_| Some(0.0)).is_none(), "never sensed");
+        assert!(f.command(&key, b"junk", |_| Some(0.0)).is_none());
+        assert!(f.command("0/elsewhere", &twist, |_| Some(0.0)).is_none());
+        assert_eq!(f.dropped_by_reason().get("ros2-unsensed"), Some(&1));
+        assert_eq!(f.dropped_by_reason().get("ros2-encapsulation"), Some(&1));
+        assert_eq!(f.graph_tokens("ab", 2).len(), 6);
+    }
+}
