@@ -67,6 +67,34 @@ impl Fleet {
         self.cmd_keys.contains_key(key)
     }
 
+    /// The keys of every robot's pose topic (a recorder of real robots listens there).
+    pub fn pose_keys(&self) -> &[String] {
+        &self.pose_keys
+    }
+
+    /// A real robot's pose sample on `key`, one of [`Fleet::pose_keys`], as the recorder's
+    /// observation: (robot, controlled point, heading); `None` (counted by reason) if it does
+    /// not decode.
+    pub fn observe(&mut self, key: &str, payload: &[u8]) -> Option<(u32, Vec3, f64)> {
+        let id = self.pose_keys.iter().position(|k| k == key)? as u32;
+        match self.robots.pose_type.decode(payload) {
+            Ok(pose) => {
+                let p = match self.unicycle {
+                    Some(u) => {
+                        let (s, c) = pose.yaw.sin_cos();
+                        Vec3::new(pose.position.x + u.lookahead_m * c, pose.position.y + u.lookahead_m * s, 0.0)
+                    }
+                    None => pose.position,
+                };
+                Some((id, p, pose.yaw))
+            }
+            Err(e) => {
+                *self.dropped.entry(e.reason()).or_default() += 1;
+                None
+            }
+        }
+    }
+
     /// The world node's sensing of a robot (`Body::Sensed`, at heading `heading` for a unicycle)
     /// as that robot's pose sample, stamped `unix_ns`. Anything else: `None`.
     pub fn pose(&mut self, body: &Body, heading: Option<f64>, unix_ns: i64) -> Option<PoseSample> {
@@ -233,5 +261,26 @@ mod tests {
         assert_eq!(f.dropped_by_reason().get("ros2-unsensed"), Some(&1));
         assert_eq!(f.dropped_by_reason().get("ros2-encapsulation"), Some(&1));
         assert_eq!(f.graph_tokens("ab", 2).len(), 6);
+    }
+
+    #[test]
+    fn a_recorder_sees_the_look_ahead_point_of_a_real_robots_pose() {
+        let m = mission();
+        let mut f = Fleet::new(&m, "ab").unwrap();
+        let r = m.robots.as_ref().unwrap();
+        let pose = RobotPose {
+            position: Vec3::new(1.0, 1.0, 0.0),
+            yaw: std::f64::consts::FRAC_PI_2,
+            stamp_ns: 0,
+            linear: 0.0,
+            angular: 0.0,
+        };
+        let bytes = r.pose_type.encode(&pose, 0, "odom", "base_footprint");
+        let (i, p, th) = f.observe(&r.pose_key(1), &bytes).unwrap();
+        assert_eq!(i, 1);
+        assert!((p - Vec3::new(1.0, 1.1, 0.0)).norm() < 1e-12 && (th - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert!(f.observe(&r.pose_key(0), b"bad").is_none());
+        assert!(f.observe("0/other", &bytes).is_none());
+        assert_eq!(f.dropped_by_reason().values().sum::<u64>(), 1);
     }
 }

@@ -161,6 +161,7 @@ impl Team {
             unix_origin_ms: UNIX_ORIGIN_MS,
             frame_every_s: None,
             faults: Some(Source::Simulator),
+            observed: false,
         };
         let n = mission.n();
         let mut team = Team {

@@ -184,6 +184,20 @@ impl World {
         self.k += 1;
     }
 
+    /// A recorder's world (`WorldConfig::observed`): robot `i` was seen at `p` (a unicycle's
+    /// look-ahead point) with heading `heading`.
+    pub fn observe(&mut self, i: usize, p: Vec3, heading: f64) {
+        self.q[i] = p;
+        if let Some(h) = self.headings.get_mut(i) {
+            *h = heading;
+        }
+    }
+
+    /// A recorder's tick: time advances, the robots are where they were last observed.
+    pub fn advance(&mut self) {
+        self.k += 1;
+    }
+
     /// The state a checkpoint keeps.
     pub fn state(&self) -> WorldState {
         WorldState {

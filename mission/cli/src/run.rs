@@ -103,6 +103,29 @@ pub struct RunArgs {
     /// (as `mission export`).
     #[arg(long, value_name = "FILE")]
     pub mcap: Option<PathBuf>,
+    /// Drive real ROS 2 robots (`[robots] kind = "ros2"`; README, "Driving real ROS 2
+    /// robots"): start only the agents and a recorder, which writes the records from the
+    /// robots' own pose topics, all joining the ROS 2 network at `--ros2-router`. Without it a
+    /// ROS 2 mission's robots are sim-world's simulated fleet.
+    #[arg(long)]
+    pub real_robots: bool,
+    /// With --real-robots: the Zenoh router of the ROS 2 network (rmw_zenoh's `rmw_zenohd`,
+    /// by default on tcp/127.0.0.1:7447), as `tcp/HOST:PORT`.
+    #[arg(long, value_name = "ENDPOINT", default_value = "tcp/127.0.0.1:7447", requires = "real_robots", value_parser = parse_router)]
+    pub ros2_router: String,
+}
+
+/// `--ros2-router`: `tcp/HOST:PORT` (or `tls/`).
+fn parse_router(s: &str) -> Result<String, String> {
+    let rest = s.strip_prefix("tcp/").or_else(|| s.strip_prefix("tls/"));
+    let ok = rest
+        .and_then(|r| r.rsplit_once(':'))
+        .is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok_and(|p| p > 0));
+    if ok {
+        Ok(s.to_string())
+    } else {
+        Err(format!("{s:?} is not a Zenoh endpoint like tcp/127.0.0.1:7447"))
+    }
 }
 
 /// How `mission run` links its processes (see [`RunArgs::topology`]).
@@ -203,6 +226,9 @@ impl Launcher {
             if args.full_duration {
                 cmd.arg("--full-duration");
             }
+        }
+        if args.real_robots {
+            cmd.arg("--real-robots");
         }
         self.link(cmd.as_std_mut(), None, "world");
         cmd.args(["--status", "--supervised", "--exit-with-parent"]);
@@ -339,6 +365,18 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
     let mut all: Vec<Fault> = mission.faults.clone();
     all.extend(args.faults.iter().copied());
     sim_world::faults::schedule(all.clone(), n, mission.world.duration_s)?;
+    let file = args.file.display();
+    if mission.robots.is_some() && args.lockstep {
+        let why = "a ROS 2 fleet runs on its robots' clock and cannot be run in lockstep (drop --lockstep; `mission simulate` gives the exact run)";
+        return Err(BadInput(format!("{file}: robots.kind: {why}")).into());
+    }
+    if args.real_robots && mission.robots.is_none() {
+        return Err(BadInput(format!("{file}: robots.kind: --real-robots needs [robots] kind = \"ros2\"")).into());
+    }
+    if args.real_robots && (args.secure || args.tls.is_some() || args.topology == Topology::Mesh) {
+        let why = "--real-robots joins the robots' own router, in the open: --secure, --tls and --topology mesh do not apply (README, \"Driving real ROS 2 robots\")";
+        return Err(BadInput(why.into()).into());
+    }
     if args.lockstep && !mission.world.is_link_ideal() {
         return Err(BadInput(format!("{}: {}", args.file.display(), sim_world::node::WorldError::LockstepLink)).into());
     }
@@ -387,7 +425,10 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
         logs,
         topology: args.topology,
         auto_ids: args.auto_ids,
-        hub_ep: format!("{proto}/127.0.0.1:{}", ports[0]),
+        hub_ep: match args.real_robots {
+            true => args.ros2_router.clone(),
+            false => format!("{proto}/127.0.0.1:{}", ports[0]),
+        },
         ports,
         team: mission.name.clone(),
         starts: vec![0; n],
@@ -403,7 +444,8 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
     // The router first (everyone connects to it), then the world, so agents find it at once
     // (they would wait for it anyway).
     let mut router = match args.topology {
-        Topology::Router => Some(launch.router(&dir).await?),
+        Topology::Router if !args.real_robots => Some(launch.router(&dir).await?),
+        Topology::Router => None,
         Topology::Mesh => None,
     };
     let (mut world, l, win) = launch.world(&args, None)?;

@@ -77,6 +77,12 @@ struct Args {
     /// (`APPLIED {json}`); a lockstep tick waits for its faults; summary.json reports them.
     #[arg(long)]
     supervised: bool,
+    /// Record real ROS 2 robots instead of simulating them (`[robots] kind = "ros2"`; `mission
+    /// run --real-robots`): the positions come from the robots' own pose topics, the records
+    /// are written as for a simulated run, and nothing is sent to the robots or the agents
+    /// (they read their robots themselves).
+    #[arg(long)]
+    real_robots: bool,
     /// Exit when the process that started this one exits (used by `mission run`).
     #[arg(long)]
     exit_with_parent: bool,
@@ -135,6 +141,7 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
         unix_origin_ms: mission_net::unix_ms(),
         frame_every_s: Some(sim_world::node::FRAME_EVERY_S),
         faults: args.supervised.then_some(Source::MissionRun),
+        observed: args.real_robots,
     };
     let mut node = match &dir.checkpoint {
         Some(ck) => WorldNode::resume(mission.clone(), cfg, ck, now()),
@@ -152,6 +159,12 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     };
 
     let keys = Keys::new(&mission.name);
+    if args.real_robots && mission.robots.is_none() {
+        return Err(BadInput(
+            "--real-robots: the mission has no [robots] kind = \"ros2\": there are no real robots to record".into(),
+        )
+        .into());
+    }
     if mission.robots.is_some() && args.lockstep {
         return Err(BadInput(
             "robots.kind: a ROS 2 fleet runs on its own clock and cannot be run in lockstep (drop --lockstep)".into(),
@@ -188,7 +201,11 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     let mut fleet_pubs = Vec::new();
     let mut fleet_tokens = Vec::new();
     let mut fleet_dropped = std::collections::BTreeMap::<&'static str, u64>::new();
-    if let Some(f) = &fleet {
+    if let Some(f) = fleet.as_ref().filter(|_| args.real_robots) {
+        for key in f.pose_keys().to_vec() {
+            subs.push(inbox.subscribe(&session, key, Lane::Commands, false).await.map_err(z)?);
+        }
+    } else if let Some(f) = &fleet {
         let cmd_keys: Vec<String> = f.cmd_keys().map(str::to_string).collect();
         for key in cmd_keys {
             subs.push(inbox.subscribe(&session, key, Lane::Commands, false).await.map_err(z)?);
@@ -264,18 +281,18 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
                     node.handle(now(), d);
                 }
                 match (fleet.as_mut(), &a) {
+                    (Some(f), Arrival::Msg { key, bytes }) if args.real_robots && f.pose_keys().contains(key) => {
+                        if let Some((i, p, heading)) = f.observe(key, bytes) {
+                            node.observe(i, p, heading);
+                        }
+                        report_dropped(&mut node, f, &mut fleet_dropped, now());
+                    }
                     (Some(f), Arrival::Msg { key, bytes }) if f.is_cmd_key(key) => {
                         let world = node.world();
                         if let Some((topic, body)) = f.command(key, bytes, |i| world.headings().get(i as usize).copied()) {
                             node.handle(now(), sim_world::node::Input::Typed { topic, body });
                         }
-                        for (reason, n) in f.dropped_by_reason() {
-                            let seen = fleet_dropped.entry(reason).or_default();
-                            if *n > *seen {
-                                node.handle(now(), sim_world::node::Input::Dropped { reason, n: n - *seen });
-                                *seen = *n;
-                            }
-                        }
+                        report_dropped(&mut node, f, &mut fleet_dropped, now());
                     }
                     _ => node.handle(now(), a.input()),
                 }
@@ -292,6 +309,22 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
             }
             _ = tokio::time::sleep_until(deadline(clock, node.poll_timeout())) => node.handle_timeout(now()),
             _ = stop.wait() => node.interrupt(now()),
+        }
+    }
+}
+
+/// The fleet's refusals since the last call, handed to the node to count with its own.
+fn report_dropped(
+    node: &mut WorldNode,
+    fleet: &Fleet,
+    seen: &mut std::collections::BTreeMap<&'static str, u64>,
+    now: f64,
+) {
+    for (reason, n) in fleet.dropped_by_reason() {
+        let before = seen.entry(reason).or_default();
+        if *n > *before {
+            node.handle(now, sim_world::node::Input::Dropped { reason, n: n - *before });
+            *before = *n;
         }
     }
 }

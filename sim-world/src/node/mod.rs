@@ -83,6 +83,11 @@ pub struct WorldConfig {
     /// reported applied, [`WorldNode::fault_applied`]) and reports them in the summary.
     /// `None`: nobody does, and the world ignores the schedule.
     pub faults: Option<Source>,
+    /// A recorder of real robots (`mission run --real-robots`, issue 22): the positions are
+    /// observed ([`WorldNode::observe`], from the robots' own pose topics), not integrated, and
+    /// nothing is sensed for the agents, which read their robots themselves. The world starts
+    /// once every expected robot has an agent and has been observed.
+    pub observed: bool,
 }
 
 impl WorldConfig {
@@ -98,6 +103,7 @@ impl WorldConfig {
             unix_origin_ms,
             frame_every_s: Some(FRAME_EVERY_S),
             faults: None,
+            observed: false,
         }
     }
 }
@@ -191,6 +197,8 @@ pub struct WorldNode {
     alive: BTreeSet<u32>,
     cmds: Vec<Option<Cmd>>,
     stopped: Vec<bool>,
+    /// A recorder: which robots have been observed at least once.
+    observed: Vec<bool>,
     watchdog: f64,
     sent_at: Vec<VecDeque<(u64, f64)>>,
     latency: Vec<f64>,
@@ -254,6 +262,7 @@ impl WorldNode {
             alive: BTreeSet::new(),
             cmds: vec![None; n],
             stopped: vec![false; n],
+            observed: vec![false; n],
             watchdog: watchdog_s(&mission),
             sent_at: vec![VecDeque::new(); n],
             latency: Vec::new(),
@@ -436,7 +445,9 @@ impl WorldNode {
             self.apply_command(now, id, tick, vel);
         }
         if let Phase::Waiting { deadline } = self.phase {
-            if self.alive.len() >= self.wait_for || now >= deadline {
+            let seen = self.observed.iter().filter(|&&o| o).count();
+            let ready = self.alive.len() >= self.wait_for && (!self.cfg.observed || seen >= self.wait_for);
+            if ready || now >= deadline {
                 tracing::info!("starting with {}/{} agents live", self.alive.len(), self.mission.n());
                 self.phase = Phase::Stepping { t0: now, k0: self.k() };
                 self.stepping_at.get_or_insert(now);
@@ -576,8 +587,21 @@ impl WorldNode {
             return;
         }
         self.members = live;
+        if self.cfg.observed {
+            return;
+        }
         self.sensed = (0..self.mission.n()).map(|i| self.world.sense(i)).collect();
         self.sensing(now);
+    }
+
+    /// A recorder's observation of robot `i` (`WorldConfig::observed`): its controlled point
+    /// (a unicycle's look-ahead point) and heading, from its own pose topic. The latest one is
+    /// the position of the next sample.
+    pub fn observe(&mut self, i: u32, p: Vec3, heading: f64) {
+        if (i as usize) < self.mission.n() && self.cfg.observed {
+            self.world.observe(i as usize, p, heading);
+            self.observed[i as usize] = true;
+        }
     }
 
     /// The sensing of tick k for every robot, through the emulated link (lost ones are counted
@@ -628,6 +652,12 @@ impl WorldNode {
 
     /// Tick k ends: the watchdog, then Q_{k+1} from each robot's last command (ZOH).
     fn end_tick(&mut self, now: f64) {
+        if self.cfg.observed {
+            // The robots moved themselves: only time advances.
+            self.world.advance();
+            self.begin_tick(now);
+            return;
+        }
         let n = self.mission.n();
         let mut u = vec![Vec3::zeros(); n];
         for (i, ui) in u.iter_mut().enumerate() {

@@ -10,6 +10,7 @@ mod forgery;
 mod mcap;
 mod resilience;
 mod retarget;
+mod ros2;
 mod runtime;
 mod scale;
 mod secure;

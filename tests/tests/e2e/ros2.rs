@@ -1,0 +1,278 @@
+//! Issue 22: the team drives ROS 2 robots over rmw_zenoh, checked against peers the project did
+//! not write. `tests/peer/ros2_fleet.py` is a fleet of differential-drive robots on PyPI's
+//! `zenoh-ros2-sdk` (its own unicycle integration; every command decoded by `rosbags` and its
+//! attachment parsed from the raw sample), and `tests/peer/ros2_graph.py` reads the ROS graph
+//! from the liveliness tokens as `ros2 node list` would (the sdk's own token parser). The
+//! simulated fleet (`sim-world` playing the robots) is driven through `mission run`, and the
+//! dead man's switch stops a `kill -9`'d agent's robot that would otherwise drive on.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use std::time::Duration;
+
+use deformo_tests::*;
+use mission::event::Event;
+use mission::{FaultKind, Mission, Vec3};
+use serde_json::Value;
+
+fn python() -> &'static Path {
+    static PY: OnceLock<PathBuf> = OnceLock::new();
+    PY.get_or_init(peer_python)
+}
+
+/// `missions/turtlebots.toml` as this test's own team, on its own ROS domain.
+fn turtlebots(dir: &Path, name: &str, domain: u32, extra_robots: &str) -> (PathBuf, Mission) {
+    let text = std::fs::read_to_string(workspace().join("missions/turtlebots.toml")).expect("missions/turtlebots.toml");
+    let text = text
+        .replace("name = \"turtlebots\"", &format!("name = \"{}\"", team(name)))
+        .replace("domain_id = 0", &format!("domain_id = {domain}\n{extra_robots}"));
+    let file = dir.join("turtlebots.toml");
+    std::fs::write(&file, &text).expect("writing the mission");
+    let m = Mission::load(&file).expect("the test's mission is valid");
+    (file, m)
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// Whether the look-ahead points `q` are in the mission's target, by the world's own test.
+fn in_target(m: &Mission, q: &[Vec3]) -> bool {
+    let f = m.formation();
+    let t = &m.targets[0];
+    let metrics = f.snapshot(q, &t.target).metrics(q);
+    sim_world::reach::within(&metrics, m.n(), sim_world::reach::shape_size(&f), t, &m.reach_tolerance())
+}
+
+/// The ROS graph the independent reader sees through the router at `port`.
+fn graph(port: u16, domain: u32) -> Value {
+    let out = std::process::Command::new(python())
+        .arg(workspace().join("tests/peer/ros2_graph.py"))
+        .args(["--router", &format!("tcp/127.0.0.1:{port}"), "--domain", &domain.to_string()])
+        .output()
+        .expect("running ros2_graph.py");
+    assert!(out.status.success(), "ros2_graph.py failed: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("ros2_graph.py prints JSON")
+}
+
+fn has(list: &Value, pred: impl Fn(&Value) -> bool) -> bool {
+    list.as_array().is_some_and(|a| a.iter().any(pred))
+}
+
+#[test]
+fn the_simulated_fleet_reaches_the_hexagon_and_the_ros_graph_shows_the_agents() {
+    let dir = test_dir("ros2-sim");
+    let domain = 21;
+    let (file, m) = turtlebots(&dir, "ros2-sim", domain, "");
+    let out = dir.join("run");
+    let base = consecutive_ports(m.n() as u16 + 1);
+    let args = run_args(&file, &out, &["--base-port", &base.to_string(), "-q"]);
+    let mut run = Proc::spawn("mission run", &bin("mission"), &args, dir.join("run.log"));
+    // Once the team is moving, the graph as `ros2 node list` would show it.
+    let moving = wait_until(Duration::from_secs(60), || {
+        std::fs::read_to_string(out.join("trajectory.csv")).is_ok_and(|t| t.lines().count() > 10 * m.n())
+    });
+    assert!(moving, "the team never started:\n{}", run.output());
+    let g = graph(base, domain);
+    for i in 0..m.n() {
+        let ns = format!("/robot{i}");
+        for node in ["deformo_agent", "sim_robot"] {
+            assert!(
+                has(&g["nodes"], |n| n["namespace"] == ns.as_str() && n["name"] == node),
+                "no node {ns}/{node}: {g:#}"
+            );
+        }
+        let cmd = format!("{ns}/cmd_vel");
+        let odom = format!("{ns}/odom");
+        // The sdk's parser reads the token's DDS type back as the ROS type.
+        let (twist, hash) = ("geometry_msgs/msg/Twist", m.robots.as_ref().unwrap().cmd_type.hash(Default::default()));
+        assert!(
+            has(&g["publishers"], |p| {
+                p["node"] == format!("{ns}/deformo_agent").as_str()
+                    && p["topic"] == cmd.as_str()
+                    && p["type"] == twist
+                    && p["hash"] == hash
+                    && p["qos"] == "::,10:,:,:,,"
+            }),
+            "agent {i} publishes no {cmd}: {g:#}"
+        );
+        assert!(
+            has(&g["subscriptions"], |p| p["node"].as_str().is_some_and(|n| n.ends_with("deformo_agent"))
+                && p["topic"] == odom.as_str()),
+            "agent {i} subscribes no {odom}: {g:#}"
+        );
+        assert!(
+            has(&g["subscriptions"], |p| p["node"].as_str().is_some_and(|n| n.ends_with("sim_robot"))
+                && p["topic"] == cmd.as_str()),
+            "robot {i} subscribes no {cmd}: {g:#}"
+        );
+    }
+    assert_eq!(g["invalid"].as_array().map(Vec::len), Some(0), "malformed tokens: {g:#}");
+    let st =
+        run.wait_timeout(Duration::from_secs(120)).unwrap_or_else(|| panic!("mission run hung:\n{}", run.output()));
+    assert!(st.success(), "mission run exited {st}:\n{}", run.output());
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["converged"], true, "{summary:#}");
+    // The world took the agents' commands from their ROS topics: as many as it sensed, less the
+    // few sent before a robot's first pose.
+    let c = &summary["messages"]["counters"];
+    assert!(c["received"].as_u64().unwrap() * 10 >= c["sent"].as_u64().unwrap() * 9, "{c}");
+    let reasons = &summary["messages"]["dropped_by_reason"];
+    assert!(reasons.get("ros2-cdr").is_none() && reasons.get("ros2-encapsulation").is_none(), "{reasons}");
+}
+
+#[test]
+fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
+    let dir = test_dir("ros2-real");
+    let domain = 22;
+    let (file, m) = turtlebots(&dir, "ros2-real", domain, "");
+    let port = ports(1)[0];
+    let ep = format!("tcp/127.0.0.1:{port}");
+    // The ROS 2 network's router: ours here (no rmw_zenohd on these machines).
+    let router_args = vec!["--listen".into(), ep.clone(), "--no-multicast-scouting".into()];
+    let router = Proc::spawn("router", &bin("deformo-router"), &router_args, dir.join("router.log"));
+    assert!(wait_until(Duration::from_secs(10), || router.output().contains("ready")), "{}", router.output());
+    // The fleet starts where the mission says its look-ahead points are: the axles behind them.
+    let uni = m.world.unicycle.expect("unicycles");
+    let start: Vec<String> = m
+        .start
+        .iter()
+        .zip(&m.start_headings)
+        .map(|(p, th)| {
+            let a = uni.axle(*p, *th);
+            format!("{},{},{}", a.x, a.y, th)
+        })
+        .collect();
+    let log = dir.join("fleet.jsonl");
+    let fleet_args: Vec<String> = vec![
+        s(&workspace().join("tests/peer/ros2_fleet.py")),
+        "--router".into(),
+        ep.clone(),
+        "--domain".into(),
+        domain.to_string(),
+        "--namespace".into(),
+        "/robot{i}".into(),
+        "--start".into(),
+        start.join(";"),
+        "--rate-hz".into(),
+        "50".into(),
+        "--hold-last".into(),
+        "--log".into(),
+        s(&log),
+    ];
+    let mut fleet = Proc::spawn("fleet", python(), &fleet_args, dir.join("fleet.log"));
+    assert!(wait_until(Duration::from_secs(30), || fleet.output().contains("ready")), "{}", fleet.output());
+
+    let out = dir.join("run");
+    let args = run_args(&file, &out, &["--real-robots", "--ros2-router", &ep, "-q"]);
+    let (st, said) = run_to_end("run", &bin("mission"), &args, &dir, Duration::from_secs(150));
+    assert!(st.success(), "mission run --real-robots exited {st}:\n{said}\n{}", fleet.output());
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["converged"], true, "{summary:#}");
+    fleet.signal("TERM");
+    assert!(fleet.wait_timeout(Duration::from_secs(10)).is_some_and(|s| s.success()), "{}", fleet.output());
+
+    let lines: Vec<Value> = std::fs::read_to_string(&log)
+        .expect("the fleet's log")
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("fleet log line {l:?}: {e}")))
+        .collect();
+    // The fleet's own final positions, as look-ahead points, are in the target.
+    let fin = lines.iter().rfind(|l| l["kind"] == "final").expect("the fleet's final line");
+    let q: Vec<Vec3> = fin["poses"]
+        .as_array()
+        .expect("poses")
+        .iter()
+        .map(|p| {
+            let (x, y, th) = (p[0].as_f64().unwrap(), p[1].as_f64().unwrap(), p[2].as_f64().unwrap());
+            Vec3::new(x + uni.lookahead_m * th.cos(), y + uni.lookahead_m * th.sin(), 0.0)
+        })
+        .collect();
+    assert!(in_target(&m, &q), "the fleet's own final positions are not in the target: {q:?}");
+    // Every command it received had a well-formed attachment, numbered upwards per publisher,
+    // and decoded (rosbags) to finite speeds within the TurtleBot's limits.
+    let cmds: Vec<&Value> = lines.iter().filter(|l| l["kind"] == "cmd").collect();
+    assert!(cmds.len() >= 6 * 50, "only {} commands", cmds.len());
+    let mut last = std::collections::BTreeMap::<(u64, String), i64>::new();
+    for c in &cmds {
+        assert_eq!(c["attachment_ok"], true, "{c}");
+        let (v, w) = (c["v"].as_f64().unwrap(), c["w"].as_f64().unwrap());
+        assert!(v.abs() <= 0.22 + 1e-9 && w.abs() <= 2.84 + 1e-9, "{c}");
+        let key = (c["robot"].as_u64().unwrap(), c["gid"].as_str().unwrap().to_string());
+        let seq = c["seq"].as_i64().unwrap();
+        if let Some(prev) = last.insert(key.clone(), seq) {
+            assert!(seq > prev, "sequence {seq} after {prev} from {key:?}");
+        } else {
+            assert_eq!(seq, 1, "a publisher's first sample is numbered 1: {c}");
+        }
+    }
+    for i in 0..m.n() as u64 {
+        assert!(last.keys().any(|(r, _)| *r == i), "robot {i} received nothing");
+    }
+}
+
+#[test]
+fn a_killed_agents_robot_that_keeps_its_last_command_is_stopped_by_the_dead_mans_switch() {
+    let dir = test_dir("ros2-deadman");
+    let (file, m) = turtlebots(&dir, "ros2-deadman", 23, "keep_last_command = true");
+    let out = dir.join("run");
+    let base = consecutive_ports(m.n() as u16 + 1);
+    let args = run_args(
+        &file,
+        &out,
+        &["--base-port", &base.to_string(), "-q", "--fault", "kill:2@2s", "--fault", "restart:2@6s"],
+    );
+    let (st, said) = run_to_end("run", &bin("mission"), &args, &dir, Duration::from_secs(150));
+    assert!(st.success(), "mission run exited {st}:\n{said}");
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["converged"], true, "the team did not re-form after the restart: {summary:#}");
+    let faults: Vec<(FaultKind, f64)> = events(&out)
+        .into_iter()
+        .filter_map(|e| match e.event {
+            Event::Fault { action, .. } => Some((action, e.t.expect("a fault's time"))),
+            _ => None,
+        })
+        .collect();
+    let at = |k: FaultKind| faults.iter().find(|(a, _)| *a == k).map(|(_, t)| *t).expect("fault applied");
+    let (killed, restarted) = (at(FaultKind::Kill), at(FaultKind::Restart));
+    // trajectory.csv: t, robot, x, y; robot 2's rows.
+    let (_, rows) = read_csv(&out.join("trajectory.csv"));
+    let rows: Vec<Vec<f64>> = rows.into_iter().filter(|r| r[1] == 2.0).collect();
+    let p2 = |r: &Vec<f64>| Vec3::new(r[2], r[3], 0.0);
+    let before: Vec<&Vec<f64>> = rows.iter().filter(|r| r[0] > killed - 0.5 && r[0] <= killed).collect();
+    let moved = (p2(before.last().unwrap()) - p2(before[0])).norm();
+    assert!(moved > 0.02, "robot 2 was not moving before the kill ({moved} m in 0.5 s): the test would prove nothing");
+    // Within 0.5 s of the kill it stands still, and stays so until its agent is back.
+    let stopped: Vec<&Vec<f64>> = rows.iter().filter(|r| r[0] >= killed + 0.5 && r[0] < restarted).collect();
+    assert!(stopped.len() >= 20, "too few samples between kill and restart");
+    let still = stopped.iter().map(|r| (p2(r) - p2(stopped[0])).norm()).fold(0.0, f64::max);
+    assert!(still < 1e-9, "robot 2 drove on {still} m after its agent was killed");
+    // Its agent back, it moves again.
+    let after: Vec<&Vec<f64>> = rows.iter().filter(|r| r[0] > restarted + 1.0).collect();
+    assert!((p2(after.last().unwrap()) - p2(stopped[0])).norm() > 0.01, "robot 2 never moved again");
+}
+
+#[test]
+fn ros2_missions_refuse_lockstep_and_real_robots_need_ros2_robots() {
+    let dir = test_dir("ros2-bad");
+    let (file, _) = turtlebots(&dir, "ros2-bad", 24, "");
+    let out = dir.join("run");
+    let (st, said) =
+        run_to_end("lockstep", &bin("mission"), &run_args(&file, &out, &["--lockstep"]), &dir, Duration::from_secs(30));
+    assert_eq!(st.code(), Some(2), "{said}");
+    assert!(said.contains("robots.kind") && said.contains("lockstep"), "{said}");
+    let sim = workspace().join("missions/hexagon-unicycle.toml");
+    let (st, said) =
+        run_to_end("real", &bin("mission"), &run_args(&sim, &out, &["--real-robots"]), &dir, Duration::from_secs(30));
+    assert_eq!(st.code(), Some(2), "{said}");
+    assert!(said.contains("robots.kind"), "{said}");
+    let (st, said) = run_to_end(
+        "router",
+        &bin("mission"),
+        &run_args(&file, &out, &["--real-robots", "--ros2-router", "localhost"]),
+        &dir,
+        Duration::from_secs(30),
+    );
+    assert_eq!(st.code(), Some(2), "{said}");
+    assert!(said.contains("--ros2-router"), "{said}");
+}
