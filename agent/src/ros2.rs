@@ -5,9 +5,11 @@
 //! With no world, time is the agent's own clock: the port senses on the grid of the Unix
 //! clock's control periods, tick k = ⌊t_unix · rate_hz⌋, so that agents on one host (or on
 //! hosts whose clocks NTP keeps within a period) stamp their poses with the same ticks, as a
-//! world would. Every tick the node is given the latest pose while it is fresh; a robot whose
-//! own pose is stale gets a zero command instead, as the world's watchdog would give it, and so
-//! does a team of fewer than two live robots (the core's `TooFewLive` hold).
+//! world would. A pose is given to the node as tick k's sensing the moment it arrives, so the
+//! command follows it at once (the loop's latency is the robot's, not a wait for a timer), but
+//! at most one per tick: a second pose within tick k waits for tick k + 1. A robot whose own
+//! pose is stale gets a zero command every tick instead, as the world's watchdog would give it,
+//! and so does a team of fewer than two live robots (the core's `TooFewLive` hold).
 //!
 //! A unicycle's pose is its axle and heading; the law steers its look-ahead point
 //! (`mission::unicycle`), so the port senses p = axle + l·(cos θ, sin θ) and maps the law's
@@ -53,8 +55,9 @@ pub struct RobotPort {
     keys: Keys,
     /// Node time 0 on the Unix clock (ns).
     unix_origin_ns: i64,
-    /// The latest pose: when it came (node time), the controlled point, the heading.
-    last: Option<(f64, Vec3, f64)>,
+    /// The latest pose: when it came (node time), the controlled point, the heading, and
+    /// whether the node has been given it.
+    last: Option<(f64, Vec3, f64, bool)>,
     /// The tick last given to the node.
     sensed_tick: Option<u64>,
     /// Node time of the next tick on the Unix grid.
@@ -138,10 +141,39 @@ impl RobotPort {
         match self.robots.pose_type.decode(payload) {
             Ok(pose) => {
                 let p = self.controlled_point(&pose);
-                self.last = Some((now, p, pose.yaw));
+                self.last = Some((now, p, pose.yaw, false));
+                self.sense(now);
             }
             Err(e) => *self.dropped.entry(e.reason()).or_default() += 1,
         }
+    }
+
+    /// Tick k's sensing from the latest pose, if it is fresh, not yet given, and tick k has
+    /// none yet.
+    fn sense(&mut self, now: f64) {
+        let k = self.tick_at(now);
+        if self.sensed_tick.is_some_and(|s| k <= s) {
+            return;
+        }
+        let Some((_, p, _, used)) = self.last.as_mut().filter(|(at, ..)| now - *at <= self.stale_after) else { return };
+        if *used {
+            return;
+        }
+        *used = true;
+        let p = *p;
+        self.sensed_tick = Some(k);
+        self.sensing.push_back(Body::Sensed {
+            id: self.id,
+            epoch: CLOCK_EPOCH,
+            tick: k,
+            t: k as f64 / self.rate_hz,
+            pos: [p.x, p.y, p.z],
+            target: 0,
+            goal: self.goal,
+            lockstep: false,
+            members: Vec::new(),
+            held: None,
+        });
     }
 
     /// The point the law steers: a unicycle's look-ahead point, else the robot's origin.
@@ -175,10 +207,10 @@ impl RobotPort {
     /// sample, or a zero while our pose is stale.
     pub fn handle_command(&mut self, now: f64, vel: [f64; 3]) {
         let u = Vec3::new(vel[0], vel[1], vel[2]);
-        let fresh = self.last.filter(|(at, _, _)| now - at <= self.stale_after);
+        let fresh = self.last.filter(|(at, ..)| now - at <= self.stale_after);
         let (linear, angular) = match (fresh, self.unicycle) {
             (None, _) => (Vec3::zeros(), 0.0),
-            (Some((_, _, theta)), Some(uni)) => {
+            (Some((_, _, theta, _)), Some(uni)) => {
                 let (v, w) = uni.command(u, theta);
                 (Vec3::new(v, 0.0, 0.0), w)
             }
@@ -194,35 +226,19 @@ impl RobotPort {
         self.transmits.push_back(RosTransmit { robot: self.id, payload, attachment });
     }
 
-    /// The control tick: the node's sensing if our pose is fresh, else a zero command; and the
-    /// switch's zeros.
+    /// The control tick: a pose that waited for it is given to the node, a stale one gets a zero
+    /// command; and the switch's zeros.
     pub fn handle_timeout(&mut self, now: f64) {
         if now < self.next_tick {
             return;
         }
         let k = self.tick_at(now);
         self.next_tick = self.tick_time(k + 1).max(now + 1e-6);
-        match self.last.filter(|(at, _, _)| now - at <= self.stale_after) {
-            Some((_, p, _)) if self.sensed_tick.is_none_or(|s| k > s) => {
-                self.sensed_tick = Some(k);
-                self.sensing.push_back(Body::Sensed {
-                    id: self.id,
-                    epoch: CLOCK_EPOCH,
-                    tick: k,
-                    t: k as f64 / self.rate_hz,
-                    pos: [p.x, p.y, p.z],
-                    target: 0,
-                    goal: self.goal,
-                    lockstep: false,
-                    members: Vec::new(),
-                    held: None,
-                });
-            }
-            Some(_) => {}
-            None => {
-                self.zeros_stale += 1;
-                self.push_own(now, Vec3::zeros(), 0.0);
-            }
+        if self.last.is_some_and(|(at, ..)| now - at <= self.stale_after) {
+            self.sense(now);
+        } else {
+            self.zeros_stale += 1;
+            self.push_own(now, Vec3::zeros(), 0.0);
         }
         // The switch: only the lowest-numbered live agent speaks, for every robot once seen
         // live whose agent is gone.
@@ -318,10 +334,10 @@ mod tests {
         let m = mission(true);
         let mut p = port(&m, 0);
         assert!((p.poll_timeout() - 0.05).abs() < 1e-9, "{}", p.poll_timeout());
+        // A pose is sensed the moment it arrives, as the tick it arrives in.
         p.handle_pose(0.01, &pose(1.0, 2.0, std::f64::consts::FRAC_PI_2));
-        p.handle_timeout(0.05);
         let Some(Body::Sensed { tick, pos, epoch, .. }) = p.poll_sensing() else { panic!("no sensing") };
-        assert_eq!((tick, epoch), (10_001, CLOCK_EPOCH));
+        assert_eq!((tick, epoch), (10_000, CLOCK_EPOCH));
         assert!((pos[0] - 1.0).abs() < 1e-12 && (pos[1] - 2.1).abs() < 1e-12, "{pos:?}");
         // u along +x at heading +y: no forward speed, a left-to-right turn ω = −u_x/l.
         p.handle_command(0.06, [0.05, 0.0, 0.0]);
@@ -332,11 +348,17 @@ mod tests {
         let a = Attachment::decode(&t.attachment).unwrap();
         assert_eq!(a.sequence, 1);
         assert_eq!(a.source_timestamp_ns, 1_000_110_000_000);
-        // The same tick is not sensed twice; the next is.
-        p.handle_timeout(0.07);
+        // A pose once given is not given again at the next tick.
+        p.handle_timeout(0.05);
+        assert!(p.poll_sensing().is_none());
+        // Two poses in one tick: the first at once, the second at the next tick.
+        p.handle_pose(0.06, &pose(1.0, 2.0, 0.0));
+        assert!(matches!(p.poll_sensing(), Some(Body::Sensed { tick: 10_001, .. })));
+        p.handle_pose(0.07, &pose(1.5, 2.0, 0.0));
         assert!(p.poll_sensing().is_none());
         p.handle_timeout(p.poll_timeout());
-        assert!(matches!(p.poll_sensing(), Some(Body::Sensed { tick: 10_002, .. })));
+        let Some(Body::Sensed { tick: 10_002, pos, .. }) = p.poll_sensing() else { panic!("the waiting pose") };
+        assert!((pos[0] - 1.6).abs() < 1e-12);
     }
 
     #[test]
@@ -344,8 +366,8 @@ mod tests {
         let m = mission(false);
         let mut p = port(&m, 1);
         p.handle_pose(0.0, &pose(1.0, 0.0, 0.0));
-        p.handle_timeout(0.05);
         assert!(p.poll_sensing().is_some());
+        p.handle_timeout(0.05);
         assert!(p.poll_transmit().is_none());
         p.handle_timeout(0.35); // 0.35 s after the pose: stale
         assert!(p.poll_sensing().is_none());

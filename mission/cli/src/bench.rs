@@ -58,7 +58,12 @@ pub struct BenchArgs {
     /// side by side.
     #[arg(long)]
     pub secure: bool,
-    /// With --secure: how many open/secure pairs per team size.
+    /// Run each team size both with sim-world's robots on the team's keys and as a simulated
+    /// ROS 2 fleet (`[robots] kind = "ros2"`, issue 22: odometry out and twists in on
+    /// rmw_zenoh's keys, the agents on their own clock), alternated, `--rounds` pairs.
+    #[arg(long, conflicts_with = "secure")]
+    pub ros2: bool,
+    /// With --secure or --ros2: how many pairs per team size.
     #[arg(long, default_value_t = 2)]
     pub rounds: usize,
     /// Profiling mode: count every system call of one agent (agent 0) with `strace -c -f`
@@ -212,10 +217,15 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     }
     std::fs::create_dir_all(&args.out)?;
     let mut teams = Vec::new();
-    let modes: Vec<bool> =
-        if args.secure { (0..args.rounds.max(1)).flat_map(|_| [false, true]).collect() } else { vec![false] };
-    let runs: Vec<(usize, usize, bool)> =
-        args.sizes.iter().flat_map(|&n| modes.iter().enumerate().map(move |(k, &sec)| (n, k, sec))).collect();
+    // Each run: (secure, ROS 2 fleet); pairs alternated, so that a drift of the machine's load
+    // falls on both alike.
+    let modes: Vec<(bool, bool)> = match (args.secure, args.ros2) {
+        (true, _) => (0..args.rounds.max(1)).flat_map(|_| [(false, false), (true, false)]).collect(),
+        (_, true) => (0..args.rounds.max(1)).flat_map(|_| [(false, false), (false, true)]).collect(),
+        _ => vec![(false, false)],
+    };
+    let runs: Vec<(usize, usize, (bool, bool))> =
+        args.sizes.iter().flat_map(|&n| modes.iter().enumerate().map(move |(k, &m)| (n, k, m))).collect();
     // Two raw round trips, then the teams.
     let progress = Progress::new(2 + runs.len(), Plain::Lines);
     progress.start(&format!("raw zenoh round trip ({} pings)…", args.pings));
@@ -224,21 +234,34 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     progress.start(&format!("raw zenoh round trip through a router ({} pings)…", args.pings));
     let raw_router = raw_round_trip(&dir, &args.out, args.pings, true)?;
     progress.done();
-    for (n, k, secure) in runs {
+    for (n, k, (secure, ros2)) in runs {
         let name = format!("bench{n}-{}", std::process::id());
-        let file = args.out.join(format!("{name}.toml"));
+        let file = args.out.join(format!("{name}{}.toml", if ros2 { "-ros2" } else { "" }));
         // A bad team size or duration is the user's to fix.
-        let mission = ring_mission(&name, n, args.seconds, args.rate_hz).map_err(|e| crate::BadInput(e.to_string()))?;
+        let mut mission =
+            ring_mission(&name, n, args.seconds, args.rate_hz).map_err(|e| crate::BadInput(e.to_string()))?;
+        if ros2 {
+            mission.robots = Some(mission::ros2::Ros2Robots::default());
+        }
         std::fs::write(&file, mission.to_toml()).with_context(|| format!("writing {}", file.display()))?;
-        let tag =
-            if args.secure { format!("n{n}-{}-{k}", if secure { "secure" } else { "open" }) } else { format!("n{n}") };
+        let tag = match (args.secure, args.ros2) {
+            (true, _) => format!("n{n}-{}-{k}", if secure { "secure" } else { "open" }),
+            (_, true) => format!("n{n}-{}-{k}", if ros2 { "ros2" } else { "sim" }),
+            _ => format!("n{n}"),
+        };
         let run_dir = args.out.join(&tag);
         progress.start(&format!(
             "team of {n} agents at {} Hz for {} s ({}{})…",
             args.rate_hz,
             args.seconds,
             topology_name(args.topology),
-            if secure { ", secure" } else { "" }
+            if secure {
+                ", secure"
+            } else if ros2 {
+                ", ROS 2 fleet"
+            } else {
+                ""
+            }
         ));
         let mut child = Command::new(dir.join("mission"))
             .arg("run")
@@ -338,6 +361,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             "rate_hz": args.rate_hz,
             "topology": topology_name(args.topology),
             "secure": secure,
+            "ros2": ros2,
             "auto_ids": args.auto_ids,
             "converged": s.converged,
             "startup_s": s.startup_s,
@@ -399,7 +423,13 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             t["n"],
             t["rate_hz"],
             t["topology"].as_str().unwrap_or(""),
-            if t["secure"] == true { ", secure" } else { "" },
+            if t["secure"] == true {
+                ", secure"
+            } else if t["ros2"] == true {
+                ", ROS 2 fleet"
+            } else {
+                ""
+            },
             p50 / rp50,
             p99 / rp99,
             t["commands"]["received"],
