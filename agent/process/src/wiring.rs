@@ -97,11 +97,24 @@ impl Robot {
         }
     }
 
-    /// A sample of our robot's pose topic: the port keeps it for the next tick.
+    /// A sample of our robot's pose topic: the node is given it at once (the port says when),
+    /// and what it answers is published from this callback, as for the world's sensing.
     fn handle_pose(&mut self, payload: &[u8]) {
         let now = self.now();
-        if let Some(port) = self.port.as_mut() {
-            port.handle_pose(now, payload);
+        let Some(port) = self.port.as_mut() else { return };
+        port.handle_pose(now, payload);
+        self.feed_sensing(now);
+        self.flush();
+        if self.poll_timeout().is_some_and(|t| t < self.armed) {
+            self.wake.notify_one();
+        }
+    }
+
+    /// The sensing the port has for the node.
+    fn feed_sensing(&mut self, now: f64) {
+        let id = self.node.id();
+        while let Some(body) = self.port.as_mut().and_then(RobotPort::poll_sensing) {
+            self.node.handle(now, Input::Typed { topic: Topic::Sense(id), body });
         }
     }
 
@@ -125,9 +138,7 @@ impl Robot {
         if let Some(port) = self.port.as_mut() {
             port.handle_timeout(now);
             let dropped: Vec<(&'static str, u64)> = port.dropped_by_reason().iter().map(|(r, n)| (*r, *n)).collect();
-            while let Some(body) = port.poll_sensing() {
-                self.node.handle(now, Input::Typed { topic: Topic::Sense(self.node.id()), body });
-            }
+            self.feed_sensing(now);
             for (reason, n) in dropped {
                 let seen = self.port_dropped.entry(reason).or_default();
                 if n > *seen {

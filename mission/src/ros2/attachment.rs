@@ -75,11 +75,7 @@ impl Sequence {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn hex(s: &str) -> Vec<u8> {
-        let s = s.trim();
-        (0..s.len() / 2).map(|k| u8::from_str_radix(&s[2 * k..2 * k + 2], 16).unwrap()).collect()
-    }
+    use crate::ros2::tests::hex;
 
     /// Bytes made by an independent encoder (`tests/peer/make_ros2_fixtures.py`; the fixture's
     /// README says which).

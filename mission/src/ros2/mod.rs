@@ -161,8 +161,14 @@ pub fn check_namespace_pattern(pattern: &str) -> Result<(), String> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
+
+    /// The bytes of a fixture's hex line.
+    pub(crate) fn hex(s: &str) -> Vec<u8> {
+        let s = s.trim();
+        (0..s.len() / 2).map(|k| u8::from_str_radix(&s[2 * k..2 * k + 2], 16).unwrap()).collect()
+    }
 
     #[test]
     fn ros_names_follow_rcls_rules() {

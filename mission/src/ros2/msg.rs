@@ -315,11 +315,7 @@ impl RobotPose {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn hex(s: &str) -> Vec<u8> {
-        let s = s.trim();
-        (0..s.len() / 2).map(|k| u8::from_str_radix(&s[2 * k..2 * k + 2], 16).unwrap()).collect()
-    }
+    use crate::ros2::tests::hex;
 
     /// Bytes made by `rosbags` (tests/peer/make_ros2_fixtures.py) for the same values.
     #[test]

@@ -209,6 +209,21 @@ fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
     for i in 0..m.n() as u64 {
         assert!(last.keys().any(|(r, _)| *r == i), "robot {i} received nothing");
     }
+    // The recorder's records are any run's: exported for Foxglove, read by PyPI's `mcap`.
+    let mcap = dir.join("real.mcap");
+    let export = vec!["export".into(), s(&out), "--mcap".into(), s(&mcap)];
+    let (st, said) = run_to_end("export", &bin("mission"), &export, &dir, Duration::from_secs(60));
+    assert!(st.success(), "mission export: {said}");
+    let read = std::process::Command::new(python())
+        .arg(workspace().join("tests/peer/read_mcap.py"))
+        .arg(&mcap)
+        .output()
+        .expect("running read_mcap.py");
+    assert!(read.status.success(), "read_mcap.py: {}", String::from_utf8_lossy(&read.stderr));
+    let rec: Value = serde_json::from_slice(&read.stdout).expect("read_mcap.py prints JSON");
+    let samples = read_csv(&out.join("metrics.csv")).1.len() as u64;
+    assert!(samples > 20, "{samples} samples");
+    assert_eq!(rec["counts"]["/robots/poses"].as_u64(), Some(samples), "{}", rec["counts"]);
 }
 
 #[test]
