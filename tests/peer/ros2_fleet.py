@@ -50,6 +50,14 @@ def parse_starts(text):
     return starts
 
 
+def parse_silence(text):
+    try:
+        robot, a, b = text.split(":")
+        return int(robot), float(a), float(b)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not ROBOT:FROM:TO")
+
+
 def topic_in(ns, name):
     ns = ns.strip("/")
     return f"/{ns}/{name}" if ns else f"/{name}"
@@ -81,6 +89,7 @@ class Robot:
         self.w = 0.0
         self.cmd_at = None  # monotonic time of the latest applied command
         self.last_pose_log = -math.inf
+        self.silent = False
         self.pub = None
         self.sub = None
         self.raw_sub = None
@@ -95,6 +104,9 @@ def main():
     ap.add_argument("--rate-hz", type=float, default=50.0)
     ap.add_argument("--log", help="JSON lines file")
     ap.add_argument("--duration-s", type=float, help="default: until SIGTERM/SIGINT")
+    ap.add_argument("--silence", type=parse_silence, action="append", default=[],
+                    help="ROBOT:FROM:TO: that robot publishes no odom from FROM to TO seconds after "
+                         "the fleet's first applied command (repeatable)")
     stale = ap.add_mutually_exclusive_group()
     stale.add_argument("--hold-last", action="store_true", help="keep the last command forever (default)")
     stale.add_argument("--cmd-timeout-s", type=float, help="stop a robot whose last cmd_vel is older")
@@ -119,6 +131,8 @@ def main():
     lock = threading.Lock()
     robots = [Robot(i, args.namespace.replace("{i}", str(i)), s) for i, s in enumerate(args.start)]
 
+    first_cmd = [None]  # monotonic time of the first applied command, for --silence
+
     def on_cmd(robot, sample):
         t = time.time()
         att = sample.attachment
@@ -137,6 +151,8 @@ def main():
         if entry["applied"]:
             with lock:
                 robot.v, robot.w, robot.cmd_at = entry["v"], entry["w"], time.monotonic()
+                if first_cmd[0] is None:
+                    first_cmd[0] = robot.cmd_at
         log.write(entry)
 
     # One node per robot: the sdk gives each publisher/subscriber its own node id and NN token,
@@ -197,6 +213,14 @@ def main():
                 r.y += v * math.sin(r.theta) * dt
                 r.theta += w * dt
                 x, y, th = r.x, r.y, r.theta
+            with lock:
+                since = None if first_cmd[0] is None else now - first_cmd[0]
+            silent = since is not None and any(i == r.i and a <= since < b for i, a, b in args.silence)
+            if silent != r.silent:
+                r.silent = silent
+                log.write({"kind": "silence" if silent else "speak", "robot": r.i, "t": stamp_ns / 1e9})
+            if silent:
+                continue
             r.pub.publish(
                 header=Header(stamp=Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9), frame_id="odom"),
                 child_frame_id="base_footprint",

@@ -154,9 +154,13 @@ fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
         "/robot{i}".into(),
         "--start".into(),
         start.join(";"),
+        // Odometry at 25 Hz, a TurtleBot 3's rate, and light on this 2-core machine's CPU.
         "--rate-hz".into(),
-        "50".into(),
+        "25".into(),
         "--hold-last".into(),
+        // Robot 2's odometry goes silent for 2 s: it must leave the team and come back.
+        "--silence".into(),
+        "2:2:4".into(),
         "--log".into(),
         s(&log),
     ];
@@ -209,6 +213,20 @@ fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
     for i in 0..m.n() as u64 {
         assert!(last.keys().any(|(r, _)| *r == i), "robot {i} received nothing");
     }
+    // While robot 2's pose was silent its agent sent it zeros, and its peers took it out of the
+    // team; with its pose back it rejoined.
+    let when = |k: &str| lines.iter().find(|l| l["kind"] == k && l["robot"] == 2).and_then(|l| l["t"].as_f64());
+    let (quiet, back) = (when("silence").expect("robot 2 fell silent"), when("speak").expect("and spoke again"));
+    let zeros = cmds.iter().filter(|c| {
+        let t = c["t"].as_f64().unwrap();
+        c["robot"] == 2 && t > quiet + 0.4 && t < back && c["v"] == 0.0 && c["w"] == 0.0
+    });
+    assert!(zeros.count() >= 10, "robot 2 was not sent zeros while its pose was stale");
+    let memberships = memberships(&events(&out));
+    let peer = &memberships[&0];
+    let full = peer.iter().position(|m| m.len() == 6).expect("robot 0's agent never saw the whole team");
+    let left = full + peer[full..].iter().position(|m| !m.contains(&2)).expect("robot 2 never left robot 0's team");
+    assert!(peer[left..].iter().any(|m| m.len() == 6), "robot 2 never rejoined: {peer:?}");
     // The recorder's records are any run's: exported for Foxglove, read by PyPI's `mcap`.
     let mcap = dir.join("real.mcap");
     let export = vec!["export".into(), s(&out), "--mcap".into(), s(&mcap)];
@@ -290,4 +308,32 @@ fn ros2_missions_refuse_lockstep_and_real_robots_need_ros2_robots() {
     );
     assert_eq!(st.code(), Some(2), "{said}");
     assert!(said.contains("--ros2-router"), "{said}");
+}
+
+/// The type hashes are constants in `mission::ros2::msg`: here `rosbags` and `zenoh-ros2-sdk`
+/// compute them from the message definitions, and the checked-in byte fixtures are regenerated
+/// and compared (`make_ros2_fixtures.py --check`).
+#[test]
+fn the_type_hashes_and_fixtures_are_the_independent_packages_own() {
+    use mission::ros2::{CmdType, PoseType, TypeHash};
+    let out = std::process::Command::new(python())
+        .arg(workspace().join("tests/peer/make_ros2_fixtures.py"))
+        .arg("--check")
+        .output()
+        .expect("running make_ros2_fixtures.py");
+    let said = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "the fixtures or hashes differ:\n{said}");
+    let ours = [
+        (PoseType::Odometry.name(), PoseType::Odometry.hash(TypeHash::Rihs01)),
+        (PoseType::PoseStamped.name(), PoseType::PoseStamped.hash(TypeHash::Rihs01)),
+        (CmdType::Twist.name(), CmdType::Twist.hash(TypeHash::Rihs01)),
+        (CmdType::TwistStamped.name(), CmdType::TwistStamped.hash(TypeHash::Rihs01)),
+    ];
+    for (ty, hash) in ours {
+        let line = said
+            .lines()
+            .find(|l| l.starts_with("ok ") && l.contains(&format!(" {ty}:")))
+            .unwrap_or_else(|| panic!("no hash line for {ty}:\n{said}"));
+        assert!(line.contains(&format!("rosbags {hash}")) && line.contains(&format!("sdk {hash}")), "{line} vs {hash}");
+    }
 }
