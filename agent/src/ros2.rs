@@ -276,9 +276,19 @@ impl RobotPort {
         self.transmits.pop_front()
     }
 
-    /// When to call [`RobotPort::handle_timeout`] next (node time).
+    /// When to call [`RobotPort::handle_timeout`] next (node time): the next tick's boundary
+    /// only when there is work at it (a pose waiting for its tick, zeros to send for a stale
+    /// pose or for a vanished agent's robot), else the first boundary after our pose would go
+    /// stale. No wake-up every tick: the agents of a team share the grid's boundaries, and a
+    /// team of them all waking at once would compete for the cores with the poses arriving.
     pub fn poll_timeout(&self) -> f64 {
-        self.next_tick
+        let switching = !self.switch.is_empty() || self.live.iter().zip(&self.seen).any(|(l, s)| *s && !*l);
+        match self.last {
+            _ if switching => self.next_tick,
+            None => self.next_tick,
+            Some((_, _, _, false)) => self.next_tick,
+            Some((at, ..)) => self.tick_time(self.tick_at(at + self.stale_after) + 1).max(self.next_tick),
+        }
     }
 
     /// The pose samples refused, by reason.
@@ -378,6 +388,22 @@ mod tests {
         p.handle_command(0.36, [1.0, 1.0, 0.0]);
         let t = p.poll_transmit().unwrap();
         assert_eq!(m.robots.as_ref().unwrap().cmd_type.decode(&t.payload).unwrap(), (Vec3::zeros(), 0.0));
+    }
+
+    #[test]
+    fn the_port_wakes_only_when_it_has_work() {
+        let m = mission(false);
+        let mut p = port(&m, 0);
+        // No pose yet: zeros at every tick.
+        assert!((p.poll_timeout() - 0.05).abs() < 1e-9);
+        p.handle_pose(0.06, &pose(1.0, 0.0, 0.0));
+        assert!(p.poll_sensing().is_some());
+        // A fresh pose given: nothing to do until the first tick after it goes stale (0.31).
+        p.handle_timeout(0.05);
+        assert!((p.poll_timeout() - 0.35).abs() < 1e-9, "{}", p.poll_timeout());
+        // A second pose in the same tick waits for the next boundary.
+        p.handle_pose(0.07, &pose(1.1, 0.0, 0.0));
+        assert!((p.poll_timeout() - 0.15).abs() < 1e-9, "{}", p.poll_timeout());
     }
 
     #[test]
