@@ -29,8 +29,20 @@ pub struct PoseSample {
     pub attachment: [u8; attachment::LEN],
 }
 
+/// What a sample on one of [`Fleet::listen_keys`] is for the world node.
+#[derive(Clone, Debug, PartialEq)]
+pub enum FleetInput {
+    /// A simulated robot's velocity sample, as the node's command (`Input::Typed`).
+    Command(Topic, Body),
+    /// A real robot's pose sample, as the recorder's observation (`WorldNode::observe`): the
+    /// robot, its controlled point, its heading.
+    Observed(u32, Vec3, f64),
+}
+
 /// The fleet's side of the world's process.
 pub struct Fleet {
+    /// A recorder of real robots (`sim-world --real-robots`) rather than a simulated fleet.
+    recorder: bool,
     robots: Ros2Robots,
     unicycle: Option<Unicycle>,
     pose_keys: Vec<String>,
@@ -42,12 +54,13 @@ pub struct Fleet {
 }
 
 impl Fleet {
-    /// The fleet of a mission with `[robots] kind = "ros2"`; `zid` is the world's session, for
-    /// the publishers' GIDs.
-    pub fn new(mission: &Mission, zid: &str) -> Option<Fleet> {
+    /// The fleet of a mission with `[robots] kind = "ros2"`: simulated, or (`recorder`) real
+    /// robots the world only records; `zid` is the world's session, for the publishers' GIDs.
+    pub fn new(mission: &Mission, zid: &str, recorder: bool) -> Option<Fleet> {
         let robots = mission.robots.clone()?;
         let n = mission.n() as u32;
         Some(Fleet {
+            recorder,
             pose_keys: (0..n).map(|i| robots.pose_key(i)).collect(),
             cmd_keys: (0..n).map(|i| (robots.cmd_key(i), i)).collect(),
             sensed: vec![None; n as usize],
@@ -58,24 +71,46 @@ impl Fleet {
         })
     }
 
-    /// The keys the fleet's robots listen on: every robot's velocity topic.
-    pub fn cmd_keys(&self) -> impl Iterator<Item = &str> {
-        self.cmd_keys.keys().map(String::as_str)
+    /// The keys the world listens on: a simulated fleet's robots hear their velocity topics, a
+    /// recorder the real robots' pose topics.
+    pub fn listen_keys(&self) -> Vec<String> {
+        match self.recorder {
+            true => self.pose_keys.clone(),
+            false => self.cmd_keys.keys().cloned().collect(),
+        }
     }
 
-    pub fn is_cmd_key(&self, key: &str) -> bool {
-        self.cmd_keys.contains_key(key)
+    /// Whether `key` is one of [`Fleet::listen_keys`].
+    pub fn hears(&self, key: &str) -> bool {
+        match self.recorder {
+            true => self.pose_keys.iter().any(|k| k == key),
+            false => self.cmd_keys.contains_key(key),
+        }
     }
 
-    /// The keys of every robot's pose topic (a recorder of real robots listens there).
-    pub fn pose_keys(&self) -> &[String] {
-        &self.pose_keys
+    /// The keys the world publishes robots' poses on (none for a recorder).
+    pub fn publish_keys(&self) -> &[String] {
+        if self.recorder {
+            &[]
+        } else {
+            &self.pose_keys
+        }
     }
 
-    /// A real robot's pose sample on `key`, one of [`Fleet::pose_keys`], as the recorder's
+    /// A sample on `key`, if it is one of [`Fleet::listen_keys`] (`None` otherwise, or if it is
+    /// refused: counted by reason), as what the node is given; `heading(i)` is robot i's heading.
+    pub fn handle(&mut self, key: &str, payload: &[u8], heading: impl Fn(u32) -> Option<f64>) -> Option<FleetInput> {
+        if self.recorder {
+            self.observe(key, payload).map(|(i, p, th)| FleetInput::Observed(i, p, th))
+        } else {
+            self.command(key, payload, heading).map(|(t, b)| FleetInput::Command(t, b))
+        }
+    }
+
+    /// A real robot's pose sample on `key`, one of the pose keys, as the recorder's
     /// observation: (robot, controlled point, heading); `None` (counted by reason) if it does
     /// not decode.
-    pub fn observe(&mut self, key: &str, payload: &[u8]) -> Option<(u32, Vec3, f64)> {
+    fn observe(&mut self, key: &str, payload: &[u8]) -> Option<(u32, Vec3, f64)> {
         let id = self.pose_keys.iter().position(|k| k == key)? as u32;
         match self.robots.pose_type.decode(payload) {
             Ok(pose) => {
@@ -96,9 +131,12 @@ impl Fleet {
     }
 
     /// The world node's sensing of a robot (`Body::Sensed`, at heading `heading` for a unicycle)
-    /// as that robot's pose sample, stamped `unix_ns`. Anything else: `None`.
+    /// as that robot's pose sample, stamped `unix_ns`. Anything else, or a recorder: `None`.
     pub fn pose(&mut self, body: &Body, heading: Option<f64>, unix_ns: i64) -> Option<PoseSample> {
         let Body::Sensed { id, epoch, tick, pos, .. } = body else { return None };
+        if self.recorder {
+            return None;
+        }
         let i = *id as usize;
         self.sensed[i] = Some((*epoch, *tick));
         let p = Vec3::new(pos[0], pos[1], pos[2]);
@@ -112,7 +150,7 @@ impl Fleet {
         Some(PoseSample { robot: *id, key: self.pose_keys[i].clone(), payload, attachment })
     }
 
-    /// A sample on `key`, one of [`Fleet::cmd_keys`], as the world node's command of that robot
+    /// A sample on `key`, one of the velocity keys, as the world node's command of that robot
     /// at heading `heading`: `None` (counted by reason) if it does not decode or the robot was
     /// never sensed.
     pub fn command(
@@ -149,11 +187,15 @@ impl Fleet {
         &self.dropped
     }
 
-    /// The ROS graph's tokens of the fleet: a node `sim_robot` per robot, publishing its pose
-    /// and subscribing its velocity (`zid`: the world's session).
+    /// The ROS graph's tokens of a simulated fleet: a node `sim_robot` per robot, publishing
+    /// its pose and subscribing its velocity (`zid`: the world's session). A recorder has none:
+    /// the real robots declare their own.
     pub fn graph_tokens(&self, zid: &str, n: u32) -> Vec<String> {
         let r = &self.robots;
         let mut tokens = Vec::new();
+        if self.recorder {
+            return tokens;
+        }
         for i in 0..n {
             let nid = 3 * i;
             let node = graph::Node {
@@ -229,7 +271,7 @@ mod tests {
     #[test]
     fn a_sensing_is_the_axle_behind_the_point_and_a_twist_the_point_velocity() {
         let m = mission();
-        let mut f = Fleet::new(&m, "ab").unwrap();
+        let mut f = Fleet::new(&m, "ab", false).unwrap();
         let theta = 0.4;
         let s = f.pose(&sensed(1, 7, [1.0, 2.0, 0.0]), Some(theta), 5).unwrap();
         assert_eq!(s.key, m.robots.as_ref().unwrap().pose_key(1));
@@ -252,7 +294,7 @@ mod tests {
     #[test]
     fn what_is_not_a_command_is_counted() {
         let m = mission();
-        let mut f = Fleet::new(&m, "ab").unwrap();
+        let mut f = Fleet::new(&m, "ab", false).unwrap();
         let key = m.robots.as_ref().unwrap().cmd_key(0);
         let twist = m.robots.as_ref().unwrap().cmd_type.encode(Vec3::zeros(), 0.0, 0, "");
         assert!(f.command(&key, &twist, |_| Some(0.0)).is_none(), "never sensed");
@@ -266,8 +308,10 @@ mod tests {
     #[test]
     fn a_recorder_sees_the_look_ahead_point_of_a_real_robots_pose() {
         let m = mission();
-        let mut f = Fleet::new(&m, "ab").unwrap();
+        let mut f = Fleet::new(&m, "ab", true).unwrap();
         let r = m.robots.as_ref().unwrap();
+        assert_eq!(f.listen_keys(), (0..2).map(|i| r.pose_key(i)).collect::<Vec<_>>());
+        assert!(f.publish_keys().is_empty() && f.graph_tokens("ab", 2).is_empty());
         let pose = RobotPose {
             position: Vec3::new(1.0, 1.0, 0.0),
             yaw: std::f64::consts::FRAC_PI_2,

@@ -24,7 +24,7 @@ use mission_net::tls::{acl_denied, Identity, Want};
 use mission_net::{Keys, ZenohArgs};
 use mission_process::{self as process, args};
 use sim_world::faults::Stamp;
-use sim_world::fleet::Fleet;
+use sim_world::fleet::{Fleet, FleetInput};
 use sim_world::node::{Output, WorldConfig, WorldNode};
 use sim_world::rundir::RunDir;
 use sim_world::summary::Security;
@@ -197,22 +197,16 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     // `[robots] kind = "ros2"`: the robots are a ROS 2 fleet on rmw_zenoh's keys; the agents
     // read their poses and send their velocities there, not on the team's keys.
     let zid = session.zid().to_string();
-    let mut fleet = Fleet::new(&mission, &zid);
+    let mut fleet = Fleet::new(&mission, &zid, args.real_robots);
     let mut fleet_pubs = Vec::new();
     let mut fleet_tokens = Vec::new();
     let mut fleet_dropped = std::collections::BTreeMap::<&'static str, u64>::new();
-    if let Some(f) = fleet.as_ref().filter(|_| args.real_robots) {
-        for key in f.pose_keys().to_vec() {
+    if let Some(f) = &fleet {
+        for key in f.listen_keys() {
             subs.push(inbox.subscribe(&session, key, Lane::Commands, false).await.map_err(z)?);
         }
-    } else if let Some(f) = &fleet {
-        let cmd_keys: Vec<String> = f.cmd_keys().map(str::to_string).collect();
-        for key in cmd_keys {
-            subs.push(inbox.subscribe(&session, key, Lane::Commands, false).await.map_err(z)?);
-        }
-        let r = mission.robots.as_ref().expect("a fleet has robots");
-        for i in 0..mission.n() as u32 {
-            fleet_pubs.push(control_publisher(&session, r.pose_key(i), Priority::RealTime).await.map_err(z)?);
+        for key in f.publish_keys() {
+            fleet_pubs.push(control_publisher(&session, key.clone(), Priority::RealTime).await.map_err(z)?);
         }
         for token in f.graph_tokens(&zid, mission.n() as u32) {
             fleet_tokens.push(session.liveliness().declare_token(token).await.map_err(z)?);
@@ -281,16 +275,14 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
                     node.handle(now(), d);
                 }
                 match (fleet.as_mut(), &a) {
-                    (Some(f), Arrival::Msg { key, bytes }) if args.real_robots && f.pose_keys().contains(key) => {
-                        if let Some((i, p, heading)) = f.observe(key, bytes) {
-                            node.observe(i, p, heading);
-                        }
-                        report_dropped(&mut node, f, &mut fleet_dropped, now());
-                    }
-                    (Some(f), Arrival::Msg { key, bytes }) if f.is_cmd_key(key) => {
+                    (Some(f), Arrival::Msg { key, bytes }) if f.hears(key) => {
                         let world = node.world();
-                        if let Some((topic, body)) = f.command(key, bytes, |i| world.headings().get(i as usize).copied()) {
-                            node.handle(now(), sim_world::node::Input::Typed { topic, body });
+                        match f.handle(key, bytes, |i| world.headings().get(i as usize).copied()) {
+                            Some(FleetInput::Command(topic, body)) => {
+                                node.handle(now(), sim_world::node::Input::Typed { topic, body })
+                            }
+                            Some(FleetInput::Observed(i, p, heading)) => node.observe(i, p, heading),
+                            None => {}
                         }
                         report_dropped(&mut node, f, &mut fleet_dropped, now());
                     }
