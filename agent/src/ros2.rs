@@ -79,6 +79,18 @@ pub struct RobotPort {
 }
 
 impl RobotPort {
+    /// Robot `id`'s port if the mission's robots are ROS 2 robots, as [`RobotPort::new`].
+    pub fn for_mission(
+        mission: &Arc<Mission>,
+        id: u32,
+        stale_after: f64,
+        zid: &str,
+        now: f64,
+        unix_origin_ns: i64,
+    ) -> Option<RobotPort> {
+        mission.robots.as_ref().map(|_| RobotPort::new(mission, id, stale_after, zid, now, unix_origin_ns))
+    }
+
     /// Robot `id`'s port (the mission has `robots`), started at node time `now`, whose origin is
     /// `unix_origin_ns` on the Unix clock; `zid` is the session's id, for the publishers' GIDs.
     pub fn new(

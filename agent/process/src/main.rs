@@ -28,7 +28,8 @@ use mission_net::redial::Redial;
 use mission_net::session::{self, SessionLife, SessionStep};
 use mission_net::tls::{Identity, Want};
 use mission_net::{Keys, ZenohArgs};
-use mission_process::{self as process, args};
+use mission_process as process;
+use mission_process::args::{self, IdChoice};
 use wiring::{lock, Robot};
 
 /// One robot of a deformo team.
@@ -36,7 +37,7 @@ use wiring::{lock, Robot};
 #[command(name = "agent", version, about)]
 struct Args {
     /// Robot id: 0..N-1 in the mission's shape order, or `auto` for a free id (claimed on the network).
-    #[arg(long, value_parser = parse_id)]
+    #[arg(long, value_parser = args::id_arg)]
     id: IdChoice,
     /// Team name (the mission's `name`); required unless --mission is given.
     #[arg(long)]
@@ -70,20 +71,6 @@ struct Args {
     test_deafen_s: Option<f64>,
     #[command(flatten)]
     zenoh: ZenohArgs,
-}
-
-/// `--id`: a number or `auto`.
-#[derive(Clone, Copy, Debug)]
-enum IdChoice {
-    Fixed(u32),
-    Auto,
-}
-
-fn parse_id(s: &str) -> Result<IdChoice, String> {
-    if s == "auto" {
-        return Ok(IdChoice::Auto);
-    }
-    s.parse().map(IdChoice::Fixed).map_err(|_| format!("{s:?} is neither a robot id (0, 1, …) nor `auto`"))
 }
 
 fn main() -> ExitCode {
@@ -164,10 +151,7 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
                     if robot.as_ref().is_none_or(|r| lock(r).node.id() != id) {
                         let node = AgentNode::new(mission.clone(), id, cfg, now(), clock.1);
                         let zid = session.zid().to_string();
-                        let port = mission
-                            .robots
-                            .as_ref()
-                            .map(|_| RobotPort::new(&mission, id, cfg.stale_after, &zid, now(), clock.2));
+                        let port = RobotPort::for_mission(&mission, id, cfg.stale_after, &zid, now(), clock.2);
                         robot = Some(Robot::shared(node, port, &team, clock.0, wake.clone()));
                     }
                     let r = robot.as_ref().expect("made above");

@@ -30,6 +30,21 @@ pub fn millis_arg(s: &str) -> Result<f64, String> {
     }
 }
 
+/// An agent's `--id`: a robot id or `auto`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum IdChoice {
+    Fixed(u32),
+    Auto,
+}
+
+/// `--id`: a number or `auto`.
+pub fn id_arg(s: &str) -> Result<IdChoice, String> {
+    if s == "auto" {
+        return Ok(IdChoice::Auto);
+    }
+    s.parse().map(IdChoice::Fixed).map_err(|_| format!("{s:?} is neither a robot id (0, 1, …) nor `auto`"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -47,5 +62,8 @@ mod tests {
         assert_eq!(millis_arg("0").unwrap_err(), "0: must be a number of milliseconds in (0, 3600000]");
         assert_eq!(millis_arg("3600001").unwrap_err(), "3600001: must be a number of milliseconds in (0, 3600000]");
         assert_eq!(millis_arg("ms").unwrap_err(), "\"ms\" is not a number of milliseconds");
+        assert_eq!(id_arg("auto"), Ok(IdChoice::Auto));
+        assert_eq!(id_arg("3"), Ok(IdChoice::Fixed(3)));
+        assert_eq!(id_arg("-1").unwrap_err(), "\"-1\" is neither a robot id (0, 1, …) nor `auto`");
     }
 }

@@ -1,0 +1,101 @@
+//! The world's ROS 2 side (`[robots] kind = "ros2"`, issue 22): the session's keys, publishers
+//! and graph tokens of a `sim_world::fleet::Fleet`, and the bytes between it and the node. The
+//! fleet decides what a sample is; this only moves it.
+
+use std::collections::BTreeMap;
+
+use mission::exit::BadInput;
+use mission::keys::Topic;
+use mission::Mission;
+use mission_net::driver::{control_publisher, Arrival, Inbox, Lane};
+use sim_world::fleet::{Fleet, FleetInput};
+use sim_world::node::{Input, Transmit, WorldNode};
+use zenoh::pubsub::Publisher;
+use zenoh::qos::Priority;
+
+/// A ROS 2 mission's fleet on the world's session.
+pub struct FleetLink {
+    fleet: Fleet,
+    pubs: Vec<Publisher<'static>>,
+    /// Held for their liveliness; dropping them undeclares them.
+    _declared: Vec<Box<dyn std::any::Any + Send>>,
+    /// The fleet's refusals already handed to the node.
+    dropped: BTreeMap<&'static str, u64>,
+}
+
+/// The ROS 2 missions' own refusals of the world's options.
+pub fn check(mission: &Mission, lockstep: bool, real_robots: bool) -> Result<(), BadInput> {
+    if real_robots && mission.robots.is_none() {
+        return Err(BadInput(
+            "--real-robots: the mission has no [robots] kind = \"ros2\": there are no real robots to record".into(),
+        ));
+    }
+    if mission.robots.is_some() && lockstep {
+        return Err(BadInput(
+            "robots.kind: a ROS 2 fleet runs on its own clock and cannot be run in lockstep (drop --lockstep)".into(),
+        ));
+    }
+    Ok(())
+}
+
+impl FleetLink {
+    /// The fleet of `mission` (none for sim-world's own robots) declared on `session`: what it
+    /// listens on into `inbox`, its publishers and its graph tokens. `recorder`: real robots.
+    pub async fn declare(
+        session: &zenoh::Session,
+        inbox: &mut Inbox,
+        mission: &Mission,
+        recorder: bool,
+    ) -> zenoh::Result<Option<FleetLink>> {
+        let zid = session.zid().to_string();
+        let Some(fleet) = Fleet::new(mission, &zid, recorder) else { return Ok(None) };
+        let mut declared: Vec<Box<dyn std::any::Any + Send>> = Vec::new();
+        for key in fleet.listen_keys() {
+            declared.push(Box::new(inbox.subscribe(session, key, Lane::Commands, false).await?));
+        }
+        let mut pubs = Vec::new();
+        for key in fleet.publish_keys() {
+            pubs.push(control_publisher(session, key.clone(), Priority::RealTime).await?);
+        }
+        for token in fleet.graph_tokens(&zid, mission.n() as u32) {
+            declared.push(Box::new(session.liveliness().declare_token(token).await?));
+        }
+        Ok(Some(FleetLink { fleet, pubs, _declared: declared, dropped: BTreeMap::new() }))
+    }
+
+    /// Publishes `t` if it is the fleet's (a robot's sensing, as its pose sample); returns
+    /// whether it was.
+    pub async fn publish(&mut self, node: &WorldNode, t: &Transmit) -> bool {
+        let Topic::Sense(i) = t.topic else { return false };
+        let heading = node.world().headings().get(i as usize).copied();
+        if let Some(p) = self.fleet.pose(&t.body, heading, mission_net::unix_ns()) {
+            if let Err(e) = self.pubs[i as usize].put(p.payload).attachment(p.attachment.to_vec()).await {
+                tracing::warn!(robot = i, error = %e, "publishing a pose failed");
+            }
+        }
+        true
+    }
+
+    /// Hands `a` to the node if it is the fleet's; returns whether it was.
+    pub fn arrival(&mut self, node: &mut WorldNode, a: &Arrival, now: f64) -> bool {
+        let Arrival::Msg { key, bytes } = a else { return false };
+        if !self.fleet.hears(key) {
+            return false;
+        }
+        let world = node.world();
+        match self.fleet.handle(key, bytes, |i| world.headings().get(i as usize).copied()) {
+            Some(FleetInput::Command(topic, body)) => node.handle(now, Input::Typed { topic, body }),
+            Some(FleetInput::Observed(i, p, heading)) => node.observe(i, p, heading),
+            None => {}
+        }
+        // The fleet's refusals since the last arrival, counted with the node's own.
+        for (reason, n) in self.fleet.dropped_by_reason() {
+            let before = self.dropped.entry(reason).or_default();
+            if *n > *before {
+                node.handle(now, Input::Dropped { reason, n: n - *before });
+                *before = *n;
+            }
+        }
+        true
+    }
+}
