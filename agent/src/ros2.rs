@@ -79,20 +79,9 @@ pub struct RobotPort {
 }
 
 impl RobotPort {
-    /// Robot `id`'s port if the mission's robots are ROS 2 robots, as [`RobotPort::new`].
-    pub fn for_mission(
-        mission: &Arc<Mission>,
-        id: u32,
-        stale_after: f64,
-        zid: &str,
-        now: f64,
-        unix_origin_ns: i64,
-    ) -> Option<RobotPort> {
-        mission.robots.as_ref().map(|_| RobotPort::new(mission, id, stale_after, zid, now, unix_origin_ns))
-    }
-
-    /// Robot `id`'s port (the mission has `robots`), started at node time `now`, whose origin is
-    /// `unix_origin_ns` on the Unix clock; `zid` is the session's id, for the publishers' GIDs.
+    /// Robot `id`'s port, if the mission's robots are ROS 2 robots (`None` otherwise), started
+    /// at node time `now`, whose origin is `unix_origin_ns` on the Unix clock; `zid` is the
+    /// session's id, for the publishers' GIDs.
     pub fn new(
         mission: &Arc<Mission>,
         id: u32,
@@ -100,8 +89,8 @@ impl RobotPort {
         zid: &str,
         now: f64,
         unix_origin_ns: i64,
-    ) -> RobotPort {
-        let robots = mission.robots.clone().expect("a mission of ROS 2 robots");
+    ) -> Option<RobotPort> {
+        let robots = mission.robots.clone()?;
         let n = mission.n();
         let mut port = RobotPort {
             id,
@@ -129,7 +118,7 @@ impl RobotPort {
         port.live[id as usize] = true;
         port.seen[id as usize] = true;
         port.next_tick = port.tick_time(port.tick_at(now) + 1);
-        port
+        Some(port)
     }
 
     fn unix_ns(&self, now: f64) -> i64 {
@@ -190,13 +179,7 @@ impl RobotPort {
 
     /// The point the law steers: a unicycle's look-ahead point, else the robot's origin.
     fn controlled_point(&self, pose: &RobotPose) -> Vec3 {
-        match self.unicycle {
-            Some(u) => {
-                let (s, c) = pose.yaw.sin_cos();
-                Vec3::new(pose.position.x + u.lookahead_m * c, pose.position.y + u.lookahead_m * s, 0.0)
-            }
-            None => pose.position,
-        }
+        self.unicycle.map_or(pose.position, |u| u.point(pose.position, pose.yaw))
     }
 
     /// A liveliness change of the team (`alive/**`): the dead man's switch watches robots'
@@ -348,7 +331,7 @@ mod tests {
 
     /// Node time 0 is Unix time 1000 s + 0.05 s: ticks of 0.1 s fall at node times 0.05, 0.15…
     fn port(m: &Arc<Mission>, id: u32) -> RobotPort {
-        RobotPort::new(m, id, 0.25, "00ff", 0.0, 1_000_050_000_000)
+        RobotPort::new(m, id, 0.25, "00ff", 0.0, 1_000_050_000_000).expect("ROS 2 robots")
     }
 
     #[test]

@@ -46,6 +46,13 @@ impl Unicycle {
         Vec3::new(p.x - self.lookahead_m * c, p.y - self.lookahead_m * s, 0.0)
     }
 
+    /// The look-ahead point of a robot whose axle is at `axle` with heading `theta` (the
+    /// inverse of [`Unicycle::axle`]; what an agent senses from its robot's pose).
+    pub fn point(&self, axle: Vec3, theta: f64) -> Vec3 {
+        let (s, c) = theta.sin_cos();
+        Vec3::new(axle.x + self.lookahead_m * c, axle.y + self.lookahead_m * s, 0.0)
+    }
+
     /// One Euler step of `h` seconds with (v, ω) held: the look-ahead point and heading after
     /// it, from those before (the axle moves along its heading, then the heading turns).
     pub fn step(&self, p: Vec3, theta: f64, (v, w): (f64, f64), h: f64) -> (Vec3, f64) {
@@ -53,8 +60,7 @@ impl Unicycle {
         let (s, c) = theta.sin_cos();
         let a = Vec3::new(a.x + v * c * h, a.y + v * s * h, 0.0);
         let theta = theta + w * h;
-        let (s, c) = theta.sin_cos();
-        (Vec3::new(a.x + self.lookahead_m * c, a.y + self.lookahead_m * s, 0.0), theta)
+        (self.point(a, theta), theta)
     }
 }
 
@@ -102,5 +108,6 @@ mod tests {
         let p = Vec3::new(1.0, 1.0, 0.0);
         let a = FREE.axle(p, std::f64::consts::FRAC_PI_2);
         assert!((a - Vec3::new(1.0, 0.9, 0.0)).norm() < 1e-15);
+        assert!((FREE.point(a, std::f64::consts::FRAC_PI_2) - p).norm() < 1e-15);
     }
 }

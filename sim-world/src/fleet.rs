@@ -114,13 +114,7 @@ impl Fleet {
         let id = self.pose_keys.iter().position(|k| k == key)? as u32;
         match self.robots.pose_type.decode(payload) {
             Ok(pose) => {
-                let p = match self.unicycle {
-                    Some(u) => {
-                        let (s, c) = pose.yaw.sin_cos();
-                        Vec3::new(pose.position.x + u.lookahead_m * c, pose.position.y + u.lookahead_m * s, 0.0)
-                    }
-                    None => pose.position,
-                };
+                let p = self.unicycle.map_or(pose.position, |u| u.point(pose.position, pose.yaw));
                 Some((id, p, pose.yaw))
             }
             Err(e) => {

@@ -151,7 +151,7 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
                     if robot.as_ref().is_none_or(|r| lock(r).node.id() != id) {
                         let node = AgentNode::new(mission.clone(), id, cfg, now(), clock.1);
                         let zid = session.zid().to_string();
-                        let port = RobotPort::for_mission(&mission, id, cfg.stale_after, &zid, now(), clock.2);
+                        let port = RobotPort::new(&mission, id, cfg.stale_after, &zid, now(), clock.2);
                         robot = Some(Robot::shared(node, port, &team, clock.0, wake.clone()));
                     }
                     let r = robot.as_ref().expect("made above");
