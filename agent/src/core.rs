@@ -141,6 +141,9 @@ pub struct AgentCore {
     /// is_member[j]: j is in `members` (a pose is checked in O(1): a 1 000-robot team
     /// delivers a million poses per tick).
     is_member: Vec<bool>,
+    /// Free-running: a peer with a token and a fresh pose is not a member yet; the next
+    /// control tick takes it in (see [`AgentCore::join_waiting`]).
+    join_waiting: bool,
     formation: Option<Formation>,
     lockstep: bool,
     /// Lockstep: the tick we sensed and still owe a command for.
@@ -180,6 +183,7 @@ impl AgentCore {
             heard: vec![f64::NEG_INFINITY; n],
             q: Vec::with_capacity(n),
             is_member: vec![false; n],
+            join_waiting: false,
             formation: None,
             lockstep: false,
             pending: None,
@@ -205,6 +209,18 @@ impl AgentCore {
     /// Whether the last sensing said the world runs in lockstep.
     pub fn is_lockstep(&self) -> bool {
         self.lockstep
+    }
+
+    /// Whether a free-running agent has a peer to take into the team at its next control tick
+    /// (a fresh pose of a peer with a token that is not a member): the tick is due then even
+    /// while sensing flows.
+    pub fn join_waiting(&self) -> bool {
+        self.join_waiting
+    }
+
+    /// When the sensing the agent acts on arrived (none before the first).
+    pub fn sensed_at(&self) -> Option<f64> {
+        self.own.as_ref().map(|o| o.at)
     }
 
     pub fn mission(&self) -> &Mission {
@@ -340,6 +356,9 @@ impl AgentCore {
                 // (a robot joining a 1 000-robot team would otherwise see 999 changes).
                 if self.lockstep {
                     self.try_lockstep(out);
+                } else if self.has_token[id as usize] && !self.is_member[id as usize] && self.heard[id as usize] == now
+                {
+                    self.join_waiting = true;
                 }
             }
             Input::PeerUp(id) => {
@@ -378,6 +397,7 @@ impl AgentCore {
 
     /// Free-running membership: ourselves plus every peer with a token and a fresh position.
     fn refresh_members(&mut self, now: f64, out: &mut Vec<Output>) {
+        self.join_waiting = false;
         if self.own.is_none() {
             // Before its first sensing an agent knows neither the world's mode nor where it
             // is: it holds still and computes no membership (else a lockstep team's agents

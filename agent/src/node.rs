@@ -31,6 +31,10 @@ use crate::core::{AgentConfig, AgentCore, Input as CoreInput, Output as CoreOutp
 /// than the burst the world accepts from one agent (500), so that a backlog is not cut by the
 /// world's rate limit; beyond it the oldest are kept and the rest counted (`events-unsent`).
 pub const MAX_UNSENT_EVENTS: usize = 400;
+/// Periods after an accepted sensing before the control tick (membership of a free-running
+/// agent, and its hold when sensing stops) is due again: a sensing late by up to half a period
+/// does not wake the agent in between.
+pub const TICK_GRACE: f64 = 1.5;
 /// Seconds between two reports of the counters to the world.
 pub const STATS_EVERY_S: f64 = 1.0;
 
@@ -56,6 +60,9 @@ pub struct AgentNode {
     pose_delay: f64,
     deferred_pose: Option<(f64, Transmit)>,
     next_tick: f64,
+    /// The last accepted sensing plus [`TICK_GRACE`] periods: no tick is due before (see
+    /// [`AgentNode::tick_due`]).
+    quiet_until: f64,
     next_stats: f64,
     unix_origin_ms: u64,
     out: Vec<CoreOutput>,
@@ -94,6 +101,7 @@ impl AgentNode {
             pose_delay,
             deferred_pose: None,
             next_tick: now,
+            quiet_until: f64::NEG_INFINITY,
             next_stats: now + STATS_EVERY_S,
             unix_origin_ms,
             out: Vec::new(),
@@ -182,7 +190,7 @@ impl AgentNode {
         while let Some((id, epoch, tick, pos, vel, ahead)) = self.delayed.pop_due(now) {
             self.core.handle(now, CoreInput::Pose { id, epoch, tick, pos, vel, ahead }, &mut self.out);
         }
-        if now >= self.next_tick {
+        if now >= self.tick_due() {
             self.core.handle(now, CoreInput::Tick, &mut self.out);
             // Missed ticks are skipped, not made up (tokio's `MissedTickBehavior::Skip`).
             let behind = ((now - self.next_tick) / self.period).floor() + 1.0;
@@ -207,11 +215,22 @@ impl AgentNode {
 
     /// When [`AgentNode::handle_timeout`] is next due.
     pub fn poll_timeout(&self) -> Option<f64> {
-        let mut t = self.next_tick.min(self.next_stats);
+        let mut t = self.tick_due().min(self.next_stats);
         if let Some((at, _)) = &self.deferred_pose {
             t = t.min(*at);
         }
         Some(self.delayed.next_due().map_or(t, |d| d.min(t)))
+    }
+
+    /// When the control tick is next due: the next point of its grid, but while the world's
+    /// sensing flows (each refreshes the membership) not before the next sensing is overdue,
+    /// unless a peer waits to be taken in.
+    fn tick_due(&self) -> f64 {
+        if self.next_tick >= self.quiet_until || self.core.join_waiting() {
+            return self.next_tick;
+        }
+        let skipped = ((self.quiet_until - self.next_tick) / self.period).ceil();
+        self.next_tick + skipped * self.period
     }
 
     /// Everything this agent dropped, by reason: the node's (decoding, keys, the emulated
@@ -243,6 +262,13 @@ impl AgentNode {
                     (*epoch, *tick, *pos, goal.spec().target, *lockstep, members.clone(), *held);
                 let input = CoreInput::Sensed { epoch, tick, pos: wire::from_wire(pos), goal, lockstep, members, held };
                 self.core.handle(now, input, &mut self.out);
+                // An accepted sensing refreshed the membership, and is fresh: the control tick
+                // has nothing to do until the next sensing is overdue. While the world senses
+                // every period the tick never fires, one wake-up per period less (issue 24);
+                // when sensing stops it fires every period again, as before.
+                if self.core.sensed_at() == Some(now) {
+                    self.quiet_until = now + TICK_GRACE * self.period;
+                }
             }
             (Topic::Pose(_), &Body::Pose { id, epoch, tick, pos, vel, ahead }) if id != self.id => {
                 let (pos, vel) = (wire::from_wire(pos), wire::from_wire(vel));
@@ -453,6 +479,52 @@ mod tests {
         c.handle(0.5, Input::Typed { topic: Topic::Sense(2), body: early });
         assert!(drain(&mut c).is_empty(), "an agent outside the world's team spoke");
         assert!(c.core().members().is_empty(), "{:?}", c.core().members());
+    }
+
+    #[test]
+    fn while_sensing_flows_the_tick_never_wakes_the_agent_and_when_it_stops_the_agent_holds() {
+        let m = mission("");
+        let keys = Keys::new("t");
+        let period = m.dt();
+        let cfg = AgentConfig::for_mission(&m);
+        let mut a = AgentNode::new(m.clone(), 0, cfg, 0.0, 0);
+        a.handle(0.0, Input::Liveliness { key: &keys.alive_world("w"), up: true });
+        let mut woken = 0;
+        let mut t = 0.0;
+        for tick in 1..=50u64 {
+            t = tick as f64 * period;
+            a.handle(t, Input::Typed { topic: Topic::Sense(0), body: sensed(tick) });
+            // Until the next sensing the agent is woken for its pose broadcast only.
+            let next = t + period;
+            while let Some(due) = a.poll_timeout().filter(|d| *d < next) {
+                a.handle_timeout(due);
+                // The counters' report once a second is the one other reason.
+                let out = drain(&mut a);
+                if out.iter().any(|x| x.topic == Topic::Pose(0)) {
+                    assert!(due <= t + period / 2.0 + 1e-12, "the pose left at {due} after a sensing at {t}");
+                    woken += 1;
+                } else {
+                    assert!(out.iter().any(|x| x.topic == Topic::Stats(0)), "woken at {due} for nothing: {out:?}");
+                }
+            }
+        }
+        assert_eq!(woken, 50, "one pose per period");
+        // The sensing stops: the tick fires again, and once the last sensing is stale the
+        // agent holds.
+        let mut held_at = None;
+        while held_at.is_none() {
+            let due = a.poll_timeout().unwrap();
+            assert!(due - t < cfg.stale_after + 2.0 * period, "no hold {} s after the last sensing", due - t);
+            a.handle_timeout(due);
+            if drain(&mut a).iter().any(|x| matches!(x.body, Body::Event { event: Event::HoldNoSensing { .. }, .. })) {
+                held_at = Some(due);
+            }
+        }
+        let late = held_at.unwrap() - t;
+        assert!(
+            late > cfg.stale_after && late <= cfg.stale_after + period + 1e-9,
+            "held {late} s after the last sensing"
+        );
     }
 
     #[test]

@@ -121,9 +121,13 @@ impl Recorder {
 pub fn write_json_atomic(path: &Path, value: &impl Serialize) -> io::Result<()> {
     let tmp = path.with_extension("json.tmp");
     {
+        // Serialised in memory and written at once: serde_json on a bare `File` makes a
+        // system call per token (≈ 900 for a checkpoint at N = 6, several per control tick
+        // at the world's checkpoint rate; issue 24).
+        let mut bytes = serde_json::to_vec_pretty(value).map_err(io::Error::other)?;
+        bytes.push(b'\n');
         let mut f = File::create(&tmp)?;
-        serde_json::to_writer_pretty(&mut f, value).map_err(io::Error::other)?;
-        f.write_all(b"\n")?;
+        f.write_all(&bytes)?;
         f.sync_all()?;
     }
     std::fs::rename(&tmp, path)?;

@@ -83,7 +83,7 @@ fn main() -> ExitCode {
     if args.exit_with_parent {
         process::exit_with_parent();
     }
-    process::block_on(async { run(args).await.map(|()| ExitCode::SUCCESS) })
+    process::run_on_zenoh(async { run(args).await.map(|()| ExitCode::SUCCESS) })
 }
 
 async fn run(mut args: Args) -> anyhow::Result<()> {

@@ -4,6 +4,7 @@
 //! session's life ([`session`]) and the re-dialler ([`redial`]). The key expressions themselves
 //! are pure and live in [`mission::keys`] (re-exported here).
 
+pub mod chores;
 pub mod claim;
 pub mod driver;
 pub mod fetch;

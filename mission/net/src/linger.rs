@@ -78,8 +78,9 @@ fn unlinger(fd: &BorrowedFd) -> bool {
     }
 }
 
-/// The watcher: a thread of its own (Zenoh's may be the one a close would have blocked),
-/// started once per process by the first session opened ([`crate::ZenohArgs::open`]).
+/// The watcher: a chore on the process's chores thread ([`crate::chores`]: not Zenoh's, which
+/// may be the one a close would have blocked), started once per process by the first session
+/// opened ([`crate::ZenohArgs::open`]).
 pub struct Unlinger;
 
 impl Unlinger {
@@ -91,15 +92,14 @@ impl Unlinger {
                 tracing::warn!("no /proc/self/fd: closing a link to a vanished peer may block for up to 10 s (zenoh#1101)");
                 return;
             }
-            let spawned = std::thread::Builder::new().name("unlinger".into()).spawn(|| loop {
+            let started = crate::chores::every(PERIOD, || {
                 if let Ok(n) = unlinger_all() {
                     if n > 0 {
                         tracing::trace!(sockets = n, "SO_LINGER turned off");
                     }
                 }
-                std::thread::park_timeout(PERIOD);
             });
-            if let Err(e) = spawned {
+            if let Err(e) = started {
                 tracing::warn!(error = %e, "cannot start the SO_LINGER watcher: closing a dead link may block for 10 s");
             }
         });

@@ -94,21 +94,48 @@ where
     }
 }
 
+/// Runs `main` as a task on Zenoh's own runtime, the one thread that also runs Zenoh's
+/// callbacks, links and timers (with [`LEAN_ZENOH_RUNTIME`]; call [`lean_zenoh_runtime`]
+/// first), and maps its result as [`block_on`] does. A driver whose callbacks hand work to its
+/// loop then wakes a task on the same thread, not another thread: no futex, no context switch
+/// per message (issue 24). The calling thread only waits for the task. The driver must not
+/// block that thread (file writes go to a thread of their own).
+pub fn run_on_zenoh<E>(main: impl Future<Output = Result<ExitCode, E>> + Send + 'static) -> ExitCode
+where
+    E: AsRef<dyn Error + Send + Sync + 'static> + Send + 'static,
+{
+    use zenoh::internal::runtime::ZRuntime;
+    let task = ZRuntime::Application.spawn(main);
+    match ZRuntime::Application.block_on(task) {
+        Ok(Ok(code)) => code,
+        Ok(Err(e)) => exit_with(e.as_ref()),
+        // A panic stays a panic (its message is already printed), as on the main thread.
+        Err(e) if e.is_panic() => std::panic::resume_unwind(e.into_panic()),
+        Err(e) => {
+            eprintln!("error: the main task ended: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
 /// Ends this process if the one that started it goes away, in every phase of its life (also
 /// while it is still waiting for a mission or claiming an id). The normal loops notice within a
-/// control tick and stop cleanly; this watchdog thread only forces the exit if they have not
-/// done so 2 s later.
+/// control tick and stop cleanly; this chore (on the chores thread, [`mission_net::chores`])
+/// only forces the exit if they have not done so 2 s later.
 pub fn exit_with_parent() {
     let parent = std::os::unix::process::parent_id();
-    let spawned = std::thread::Builder::new().name("parent-watch".into()).spawn(move || loop {
-        std::thread::park_timeout(std::time::Duration::from_millis(100));
-        if mission_net::parent_gone(parent) {
-            std::thread::park_timeout(std::time::Duration::from_secs(2));
+    let mut gone_at: Option<std::time::Instant> = None;
+    let watch = move || {
+        if !mission_net::parent_gone(parent) {
+            return;
+        }
+        let since = *gone_at.get_or_insert_with(std::time::Instant::now);
+        if since.elapsed() >= std::time::Duration::from_secs(2) {
             eprintln!("parent process {parent} is gone: exiting");
             std::process::exit(0);
         }
-    });
-    if let Err(e) = spawned {
+    };
+    if let Err(e) = mission_net::chores::every(std::time::Duration::from_millis(100), watch) {
         eprintln!("warning: cannot watch the parent process: {e}");
     }
 }

@@ -7,7 +7,14 @@
 //! tests as the whole team stopping at once, in the middle of a network cut that had nothing to
 //! do with it (issue 11). Here the writes happen in the order the node emitted them, so a
 //! checkpoint still counts exactly the rows before it, and the loop waits only if the disk
-//! falls [`QUEUE`] writes behind (back-pressure rather than lost records).
+//! falls [`QUEUE`] batches behind (back-pressure rather than lost records).
+//!
+//! The rows go over in batches ([`BATCH_ROWS`] rows or [`BATCH_AGE`], whichever comes first; an
+//! event or a checkpoint at once, with the rows before it): handing a row over every control
+//! tick woke the writer thread every tick, two context switches per tick for a few hundred
+//! bytes (issue 24). A world that stops ticking holds back at most the last batch's rows until
+//! its next event, checkpoint or its end; a checkpoint never counts them, so a world resumed
+//! from it has every row it counts.
 
 use std::sync::mpsc::{sync_channel, SyncSender};
 use std::thread::JoinHandle;
@@ -20,8 +27,13 @@ use sim_world::record::Record;
 use sim_world::rundir::RunDir;
 use sim_world::summary::Summary;
 
-/// How many writes may wait for the disk before the loop waits too (40 s of rows at 100 Hz).
+/// How many batches may wait for the disk before the loop waits too (at least 40 s of rows at
+/// 100 Hz).
 pub const QUEUE: usize = 4096;
+/// Rows handed over together (0.1 s at 100 Hz).
+pub const BATCH_ROWS: usize = 10;
+/// The oldest row waiting is handed over, with the rest, at the next write after this.
+pub const BATCH_AGE: Duration = Duration::from_millis(100);
 /// A write slower than this is logged: the disk, not the network, is what is slow.
 const SLOW: Duration = Duration::from_secs(1);
 
@@ -34,18 +46,20 @@ pub enum Write {
 
 /// The writer thread and the way to it.
 pub struct Disk {
-    tx: Option<SyncSender<Write>>,
+    tx: Option<SyncSender<Vec<Write>>>,
+    pending: Vec<Write>,
+    oldest: Option<Instant>,
     thread: Option<JoinHandle<anyhow::Result<RunDir>>>,
 }
 
 impl Disk {
     /// Starts writing into `dir`'s records.
     pub fn start(mut dir: RunDir) -> anyhow::Result<Disk> {
-        let (tx, rx) = sync_channel::<Write>(QUEUE);
+        let (tx, rx) = sync_channel::<Vec<Write>>(QUEUE);
         let thread = std::thread::Builder::new()
             .name("records".into())
             .spawn(move || {
-                for w in rx {
+                for w in rx.into_iter().flatten() {
                     let t = Instant::now();
                     let what = match w {
                         Write::Record(r) => {
@@ -71,12 +85,29 @@ impl Disk {
                 Ok(dir)
             })
             .context("starting the records thread")?;
-        Ok(Disk { tx: Some(tx), thread: Some(thread) })
+        Ok(Disk { tx: Some(tx), pending: Vec::with_capacity(BATCH_ROWS), oldest: None, thread: Some(thread) })
     }
 
-    /// Hands `w` to the writer. If the writer has stopped, its error.
+    /// Queues `w` for the writer, in order; the batch goes over when it is due (see the
+    /// module). If the writer has stopped, its error.
     pub fn write(&mut self, w: Write) -> anyhow::Result<()> {
-        let sent = self.tx.as_ref().map(|tx| tx.send(w).is_ok()).unwrap_or(false);
+        let now = Instant::now();
+        let urgent = !matches!(w, Write::Record(_));
+        self.pending.push(w);
+        let oldest = *self.oldest.get_or_insert(now);
+        if urgent || self.pending.len() >= BATCH_ROWS || now.duration_since(oldest) >= BATCH_AGE {
+            return self.hand_over();
+        }
+        Ok(())
+    }
+
+    fn hand_over(&mut self) -> anyhow::Result<()> {
+        self.oldest = None;
+        if self.pending.is_empty() {
+            return Ok(());
+        }
+        let batch = std::mem::replace(&mut self.pending, Vec::with_capacity(BATCH_ROWS));
+        let sent = self.tx.as_ref().map(|tx| tx.send(batch).is_ok()).unwrap_or(false);
         if sent {
             return Ok(());
         }
@@ -85,6 +116,7 @@ impl Disk {
 
     /// Waits for every write handed over, then writes the summary last.
     pub fn finish(mut self, s: &Summary) -> anyhow::Result<()> {
+        self.hand_over()?;
         let mut dir = self.join()?;
         dir.records.finish(s).context("writing summary.json")
     }
@@ -95,5 +127,12 @@ impl Disk {
             Some(t) => t.join().map_err(|_| anyhow::anyhow!("the records thread panicked"))?,
             None => Err(anyhow::anyhow!("the records thread already stopped")),
         }
+    }
+}
+
+impl Drop for Disk {
+    /// A world that ends without [`Disk::finish`] (an error) still hands its last rows over.
+    fn drop(&mut self) {
+        let _ = self.hand_over();
     }
 }

@@ -42,7 +42,7 @@ fn main() -> ExitCode {
     if args.exit_with_parent {
         process::exit_with_parent();
     }
-    process::block_on(run(args))
+    process::run_on_zenoh(run(args))
 }
 
 async fn run(mut args: Args) -> anyhow::Result<ExitCode> {

@@ -33,11 +33,12 @@ fn main() -> ExitCode {
         Ok(a) => a,
         Err(code) => return code,
     };
-    // Open mode: zenoh's own thread pools (the router forwards for every process of the host).
-    // Secure mode: one worker thread, as the other binaries (see `lean_zenoh_runtime`).
-    if args.zenoh.tls.is_some() {
-        process::lean_zenoh_runtime(true);
-    }
+    // One worker thread for all of Zenoh's pools, as the other binaries (see
+    // `lean_zenoh_runtime`): forwarding on one thread measured cheaper than Zenoh's default
+    // pools (two receive workers and a transmit worker handing every message across threads):
+    // 1.0 against 1.6 ms of CPU per tick at N = 6, 11 context switches per tick against 36
+    // (BENCHMARKS.md, issue 24). `ZENOH_RUNTIME` still overrides it in open mode.
+    process::lean_zenoh_runtime(args.zenoh.tls.is_some());
     process::init_tracing();
     if args.exit_with_parent {
         process::exit_with_parent();
@@ -46,7 +47,7 @@ fn main() -> ExitCode {
         return process::exit_with(&process::BadInput("deformo-router runs in --mode router only".into()));
     }
     args.zenoh.mode = Some(Mode::Router);
-    process::block_on(async move {
+    process::run_on_zenoh(async move {
         args.zenoh.secure(Want::Exactly(Identity::Router), None)?;
         let session = args.zenoh.open().await?;
         tracing::info!(zid = %session.zid(), listen = ?args.zenoh.listen, "router up");

@@ -24,7 +24,12 @@ struct Args {
 #[derive(Subcommand)]
 enum Role {
     /// Echo pings.
-    Pong,
+    Pong {
+        /// Echo from Zenoh's callback, on Zenoh's own thread (the agent's shape since issue 24),
+        /// instead of from a task that receives from the subscriber's queue.
+        #[arg(long)]
+        callback: bool,
+    },
     /// Send pings and report round trips.
     Ping {
         /// Number of round trips measured.
@@ -53,13 +58,26 @@ async fn main() -> anyhow::Result<()> {
             .express(true)
     };
     match args.role {
-        Role::Pong => {
+        Role::Pong { callback: false } => {
             let pub_ = publisher(pong_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
             let sub = session.declare_subscriber(ping_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
             println!("ready");
             while let Ok(s) = sub.recv_async().await {
                 let _ = pub_.put(s.payload().to_bytes().into_owned()).await;
             }
+        }
+        Role::Pong { callback: true } => {
+            use zenoh::Wait;
+            let pub_ = publisher(pong_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+            let _sub = session
+                .declare_subscriber(ping_key)
+                .callback(move |s| {
+                    let _ = pub_.put(s.payload().to_bytes().into_owned()).wait();
+                })
+                .await
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            println!("ready");
+            let _ = tokio::signal::ctrl_c().await;
         }
         Role::Ping { count, interval_ms } => {
             let pub_ = publisher(ping_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
