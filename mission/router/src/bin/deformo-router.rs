@@ -17,6 +17,10 @@ use mission_net::tls::{acl_denied, Identity, Want};
 use mission_net::{Mode, ZenohArgs};
 use mission_process as process;
 
+/// The router's Zenoh runtime in open mode: two worker threads for all of Zenoh's pools.
+const ROUTER_ZENOH_RUNTIME: &str =
+    "(app: (worker_threads: 1), acc: (handover: app), rx: (handover: app), net: (handover: app), tx: (worker_threads: 1))";
+
 /// A Zenoh router for a deformo team.
 #[derive(Parser, Debug)]
 #[command(name = "deformo-router", version, about)]
@@ -33,12 +37,17 @@ fn main() -> ExitCode {
         Ok(a) => a,
         Err(code) => return code,
     };
-    // One worker thread for all of Zenoh's pools, as the other binaries (see
-    // `lean_zenoh_runtime`): forwarding on one thread measured cheaper than Zenoh's default
-    // pools (two receive workers and a transmit worker handing every message across threads):
-    // 1.0 against 1.6 ms of CPU per tick at N = 6, 11 context switches per tick against 36
-    // (BENCHMARKS.md, issue 24). `ZENOH_RUNTIME` still overrides it in open mode.
-    process::lean_zenoh_runtime(args.zenoh.tls.is_some());
+    // Secure mode: one worker thread, as the other binaries (see `lean_zenoh_runtime`). Open
+    // mode: two workers shared by all of Zenoh's pools, not Zenoh's default six threads (1.6 ms
+    // of CPU per tick at N = 6, 36 context switches) and not one: on one thread a large message
+    // (a forged 2 MB command, in fragments) waits to be forwarded for a transmit task that runs
+    // on the thread it blocks, and it and what follows are dropped (the forgery test, after a
+    // rebuild: 9 of 9 runs). BENCHMARKS.md, issue 24. `ZENOH_RUNTIME` overrides it.
+    if args.zenoh.tls.is_some() {
+        process::lean_zenoh_runtime(true);
+    } else if std::env::var_os("ZENOH_RUNTIME").is_none() {
+        std::env::set_var("ZENOH_RUNTIME", ROUTER_ZENOH_RUNTIME);
+    }
     process::init_tracing();
     if args.exit_with_parent {
         process::exit_with_parent();
