@@ -17,7 +17,8 @@ use mission_net::tls::{acl_denied, Identity, Want};
 use mission_net::{Mode, ZenohArgs};
 use mission_process as process;
 
-/// The router's Zenoh runtime in open mode: two worker threads for all of Zenoh's pools.
+/// The router's Zenoh runtime in open mode: receiving, routing and the rest on one thread,
+/// transmitting on another.
 const ROUTER_ZENOH_RUNTIME: &str =
     "(app: (worker_threads: 1), acc: (handover: app), rx: (handover: app), net: (handover: app), tx: (worker_threads: 1))";
 
@@ -38,11 +39,14 @@ fn main() -> ExitCode {
         Err(code) => return code,
     };
     // Secure mode: one worker thread, as the other binaries (see `lean_zenoh_runtime`). Open
-    // mode: two workers shared by all of Zenoh's pools, not Zenoh's default six threads (1.6 ms
-    // of CPU per tick at N = 6, 36 context switches) and not one: on one thread a large message
-    // (a forged 2 MB command, in fragments) waits to be forwarded for a transmit task that runs
-    // on the thread it blocks, and it and what follows are dropped (the forgery test, after a
-    // rebuild: 9 of 9 runs). BENCHMARKS.md, issue 24. `ZENOH_RUNTIME` overrides it.
+    // mode: two threads, one that receives and routes (with accept, network and application
+    // work) and one that transmits; not Zenoh's default six (1.6 ms of CPU per tick at N = 6
+    // and 41 context switches, against 1.1 ms and 19), and not one: on one thread a large
+    // message (the forger's 2 MB command, in fragments) waits to be forwarded for a transmit
+    // task that cannot run while it waits, and it and what follows are dropped (the forgery
+    // test after a rebuild failed 7 of 7 runs on one thread and 3 of 3 on two shared
+    // workers, passed 3 of 3 with this layout). BENCHMARKS.md, issue 24. `ZENOH_RUNTIME`
+    // overrides it.
     if args.zenoh.tls.is_some() {
         process::lean_zenoh_runtime(true);
     } else if std::env::var_os("ZENOH_RUNTIME").is_none() {
