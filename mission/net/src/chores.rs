@@ -72,32 +72,34 @@ fn work() {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::sync::atomic::{AtomicU32, Ordering};
-    use std::sync::Arc;
+    use std::sync::mpsc;
 
     #[test]
     fn chores_run_at_once_then_every_period_on_one_thread() {
-        let (fast, slow) = (Arc::new(AtomicU32::new(0)), Arc::new(AtomicU32::new(0)));
-        let names = Arc::new(Mutex::new(Vec::new()));
-        let (f, n) = (fast.clone(), names.clone());
+        let (tx, rx) = mpsc::channel::<(&'static str, Option<String>)>();
+        let name = || std::thread::current().name().map(str::to_string);
+        let fast = tx.clone();
         every(Duration::from_millis(10), move || {
-            f.fetch_add(1, Ordering::Relaxed);
-            n.lock().unwrap().push(std::thread::current().name().map(str::to_string));
+            let _ = fast.send(("fast", name()));
         })
         .unwrap();
-        let (s, n) = (slow.clone(), names.clone());
         every(Duration::from_secs(3600), move || {
-            s.fetch_add(1, Ordering::Relaxed);
-            n.lock().unwrap().push(std::thread::current().name().map(str::to_string));
+            let _ = tx.send(("hourly", name()));
         })
         .unwrap();
+        // Each run is waited for with a deadline; no fixed sleep.
         let deadline = Instant::now() + Duration::from_secs(10);
-        while (fast.load(Ordering::Relaxed) < 5 || slow.load(Ordering::Relaxed) < 1) && Instant::now() < deadline {
-            std::thread::sleep(Duration::from_millis(5));
+        let (mut fast_runs, mut hourly_runs) = (0, 0);
+        while fast_runs < 10 {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let (which, thread) = rx.recv_timeout(left).expect("the chores stopped running");
+            assert_eq!(thread.as_deref(), Some("chores"), "{which} ran on another thread");
+            match which {
+                "fast" => fast_runs += 1,
+                _ => hourly_runs += 1,
+            }
         }
-        assert!(fast.load(Ordering::Relaxed) >= 5, "the 10 ms chore ran {} times", fast.load(Ordering::Relaxed));
-        assert_eq!(slow.load(Ordering::Relaxed), 1, "the hourly chore ran once, at once");
-        let names = names.lock().unwrap();
-        assert!(names.iter().all(|n| n.as_deref() == Some("chores")), "{names:?}");
+        // Ten runs of the 10 ms chore (≥ 90 ms): the hourly one ran once, at its start, not again.
+        assert_eq!(hourly_runs, 1, "the hourly chore ran {hourly_runs} times");
     }
 }

@@ -59,6 +59,20 @@ pub const LEAN_ZENOH_RUNTIME: &str =
 /// runs. On one worker thread the two never run at once. Must run while the process has one
 /// thread (first thing in `main`).
 pub fn lean_zenoh_runtime(secure: bool) {
+    zenoh_runtime(LEAN_ZENOH_RUNTIME, secure);
+}
+
+/// The router's Zenoh runtime in open mode: receiving, routing and the rest on one thread,
+/// transmitting on another. On one thread a large message's fragments wait to be forwarded for
+/// a transmit task that cannot run while they wait, and are dropped (BENCHMARKS.md, issue 24);
+/// agents and the world never forward.
+pub const ROUTER_ZENOH_RUNTIME: &str =
+    "(app: (worker_threads: 1), acc: (handover: app), rx: (handover: app), net: (handover: app), tx: (worker_threads: 1))";
+
+/// Sets `ZENOH_RUNTIME` to `open` unless the user set it; in secure mode to
+/// [`LEAN_ZENOH_RUNTIME`] always (see [`lean_zenoh_runtime`]). Must run while the process has
+/// one thread.
+pub fn zenoh_runtime(open: &str, secure: bool) {
     match std::env::var("ZENOH_RUNTIME") {
         Ok(v) if secure && v != LEAN_ZENOH_RUNTIME => {
             eprintln!(
@@ -67,7 +81,7 @@ pub fn lean_zenoh_runtime(secure: bool) {
             std::env::set_var("ZENOH_RUNTIME", LEAN_ZENOH_RUNTIME);
         }
         Ok(_) => {}
-        Err(_) => std::env::set_var("ZENOH_RUNTIME", LEAN_ZENOH_RUNTIME),
+        Err(_) => std::env::set_var("ZENOH_RUNTIME", if secure { LEAN_ZENOH_RUNTIME } else { open }),
     }
 }
 

@@ -17,11 +17,6 @@ use mission_net::tls::{acl_denied, Identity, Want};
 use mission_net::{Mode, ZenohArgs};
 use mission_process as process;
 
-/// The router's Zenoh runtime in open mode: receiving, routing and the rest on one thread,
-/// transmitting on another.
-const ROUTER_ZENOH_RUNTIME: &str =
-    "(app: (worker_threads: 1), acc: (handover: app), rx: (handover: app), net: (handover: app), tx: (worker_threads: 1))";
-
 /// A Zenoh router for a deformo team.
 #[derive(Parser, Debug)]
 #[command(name = "deformo-router", version, about)]
@@ -47,11 +42,7 @@ fn main() -> ExitCode {
     // test after a rebuild failed 7 of 7 runs on one thread and 3 of 3 on two shared
     // workers, passed 3 of 3 with this layout). BENCHMARKS.md, issue 24. `ZENOH_RUNTIME`
     // overrides it.
-    if args.zenoh.tls.is_some() {
-        process::lean_zenoh_runtime(true);
-    } else if std::env::var_os("ZENOH_RUNTIME").is_none() {
-        std::env::set_var("ZENOH_RUNTIME", ROUTER_ZENOH_RUNTIME);
-    }
+    process::zenoh_runtime(process::ROUTER_ZENOH_RUNTIME, args.zenoh.tls.is_some());
     process::init_tracing();
     if args.exit_with_parent {
         process::exit_with_parent();
