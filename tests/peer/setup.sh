@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Makes the Python environment of the independent test peers (tests/peer/forger.py, intruder.py,
-# read_mcap.py, ros2_fleet.py, ros2_graph.py, make_ros2_fixtures.py): a venv under target/ with
+# asker.py, read_mcap.py, ros2_fleet.py, ros2_graph.py, make_ros2_fixtures.py): a venv under target/ with
 # the pinned eclipse-zenoh, matching the Rust crate's 1.10 protocol, the pinned mcap reader, and
 # the ROS 2 side's two independent packages: rosbags (CDR and RIHS01 hashes from its own Jazzy
 # typestore) and zenoh-ros2-sdk (an rmw_zenoh-style peer, fed the .msg files of

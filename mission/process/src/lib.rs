@@ -113,7 +113,11 @@ where
 /// first), and maps its result as [`block_on`] does. A driver whose callbacks hand work to its
 /// loop then wakes a task on the same thread, not another thread: no futex, no context switch
 /// per message (issue 24). The calling thread only waits for the task. The driver must not
-/// block that thread (file writes go to a thread of their own).
+/// block that thread: file writes go to a thread of their own, and so does any push that may
+/// block on a full transmit queue, since the transmit task that would drain it runs on this
+/// same thread. Zenoh gives up on such a push after `wait_before_close` (5 s) and closes the
+/// link: a query's reply inherits the query's blocking congestion control (the world answers
+/// its mission queries from a thread of its own); our publications are droppable.
 pub fn run_on_zenoh<E>(main: impl Future<Output = Result<ExitCode, E>> + Send + 'static) -> ExitCode
 where
     E: AsRef<dyn Error + Send + Sync + 'static> + Send + 'static,

@@ -10,6 +10,7 @@ mod cli;
 mod disk;
 mod pipe;
 mod ros2;
+mod serve;
 
 use std::process::ExitCode;
 use std::time::Instant;
@@ -30,6 +31,7 @@ use sim_world::summary::Security;
 use crate::cli::{open, Args};
 use crate::disk::Disk;
 use crate::ros2::FleetLink;
+use crate::serve::MissionServer;
 use zenoh::qos::Priority;
 
 fn main() -> ExitCode {
@@ -83,8 +85,8 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     let session = args.zenoh.open().await?;
     tracing::info!(team = %mission.name, zid = %session.zid(), "world session open");
     let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
-    let queryable = session.declare_queryable(keys.mission()).await.map_err(z)?;
     let mission_reply = wire::encode(&mission.name, &Body::Mission { toml: dir.text.clone() });
+    let _server = MissionServer::start(&session, keys.mission(), mission_reply).await?;
     let mut disk = Disk::start(dir)?;
     let mut inbox = Inbox::default();
     let mut subs = Vec::new();
@@ -170,11 +172,6 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
             Some(l) = async { stdin.as_mut()?.recv().await } => {
                 if let Some(stamp) = Stamp::parse_line(&l) {
                     node.fault_applied(now(), stamp);
-                }
-            }
-            Ok(q) = queryable.recv_async() => {
-                if let Err(e) = q.reply(keys.mission(), mission_reply.clone()).await {
-                    tracing::warn!(error = %e, "answering a mission query failed");
                 }
             }
             _ = tokio::time::sleep_until(deadline(clock, node.poll_timeout())) => node.handle_timeout(now()),

@@ -2,11 +2,12 @@
 //! topology (one `deformo-router`, the world and the agents its clients), at a rate this
 //! 2-core machine carries with room to spare. Not timed: it checks that the team converges
 //! and that every sensing the world sent came back as a command. The 100-robot team and the
-//! rates are `mission bench`'s (BENCHMARKS.md).
+//! rates are `mission bench`'s (BENCHMARKS.md). And a 100-robot team's start-up as the world
+//! sees it: a hundred mission fetches at once.
 
 use std::time::Duration;
 
-use deformo_tests::{bin, team, test_dir, write_mission, Proc};
+use deformo_tests::{bin, peer_python, ports, team, test_dir, workspace, write_mission, zenoh_args, Proc};
 use mission::{Dim, Gains, Law, MissionBuilder, TargetKeys, Vec3};
 
 fn ring(r: f64, phase: f64, n: usize) -> Vec<Vec3> {
@@ -16,6 +17,64 @@ fn ring(r: f64, phase: f64, n: usize) -> Vec<Vec3> {
             Vec3::new(r * a.cos(), r * a.sin(), 0.0)
         })
         .collect()
+}
+
+/// A 100-robot team's start-up, as the world sees it: a hundred fetches of its 9 KB mission at
+/// once, from the independent `eclipse-zenoh` package (`tests/peer/asker.py`), each a `get`
+/// with Zenoh's default congestion control for a query (block), which its reply inherits. The
+/// world answered them on Zenoh's one thread, where its transmit task also runs: the queue
+/// filled after ten replies, the thread waited for itself until Zenoh closed the world's link
+/// (5 s), and in `mission bench --sizes 100` half the agents gave up on the mission after 30 s.
+/// Every query must be answered, twice over, and the link must stay up.
+#[test]
+fn a_hundred_mission_fetches_at_once_are_all_answered_and_the_world_keeps_its_link() {
+    const N: usize = 100;
+    let python = peer_python();
+    let dir = test_dir("fetch-burst");
+    let team = team("fetch-burst");
+    let m = MissionBuilder::new(team.clone(), Dim::D2, Law::Decoupled)
+        .shape(&ring(1.0, 0.0, N))
+        .start(&ring(1.6, 0.3, N))
+        .target(TargetKeys::new(Vec3::new(3.0, 1.0, 0.0), 40.0, 1.2))
+        .rate_hz(100.0)
+        .duration_s(10.0)
+        .build()
+        .expect("a valid mission");
+    let file = write_mission(&dir, &m);
+    let port = ports(1)[0];
+    let mut args = vec![file.display().to_string(), "--out".into(), dir.join("out").display().to_string()];
+    // No agent comes: the world waits for them, serving its mission meanwhile.
+    args.extend(["--wait-agents-s".into(), "120".into()]);
+    args.extend(zenoh_args(port, None));
+    let mut world = Proc::spawn("world", &bin("sim-world"), &args, dir.join("world.log"));
+    let asker = [
+        workspace().join("tests/peer/asker.py").display().to_string(),
+        "--connect".into(),
+        format!("tcp/127.0.0.1:{port}"),
+        "--team".into(),
+        team,
+        "--queries".into(),
+        N.to_string(),
+        "--rounds".into(),
+        "2".into(),
+        "--timeout".into(),
+        "10".into(),
+    ];
+    let mut peer = Proc::spawn("asker", &python, &asker, dir.join("asker.log"));
+    let st = peer.wait_timeout(Duration::from_secs(90)).unwrap_or_else(|| panic!("the asker hung:\n{}", peer.output()));
+    let said = peer.output();
+    assert!(st.success(), "the asker failed:\n{said}\n--- world\n{}", world.output());
+    let report: serde_json::Value = serde_json::from_str(said.lines().last().unwrap_or_default())
+        .unwrap_or_else(|e| panic!("the asker's report: {e}\n{said}"));
+    assert!(report["bytes"].as_u64().is_some_and(|b| b > 8_000), "the mission is not a large one: {report}");
+    let rounds = report["rounds"].as_array().expect("rounds");
+    assert_eq!(rounds.len(), 2, "{report}");
+    for r in rounds {
+        assert_eq!(r["answered"], N, "queries left unanswered: {report}\n--- world\n{}", world.output());
+    }
+    assert!(world.child.try_wait().expect("polling the world").is_none(), "the world ended:\n{}", world.output());
+    let log = world.output();
+    assert!(!log.contains("Closing transport"), "the world's link was closed:\n{log}");
 }
 
 #[test]
