@@ -14,7 +14,7 @@ import json
 import sys
 import time
 
-import zenoh
+from forger import open_client
 
 
 def main():
@@ -26,21 +26,8 @@ def main():
     ap.add_argument("--timeout", type=float, default=10.0)
     args = ap.parse_args()
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([args.connect]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
+    s = open_client(args.connect, "asker")
     key = f"deformo/{args.team}/mission"
-    deadline = time.time() + 30
-    while True:
-        try:
-            s = zenoh.open(conf)
-            break
-        except Exception as e:  # the world may not be up yet
-            if time.time() > deadline:
-                print(f"could not connect: {e}", file=sys.stderr)
-                sys.exit(1)
-            time.sleep(0.2)
 
     # The world serves once it is up: wait for one answer first (a get with nobody serving ends
     # at once with no reply).

@@ -126,6 +126,24 @@ class Reader:
         return s
 
 
+def open_client(endpoint, who, patience_s=30.0):
+    """A Zenoh client session on `endpoint`, no multicast; retried while the process it
+    connects to is not up yet, and exit 1 naming `who` after `patience_s`."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    deadline = time.time() + patience_s
+    while True:
+        try:
+            return zenoh.open(conf)
+        except Exception as e:  # the router may not be up yet
+            if time.time() > deadline:
+                print(f"{who}: cannot connect: {e}", file=sys.stderr)
+                sys.exit(1)
+            time.sleep(0.2)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--connect", required=True)
@@ -135,20 +153,7 @@ def main():
     ap.add_argument("--spare", type=int, default=-1, help="a robot id whose holder token is not forged")
     args = ap.parse_args()
     team, n = args.team, args.n
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([args.connect]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    deadline = time.time() + 30
-    while True:
-        try:
-            s = zenoh.open(conf)
-            break
-        except Exception as e:  # the router may not be up yet
-            if time.time() > deadline:
-                print(f"forger: cannot connect: {e}", file=sys.stderr)
-                sys.exit(1)
-            time.sleep(0.2)
+    s = open_client(args.connect, "forger")
     k = lambda rest: f"deformo/{team}/{rest}"
     seen = {"epoch": None, "tick": 0}
     lock = threading.Lock()
