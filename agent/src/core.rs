@@ -17,6 +17,7 @@ use std::sync::Arc;
 
 use mission::event::Event;
 use mission::law::{Formation, KrickSums, Target, Vec3};
+use mission::safety::{Filter, FilterConfig, Neighbour};
 use mission::{Dim, Mission, Predict};
 
 use crate::predict::Predictor;
@@ -159,6 +160,20 @@ pub struct AgentCore {
     last_vel: Vec3,
     /// Scratch of the rollout: per member, the tick its position is for and its command.
     known: Vec<(u64, Vec3)>,
+    /// The safety filter after the law (`[safety]`, issue 31), and what it has done.
+    safety: Option<Filter>,
+    safety_stats: SafetyStats,
+}
+
+/// What the safety filter did to this agent's commands (control ticks).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SafetyStats {
+    /// Commands the filter changed.
+    pub active: u64,
+    /// Commands steered by the right-hand rule out of a deadlock.
+    pub resolving: u64,
+    /// Commands whose constraints had no common point (a pair already inside its separation).
+    pub infeasible: u64,
 }
 
 impl AgentCore {
@@ -169,6 +184,17 @@ impl AgentCore {
         assert!((id as usize) < n, "agent id {id} outside 0..{n}");
         let pose_slack = pose_slack(&mission);
         let predictor = Predictor::new(mission.prediction, mission.dt());
+        let safety = mission.filter().map(|&safety| {
+            Filter::new(FilterConfig {
+                dim: mission.dim,
+                safety,
+                separation: mission.separation().expect("a filter has bodies"),
+                gain_bound: 1.0 + mission.world.gain_spread,
+                dt: mission.dt(),
+            })
+        });
+        // The filter grows its separation by the loop delay: measure it.
+        let predictor = if safety.is_some() { predictor.measuring() } else { predictor };
         AgentCore {
             mission,
             id,
@@ -194,7 +220,14 @@ impl AgentCore {
             predictor,
             last_vel: Vec3::zeros(),
             known: Vec::new(),
+            safety,
+            safety_stats: SafetyStats::default(),
         }
+    }
+
+    /// What the safety filter has done so far (zeros without `[safety]`).
+    pub fn safety_stats(&self) -> SafetyStats {
+        self.safety_stats
     }
 
     pub fn id(&self) -> u32 {
@@ -520,10 +553,54 @@ impl AgentCore {
         let s = f.snapshot(&q, &target);
         let ks = ctl.needs_krick_sums().then(|| KrickSums::new(f, &s, &q));
         let vel = ctl.command(&s, ks.as_ref(), me, q[me]);
+        let vel = self.guard(tick, me, &q, vel);
         self.q = q;
         self.set_hold(Hold::None, out);
         self.send(epoch, tick, vel, out);
         broadcast
+    }
+
+    /// The safety filter on the law's command `nominal` for our sensing of `tick` (issue 31,
+    /// `mission::safety`), with `q` the sub-team's positions the law was given (`me` ours): the
+    /// members keep clear of each other by halves; every other robot we have heard of is an
+    /// obstacle at its last position, grown by how far it can go before its watchdog stops it.
+    /// Without prediction each separation also grows by how far both robots can move in the
+    /// time our view of them is old: the peer's pose's age and the loop delay, measured.
+    fn guard(&mut self, tick: u64, me: usize, q: &[Vec3], nominal: Vec3) -> Vec3 {
+        let Some(filter) = self.safety.as_mut() else { return nominal };
+        let m = &*self.mission;
+        let dt = m.dt();
+        // How long one command can act: a tick in lockstep; free-running, until the world's
+        // watchdog (or, for a fleet that keeps its last command, our dead man's switch) stops it.
+        let stop_s = m.watchdog_s().unwrap_or(self.cfg.stale_after + dt);
+        let hold_s = if self.lockstep { dt } else { stop_s.max(dt) };
+        let limit = m.max_speed();
+        let lag = if self.predictor.mode() == Predict::Full { 0 } else { self.predictor.loop_ticks() - 1 };
+        let own_speed = limit.unwrap_or(self.last_vel.norm());
+        let table = &self.table;
+        let members = &self.members;
+        let is_member = &self.is_member;
+        let full = self.predictor.mode() == Predict::Full;
+        let peers = members.iter().zip(q).filter(|(&j, _)| j != self.id).map(|(&j, &pos)| {
+            let (age, speed) = match table[j as usize] {
+                Some(e) if !full => (tick.saturating_sub(e.tick.unwrap_or(tick)) + lag, limit.unwrap_or(e.vel.norm())),
+                _ => (0, 0.0),
+            };
+            Neighbour { pos, grow: dt * (age as f64 * speed + lag as f64 * own_speed), cooperative: true }
+        });
+        let obstacles = table.iter().enumerate().filter(|(j, _)| *j as u32 != self.id && !is_member[*j]).filter_map(
+            |(_, e)| {
+                let e = e.as_ref()?;
+                let speed = limit.unwrap_or(e.vel.norm());
+                Some(Neighbour { pos: e.pos, grow: speed * (stop_s + lag as f64 * dt) + own_speed * lag as f64 * dt, cooperative: false })
+            },
+        );
+        let r = filter.command(q[me], nominal, hold_s, peers.chain(obstacles));
+        let st = &mut self.safety_stats;
+        st.active += r.active as u64;
+        st.resolving += r.resolving as u64;
+        st.infeasible += r.infeasible as u64;
+        r.u
     }
 
     /// Our command of `tick`, remembered for the prediction and for our next pose.

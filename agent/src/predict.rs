@@ -54,6 +54,9 @@ pub struct Predictor {
     /// Scratch: our held commands over the prediction, the law's commands of a rollout tick.
     path: Vec<Vec3>,
     cmds: Vec<Vec3>,
+    /// Measure the loop delay even when nothing is predicted: the safety filter grows its
+    /// separation by it (issue 31).
+    measure: bool,
 }
 
 impl Predictor {
@@ -69,7 +72,14 @@ impl Predictor {
             sorted: Vec::with_capacity(LOOP_WINDOW),
             path: Vec::new(),
             cmds: Vec::new(),
+            measure: cfg.mode != Predict::None,
         }
+    }
+
+    /// Measures the loop delay whatever the prediction (for the safety filter).
+    pub fn measuring(mut self) -> Predictor {
+        self.measure = true;
+        self
     }
 
     pub fn mode(&self) -> Predict {
@@ -85,8 +95,8 @@ impl Predictor {
     /// The world's sensing of tick `tick` said it held our command of tick `held` (`None`:
     /// none of ours yet).
     pub fn sensed(&mut self, tick: u64, held: Option<u64>) {
-        // Off the control tick's path when nothing is predicted.
-        if self.cfg.mode == Predict::None {
+        // Off the control tick's path when nothing is predicted or filtered.
+        if !self.measure {
             return;
         }
         let Some(h) = held.filter(|&h| h < tick) else { return };

@@ -318,6 +318,8 @@ mod tests {
             {}
             [robots]
             kind = "ros2"
+            [safety]
+            enabled = false
             "#,
             if unicycle { "kinematics = \"unicycle\"\nlookahead_m = 0.1" } else { "" }
         );

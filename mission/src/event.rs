@@ -61,6 +61,11 @@ pub enum Event {
     Retarget { target: usize, tick: u64, by: RetargetBy, nonce: u64, goal: WireTarget },
     /// The run ended.
     WorldEnd { converged: bool, interrupted: bool },
+    /// The bodies of robots `a` < `b` began to overlap, `depth` m deep (measured from the true
+    /// positions at the physics rate; issue 31). The record's `t` is the tick it happened in.
+    Contact { a: u32, b: u32, depth: f64 },
+    /// Robots `a` and `b` parted again; `depth` is the deepest their overlap got.
+    Parted { a: u32, b: u32, depth: f64 },
 
     // ---- applied by `mission run` (or the simulator's fault schedule)
     /// A fault of the schedule was applied (`at_s`: its time in the schedule, simulated

@@ -8,12 +8,13 @@
 //! - [`node`]: what the sans-I/O nodes are fed and hand back;
 //! - [`link`]: the emulated network (delay, jitter, loss) and [`rng`]: the seeded generator;
 //! - [`exit`]: the exit statuses every binary uses;
-//! - [`ros2`]: ROS 2 robots over rmw_zenoh (keys, CDR, attachment, graph tokens).
+//! - [`ros2`]: ROS 2 robots over rmw_zenoh (keys, CDR, attachment, graph tokens);
+//! - [`safety`]: the robots' bodies and the distributed safety filter (issue 31).
 //!
 //! This crate knows nothing of Zenoh, tokio, the command line or the wall clock; the one file
 //! it reads is a mission file ([`Mission::load`]).
 //!
-//! Its modules import only modules before them in this order (no cycle): `law`, `rng`, `keys`, `unicycle`, `ros2`;
+//! Its modules import only modules before them in this order (no cycle): `law`, `rng`, `keys`, `unicycle`, `ros2`, `safety`;
 //! `spec`; `exit`, `link`, `goal` (the target's wire form, private: `wire` re-exports it);
 //! `event`; `wire`; `node`.
 
@@ -26,6 +27,7 @@ pub mod link;
 pub mod node;
 pub mod rng;
 pub mod ros2;
+pub mod safety;
 pub mod spec;
 pub mod unicycle;
 pub mod wire;

@@ -241,6 +241,8 @@ mod tests {
             lookahead_m = 0.1
             [robots]
             kind = "ros2"
+            [safety]
+            enabled = false
             "#,
         )
         .unwrap()

@@ -27,20 +27,47 @@ pub const OBJECT_METRICS: &str = "object_metrics.csv";
 pub const EVENTS: &str = "events.jsonl";
 pub const SUMMARY: &str = "summary.json";
 
-/// Header of `trajectory.csv`.
-pub fn trajectory_header(dim: Dim) -> &'static str {
-    match dim {
-        Dim::D2 => "t,robot,x,y",
-        Dim::D3 => "t,robot,x,y,z",
+/// What a mission's robot records hold: its dimension, the unicycles' headings (`theta` in
+/// `trajectory.csv`, so that the bodies' contact can be measured from the records alone) and,
+/// for robots with bodies (`[safety]`), the smallest gap of each tick (`min_gap` in
+/// `metrics.csv`). Point robots keep the paper's columns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Format {
+    pub dim: Dim,
+    pub theta: bool,
+    pub min_gap: bool,
+}
+
+impl Format {
+    pub fn of(m: &mission::Mission) -> Format {
+        Format { dim: m.dim, theta: m.world.unicycle.is_some(), min_gap: m.safety.is_some() }
     }
 }
 
-/// Header of `metrics.csv`.
+/// Header of `trajectory.csv`.
+pub fn trajectory_header(f: Format) -> &'static str {
+    match (f.dim, f.theta) {
+        (Dim::D2, false) => "t,robot,x,y",
+        (Dim::D2, true) => "t,robot,x,y,theta",
+        (Dim::D3, _) => "t,robot,x,y,z",
+    }
+}
+
+/// Header of `metrics.csv` for point robots.
 pub const METRICS_HEADER: &str = "t,gamma,e0,e_theta,e_s,target";
+
+/// Header of `metrics.csv`.
+pub fn metrics_header(f: Format) -> &'static str {
+    if f.min_gap {
+        "t,gamma,e0,e_theta,e_s,target,min_gap"
+    } else {
+        METRICS_HEADER
+    }
+}
 
 /// Appends rows to `trajectory.csv` and `metrics.csv` in a directory.
 pub struct Recorder {
-    dim: Dim,
+    format: Format,
     dir: PathBuf,
     trajectory: BufWriter<File>,
     metrics: BufWriter<File>,
@@ -49,20 +76,20 @@ pub struct Recorder {
 
 impl Recorder {
     /// Creates `dir` (if needed) and fresh record files with their headers.
-    pub fn create(dir: &Path, dim: Dim) -> io::Result<Recorder> {
+    pub fn create(dir: &Path, format: Format) -> io::Result<Recorder> {
         std::fs::create_dir_all(dir)?;
         let mut trajectory = BufWriter::new(File::create(dir.join(TRAJECTORY))?);
         let mut metrics = BufWriter::new(File::create(dir.join(METRICS))?);
-        writeln!(trajectory, "{}", trajectory_header(dim))?;
-        writeln!(metrics, "{METRICS_HEADER}")?;
-        Ok(Recorder { dim, dir: dir.to_path_buf(), trajectory, metrics, line: String::new() })
+        writeln!(trajectory, "{}", trajectory_header(format))?;
+        writeln!(metrics, "{}", metrics_header(format))?;
+        Ok(Recorder { format, dir: dir.to_path_buf(), trajectory, metrics, line: String::new() })
     }
 
     /// Opens existing record files for appending (a resumed run).
-    pub fn append(dir: &Path, dim: Dim) -> io::Result<Recorder> {
+    pub fn append(dir: &Path, format: Format) -> io::Result<Recorder> {
         let open = |name: &str| OpenOptions::new().append(true).open(dir.join(name));
         Ok(Recorder {
-            dim,
+            format,
             dir: dir.to_path_buf(),
             trajectory: BufWriter::new(open(TRAJECTORY)?),
             metrics: BufWriter::new(open(METRICS)?),
@@ -74,25 +101,30 @@ impl Recorder {
         &self.dir
     }
 
-    /// One trajectory row per robot, in robot order.
-    pub fn positions(&mut self, t: f64, q: &[Vec3]) -> io::Result<()> {
+    /// One trajectory row per robot, in robot order (with the unicycles' `headings`).
+    pub fn positions(&mut self, t: f64, q: &[Vec3], headings: &[f64]) -> io::Result<()> {
         use std::fmt::Write as _;
         for (i, p) in q.iter().enumerate() {
             self.line.clear();
-            let _ = match self.dim {
-                Dim::D2 => writeln!(self.line, "{t},{i},{},{}", p.x, p.y),
-                Dim::D3 => writeln!(self.line, "{t},{i},{},{},{}", p.x, p.y, p.z),
+            let _ = match (self.format.dim, headings.get(i).filter(|_| self.format.theta)) {
+                (Dim::D2, None) => writeln!(self.line, "{t},{i},{},{}", p.x, p.y),
+                (Dim::D2, Some(th)) => writeln!(self.line, "{t},{i},{},{},{th}", p.x, p.y),
+                (Dim::D3, _) => writeln!(self.line, "{t},{i},{},{},{}", p.x, p.y, p.z),
             };
             self.trajectory.write_all(self.line.as_bytes())?;
         }
         Ok(())
     }
 
-    /// One metrics row.
-    pub fn metrics(&mut self, t: f64, m: &Metrics, target: usize) -> io::Result<()> {
+    /// One metrics row (with the tick's smallest gap between bodies, if they have any).
+    pub fn metrics(&mut self, t: f64, m: &Metrics, target: usize, min_gap: Option<f64>) -> io::Result<()> {
         use std::fmt::Write as _;
         self.line.clear();
-        let _ = writeln!(self.line, "{t},{},{},{},{},{target}", m.gamma, m.e_0.norm(), m.e_theta, m.e_s);
+        let _ = write!(self.line, "{t},{},{},{},{},{target}", m.gamma, m.e_0.norm(), m.e_theta, m.e_s);
+        if self.format.min_gap {
+            let _ = write!(self.line, ",{}", min_gap.unwrap_or(f64::INFINITY));
+        }
+        self.line.push('\n');
         self.metrics.write_all(self.line.as_bytes())
     }
 
@@ -192,6 +224,11 @@ pub fn cut_torn_line(path: &Path) -> io::Result<u64> {
 pub struct Record {
     pub sample: Sample,
     pub q: Vec<Vec3>,
+    /// The unicycles' headings θ_i (empty for holonomic robots).
+    pub headings: Vec<f64>,
+    /// The smallest body-to-body gap measured over the tick that led here (robots with
+    /// bodies only).
+    pub min_gap: Option<f64>,
     pub object: Option<ObjectSample>,
 }
 
@@ -282,8 +319,8 @@ pub struct Records {
 impl Records {
     /// Fresh records in `dir` (created if needed): trajectory and metrics, the object's when
     /// `object`, and `events.jsonl` (emptied) when `events`.
-    pub fn create(dir: &Path, dim: Dim, object: bool, events: bool) -> io::Result<Records> {
-        let rec = Recorder::create(dir, dim)?;
+    pub fn create(dir: &Path, format: Format, object: bool, events: bool) -> io::Result<Records> {
+        let rec = Recorder::create(dir, format)?;
         let obj = if object { Some(ObjectRecorder::create(dir)?) } else { None };
         let events = if events {
             let f = OpenOptions::new().create(true).append(true).open(dir.join(EVENTS))?;
@@ -296,8 +333,8 @@ impl Records {
     }
 
     /// The records of `dir` opened for appending (a resumed run, already cut to its checkpoint).
-    pub fn append(dir: &Path, dim: Dim, object: bool) -> io::Result<Records> {
-        let rec = Recorder::append(dir, dim)?;
+    pub fn append(dir: &Path, format: Format, object: bool) -> io::Result<Records> {
+        let rec = Recorder::append(dir, format)?;
         let obj = if object { Some(ObjectRecorder::append(dir)?) } else { None };
         let events = Some(OpenOptions::new().create(true).append(true).open(dir.join(EVENTS))?);
         Ok(Records { dir: dir.to_path_buf(), rec, obj, events })
@@ -310,11 +347,11 @@ impl Records {
     /// Appends one sample's rows.
     pub fn write(&mut self, r: &Record) -> io::Result<()> {
         let t = r.sample.t;
-        self.rec.positions(t, &r.q)?;
+        self.rec.positions(t, &r.q, &r.headings)?;
         if let (Some(w), Some(o)) = (self.obj.as_mut(), &r.object) {
             w.sample(t, o)?;
         }
-        self.rec.metrics(t, &r.sample.metrics, r.sample.target)
+        self.rec.metrics(t, &r.sample.metrics, r.sample.target, r.min_gap)
     }
 
     /// Appends one event line. One write of the whole line (O_APPEND): a crash never leaves

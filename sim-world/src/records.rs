@@ -26,7 +26,7 @@ use mission::event::EventRecord;
 use mission::law::{Dim, Vec3};
 use mission::{Mission, SpecError};
 
-use crate::record::{self, trajectory_header, METRICS_HEADER, OBJECT_HEADER};
+use crate::record::{self, metrics_header, trajectory_header, Format, METRICS_HEADER, OBJECT_HEADER};
 use crate::summary::Summary;
 
 /// Why records cannot be read.
@@ -253,17 +253,29 @@ pub struct Positions {
     n: usize,
     /// "robot" or "particle".
     what: &'static str,
+    /// Unicycles: the fifth column is θ, not z.
+    theta: bool,
+    /// The headings of the sample last read (unicycles).
+    headings: Vec<f64>,
 }
 
 impl Positions {
-    /// `trajectory.csv` of a `dim` mission of `n` robots.
-    pub fn trajectory(path: &Path, dim: Dim, n: usize) -> Result<Positions, RecordsError> {
-        Ok(Positions { table: Table::open(path, Some(trajectory_header(dim)))?, n, what: "robot" })
+    /// `trajectory.csv` of `n` robots in `format` (`t,robot,x,y[,z|,theta]`).
+    pub fn trajectory(path: &Path, format: Format, n: usize) -> Result<Positions, RecordsError> {
+        let table = Table::open(path, Some(trajectory_header(format)))?;
+        let theta = format.theta;
+        Ok(Positions { table, n, what: "robot", theta, headings: vec![0.0; if theta { n } else { 0 }] })
     }
 
     /// `object.csv` of an object of `particles` particles (2D).
     pub fn object(path: &Path, particles: usize) -> Result<Positions, RecordsError> {
-        Ok(Positions { table: Table::open(path, Some(OBJECT_HEADER))?, n: particles, what: "particle" })
+        let table = Table::open(path, Some(OBJECT_HEADER))?;
+        Ok(Positions { table, n: particles, what: "particle", theta: false, headings: Vec::new() })
+    }
+
+    /// The unicycles' headings θ_i of the sample last read (empty for holonomic robots).
+    pub fn headings(&self) -> &[f64] {
+        &self.headings
     }
 
     /// The table underneath (its path, line, bytes read, whether it ended torn).
@@ -286,7 +298,14 @@ impl Positions {
                 };
             };
             let (t, id) = (r[0], r[1]);
-            let p = Vec3::new(r[2], r[3], r.get(4).copied().unwrap_or(0.0));
+            let fifth = r.get(4).copied().unwrap_or(0.0);
+            let p = Vec3::new(r[2], r[3], if self.theta { 0.0 } else { fifth });
+            if self.theta {
+                if !fifth.is_finite() {
+                    return Err(self.table.bad(Problem::NotFinite { what: "a heading" }));
+                }
+                self.headings[i] = fifth;
+            }
             if !t.is_finite() {
                 return Err(self.table.bad(Problem::NotFinite { what: "t" }));
             }
@@ -330,6 +349,8 @@ pub struct MetricsRow {
     pub e_s: f64,
     /// The active target's index.
     pub target: usize,
+    /// The tick's smallest body-to-body gap (m), for robots with bodies (`[safety]`).
+    pub min_gap: Option<f64>,
 }
 
 /// `metrics.csv`, a row per sample.
@@ -338,8 +359,15 @@ pub struct MetricsReader {
 }
 
 impl MetricsReader {
+    /// `metrics.csv` of point robots, or (a `min_gap` column) of robots with bodies.
     pub fn open(path: &Path) -> Result<MetricsReader, RecordsError> {
-        Ok(MetricsReader { table: Table::open(path, Some(METRICS_HEADER))? })
+        let table = Table::open(path, None)?;
+        let bodies = metrics_header(Format { dim: Dim::D2, theta: false, min_gap: true });
+        if table.header() != METRICS_HEADER && table.header() != bodies {
+            let found = table.header().to_string();
+            return Err(table.bad(Problem::Header { found, expected: format!("{METRICS_HEADER}[,min_gap]") }));
+        }
+        Ok(MetricsReader { table })
     }
 
     pub fn table(&self) -> &Table {
@@ -348,10 +376,13 @@ impl MetricsReader {
 
     /// The next row; none at the end.
     pub fn next_row(&mut self) -> Result<Option<MetricsRow>, RecordsError> {
-        let Some(&[t, gamma, e0, e_theta, e_s, target]) = self.table.next_row()? else { return Ok(None) };
+        let Some(row) = self.table.next_row()? else { return Ok(None) };
+        let (&[t, gamma, e0, e_theta, e_s, target], min_gap) = (&row[..6], row.get(6).copied()) else {
+            unreachable!("the header has six or seven columns, and every row as many")
+        };
         let target =
             index(target).ok_or_else(|| self.table.bad(Problem::NotAnIndex { what: "target", value: target }))?;
-        Ok(Some(MetricsRow { t, gamma, e0, e_theta, e_s, target }))
+        Ok(Some(MetricsRow { t, gamma, e0, e_theta, e_s, target, min_gap }))
     }
 
     /// Every row.
@@ -464,7 +495,7 @@ impl RecordsDir {
 
     /// `trajectory.csv`, for `mission`'s team.
     pub fn trajectory(&self, mission: &Mission) -> Result<Positions, RecordsError> {
-        Positions::trajectory(&self.file(record::TRAJECTORY), mission.dim, mission.n())
+        Positions::trajectory(&self.file(record::TRAJECTORY), Format::of(mission), mission.n())
     }
 
     pub fn metrics(&self) -> Result<MetricsReader, RecordsError> {
@@ -521,7 +552,7 @@ mod tests {
     /// Writes `samples` samples of `m` through the writer ([`Records`]) into `dir`; returns
     /// what was written.
     fn write(dir: &Path, m: &Mission, samples: u64, events: &[EventRecord]) -> Vec<Record> {
-        let mut w = Records::create(dir, m.dim, false, true).unwrap();
+        let mut w = Records::create(dir, Format::of(m), false, true).unwrap();
         let f = m.formation();
         let target: Target = m.targets[0].target;
         let mut written = Vec::new();
@@ -542,7 +573,9 @@ mod tests {
                 inside: false,
                 retarget: None,
             };
-            let r = Record { sample, q, object: None };
+            let headings = if m.world.unicycle.is_some() { (0..m.n()).map(|i| i as f64 / 3.0 - 1.0).collect() } else { vec![] };
+            let min_gap = m.safety.map(|_| k as f64 / 7.0 - 0.1);
+            let r = Record { sample, q, headings, min_gap, object: None };
             w.write(&r).unwrap();
             written.push(r);
         }
@@ -574,11 +607,12 @@ mod tests {
                     assert_eq!(a[k].to_bits(), b[k].to_bits(), "{a:?} vs {b:?}");
                 }
             }
+            assert_eq!(traj.headings(), &r.headings[..]);
             let row = metrics.next_row().unwrap().unwrap();
             let want = &r.sample.metrics;
             assert_eq!(
-                (row.t, row.gamma, row.e0, row.e_theta, row.e_s, row.target),
-                (r.sample.t, want.gamma, want.e_0.norm(), want.e_theta, want.e_s, r.sample.target)
+                (row.t, row.gamma, row.e0, row.e_theta, row.e_s, row.target, row.min_gap),
+                (r.sample.t, want.gamma, want.e_0.norm(), want.e_theta, want.e_s, r.sample.target, r.min_gap)
             );
         }
         assert_eq!(traj.next_sample(&mut q).unwrap(), None);
@@ -593,6 +627,13 @@ mod tests {
     #[test]
     fn a_2d_run_reads_back_exactly_as_written() {
         check_round_trip(&mission("hexagon.toml"), "2d");
+    }
+
+    #[test]
+    fn a_unicycle_run_with_bodies_reads_back_its_headings_and_gaps() {
+        let m = mission("turtlebots.toml");
+        assert!(m.world.unicycle.is_some() && m.safety.is_some());
+        check_round_trip(&m, "bodies");
     }
 
     #[test]
@@ -656,7 +697,7 @@ mod tests {
         let traj = dir.join(record::TRAJECTORY);
         let read = |text: &str| {
             std::fs::write(&traj, text).unwrap();
-            let e = Positions::trajectory(&traj, m.dim, 2).and_then(|p| p.read_all()).unwrap_err();
+            let e = Positions::trajectory(&traj, Format::of(&m), 2).and_then(|p| p.read_all()).unwrap_err();
             assert!(e.is_bad_input(), "{e}");
             e.to_string()
         };

@@ -8,7 +8,7 @@ use mission::exit::BadInput;
 use mission::Mission;
 
 use crate::node::Checkpoint;
-use crate::record::{self, Records};
+use crate::record::{self, Format, Records};
 
 /// Why a run directory cannot be opened.
 #[derive(Debug, thiserror::Error)]
@@ -55,7 +55,7 @@ impl RunDir {
         let _ = std::fs::remove_file(out.join("checkpoint.json"));
         let _ = std::fs::remove_file(out.join("summary.json"));
         let records =
-            Records::create(out, mission.dim, mission.object.is_some(), true).map_err(io("creating the records"))?;
+            Records::create(out, Format::of(&mission), mission.object.is_some(), true).map_err(io("creating the records"))?;
         Ok(RunDir { mission, text, dir: out.to_path_buf(), records, checkpoint: None, history: Vec::new() })
     }
 
@@ -123,7 +123,7 @@ impl RunDir {
             tracing::warn!(bytes = torn, "cut a torn last line off events.jsonl");
         }
         let records =
-            Records::append(dir, mission.dim, l.object_bytes.is_some()).map_err(io("reopening the records"))?;
+            Records::append(dir, Format::of(&mission), l.object_bytes.is_some()).map_err(io("reopening the records"))?;
         let history = match mission.faults.is_empty() {
             true => Vec::new(),
             false => crate::records::Events::read(&dir.join(record::EVENTS))

@@ -21,7 +21,7 @@ use mission::Mission;
 use crate::node::Output;
 use crate::object::{ElasticObject, ObjectDeformation};
 use crate::reach::{Progress, Reach, Sample};
-use crate::record::{ObjectSample, Record, Records};
+use crate::record::{Format, ObjectSample, Record, Records};
 use crate::summary::{FinalErrors, Mode, Summary};
 use crate::team::{Team, TeamError};
 use crate::world::World;
@@ -48,9 +48,10 @@ pub struct Simulation {
 
 impl Simulation {
     /// The closed form for an ideal mission, the team of nodes otherwise (lockstep unless the
-    /// links are perturbed). Fails on a fault schedule the simulator cannot run (a world crash).
+    /// links are perturbed). A safety filter is the agents' (`[safety]`): a mission with one on
+    /// runs the nodes. Fails on a fault schedule the simulator cannot run (a world crash).
     pub fn new(mission: &Mission) -> Result<Simulation, TeamError> {
-        if mission.world.is_ideal() && mission.faults.is_empty() {
+        if mission.world.is_ideal() && mission.faults.is_empty() && mission.filter().is_none() {
             Ok(Simulation::closed_form(mission))
         } else {
             Simulation::team(mission, mission.world.is_link_ideal())
@@ -152,6 +153,15 @@ impl Simulation {
         }
     }
 
+    /// The closed form's contact measurement since the last call (the team's world node takes
+    /// its own, and records its changes as events): the smallest gap of the tick.
+    fn take_contacts(&mut self) -> Option<f64> {
+        match &mut self.engine {
+            Engine::Closed(c) => c.world.contacts_mut().map(|m| m.take().0),
+            Engine::Team { .. } => None,
+        }
+    }
+
     /// Measures the current sample against the active target and advances the target sequence.
     /// Call once per step, before [`Simulation::step`].
     pub fn observe(&mut self) -> Sample {
@@ -201,7 +211,7 @@ pub fn simulate_as(
     let io = |source| SimulateError::Io { dir: out.map(Path::to_path_buf).unwrap_or_default(), source };
     let mut records = match out {
         Some(d) => {
-            Some(Records::create(d, mission.dim, mission.object.is_some(), sim.mode() != Mode::Ideal).map_err(io)?)
+            Some(Records::create(d, Format::of(mission), mission.object.is_some(), sim.mode() != Mode::Ideal).map_err(io)?)
         }
         None => None,
     };
@@ -215,7 +225,12 @@ pub fn simulate_as(
                 if let Some(r) = records.as_mut() {
                     let object =
                         sim.object().map(|o| ObjectSample { x: o.positions().to_vec(), deformation: o.deformation() });
-                    r.write(&Record { sample: sample.clone(), q: sim.positions().to_vec(), object }).map_err(io)?;
+                    let min_gap = sim.take_contacts();
+                    let w = sim.world();
+                    let (q, headings) = (w.positions().to_vec(), w.headings().to_vec());
+                    r.write(&Record { sample: sample.clone(), q, headings, min_gap, object }).map_err(io)?;
+                } else {
+                    sim.take_contacts();
                 }
                 last = Some(sample);
                 if k < steps {
@@ -245,6 +260,8 @@ pub fn simulate_as(
                 faults: Vec::new(),
                 faults_not_applied: Vec::new(),
                 security: None,
+                min_gap_m: sim.world().contacts().map(|c| c.min_gap()),
+                contacts: sim.world().contacts().map(|c| c.count()),
             }
         }
         Engine::Team { team, .. } => {

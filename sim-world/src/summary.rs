@@ -123,6 +123,27 @@ pub struct Summary {
     /// in-process simulator, which has no network).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub security: Option<Security>,
+    /// Robots with bodies (`[safety]`, issue 31): the smallest body-to-body gap of the run (m,
+    /// negative: the deepest overlap), from the true positions at the physics rate.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_gap_m: Option<f64>,
+    /// Robots with bodies: how many contacts began.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contacts: Option<u64>,
+}
+
+impl Summary {
+    /// A run succeeded when every target was reached and no two bodies touched on the way.
+    pub fn success(&self) -> bool {
+        self.converged && self.contacts.unwrap_or(0) == 0
+    }
+
+    /// The bodies' part of a run's closing line (`min gap 0.0312 m, 0 contacts`), if they
+    /// have bodies.
+    pub fn contact_line(&self) -> Option<String> {
+        let (gap, n) = (self.min_gap_m?, self.contacts?);
+        Some(format!("min gap {gap:.4} m, {n} contact{}", if n == 1 { "" } else { "s" }))
+    }
 }
 
 /// How a networked run's links were secured (README, "Security").

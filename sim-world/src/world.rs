@@ -9,21 +9,15 @@ use mission::unicycle::Unicycle;
 use mission::Mission;
 use serde::{Deserialize, Serialize};
 
+use crate::contact::{ContactState, Contacts};
 use crate::object::ElasticObject;
 use crate::physics::Physics;
 
-/// The default command watchdog: 5 control periods, but at least 100 ms (a robot on a 1 kHz
-/// loop must not be stopped by one scheduling hiccup of a shared machine).
+/// The world's command watchdog (s): `Mission::watchdog_s`, ∞ for a simulated ROS 2 fleet that
+/// keeps its last command, as a TurtleBot 3 does: the agents' dead man's switch is what stops a
+/// robot whose agent died.
 pub fn watchdog_s(mission: &Mission) -> f64 {
-    // A simulated ROS 2 fleet that keeps its last command, as a TurtleBot 3 does, has no
-    // watchdog: the agents' dead man's switch is what stops a robot whose agent died.
-    if mission.robots.as_ref().is_some_and(|r| r.keep_last_command) {
-        return f64::INFINITY;
-    }
-    match mission.world.watchdog_ms {
-        Some(ms) => ms / 1000.0,
-        None => (5.0 * mission.dt()).max(0.1),
-    }
+    mission.watchdog_s().unwrap_or(f64::INFINITY)
 }
 
 /// Why a checkpointed state does not fit a mission.
@@ -51,6 +45,9 @@ pub struct World {
     /// points, `headings` their θ_i.
     unicycle: Option<Unicycle>,
     headings: Vec<f64>,
+    /// Contact between the bodies, measured at every physics step (robots with `[safety]`
+    /// bodies only).
+    contacts: Option<Contacts>,
 }
 
 /// The world's state in a checkpoint (per-robot parameters follow from the seed).
@@ -65,6 +62,9 @@ pub struct WorldState {
     /// The unicycles' headings (rad), if the robots are unicycles.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub headings: Vec<f64>,
+    /// The contact measurement, if the robots have bodies.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contact: Option<ContactState>,
 }
 
 /// The elastic object's state in a checkpoint.
@@ -86,7 +86,12 @@ impl World {
             Some(hz) => ((hz / mission.rate_hz).round() as u32).max(1),
             None => 1,
         };
+        let mut contacts = Contacts::new(mission);
+        if let Some(c) = contacts.as_mut() {
+            c.measure(&mission.start, &mission.start_headings);
+        }
         World {
+            contacts,
             physics,
             motion_rng: Rng::stream(w.seed, stream::MOTION),
             q: mission.start.clone(),
@@ -103,6 +108,21 @@ impl World {
     /// The unicycles' headings θ_i (rad); empty for holonomic robots.
     pub fn headings(&self) -> &[f64] {
         &self.headings
+    }
+
+    /// The contact measurement (robots with bodies only).
+    pub fn contacts(&self) -> Option<&Contacts> {
+        self.contacts.as_ref()
+    }
+
+    pub fn contacts_mut(&mut self) -> Option<&mut Contacts> {
+        self.contacts.as_mut()
+    }
+
+    fn measure(&mut self) {
+        if let Some(c) = self.contacts.as_mut() {
+            c.measure(&self.q, &self.headings);
+        }
     }
 
     /// True positions Q_k.
@@ -160,6 +180,7 @@ impl World {
             for (q, ui) in self.q.iter_mut().zip(u) {
                 *q += *ui * self.dt;
             }
+            self.measure();
         } else if let Some(uni) = self.unicycle {
             // The perturbed point velocity, through the unicycle: v and ω held over each
             // physics step (issue 22; `mission::unicycle`).
@@ -169,6 +190,7 @@ impl World {
                     let wanted = self.physics.velocity(i, *ui, &mut self.motion_rng);
                     (*q, *th) = uni.step(*q, *th, uni.command(wanted, *th), h);
                 }
+                self.measure();
             }
         } else {
             let h = self.dt / self.substeps as f64;
@@ -176,6 +198,7 @@ impl World {
                 for (i, (q, ui)) in self.q.iter_mut().zip(u).enumerate() {
                     *q += self.physics.velocity(i, *ui, &mut self.motion_rng) * h;
                 }
+                self.measure();
             }
         }
         if let Some(obj) = self.object.as_mut() {
@@ -193,8 +216,10 @@ impl World {
         }
     }
 
-    /// A recorder's tick: time advances, the robots are where they were last observed.
+    /// A recorder's tick: time advances, the robots are where they were last observed (and
+    /// their contact is measured there, at the tick rate of the observations).
     pub fn advance(&mut self) {
+        self.measure();
         self.k += 1;
     }
 
@@ -209,6 +234,7 @@ impl World {
                 v: o.velocities().iter().map(|p| mission::wire::to_wire(*p)).collect(),
             }),
             headings: self.headings.clone(),
+            contact: self.contacts.as_ref().map(Contacts::state),
         }
     }
 
@@ -218,6 +244,9 @@ impl World {
         self.q = s.q.iter().map(|p| mission::wire::from_wire(*p)).collect();
         self.motion_rng = s.motion_rng.clone();
         self.headings = s.headings.clone();
+        if let (Some(c), Some(cs)) = (self.contacts.as_mut(), &s.contact) {
+            c.restore(cs);
+        }
         if let (Some(obj), Some(ObjectState { x, v })) = (self.object.as_mut(), &s.object) {
             let x: Vec<Vec3> = x.iter().map(|p| mission::wire::from_wire(*p)).collect();
             let v: Vec<Vec3> = v.iter().map(|p| mission::wire::from_wire(*p)).collect();

@@ -84,6 +84,28 @@ pub fn summary(m: &Mission) -> String {
     if !m.world.is_ideal() {
         let _ = writeln!(s, "world: perturbed ({:?})", m.world);
     }
+    match (m.safety, m.separation()) {
+        (Some(b), Some(sep)) if b.enabled => {
+            let _ = writeln!(
+                s,
+                "safety: bodies of radius {} m; the filter keeps controlled points {sep:.4} m apart (margin {} m{}), gain {}, deadlock rule {}",
+                b.radius_m,
+                b.margin_m,
+                if m.world.unicycle.is_some() { ", twice the look-ahead" } else { "" },
+                b.gain,
+                b.deadlock.name()
+            );
+        }
+        (Some(b), _) => {
+            let _ = writeln!(s, "safety: OFF (enabled = false); bodies of radius {} m measured for contact", b.radius_m);
+        }
+        _ if m.safety_off => {
+            let _ = writeln!(s, "safety: OFF (enabled = false): point robots, nothing measured");
+        }
+        _ => {
+            let _ = writeln!(s, "safety: none (point robots, as in the paper)");
+        }
+    }
     s
 }
 

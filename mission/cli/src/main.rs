@@ -208,6 +208,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 s.steps,
                 s.wall_time_s
             );
+            if let Some(c) = s.contact_line() {
+                println!("bodies: {c}{}", if s.contacts.unwrap_or(0) > 0 { ": CONTACT (the run failed)" } else { "" });
+            }
             for f in &s.faults {
                 let opt = |v: Option<f64>| v.map(|x| format!("{x:.3} s")).unwrap_or_else(|| "-".into());
                 println!(
@@ -224,7 +227,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             if let Some(f) = mcap {
                 export::after_run(&out, &f)?;
             }
-            Ok(if s.converged { ExitCode::SUCCESS } else { ExitCode::from(1) })
+            Ok(if s.success() { ExitCode::SUCCESS } else { ExitCode::from(1) })
         }
     }
 }

@@ -608,10 +608,9 @@ async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> 
         bail!("{why}");
     }
     print_summary(&summary, &args.out);
-    let converged = summary.converged;
     Ok(if interrupted {
         ExitCode::from(130)
-    } else if converged {
+    } else if summary.success() {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)
@@ -678,6 +677,9 @@ fn print_summary(s: &Summary, out: &Path) {
         fe.e_s,
         s.final_live.len()
     );
+    if let Some(c) = s.contact_line() {
+        println!("  bodies: {c}{}", if s.contacts.unwrap_or(0) > 0 { ": CONTACT (the run failed)" } else { "" });
+    }
     let m = &s.messages.counters;
     println!(
         "  world messages: sent {}, received {}, dropped {}, delayed {}",

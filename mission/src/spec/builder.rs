@@ -6,12 +6,13 @@ use super::fault::FaultSpec;
 use super::model::{Mission, Prediction, Tolerance, WorldSpec};
 use super::object::{raw_object, ObjectSpec};
 use super::raw::{
-    default_rate, raw_control, raw_fault, raw_point, raw_robots, raw_tolerance, raw_world, RawControl, RawMission,
+    default_rate, raw_control, raw_fault, raw_point, raw_robots, raw_safety, raw_tolerance, raw_world, RawControl, RawMission,
     RawPoints, RawTarget,
 };
 use super::validate::validate;
 use crate::law::{Dim, Gains, Law, Vec3};
 use crate::ros2::Ros2Robots;
+use crate::safety::Safety;
 
 /// One `[[target]]` as a program writes it: the file's keys, in the file's units.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -73,6 +74,7 @@ pub struct MissionBuilder {
     object: Option<ObjectSpec>,
     faults: Vec<FaultSpec>,
     robots: Option<Ros2Robots>,
+    safety: Option<Safety>,
 }
 
 impl MissionBuilder {
@@ -93,7 +95,14 @@ impl MissionBuilder {
             object: None,
             faults: Vec::new(),
             robots: None,
+            safety: None,
         }
+    }
+
+    /// `[safety]`: the robots' bodies and the filter (validated as a file's table is).
+    pub fn safety(mut self, safety: Safety) -> MissionBuilder {
+        self.safety = Some(safety);
+        self
     }
 
     /// `[robots] kind = "ros2"` with these names and types.
@@ -218,6 +227,7 @@ impl MissionBuilder {
             fault: self.faults.iter().map(raw_fault).collect(),
             retarget: Vec::new(),
             robots: self.robots.as_ref().map(raw_robots),
+            safety: raw_safety(&self.safety, false),
             name: self.name,
         };
         validate(&file, raw)

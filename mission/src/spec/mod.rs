@@ -10,6 +10,7 @@
 //! - `object`: the elastic object ([`ObjectSpec`], `[object]`) and its validation;
 //! - `model`: the validated [`Mission`] and its parts ([`TargetSpec`], [`WorldSpec`], …);
 //! - `raw`: the file's raw serde shape, and [`Mission::to_toml`], which writes it;
+//! - `safety`: `[safety]`'s validation and the clearance checks (start, targets);
 //! - `validate`: the one validation of that shape into a [`Mission`];
 //! - `builder`: [`MissionBuilder`], a mission from typed values through the same validation;
 //! - this file: reading a mission ([`Mission::load`], [`Mission::parse`]) and replacing its
@@ -26,6 +27,7 @@ pub mod limits;
 mod model;
 mod object;
 mod raw;
+mod safety;
 mod validate;
 
 pub use builder::{MissionBuilder, TargetKeys};
@@ -33,6 +35,7 @@ pub use error::SpecError;
 pub use fault::{FaultAction, FaultError, FaultKind, FaultSpec};
 pub use model::{Mission, Predict, Prediction, Retarget, TargetSpec, Tolerance, WorldSpec};
 pub use object::{ObjectKind, ObjectSpec};
+pub use safety::centres;
 pub use validate::validate_team_name;
 
 use error::{toml_error, Ctx};

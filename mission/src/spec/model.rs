@@ -6,6 +6,7 @@ use super::fault::FaultSpec;
 use super::object::ObjectSpec;
 use crate::law::{Controller, Dim, Formation, Law, Target, Vec3};
 use crate::ros2::Ros2Robots;
+use crate::safety::Safety;
 use crate::unicycle::Unicycle;
 
 /// Tolerances that decide when a target is reached, each relative to the target's size
@@ -205,6 +206,12 @@ pub struct Mission {
     /// `[robots] kind = "ros2"`: the agents drive ROS 2 robots over rmw_zenoh (the simulated
     /// fleet of `sim-world`, or real ones); `None`: `sim-world`'s robots over the team's keys.
     pub robots: Option<Ros2Robots>,
+    /// `[safety]` with a `radius_m`: the robots' bodies, measured by the world, and (unless
+    /// `enabled = false`) the agents' safety filter. `None`: point robots, as in the paper.
+    pub safety: Option<Safety>,
+    /// `[safety] enabled = false` with no radius: a person who wants no safety said so (ROS 2
+    /// robots need one or the other); recorded, nothing measured.
+    pub safety_off: bool,
 }
 
 /// A `[[retarget]]`: `spec` becomes the active target at `at_s` simulated seconds.
@@ -238,6 +245,42 @@ impl Mission {
             t.rotation = f64::INFINITY;
         }
         t
+    }
+
+    /// The safety filter's settings when the agents filter their commands.
+    pub fn filter(&self) -> Option<&Safety> {
+        self.safety.as_ref().filter(|s| s.enabled)
+    }
+
+    /// The distance the filter keeps between controlled points (`Safety::separation`: with
+    /// unicycles, twice the look-ahead more), if the robots have bodies.
+    pub fn separation(&self) -> Option<f64> {
+        self.safety.map(|s| s.separation(self.world.unicycle.map(|u| u.lookahead_m)))
+    }
+
+    /// How long one command can act on a robot (s): the world's watchdog stops a robot whose
+    /// commands stopped (`watchdog_ms`; default 5 control periods, at least 100 ms). A ROS 2
+    /// fleet that keeps its last command has no watchdog: `None`.
+    pub fn watchdog_s(&self) -> Option<f64> {
+        if self.robots.as_ref().is_some_and(|r| r.keep_last_command) {
+            return None;
+        }
+        Some(match self.world.watchdog_ms {
+            Some(ms) => ms / 1000.0,
+            None => (5.0 * self.dt()).max(0.1),
+        })
+    }
+
+    /// The fastest a robot's controlled point can move (m/s), if the world bounds it: the speed
+    /// limit of holonomic robots, √(v² + (l·ω)²) at a unicycle's limits.
+    pub fn max_speed(&self) -> Option<f64> {
+        match self.world.unicycle {
+            Some(u) => match (u.max_linear_mps, u.max_angular_rps) {
+                (Some(v), Some(w)) => Some(v.hypot(u.lookahead_m * w)),
+                _ => None,
+            },
+            None => self.world.speed_limit,
+        }
     }
 
     /// The formation of the full team (validation guaranteed it exists).

@@ -10,6 +10,7 @@ use super::model::{Mission, Predict, Prediction, Tolerance, WorldSpec};
 use super::object::{raw_object, RawObject};
 use crate::law::{Dim, Gains, Law, Vec3};
 use crate::ros2::Ros2Robots;
+use crate::safety::Safety;
 
 impl Mission {
     /// The mission as mission-file text that parses back to the same mission: the validated
@@ -70,6 +71,7 @@ impl Mission {
                 })
                 .collect(),
             robots: self.robots.as_ref().map(raw_robots),
+            safety: raw_safety(&self.safety, self.safety_off),
         }
     }
 }
@@ -91,6 +93,45 @@ pub(super) struct RawMission {
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub(super) retarget: Vec<RawRetarget>,
     pub(super) robots: Option<RawRobots>,
+    pub(super) safety: Option<RawSafety>,
+}
+
+/// `[safety]`: the robots' bodies and the safety filter (issue 31, `mission::safety`).
+#[derive(Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawSafety {
+    pub(super) enabled: Option<bool>,
+    pub(super) radius_m: Option<f64>,
+    pub(super) margin_m: Option<f64>,
+    pub(super) gain: Option<f64>,
+    pub(super) range_m: Option<f64>,
+    pub(super) z_scale: Option<f64>,
+    pub(super) deadlock: Option<String>,
+}
+
+pub(super) fn raw_safety(s: &Option<Safety>, off: bool) -> Option<RawSafety> {
+    match s {
+        Some(s) => Some(RawSafety {
+            enabled: Some(s.enabled),
+            radius_m: Some(s.radius_m),
+            margin_m: Some(s.margin_m),
+            gain: Some(s.gain),
+            range_m: s.range_m,
+            // Only a stretched ellipsoid names it: a 2D mission has none to name.
+            z_scale: (s.z_scale != 1.0).then_some(s.z_scale),
+            deadlock: Some(s.deadlock.name().into()),
+        }),
+        None if off => Some(RawSafety {
+            enabled: Some(false),
+            radius_m: None,
+            margin_m: None,
+            gain: None,
+            range_m: None,
+            z_scale: None,
+            deadlock: None,
+        }),
+        None => None,
+    }
 }
 
 /// `[robots]`: whose robots the agents drive (issue 22).
@@ -299,6 +340,8 @@ mod tests {
             assert_eq!(back.object, m.object);
             assert_eq!(back.faults, m.faults);
             assert_eq!(back.robots, m.robots);
+            assert_eq!(back.safety, m.safety);
+            assert_eq!(back.safety_off, m.safety_off);
             assert_eq!(back.controller.gains, m.controller.gains);
             assert_eq!(back.controller.law, m.controller.law);
             assert_eq!(back.rate_hz, m.rate_hz);

@@ -8,6 +8,7 @@ use super::limits;
 use super::model::{Mission, Predict, Prediction, Retarget, TargetSpec, Tolerance, WorldSpec};
 use super::object::validate_object;
 use super::raw::{RawMission, RawRobots, RawWorld};
+use super::safety::{check_clearance, validate_safety};
 use crate::law::{Controller, Dim, Formation, Gains, Law, ShapeError, Target, Vec3};
 use crate::ros2::{self, CmdType, PoseType, Ros2Robots, TypeHash};
 use crate::unicycle::Unicycle;
@@ -203,6 +204,18 @@ pub(super) fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError
         }
     }
 
+    let (safety, safety_off) = match &raw.safety {
+        Some(r) => validate_safety(&cx, r, dim)?,
+        None => (None, false),
+    };
+    if robots.is_some() && safety.is_none() && !safety_off {
+        return Err(cx.err(
+            "safety",
+            "[robots] kind = \"ros2\" drives real robots, which have bodies: add [safety] radius_m = <body radius, m> \
+             (a TurtleBot 3 Burger: 0.105), or [safety] enabled = false to drive them as points, unprotected",
+        ));
+    }
+
     let m = Mission {
         name: raw.name,
         dim,
@@ -219,8 +232,11 @@ pub(super) fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError
         faults,
         retargets,
         robots,
+        safety,
+        safety_off,
     };
     check_upper_bounds(&cx, &m)?;
+    check_clearance(&cx, &m)?;
     Ok(m)
 }
 

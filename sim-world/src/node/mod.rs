@@ -29,6 +29,7 @@ use mission::rng::{stream, Rng};
 use mission::wire::{self, Body, WireTarget};
 use mission::{FaultError, Mission};
 
+use crate::contact::Change;
 use crate::faults::{self, Due, Supervisor};
 use crate::reach::{Progress, Reach, Sample};
 use crate::record::{ObjectSample, Record, RecordLengths};
@@ -559,9 +560,15 @@ impl WorldNode {
         self.prev_live = sample.live.clone();
         let object =
             self.world.object().map(|o| ObjectSample { x: o.positions().to_vec(), deformation: o.deformation() });
+        let (min_gap, contacts) = self.world.contacts_mut().map(|c| c.take()).unzip();
+        for change in contacts.into_iter().flatten() {
+            self.event(now, None, contact_event(change));
+        }
         self.outputs.push_back(Output::Record(Box::new(Record {
             sample: sample.clone(),
             q: self.world.positions().to_vec(),
+            headings: self.world.headings().to_vec(),
+            min_gap,
             object,
         })));
         if let Some(j) = sample.reached {
@@ -753,6 +760,8 @@ impl WorldNode {
             faults: self.sup.as_ref().map(|s| s.reports(&self.history)).unwrap_or_default(),
             faults_not_applied: self.sup.as_ref().map(Supervisor::not_applied).unwrap_or_default(),
             security: None,
+            min_gap_m: self.world.contacts().map(|c| c.min_gap()),
+            contacts: self.world.contacts().map(|c| c.count()),
         };
         self.transmits.retain(|t| matches!(t.topic, Topic::Frame | Topic::Log | Topic::TargetNow));
         self.delayed_sense.clear();
@@ -781,5 +790,13 @@ impl WorldNode {
             self.transmits.push_back(Transmit { topic: Topic::Log, body: Body::Log { record: rec.clone() } });
         }
         self.outputs.push_back(Output::Event(rec));
+    }
+}
+
+/// A change of contact as the event `events.jsonl` records.
+pub fn contact_event(c: Change) -> Event {
+    match c {
+        Change::Began { a, b, depth } => Event::Contact { a, b, depth },
+        Change::Parted { a, b, depth } => Event::Parted { a, b, depth },
     }
 }

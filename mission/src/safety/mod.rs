@@ -1,0 +1,371 @@
+//! Robots that never collide (issue 31, beyond the paper, whose robots are points): the bodies'
+//! geometry, and the distributed safety filter every agent puts after the law.
+//!
+//! **Bodies.** Each robot is a disc (2D) or an ellipsoid (3D, semi-axes r, r, z_scale·r: a
+//! drone's downwash reaches further below it than beside it) of radius `radius_m` around its
+//! centre: the controlled point of a holonomic robot, the axle of a unicycle. Two identical
+//! axis-aligned ellipsoids overlap exactly when ‖E(c_i − c_j)‖ < 2r with E = diag(1, 1,
+//! 1/z_scale), so [`Safety::gap`] — ‖E d‖ − 2r — is the body-to-body gap in metres of the
+//! horizontal (the true gap for discs and spheres).
+//!
+//! **The filter** ([`Filter`]) is the decentralized safety barrier certificate of Wang, Ames and
+//! Egerstedt (IEEE T-RO 2017), in sampled time and on distances rather than squared distances:
+//! robot i changes the law's command û_i as little as possible, min ‖u − û_i‖², subject to one
+//! half-plane per neighbour j. With d = E(p_i − p_j), n = d/‖d‖, a = E n and the separation S
+//! the controlled points must keep, the barrier is g_ij = ‖d‖ − S. By Cauchy–Schwarz,
+//! ‖E(p_i' − p_j')‖ ≥ nᵀE(p_i' − p_j') = ‖d‖ + t·aᵀ(u_i − u_j) for positions moved for t
+//! seconds at constant u_i and u_j — a bound linear and monotone in t — so if
+//!
+//!   aᵀ(u_i − u_j) ≥ −κ·g_ij / T,
+//!
+//! the gap after any t ≤ T is at least (1 − κ)·g_ij > 0: the barrier is forward invariant at
+//! every physics step of the zero-order hold, not only at the samples (the discrete-time
+//! condition h(k+1) ≥ (1 − κ) h(k)). T is the longest a command can act: the control period in
+//! lockstep; free-running, until the world's watchdog stops a robot whose next command was lost.
+//! Each robot takes half: aᵀu_i ≥ −½κ g_ij/T (its neighbour's a is −a, so the halves add up). A
+//! robot that is not live (killed, hung, stopped) is an obstacle at its last known position,
+//! grown by how far it can travel before it is stopped, and the live robot takes the whole
+//! constraint.
+//!
+//! **Saturation cannot break it.** While every gap is non-negative, u = 0 satisfies every
+//! half-plane, and the feasible set is convex: every u·k with 0 ≤ k ≤ 1 is feasible too. A
+//! holonomic speed limit scales the command by such a k, and so does a unicycle's (v, ω) limit
+//! (`mission::unicycle` scales both by one factor: the look-ahead point moves at k·u). A gain
+//! above 1 (`gain_spread`) would not be such a scaling: the half-planes are tightened by 1 + s.
+//!
+//! **Unicycles** are constrained on their look-ahead points, as the Robotarium does: the body's
+//! centre is within l of the point whatever the heading, so points S + 2l apart keep the bodies
+//! S apart. Their limits need no heading either: a scaling again.
+//!
+//! **Deadlock.** A filter like this one can stop robots facing each other short of their goals
+//! (Grover, Liu, Sycara). When the filter has held a robot to little of its nominal progress for
+//! a while, far from its goal, the robot follows the right-hand rule for a while: its nominal
+//! command is turned clockwise (about z), the same way for every robot, so a pair facing each
+//! other slides past on the same side.
+//!
+//! The QP ([`project`]) has 2 or 3 variables and one half-plane per neighbour that can bind. It is
+//! solved exactly by enumerating active sets of at most d constraints (the optimum is the
+//! projection of û on the face they span, with non-negative multipliers, feasible for the
+//! rest): no allocation, no iteration count, a few microseconds. `tests` check it against
+//! `clarabel` (an interior-point solver, one of CVXPY's) on random instances.
+
+use crate::law::{Dim, Vec3};
+
+/// What the filter does at a deadlock (`[safety] deadlock`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Deadlock {
+    /// Detected and left by the right-hand rule (the default).
+    RightHand,
+    /// Not resolved: the plain certificate (for experiments and the deadlock test).
+    None,
+}
+
+impl Deadlock {
+    pub const ALL: [(Deadlock, &'static str); 2] = [(Deadlock::RightHand, "right-hand"), (Deadlock::None, "none")];
+
+    pub fn name(self) -> &'static str {
+        Deadlock::ALL.iter().find(|(d, _)| *d == self).map(|(_, n)| *n).unwrap_or("right-hand")
+    }
+
+    pub fn from_name(name: &str) -> Option<Deadlock> {
+        Deadlock::ALL.iter().find(|(_, n)| *n == name).map(|(d, _)| *d)
+    }
+}
+
+/// The validated `[safety]` table: the robots' bodies and the filter's tuning.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Safety {
+    /// Whether the agents filter their commands (`enabled = false`: bodies measured, not
+    /// protected — the experiment's "off" column, or a person who wants none).
+    pub enabled: bool,
+    /// Each body's radius (m).
+    pub radius_m: f64,
+    /// Clearance the filter keeps beyond contact (m): sensing noise, the unicycle's Euler step.
+    pub margin_m: f64,
+    /// κ in (0, 1]: the share of the remaining gap a pair may close while one command acts.
+    pub gain: f64,
+    /// Peers farther than this (m, body to body) are ignored; `None`: every peer counts.
+    pub range_m: Option<f64>,
+    /// 3D: the body's semi-axis in z is `z_scale · radius_m` (1: a sphere).
+    pub z_scale: f64,
+    pub deadlock: Deadlock,
+}
+
+impl Safety {
+    /// 2 cm: a few sigmas of a lab's motion-capture or odometry noise, and the unicycle's Euler
+    /// step at 200 Hz (a few mm), without making packed teams much harder.
+    pub const DEFAULT_MARGIN_M: f64 = 0.02;
+    /// κ = ½: a pair may close half its remaining gap while one command acts, so it slows
+    /// geometrically into the boundary rather than braking at the last tick.
+    pub const DEFAULT_GAIN: f64 = 0.5;
+
+    /// E(d): the difference of two centres in the metric in which bodies are round.
+    pub fn scaled(&self, d: Vec3) -> Vec3 {
+        Vec3::new(d.x, d.y, d.z / self.z_scale)
+    }
+
+    /// The body-to-body gap (m; negative: overlap by that depth) of bodies centred at `a`, `b`.
+    pub fn gap(&self, a: Vec3, b: Vec3) -> f64 {
+        self.scaled(a - b).norm() - 2.0 * self.radius_m
+    }
+
+    /// The distance the filter keeps between two robots' controlled points (in the scaled
+    /// metric): two radii and the margin, plus twice the look-ahead of unicycles.
+    pub fn separation(&self, lookahead_m: Option<f64>) -> f64 {
+        2.0 * self.radius_m + self.margin_m + 2.0 * lookahead_m.unwrap_or(0.0)
+    }
+}
+
+/// One half-plane aᵀu ≤ b.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HalfPlane {
+    pub a: Vec3,
+    pub b: f64,
+}
+
+/// Feasibility slack of the exact solver: 1e-12 m/s, far below any physical effect.
+const TOL: f64 = 1e-12;
+
+/// The point of {u : aᵀu ≤ b for every half-plane} nearest `nominal` (the QP of the filter),
+/// for d = 2 (the half-planes' and nominal's z is 0) or 3 variables. `None` if the half-planes
+/// have no common point (only possible when some b < 0, a pair already inside its separation).
+pub fn project(dim: Dim, nominal: Vec3, cs: &[HalfPlane]) -> Option<Vec3> {
+    let ok = |u: &Vec3, skip: &[usize]| {
+        cs.iter().enumerate().all(|(j, c)| skip.contains(&j) || c.a.dot(u) <= c.b + TOL * (1.0 + c.b.abs()))
+    };
+    if ok(&nominal, &[]) {
+        return Some(nominal);
+    }
+    let m = cs.len();
+    // One active: u = û − λa, λ = (aᵀû − b)/‖a‖² > 0.
+    for i in 0..m {
+        let c = &cs[i];
+        let aa = c.a.norm_squared();
+        if aa <= 0.0 {
+            continue;
+        }
+        let lam = (c.a.dot(&nominal) - c.b) / aa;
+        if lam < 0.0 {
+            continue;
+        }
+        let u = nominal - c.a * lam;
+        if ok(&u, &[i]) {
+            return Some(u);
+        }
+    }
+    // Two active: u = û − λ₁a₁ − λ₂a₂ with the 2×2 Gram system.
+    for i in 0..m {
+        for j in i + 1..m {
+            let (ci, cj) = (&cs[i], &cs[j]);
+            let (g11, g12, g22) = (ci.a.norm_squared(), ci.a.dot(&cj.a), cj.a.norm_squared());
+            let det = g11 * g22 - g12 * g12;
+            if det <= 1e-14 * g11 * g22 {
+                continue;
+            }
+            let (r1, r2) = (ci.a.dot(&nominal) - ci.b, cj.a.dot(&nominal) - cj.b);
+            let l1 = (g22 * r1 - g12 * r2) / det;
+            let l2 = (g11 * r2 - g12 * r1) / det;
+            if l1 < 0.0 || l2 < 0.0 {
+                continue;
+            }
+            let u = nominal - ci.a * l1 - cj.a * l2;
+            if ok(&u, &[i, j]) {
+                return Some(u);
+            }
+        }
+    }
+    if dim == Dim::D2 {
+        return None;
+    }
+    // Three active (3D): a vertex, with the 3×3 Gram system.
+    for i in 0..m {
+        for j in i + 1..m {
+            for k in j + 1..m {
+                let a = [cs[i].a, cs[j].a, cs[k].a];
+                let g = nalgebra::Matrix3::from_fn(|r, c| a[r].dot(&a[c]));
+                let scale = g[(0, 0)] * g[(1, 1)] * g[(2, 2)];
+                if g.determinant().abs() <= 1e-12 * scale {
+                    continue;
+                }
+                let r = Vec3::new(
+                    a[0].dot(&nominal) - cs[i].b,
+                    a[1].dot(&nominal) - cs[j].b,
+                    a[2].dot(&nominal) - cs[k].b,
+                );
+                let Some(l) = g.lu().solve(&r) else { continue };
+                if l.iter().any(|&x| x < 0.0) {
+                    continue;
+                }
+                let u = nominal - a[0] * l[0] - a[1] * l[1] - a[2] * l[2];
+                if ok(&u, &[i, j, k]) {
+                    return Some(u);
+                }
+            }
+        }
+    }
+    None
+}
+
+/// A robot the filter keeps clear of, as this agent knows it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Neighbour {
+    /// Its controlled point (as broadcast, or predicted to when our command acts).
+    pub pos: Vec3,
+    /// Extra separation for what we do not know (m): how far it, and we, may have moved
+    /// since the positions we have.
+    pub grow: f64,
+    /// Whether it runs this filter too (a live team member): it takes half of the pair's
+    /// constraint. An obstacle (dead, hung, stopped, unknown) leaves the whole of it to us.
+    pub cooperative: bool,
+}
+
+/// What one filtering did, for the agent's counters.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Filtered {
+    /// The command to send.
+    pub u: Vec3,
+    /// The filter changed the command.
+    pub active: bool,
+    /// The right-hand rule is steering.
+    pub resolving: bool,
+    /// The half-planes had no common point (a pair already inside its separation): the
+    /// command only stops approaching.
+    pub infeasible: bool,
+    /// The smallest barrier value g_ij (m) over the neighbours (∞ with none).
+    pub min_barrier: f64,
+}
+
+/// The filter's fixed parameters for one mission and runner.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FilterConfig {
+    pub dim: Dim,
+    pub safety: Safety,
+    /// S: the separation of controlled points ([`Safety::separation`]).
+    pub separation: f64,
+    /// 1 + the actuation gain spread: half-planes are tightened by it.
+    pub gain_bound: f64,
+    /// The control period (s).
+    pub dt: f64,
+}
+
+/// The deadlock detector's timing: held back for `DETECT_S`, far from the goal (nominal speed
+/// above `FAR_MPS`), the robot turns right for `RESOLVE_S`, its nominal turned by `TURN_RAD`.
+const DETECT_S: f64 = 0.5;
+const RESOLVE_S: f64 = 1.5;
+const FAR_MPS: f64 = 0.005;
+const TURN_RAD: f64 = std::f64::consts::FRAC_PI_2;
+/// "Little progress": the filtered command moves the robot along its nominal less than this
+/// share of the nominal's own progress.
+const STUCK_SHARE: f64 = 0.2;
+
+/// One agent's safety filter, with its deadlock state (deterministic: a function of the
+/// commands it was given, so lockstep runs stay bit for bit reproducible).
+#[derive(Clone, Debug)]
+pub struct Filter {
+    cfg: FilterConfig,
+    cs: Vec<HalfPlane>,
+    stuck: u32,
+    resolving: u32,
+    detect: u32,
+    resolve: u32,
+}
+
+impl Filter {
+    pub fn new(cfg: FilterConfig) -> Filter {
+        let ticks = |s: f64| ((s / cfg.dt).ceil() as u32).max(1);
+        Filter { cfg, cs: Vec::new(), stuck: 0, resolving: 0, detect: ticks(DETECT_S), resolve: ticks(RESOLVE_S) }
+    }
+
+    pub fn config(&self) -> &FilterConfig {
+        &self.cfg
+    }
+
+    /// The half-plane that keeps `me` clear of `n` (a of the module's doc, pointing from n to
+    /// us), and the barrier g = ‖d‖ − S − grow, for commands acting up to `hold_s`.
+    fn half_plane(&self, me: Vec3, n: &Neighbour, hold_s: f64) -> Option<(HalfPlane, f64)> {
+        let s = &self.cfg.safety;
+        let d = s.scaled(me - n.pos);
+        let dist = d.norm();
+        let g = dist - self.cfg.separation - n.grow;
+        if let Some(r) = s.range_m {
+            if dist - 2.0 * s.radius_m > r {
+                return None;
+            }
+        }
+        if dist <= 0.0 {
+            // Coincident points: no direction to keep. Nothing can be done about this pair
+            // this tick; the other neighbours still count.
+            return None;
+        }
+        let a = s.scaled(d / dist);
+        let share = if n.cooperative { 0.5 } else { 1.0 };
+        // −aᵀu ≤ share·κ·g / T, tightened by the gain bound.
+        Some((HalfPlane { a: -a, b: share * s.gain * g / (hold_s * self.cfg.gain_bound) }, g))
+    }
+
+    /// The command to send instead of the law's `nominal`, for a robot at `me` among
+    /// `neighbours`, when one command may act for up to `hold_s` seconds (T of the module's doc:
+    /// the control period in lockstep; free-running, until the watchdog stops the robot).
+    pub fn command(
+        &mut self,
+        me: Vec3,
+        nominal: Vec3,
+        hold_s: f64,
+        neighbours: impl IntoIterator<Item = Neighbour>,
+    ) -> Filtered {
+        let mut cs = std::mem::take(&mut self.cs);
+        cs.clear();
+        let mut min_barrier = f64::INFINITY;
+        let mut negative = false;
+        let wanted = if self.resolving > 0 {
+            self.resolving -= 1;
+            turn_right(nominal)
+        } else {
+            nominal
+        };
+        // With every b ≥ 0 the optimum is within ‖û‖ of û (u = 0 is feasible), so a
+        // half-plane with b ≥ 2‖û‖‖a‖ cannot bind: left out, the QP stays a few constraints.
+        let reach = 2.0 * wanted.norm();
+        for n in neighbours {
+            let Some((c, g)) = self.half_plane(me, &n, hold_s) else { continue };
+            min_barrier = min_barrier.min(g);
+            negative |= c.b < 0.0;
+            cs.push(c);
+        }
+        if !negative {
+            cs.retain(|c| c.b < reach * c.a.norm());
+        }
+        let (u, infeasible) = match project(self.cfg.dim, wanted, &cs) {
+            Some(u) => (u, false),
+            None => {
+                // Stop approaching anyone: with every b ≥ 0, u = 0 is feasible.
+                for c in cs.iter_mut() {
+                    c.b = c.b.max(0.0);
+                }
+                (project(self.cfg.dim, wanted, &cs).unwrap_or_else(Vec3::zeros), true)
+            }
+        };
+        self.cs = cs;
+        let active = u != nominal;
+        let resolving = self.resolving > 0;
+        if self.cfg.safety.deadlock == Deadlock::RightHand && !resolving {
+            let far = nominal.norm() > FAR_MPS;
+            let stuck = active && far && u.dot(&nominal) < STUCK_SHARE * nominal.norm_squared();
+            self.stuck = if stuck { self.stuck + 1 } else { 0 };
+            if self.stuck >= self.detect {
+                self.stuck = 0;
+                self.resolving = self.resolve;
+            }
+        }
+        Filtered { u, active, resolving, infeasible, min_barrier }
+    }
+}
+
+/// The right-hand rule: `u` turned clockwise about z.
+fn turn_right(u: Vec3) -> Vec3 {
+    let (s, c) = (-TURN_RAD).sin_cos();
+    Vec3::new(c * u.x - s * u.y, s * u.x + c * u.y, u.z)
+}
+
+#[cfg(test)]
+mod tests;
