@@ -172,8 +172,11 @@ pub struct SafetyStats {
     pub active: u64,
     /// Commands steered by the right-hand rule out of a deadlock.
     pub resolving: u64,
-    /// Commands whose constraints had no common point (a pair already inside its separation).
-    pub infeasible: u64,
+    /// Commands computed with a neighbour inside its (grown) separation: the pair only stops
+    /// approaching.
+    pub inside: u64,
+    /// Zero commands sent while the loop delay was not yet measured (free-running).
+    pub waiting: u64,
 }
 
 impl AgentCore {
@@ -553,7 +556,7 @@ impl AgentCore {
         let s = f.snapshot(&q, &target);
         let ks = ctl.needs_krick_sums().then(|| KrickSums::new(f, &s, &q));
         let vel = ctl.command(&s, ks.as_ref(), me, q[me]);
-        let vel = self.guard(tick, me, &q, vel);
+        let vel = self.guard(tick, vel);
         self.q = q;
         self.set_hold(Hold::None, out);
         self.send(epoch, tick, vel, out);
@@ -561,46 +564,79 @@ impl AgentCore {
     }
 
     /// The safety filter on the law's command `nominal` for our sensing of `tick` (issue 31,
-    /// `mission::safety`), with `q` the sub-team's positions the law was given (`me` ours): the
-    /// members keep clear of each other by halves; every other robot we have heard of is an
-    /// obstacle at its last position, grown by how far it can go before its watchdog stops it.
-    /// Without prediction each separation also grows by how far both robots can move in the
-    /// time our view of them is old: the peer's pose's age and the loop delay, measured.
-    fn guard(&mut self, tick: u64, me: usize, q: &[Vec3], nominal: Vec3) -> Vec3 {
+    /// `mission::safety`). The members keep clear of each other by halves; every other robot we
+    /// have heard of is an obstacle at its last position, grown by how far it can go before its
+    /// watchdog stops it. The filter works on what we know, not on a prediction (a filter on a
+    /// guess guards the guess): our sensed position and each peer's last pose, each separation
+    /// grown by how far both robots can move in the time that view is old — the peer's pose's
+    /// age and our loop delay (the longest of the last measured), in the world's ticks — at the
+    /// world's speed bound (`Mission::max_speed`; without one, at the speeds they last
+    /// commanded, an estimate).
+    fn guard(&mut self, tick: u64, nominal: Vec3) -> Vec3 {
         let Some(filter) = self.safety.as_mut() else { return nominal };
+        let Some(own) = self.own.as_ref() else { return nominal };
         let m = &*self.mission;
         let dt = m.dt();
+        if !self.lockstep && m.robots.is_none() && !self.predictor.has_measured() {
+            // Free-running, how old our view is when our command acts is known only once the
+            // world's sensing has said which of our commands it held (a loop): until then, a
+            // robot that moved could not bound how far it is from where it thinks. It waits one
+            // loop, still (a still robot is always safe while every gap is ≥ 0). A ROS 2 robot's
+            // port measures no loop yet (its pose says nothing of our commands): its loop delay
+            // is taken as nothing but the pose's age.
+            self.safety_stats.waiting += 1;
+            return Vec3::zeros();
+        }
+        let unplaced = |j: usize| j as u32 != self.id && self.has_token[j] && self.table[j].is_none();
+        if !self.lockstep && (0..self.table.len()).any(unplaced) {
+            // A peer whose token says it is there but whose pose has not reached us: we know it
+            // is somewhere, not where. Still until it is placed.
+            self.safety_stats.waiting += 1;
+            return Vec3::zeros();
+        }
         // How long one command can act: a tick in lockstep; free-running, until the world's
-        // watchdog (or, for a fleet that keeps its last command, our dead man's switch) stops it.
-        let stop_s = m.watchdog_s().unwrap_or(self.cfg.stale_after + dt);
+        // watchdog stops the robot. A ROS 2 robot's own timeout is not ours to know (a TurtleBot
+        // 3 keeps its last command): until our dead man's switch stops it, at the latest.
+        let switch_s = self.cfg.stale_after + dt;
+        let stop_s = match m.watchdog_s() {
+            Some(w) if m.robots.is_some() => w.max(switch_s),
+            Some(w) => w,
+            None => switch_s,
+        };
         let hold_s = if self.lockstep { dt } else { stop_s.max(dt) };
         let limit = m.max_speed();
-        let lag = if self.predictor.mode() == Predict::Full { 0 } else { self.predictor.loop_ticks() - 1 };
-        let own_speed = limit.unwrap_or(self.last_vel.norm());
-        let table = &self.table;
-        let members = &self.members;
+        let lag = (self.predictor.longest_loop_ticks() - 1) as f64 * dt;
+        let own_speed = limit.unwrap_or(self.last_vel.norm().max(nominal.norm()));
         let is_member = &self.is_member;
-        let full = self.predictor.mode() == Predict::Full;
-        let peers = members.iter().zip(q).filter(|(&j, _)| j != self.id).map(|(&j, &pos)| {
-            let (age, speed) = match table[j as usize] {
-                Some(e) if !full => (tick.saturating_sub(e.tick.unwrap_or(tick)) + lag, limit.unwrap_or(e.vel.norm())),
-                _ => (0, 0.0),
-            };
-            Neighbour { pos, grow: dt * (age as f64 * speed + lag as f64 * own_speed), cooperative: true }
+        let neighbours = self.table.iter().enumerate().filter(|(j, _)| *j as u32 != self.id).filter_map(|(j, e)| {
+            let e = e.as_ref()?;
+            let speed = limit.unwrap_or(e.vel.norm());
+            // A pose predicted `ahead` ticks (`predict = "full"`) is the sensed position plus the
+            // commands still on their way: within `ahead` ticks of travel of the sensed one.
+            let age = (e.tick.map_or(0, |k| tick.saturating_sub(k)) + e.ahead as u64) as f64 * dt;
+            Some(if is_member[j] {
+                Neighbour { pos: e.pos, grow: speed * (age + lag) + own_speed * lag, cooperative: true, speed }
+            } else {
+                Neighbour {
+                    pos: e.pos,
+                    grow: speed * (stop_s + age + lag) + own_speed * lag,
+                    cooperative: false,
+                    speed,
+                }
+            })
         });
-        let obstacles = table.iter().enumerate().filter(|(j, _)| *j as u32 != self.id && !is_member[*j]).filter_map(
-            |(_, e)| {
-                let e = e.as_ref()?;
-                let speed = limit.unwrap_or(e.vel.norm());
-                Some(Neighbour { pos: e.pos, grow: speed * (stop_s + lag as f64 * dt) + own_speed * lag as f64 * dt, cooperative: false })
-            },
-        );
-        let r = filter.command(q[me], nominal, hold_s, peers.chain(obstacles));
+        let r = filter.command(own.pos, nominal, hold_s, neighbours);
         let st = &mut self.safety_stats;
         st.active += r.active as u64;
         st.resolving += r.resolving as u64;
-        st.infeasible += r.infeasible as u64;
-        r.u
+        st.inside += r.inside as u64;
+        // What we send is what the robot will do: scaled to the speed it executes unsaturated
+        // (a scaling keeps every half-plane, each b being ≥ 0), so that our pose's command, and
+        // the positions predicted from our commands (`predict = "full"`), are the robot's own.
+        match m.max_command() {
+            Some(l) if r.u.norm() > l => r.u * (l / r.u.norm()),
+            _ => r.u,
+        }
     }
 
     /// Our command of `tick`, remembered for the prediction and for our next pose.

@@ -132,6 +132,17 @@ impl Predictor {
         self.sorted[self.sorted.len() / 2].max(1)
     }
 
+    /// Whether the loop delay has been measured since the epoch began.
+    pub fn has_measured(&self) -> bool {
+        !self.loops.is_empty()
+    }
+
+    /// The longest loop delay of the last measurements (ticks; 1 before any): the bound the
+    /// safety filter grows its separation by, where the prediction takes the median.
+    pub fn longest_loop_ticks(&self) -> u64 {
+        self.loops.iter().copied().max().unwrap_or(1).max(1)
+    }
+
     /// The tick at which the command computed from our sensing of tick `tick` will act.
     pub fn acting_tick(&mut self, tick: u64) -> u64 {
         tick + self.loop_ticks() - 1

@@ -169,7 +169,10 @@ mod tests {
         assert!(matches!(changes[1], Change::Parted { a: 0, b: 1, depth } if (depth - 0.05).abs() < 1e-12));
         assert_eq!(c.count(), 1);
         // A unicycle's body is around its axle, a look-ahead behind the point.
-        let mut u = Contacts { unicycle: Some(Unicycle { lookahead_m: 0.1, max_linear_mps: None, max_angular_rps: None }), ..c };
+        let mut u = Contacts {
+            unicycle: Some(Unicycle { lookahead_m: 0.1, max_linear_mps: None, max_angular_rps: None }),
+            ..c
+        };
         u.take();
         // Points 0.25 apart, both facing +x: axles 0.25 apart, a 5 cm gap; facing each other:
         // axles 0.45 apart; facing away from each other: 0.05 apart, 15 cm deep in contact.

@@ -573,7 +573,8 @@ mod tests {
                 inside: false,
                 retarget: None,
             };
-            let headings = if m.world.unicycle.is_some() { (0..m.n()).map(|i| i as f64 / 3.0 - 1.0).collect() } else { vec![] };
+            let headings =
+                if m.world.unicycle.is_some() { (0..m.n()).map(|i| i as f64 / 3.0 - 1.0).collect() } else { vec![] };
             let min_gap = m.safety.map(|_| k as f64 / 7.0 - 0.1);
             let r = Record { sample, q, headings, min_gap, object: None };
             w.write(&r).unwrap();

@@ -54,8 +54,8 @@ impl RunDir {
         std::fs::write(out.join("mission.toml"), &text).map_err(io("copying the mission"))?;
         let _ = std::fs::remove_file(out.join("checkpoint.json"));
         let _ = std::fs::remove_file(out.join("summary.json"));
-        let records =
-            Records::create(out, Format::of(&mission), mission.object.is_some(), true).map_err(io("creating the records"))?;
+        let records = Records::create(out, Format::of(&mission), mission.object.is_some(), true)
+            .map_err(io("creating the records"))?;
         Ok(RunDir { mission, text, dir: out.to_path_buf(), records, checkpoint: None, history: Vec::new() })
     }
 
@@ -122,8 +122,8 @@ impl RunDir {
         if torn > 0 {
             tracing::warn!(bytes = torn, "cut a torn last line off events.jsonl");
         }
-        let records =
-            Records::append(dir, Format::of(&mission), l.object_bytes.is_some()).map_err(io("reopening the records"))?;
+        let records = Records::append(dir, Format::of(&mission), l.object_bytes.is_some())
+            .map_err(io("reopening the records"))?;
         let history = match mission.faults.is_empty() {
             true => Vec::new(),
             false => crate::records::Events::read(&dir.join(record::EVENTS))

@@ -210,9 +210,9 @@ pub fn simulate_as(
     let mut sim = if free_running { Simulation::team(mission, false)? } else { Simulation::new(mission)? };
     let io = |source| SimulateError::Io { dir: out.map(Path::to_path_buf).unwrap_or_default(), source };
     let mut records = match out {
-        Some(d) => {
-            Some(Records::create(d, Format::of(mission), mission.object.is_some(), sim.mode() != Mode::Ideal).map_err(io)?)
-        }
+        Some(d) => Some(
+            Records::create(d, Format::of(mission), mission.object.is_some(), sim.mode() != Mode::Ideal).map_err(io)?,
+        ),
         None => None,
     };
     let mode = sim.mode();

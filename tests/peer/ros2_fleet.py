@@ -103,6 +103,9 @@ def main():
     ap.add_argument("--start", required=True, type=parse_starts, help="x,y,theta;x,y,theta;...")
     ap.add_argument("--rate-hz", type=float, default=50.0)
     ap.add_argument("--log", help="JSON lines file")
+    ap.add_argument("--radius", type=float, default=0.0,
+                    help="each robot's body radius around its axle (m): the fleet measures its own "
+                         "smallest body-to-body gap at every integration step, in its final log line")
     ap.add_argument("--duration-s", type=float, help="default: until SIGTERM/SIGINT")
     ap.add_argument("--silence", type=parse_silence, action="append", default=[],
                     help="ROBOT:FROM:TO: that robot publishes no odom from FROM to TO seconds after "
@@ -191,6 +194,16 @@ def main():
     log.write({"kind": "ready"})
     print("ready", flush=True)
 
+    # The fleet's own contact measurement, from its own integration (not from what deformo
+    # records): the smallest distance between two axles, less two radii.
+    min_gap = [math.inf]
+
+    def measure():
+        for a in range(len(robots)):
+            for b in range(a + 1, len(robots)):
+                d = math.hypot(robots[a].x - robots[b].x, robots[a].y - robots[b].y) - 2 * args.radius
+                min_gap[0] = min(min_gap[0], d)
+
     period = 1.0 / args.rate_hz
     t0 = last = time.monotonic()
     next_tick = t0 + period
@@ -204,6 +217,8 @@ def main():
         dt, last = now - last, now
         next_tick = max(next_tick + period, now)
         stamp_ns = time.time_ns()
+        with lock:
+            measure()
         for r in robots:
             with lock:
                 v, w = r.v, r.w
@@ -236,7 +251,7 @@ def main():
 
     with lock:
         poses = [[r.x, r.y, r.theta] for r in robots]
-    log.write({"kind": "final", "poses": poses})
+    log.write({"kind": "final", "poses": poses, "min_gap": min_gap[0] if robots else None})
     for r in robots:
         r.raw_sub.undeclare()
         r.sub.close()

@@ -113,9 +113,12 @@ pub fn run_simulated(mission: &Mission, seed: u64, faults: (usize, usize)) -> Ou
     outcome
 }
 
-/// What a finished run must be: every fault applied, every tick recorded, the whole team back
-/// inside the target's tolerance.
+/// What a finished run must be: every fault applied, every tick recorded, no two bodies in
+/// contact (robots with `[safety]` bodies), the whole team back inside the target's tolerance.
 fn check(m: &Mission, s: &sim_world::summary::Summary, inside: bool, live: usize, ticks: u64) -> Option<String> {
+    if let Some(n) = s.contacts.filter(|&n| n > 0) {
+        return Some(format!("{n} contacts between bodies (smallest gap {:.4} m)", s.min_gap_m.unwrap_or(f64::NAN)));
+    }
     if !s.faults_not_applied.is_empty() || s.faults.len() != m.faults.len() {
         return Some(format!("{} of {} faults applied", s.faults.len(), m.faults.len()));
     }

@@ -97,7 +97,8 @@ pub fn summary(m: &Mission) -> String {
             );
         }
         (Some(b), _) => {
-            let _ = writeln!(s, "safety: OFF (enabled = false); bodies of radius {} m measured for contact", b.radius_m);
+            let _ =
+                writeln!(s, "safety: OFF (enabled = false); bodies of radius {} m measured for contact", b.radius_m);
         }
         _ if m.safety_off => {
             let _ = writeln!(s, "safety: OFF (enabled = false): point robots, nothing measured");

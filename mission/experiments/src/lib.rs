@@ -20,6 +20,7 @@ mod network;
 pub mod plot;
 pub mod polygon;
 pub mod run;
+mod safety;
 mod sheet;
 mod stability;
 mod unicycle;
@@ -43,13 +44,16 @@ pub enum Name {
     Stability,
     /// Beyond the paper: the hexagon by holonomic and by differential-drive robots.
     Unicycle,
+    /// Beyond the paper: robots with bodies from random packed starts, the safety filter off
+    /// and on, with delay, loss and faults.
+    Safety,
     /// All of the above, in order.
     All,
 }
 
 impl Name {
     /// Every name, `all` last: the values a command line offers.
-    pub const ALL: [Name; 9] = [
+    pub const ALL: [Name; 10] = [
         Name::LargeDeformation,
         Name::Sheet,
         Name::Bar,
@@ -58,11 +62,12 @@ impl Name {
         Name::Network,
         Name::Stability,
         Name::Unicycle,
+        Name::Safety,
         Name::All,
     ];
 
     /// Every single experiment, in the order `all` runs them.
-    pub const EACH: [Name; 8] = [
+    pub const EACH: [Name; 9] = [
         Name::LargeDeformation,
         Name::Sheet,
         Name::Bar,
@@ -71,6 +76,7 @@ impl Name {
         Name::Network,
         Name::Stability,
         Name::Unicycle,
+        Name::Safety,
     ];
 
     /// The directory name (the CLI spelling).
@@ -84,6 +90,7 @@ impl Name {
             Name::Network => "network",
             Name::Stability => "stability",
             Name::Unicycle => "unicycle",
+            Name::Safety => "safety",
             Name::All => "all",
         }
     }
@@ -101,6 +108,7 @@ impl Name {
             Name::Network => "Beyond the paper: message delay and dropout swept for the hexagon and the sheet",
             Name::Stability => "Beyond the paper: the stability map, delay × dropout × prediction, against a·τ = π/2",
             Name::Unicycle => "Beyond the paper: the hexagon by holonomic and by differential-drive robots",
+            Name::Safety => "Beyond the paper: robots with bodies, random packed starts, the safety filter off and on",
             Name::All => "All of the above, in order",
         }
     }
@@ -110,7 +118,7 @@ impl Name {
     /// and loss, which the runtime's deterministic (lockstep) mode has not, and a free-running
     /// sweep would not be reproducible.
     pub fn runs_on_runtime(self) -> bool {
-        !matches!(self, Name::DirectionErrors | Name::Network | Name::Stability | Name::All)
+        !matches!(self, Name::DirectionErrors | Name::Network | Name::Stability | Name::Safety | Name::All)
     }
 }
 
@@ -220,7 +228,7 @@ pub fn run(name: Name, opts: &Options, mut done: impl FnMut(&Report)) -> Result<
             "--distributed runs large-deformation, sheet, bar and fingertips through the runtime in \
              lockstep; direction-errors runs the bare gradient (α_0 = 0), which no mission file can \
              express, and the network sweep measures emulated delay and loss, which lockstep does \
-             not have (run them without --distributed)"
+             not have; the safety experiment runs thousands of missions (run them without --distributed)"
                 .into(),
         ));
     }
@@ -244,6 +252,7 @@ fn run_one(name: Name, opts: &Options, dir: &Path) -> Result<Vec<String>, Experi
         Name::Network => network::run(opts, dir)?.summary(),
         Name::Stability => stability::run(opts, dir)?.summary(),
         Name::Unicycle => unicycle::run(opts, dir)?.summary(),
+        Name::Safety => safety::run(opts, dir)?.summary(),
         Name::All => unreachable!("expanded by run"),
     })
 }
@@ -283,7 +292,7 @@ mod tests {
         let out = d.0.join("out");
         let runner = Runner::Runtime { mission_bin: "/nonexistent/mission".into(), scratch: out.join("scratch") };
         let opts = Options { out: out.clone(), seed: 1, quick: true, runner };
-        for name in [Name::DirectionErrors, Name::Network, Name::Stability, Name::All] {
+        for name in [Name::DirectionErrors, Name::Network, Name::Stability, Name::Safety, Name::All] {
             let r = run(name, &opts, |_| panic!("{name:?} ran"));
             assert!(matches!(r, Err(ExperimentError::Refused(_))), "{name:?}: {r:?}");
             assert!(!out.exists(), "{name:?}: nothing may be written");

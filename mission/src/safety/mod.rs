@@ -138,8 +138,7 @@ pub fn project(dim: Dim, nominal: Vec3, cs: &[HalfPlane]) -> Option<Vec3> {
     }
     let m = cs.len();
     // One active: u = û − λa, λ = (aᵀû − b)/‖a‖² > 0.
-    for i in 0..m {
-        let c = &cs[i];
+    for (i, c) in cs.iter().enumerate() {
         let aa = c.a.norm_squared();
         if aa <= 0.0 {
             continue;
@@ -187,11 +186,8 @@ pub fn project(dim: Dim, nominal: Vec3, cs: &[HalfPlane]) -> Option<Vec3> {
                 if g.determinant().abs() <= 1e-12 * scale {
                     continue;
                 }
-                let r = Vec3::new(
-                    a[0].dot(&nominal) - cs[i].b,
-                    a[1].dot(&nominal) - cs[j].b,
-                    a[2].dot(&nominal) - cs[k].b,
-                );
+                let r =
+                    Vec3::new(a[0].dot(&nominal) - cs[i].b, a[1].dot(&nominal) - cs[j].b, a[2].dot(&nominal) - cs[k].b);
                 let Some(l) = g.lu().solve(&r) else { continue };
                 if l.iter().any(|&x| x < 0.0) {
                     continue;
@@ -217,6 +213,10 @@ pub struct Neighbour {
     /// Whether it runs this filter too (a live team member): it takes half of the pair's
     /// constraint. An obstacle (dead, hung, stopped, unknown) leaves the whole of it to us.
     pub cooperative: bool,
+    /// How fast it can move (m/s; 0 if we do not know): with `grow` > 0 its view of the pair's
+    /// direction differs from ours by up to asin(grow/‖d‖), and so its half of the constraint
+    /// by up to that share of its speed, for as long as a command acts.
+    pub speed: f64,
 }
 
 /// What one filtering did, for the agent's counters.
@@ -228,9 +228,8 @@ pub struct Filtered {
     pub active: bool,
     /// The right-hand rule is steering.
     pub resolving: bool,
-    /// The half-planes had no common point (a pair already inside its separation): the
-    /// command only stops approaching.
-    pub infeasible: bool,
+    /// A neighbour is inside its (grown) separation: that pair only stops approaching.
+    pub inside: bool,
     /// The smallest barrier value g_ij (m) over the neighbours (∞ with none).
     pub min_barrier: f64,
 }
@@ -286,7 +285,11 @@ impl Filter {
         let s = &self.cfg.safety;
         let d = s.scaled(me - n.pos);
         let dist = d.norm();
-        let g = dist - self.cfg.separation - n.grow;
+        // The halves add up only where both robots see the pair along one line: with views aged
+        // by `grow` they may not, and the peer's half may fall short by the angle between.
+        let skew =
+            if n.cooperative && n.grow > 0.0 && dist > 0.0 { n.speed * hold_s * (n.grow / dist).min(1.0) } else { 0.0 };
+        let g = dist - self.cfg.separation - n.grow - skew;
         if let Some(r) = s.range_m {
             if dist - 2.0 * s.radius_m > r {
                 return None;
@@ -306,6 +309,12 @@ impl Filter {
     /// The command to send instead of the law's `nominal`, for a robot at `me` among
     /// `neighbours`, when one command may act for up to `hold_s` seconds (T of the module's doc:
     /// the control period in lockstep; free-running, until the watchdog stops the robot).
+    ///
+    /// A pair already inside its separation (g < 0: sensing noise, or a view that aged, its
+    /// separation grown) is not pushed apart, only kept from approaching (b = 0). Demanding a
+    /// retreat faster than a speed limit allows would make the half-planes infeasible or the
+    /// world's saturation break them, and a retreat from one neighbour is a push into another;
+    /// with every b ≥ 0, u = 0 is always feasible and every scaling of the command keeps it so.
     pub fn command(
         &mut self,
         me: Vec3,
@@ -316,7 +325,6 @@ impl Filter {
         let mut cs = std::mem::take(&mut self.cs);
         cs.clear();
         let mut min_barrier = f64::INFINITY;
-        let mut negative = false;
         let wanted = if self.resolving > 0 {
             self.resolving -= 1;
             turn_right(nominal)
@@ -327,24 +335,15 @@ impl Filter {
         // half-plane with b ≥ 2‖û‖‖a‖ cannot bind: left out, the QP stays a few constraints.
         let reach = 2.0 * wanted.norm();
         for n in neighbours {
-            let Some((c, g)) = self.half_plane(me, &n, hold_s) else { continue };
+            let Some((mut c, g)) = self.half_plane(me, &n, hold_s) else { continue };
             min_barrier = min_barrier.min(g);
-            negative |= c.b < 0.0;
-            cs.push(c);
-        }
-        if !negative {
-            cs.retain(|c| c.b < reach * c.a.norm());
-        }
-        let (u, infeasible) = match project(self.cfg.dim, wanted, &cs) {
-            Some(u) => (u, false),
-            None => {
-                // Stop approaching anyone: with every b ≥ 0, u = 0 is feasible.
-                for c in cs.iter_mut() {
-                    c.b = c.b.max(0.0);
-                }
-                (project(self.cfg.dim, wanted, &cs).unwrap_or_else(Vec3::zeros), true)
+            c.b = c.b.max(0.0);
+            if c.b < reach * c.a.norm() {
+                cs.push(c);
             }
-        };
+        }
+        // Always feasible (u = 0); `None` only from rounding at a degenerate vertex.
+        let u = project(self.cfg.dim, wanted, &cs).unwrap_or_else(Vec3::zeros);
         self.cs = cs;
         let active = u != nominal;
         let resolving = self.resolving > 0;
@@ -357,7 +356,7 @@ impl Filter {
                 self.resolving = self.resolve;
             }
         }
-        Filtered { u, active, resolving, infeasible, min_barrier }
+        Filtered { u, active, resolving, inside: min_barrier < 0.0, min_barrier }
     }
 }
 

@@ -70,7 +70,12 @@ fn the_exact_solver_agrees_with_clarabel_on_random_instances() {
                     // never a worse one (a strictly convex QP has one optimum).
                     let (ou, ow) = ((u - nominal).norm_squared(), (w - nominal).norm_squared());
                     assert!(ou <= ow * (1.0 + 1e-7) + 1e-8, "{dim:?} #{k}: ours costs {ou}, clarabel's {ow}");
-                    assert!((u - w).norm() <= 1e-4 * (1.0 + w.norm()), "{dim:?} #{k}: ours {:?}, clarabel {:?}", u.as_slice(), w.as_slice());
+                    assert!(
+                        (u - w).norm() <= 1e-4 * (1.0 + w.norm()),
+                        "{dim:?} #{k}: ours {:?}, clarabel {:?}",
+                        u.as_slice(),
+                        w.as_slice()
+                    );
                     for c in &cs {
                         assert!(c.a.dot(&u) <= c.b + 1e-9, "{dim:?} #{k}: ours violates {c:?}");
                     }
@@ -84,7 +89,10 @@ fn the_exact_solver_agrees_with_clarabel_on_random_instances() {
     }
     // The comparison means something only if most instances had a constraint binding, and some
     // were infeasible.
-    assert!(compared > 2000 && bound > 1000 && infeasible > 50, "{compared} compared, {bound} bound, {infeasible} infeasible");
+    assert!(
+        compared > 2000 && bound > 1000 && infeasible > 50,
+        "{compared} compared, {bound} bound, {infeasible} infeasible"
+    );
 }
 
 fn safety() -> Safety {
@@ -117,7 +125,7 @@ fn swap(deadlock: Deadlock, offset: f64, limit: f64, steps: usize) -> (f64, [Vec
         let mut u = [Vec3::zeros(); 2];
         for i in 0..2 {
             let nominal = (goal[i] - p[i]) * 2.0;
-            let n = Neighbour { pos: p[1 - i], grow: 0.0, cooperative: true };
+            let n = Neighbour { pos: p[1 - i], grow: 0.0, cooperative: true, speed: 0.0 };
             u[i] = f[i].command(p[i], nominal, 0.01, [n]).u;
             if u[i].norm() > limit {
                 u[i] *= limit / u[i].norm();
@@ -158,7 +166,7 @@ fn an_obstacle_takes_the_whole_constraint_and_the_ellipsoid_keeps_its_height() {
     // above it as beside it.
     let s = Safety { z_scale: 2.0, ..safety() };
     let mut f = Filter::new(config(s, Dim::D3));
-    let obstacle = Neighbour { pos: Vec3::zeros(), grow: 0.0, cooperative: false };
+    let obstacle = Neighbour { pos: Vec3::zeros(), grow: 0.0, cooperative: false, speed: 0.0 };
     let mut p = v(0.0, 0.0, 3.0);
     for _ in 0..2000 {
         let u = f.command(p, v(0.0, 0.0, -5.0), 0.01, [obstacle]).u;
@@ -174,12 +182,12 @@ fn a_far_neighbour_and_an_unreached_one_change_nothing() {
     let s = Safety { range_m: Some(1.0), ..safety() };
     let mut f = Filter::new(config(s, Dim::D2));
     let nominal = v(0.3, 0.1, 0.0);
-    let far = Neighbour { pos: v(5.0, 0.0, 0.0), grow: 0.0, cooperative: true };
+    let far = Neighbour { pos: v(5.0, 0.0, 0.0), grow: 0.0, cooperative: true, speed: 0.0 };
     let r = f.command(Vec3::zeros(), nominal, 0.01, [far]);
     assert_eq!(r.u, nominal);
     assert!(!r.active);
     // Within range but behind us: the half-plane does not bind, the command is the law's.
-    let behind = Neighbour { pos: v(-0.6, 0.0, 0.0), grow: 0.0, cooperative: true };
+    let behind = Neighbour { pos: v(-0.6, 0.0, 0.0), grow: 0.0, cooperative: true, speed: 0.0 };
     let r = f.command(Vec3::zeros(), nominal, 0.01, [behind]);
     assert_eq!(r.u, nominal);
     assert!(r.min_barrier > 0.0 && r.min_barrier < 1.0);

@@ -6,8 +6,8 @@ use super::fault::FaultSpec;
 use super::model::{Mission, Prediction, Tolerance, WorldSpec};
 use super::object::{raw_object, ObjectSpec};
 use super::raw::{
-    default_rate, raw_control, raw_fault, raw_point, raw_robots, raw_safety, raw_tolerance, raw_world, RawControl, RawMission,
-    RawPoints, RawTarget,
+    default_rate, raw_control, raw_fault, raw_point, raw_robots, raw_safety, raw_tolerance, raw_world, RawControl,
+    RawMission, RawPoints, RawTarget,
 };
 use super::validate::validate;
 use crate::law::{Dim, Gains, Law, Vec3};
@@ -75,6 +75,7 @@ pub struct MissionBuilder {
     faults: Vec<FaultSpec>,
     robots: Option<Ros2Robots>,
     safety: Option<Safety>,
+    headings_deg: Option<Vec<f64>>,
 }
 
 impl MissionBuilder {
@@ -96,7 +97,14 @@ impl MissionBuilder {
             faults: Vec::new(),
             robots: None,
             safety: None,
+            headings_deg: None,
         }
+    }
+
+    /// The unicycles' start headings in degrees (`[start] headings_deg`).
+    pub fn headings_deg(mut self, headings: &[f64]) -> MissionBuilder {
+        self.headings_deg = Some(headings.to_vec());
+        self
     }
 
     /// `[safety]`: the robots' bodies and the filter (validated as a file's table is).
@@ -203,7 +211,10 @@ impl MissionBuilder {
         let row = |p: &Vec3| raw_point(self.dim, p);
         let raw = RawMission {
             shape: RawPoints { points: self.shape.iter().map(row).collect(), headings_deg: None },
-            start: self.start.as_ref().map(|ps| RawPoints { points: ps.iter().map(row).collect(), headings_deg: None }),
+            start: self
+                .start
+                .as_ref()
+                .map(|ps| RawPoints { points: ps.iter().map(row).collect(), headings_deg: self.headings_deg.clone() }),
             target: self
                 .targets
                 .iter()

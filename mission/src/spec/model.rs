@@ -283,6 +283,21 @@ impl Mission {
         }
     }
 
+    /// The fastest point velocity a robot executes as commanded, unsaturated (m/s), if the world
+    /// bounds it: the holonomic speed limit; a unicycle's min(v_max, l·ω_max), below which
+    /// neither of its limits scales the command whatever its heading.
+    pub fn max_command(&self) -> Option<f64> {
+        match self.world.unicycle {
+            Some(u) => match (u.max_linear_mps, u.max_angular_rps) {
+                (Some(v), Some(w)) => Some(v.min(u.lookahead_m * w)),
+                (Some(v), None) => Some(v),
+                (None, Some(w)) => Some(u.lookahead_m * w),
+                (None, None) => None,
+            },
+            None => self.world.speed_limit,
+        }
+    }
+
     /// The formation of the full team (validation guaranteed it exists).
     pub fn formation(&self) -> Formation {
         Formation::new(self.dim, &self.shape).expect("validated shape")

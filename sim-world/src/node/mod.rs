@@ -668,8 +668,29 @@ impl WorldNode {
         let n = self.mission.n();
         let mut u = vec![Vec3::zeros(); n];
         for (i, ui) in u.iter_mut().enumerate() {
-            // In lockstep the world waits for commands, so wall-clock staleness means nothing.
-            let fresh = self.cmds[i].filter(|c| self.cfg.lockstep || now - c.at <= self.watchdog);
+            if self.cfg.lockstep {
+                // In lockstep the world waits for its members' commands, so wall-clock staleness
+                // means nothing. But a robot whose agent is gone (its token vanished: killed) has
+                // nobody steering it: it is stopped, as the watchdog stops it free-running,
+                // instead of driving on with its last command for ever, and that command is
+                // forgotten, so that a restarted agent starts its robot from rest.
+                if self.alive.contains(&(i as u32)) {
+                    if self.stopped[i] {
+                        self.stopped[i] = false;
+                        self.event(now, Some(i as u32), Event::WatchdogResume {});
+                    }
+                    if let Some(c) = self.cmds[i] {
+                        *ui = c.vel;
+                    }
+                } else if let Some(c) = self.cmds[i].take() {
+                    if !self.stopped[i] {
+                        self.stopped[i] = true;
+                        self.event(now, Some(i as u32), Event::WatchdogStop { command_age_s: now - c.at });
+                    }
+                }
+                continue;
+            }
+            let fresh = self.cmds[i].filter(|c| now - c.at <= self.watchdog);
             match fresh {
                 Some(c) => {
                     *ui = c.vel;

@@ -22,11 +22,17 @@ fn python() -> &'static Path {
 
 /// `missions/turtlebots.toml` as this test's own team, on its own ROS domain.
 fn turtlebots(dir: &Path, name: &str, domain: u32, extra_robots: &str) -> (PathBuf, Mission) {
-    let text = std::fs::read_to_string(workspace().join("missions/turtlebots.toml")).expect("missions/turtlebots.toml");
+    shipped(dir, "turtlebots", name, domain, extra_robots)
+}
+
+/// `missions/FILE.toml` (a ROS 2 mission) as this test's own team, on its own ROS domain.
+fn shipped(dir: &Path, file: &str, name: &str, domain: u32, extra_robots: &str) -> (PathBuf, Mission) {
+    let path = format!("missions/{file}.toml");
+    let text = std::fs::read_to_string(workspace().join(&path)).expect("the shipped mission");
     let text = text
-        .replace("name = \"turtlebots\"", &format!("name = \"{}\"", team(name)))
+        .replace(&format!("name = \"{file}\""), &format!("name = \"{}\"", team(name)))
         .replace("domain_id = 0", &format!("domain_id = {domain}\n{extra_robots}"));
-    let file = dir.join("turtlebots.toml");
+    let file = dir.join(format!("{file}.toml"));
     std::fs::write(&file, &text).expect("writing the mission");
     let m = Mission::load(&file).expect("the test's mission is valid");
     (file, m)
@@ -63,7 +69,9 @@ fn has(list: &Value, pred: impl Fn(&Value) -> bool) -> bool {
 fn the_simulated_fleet_reaches_the_hexagon_and_the_ros_graph_shows_the_agents() {
     let dir = test_dir("ros2-sim");
     let domain = 21;
-    let (file, m) = turtlebots(&dir, "ros2-sim", domain, "");
+    // From the lined-up start (issue 31): without the safety filter two look-ahead points met
+    // within 2 cm.
+    let (file, m) = shipped(&dir, "turtlebots-lineup", "ros2-sim", domain, "");
     let out = dir.join("run");
     let base = consecutive_ports(m.n() as u16 + 1);
     let args = run_args(&file, &out, &["--base-port", &base.to_string(), "-q"]);
@@ -113,6 +121,9 @@ fn the_simulated_fleet_reaches_the_hexagon_and_the_ros_graph_shows_the_agents() 
     assert!(st.success(), "mission run exited {st}:\n{}", run.output());
     let summary = read_json(&out.join("summary.json"));
     assert_eq!(summary["converged"], true, "{summary:#}");
+    // The world measured the bodies at its physics rate: never in contact.
+    assert_eq!(summary["contacts"], 0, "{summary:#}");
+    assert!(summary["min_gap_m"].as_f64().is_some_and(|g| g > 0.0), "{summary:#}");
     // The world took the agents' commands from their ROS topics: as many as it sensed, less the
     // few sent before a robot's first pose.
     let c = &summary["messages"]["counters"];
@@ -125,7 +136,8 @@ fn the_simulated_fleet_reaches_the_hexagon_and_the_ros_graph_shows_the_agents() 
 fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
     let dir = test_dir("ros2-real");
     let domain = 22;
-    let (file, m) = turtlebots(&dir, "ros2-real", domain, "");
+    let (file, m) = shipped(&dir, "turtlebots-lineup", "ros2-real", domain, "");
+    let radius = m.safety.expect("the lined-up TurtleBots have bodies").radius_m;
     let port = ports(1)[0];
     let ep = format!("tcp/127.0.0.1:{port}");
     // The ROS 2 network's router: ours here (no rmw_zenohd on these machines).
@@ -163,6 +175,8 @@ fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
         "2:2:4".into(),
         "--log".into(),
         s(&log),
+        "--radius".into(),
+        radius.to_string(),
     ];
     let mut fleet = Proc::spawn("fleet", python(), &fleet_args, dir.join("fleet.log"));
     assert!(wait_until(Duration::from_secs(30), || fleet.output().contains("ready")), "{}", fleet.output());
@@ -183,6 +197,10 @@ fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
         .collect();
     // The fleet's own final positions, as look-ahead points, are in the target.
     let fin = lines.iter().rfind(|l| l["kind"] == "final").expect("the fleet's final line");
+    // No two bodies touched, by the fleet's own integration and by the recorder's measure.
+    let gap = fin["min_gap"].as_f64().expect("the fleet measured its gaps");
+    assert!(gap > 0.0, "the fleet's robots touched: smallest gap {gap} m");
+    assert_eq!(summary["contacts"], 0, "{summary:#}");
     let q: Vec<Vec3> = fin["poses"]
         .as_array()
         .expect("poses")

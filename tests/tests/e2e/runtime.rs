@@ -226,6 +226,13 @@ fn lockstep_equals_simulate_with_unicycles() {
     );
 }
 
+/// Issue 31: the safety filter is the agents' own, so the world process in lockstep equals
+/// `mission simulate` with it on (min_gap in metrics.csv included).
+#[test]
+fn lockstep_equals_simulate_with_the_safety_filter() {
+    lockstep_equals_simulate("hexagon-lineup.toml", "ls-safety");
+}
+
 #[test]
 fn lockstep_equals_simulate_fingertips_3d() {
     lockstep_equals_simulate("fingertips-3d-similarity.toml", "ls-finger");
