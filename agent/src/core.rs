@@ -603,7 +603,19 @@ impl AgentCore {
             Some(w) => w,
             None => switch_s,
         };
-        let hold_s = if self.lockstep { dt } else { stop_s.max(dt) };
+        // In lockstep every tick's command replaces the last: one period. Free-running over
+        // links that may lose a command (`[world] dropout`), until the watchdog stops the robot.
+        // Otherwise two periods: a command one tick late (a scheduling stall, jitter) is
+        // covered, and every further one only uses up the margin — a shorter hold lets pairs
+        // close in as fast as in lockstep, where a watchdog-long one held lined-up unicycles
+        // back so long that they never formed (turtlebots-lineup, free-running).
+        let hold_s = if self.lockstep {
+            dt
+        } else if m.world.dropout > 0.0 {
+            stop_s.max(dt)
+        } else {
+            (2.0 * dt).min(stop_s.max(dt))
+        };
         let limit = m.max_speed();
         let lag = (self.predictor.longest_loop_ticks() - 1) as f64 * dt;
         let own_speed = limit.unwrap_or(self.last_vel.norm().max(nominal.norm()));

@@ -164,8 +164,9 @@ fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
         domain.to_string(),
         "--namespace".into(),
         "/robot{i}".into(),
-        "--start".into(),
-        start.join(";"),
+        // One argument, `=`-joined: a start's first coordinate may be negative (the lined-up
+        // robots), which argparse would take for an option.
+        format!("--start={}", start.join(";")),
         // Odometry at 25 Hz, a TurtleBot 3's rate, and light on this 2-core machine's CPU.
         "--rate-hz".into(),
         "25".into(),
