@@ -62,7 +62,7 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("safety-filter");
     for n in SIZES {
         let ns = neighbours(n, sep);
-        for (case, nominal) in [("free", Vec3::new(0.0, 0.001, 0.0)), ("packed", Vec3::new(3.0, 1.0, 0.0))] {
+        for (case, nominal) in [("free", Vec3::new(0.0, 0.001, 0.0)), ("packed", Vec3::new(-3.0, -1.0, 0.0))] {
             let mut f = Filter::new(cfg);
             let r = f.command(Vec3::zeros(), nominal, 0.1, ns.iter().copied());
             // The two cases are what they say: the free one changes nothing, the packed one binds.
