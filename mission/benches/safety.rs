@@ -13,22 +13,10 @@ use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use mission::rng::Rng;
-use mission::safety::{Deadlock, Filter, FilterConfig, Neighbour, Safety};
+use mission::safety::{Filter, FilterConfig, Neighbour, Safety};
 use mission::{Dim, Vec3};
 
 const SIZES: [usize; 3] = [6, 20, 100];
-
-fn safety() -> Safety {
-    Safety {
-        enabled: true,
-        radius_m: 0.2,
-        margin_m: 0.02,
-        gain: 0.5,
-        range_m: None,
-        z_scale: 1.0,
-        deadlock: Deadlock::RightHand,
-    }
-}
 
 /// N − 1 neighbours on a jittered square grid around the origin, where our robot stands.
 fn neighbours(n: usize, sep: f64) -> Vec<Neighbour> {
@@ -56,7 +44,7 @@ fn neighbours(n: usize, sep: f64) -> Vec<Neighbour> {
 }
 
 fn bench(c: &mut Criterion) {
-    let s = safety();
+    let s = Safety::with_radius(0.2);
     let sep = s.separation(None);
     let cfg = FilterConfig { dim: Dim::D2, safety: s, separation: sep, gain_bound: 1.0, dt: 0.01 };
     let mut g = c.benchmark_group("safety-filter");

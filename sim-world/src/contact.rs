@@ -52,17 +52,22 @@ impl Contacts {
     /// The measurement of a mission whose robots have bodies (`[safety] radius_m`), filtered
     /// or not; `None` for point robots.
     pub fn new(mission: &Mission) -> Option<Contacts> {
-        let safety = mission.safety?;
-        Some(Contacts {
+        Some(Contacts::of(mission.safety?, mission.world.unicycle))
+    }
+
+    /// The measurement of bodies `safety` around robots of kinematics `unicycle`, nothing
+    /// measured yet.
+    fn of(safety: Safety, unicycle: Option<Unicycle>) -> Contacts {
+        Contacts {
             safety,
-            unicycle: mission.world.unicycle,
+            unicycle,
             touching: BTreeMap::new(),
             tick_min: f64::INFINITY,
             run_min: f64::INFINITY,
             contacts: 0,
             changes: Vec::new(),
             centres: Vec::new(),
-        })
+        }
     }
 
     /// Measures one physics step: robots' controlled points `q` (unicycles' headings `headings`).
@@ -132,32 +137,10 @@ impl Contacts {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mission::safety::Deadlock;
-
-    fn safety() -> Safety {
-        Safety {
-            enabled: false,
-            radius_m: 0.1,
-            margin_m: 0.0,
-            gain: 0.5,
-            range_m: None,
-            z_scale: 1.0,
-            deadlock: Deadlock::None,
-        }
-    }
 
     #[test]
     fn a_contact_begins_deepens_and_parts_once_each() {
-        let mut c = Contacts {
-            safety: safety(),
-            unicycle: None,
-            touching: BTreeMap::new(),
-            tick_min: f64::INFINITY,
-            run_min: f64::INFINITY,
-            contacts: 0,
-            changes: Vec::new(),
-            centres: Vec::new(),
-        };
+        let mut c = Contacts::of(Safety { enabled: false, ..Safety::with_radius(0.1) }, None);
         let far = Vec3::new(5.0, 0.0, 0.0);
         for x in [0.5, 0.19, 0.15, 0.18, 0.3] {
             c.measure(&[Vec3::zeros(), Vec3::new(x, 0.0, 0.0), far], &[]);

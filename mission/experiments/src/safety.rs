@@ -16,7 +16,7 @@ use std::path::Path;
 
 use mission::law::{Dim, Gains, Law, Vec3};
 use mission::rng::Rng;
-use mission::safety::{Deadlock, Safety};
+use mission::safety::Safety;
 use mission::spec::TargetKeys;
 use mission::unicycle::Unicycle;
 use mission::{FaultAction, FaultKind, FaultSpec, Mission, MissionBuilder, Predict, Prediction, Tolerance, WorldSpec};
@@ -64,15 +64,7 @@ impl Kind {
 
     fn safety(self, enabled: bool) -> Safety {
         let radius_m = if self == Kind::Turtlebot { 0.105 } else { 0.2 };
-        Safety {
-            enabled,
-            radius_m,
-            margin_m: Safety::DEFAULT_MARGIN_M,
-            gain: Safety::DEFAULT_GAIN,
-            range_m: None,
-            z_scale: 1.0,
-            deadlock: Deadlock::RightHand,
-        }
+        Safety { enabled, ..Safety::with_radius(radius_m) }
     }
 
     fn unicycle(self) -> Option<Unicycle> {

@@ -99,6 +99,21 @@ impl Safety {
     /// geometrically into the boundary rather than braking at the last tick.
     pub const DEFAULT_GAIN: f64 = 0.5;
 
+    /// Bodies of `radius_m` with every other setting at its default (what a `[safety]` table
+    /// with only `radius_m` gives): the filter on, the default margin and gain, every peer in
+    /// range, round bodies, the right-hand rule.
+    pub fn with_radius(radius_m: f64) -> Safety {
+        Safety {
+            enabled: true,
+            radius_m,
+            margin_m: Safety::DEFAULT_MARGIN_M,
+            gain: Safety::DEFAULT_GAIN,
+            range_m: None,
+            z_scale: 1.0,
+            deadlock: Deadlock::RightHand,
+        }
+    }
+
     /// E(d): the difference of two centres in the metric in which bodies are round.
     pub fn scaled(&self, d: Vec3) -> Vec3 {
         Vec3::new(d.x, d.y, d.z / self.z_scale)

@@ -96,15 +96,7 @@ fn the_exact_solver_agrees_with_clarabel_on_random_instances() {
 }
 
 fn safety() -> Safety {
-    Safety {
-        enabled: true,
-        radius_m: 0.2,
-        margin_m: 0.02,
-        gain: 0.5,
-        range_m: None,
-        z_scale: 1.0,
-        deadlock: Deadlock::None,
-    }
+    Safety { deadlock: Deadlock::None, ..Safety::with_radius(0.2) }
 }
 
 fn config(safety: Safety, dim: Dim) -> FilterConfig {
