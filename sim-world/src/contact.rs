@@ -7,6 +7,7 @@
 
 use std::collections::BTreeMap;
 
+use mission::event::Event;
 use mission::law::Vec3;
 use mission::safety::Safety;
 use mission::unicycle::Unicycle;
@@ -20,6 +21,16 @@ pub enum Change {
     Began { a: u32, b: u32, depth: f64 },
     /// They parted; `depth` is the deepest the overlap got.
     Parted { a: u32, b: u32, depth: f64 },
+}
+
+impl Change {
+    /// The change as the event `events.jsonl` records.
+    pub fn event(self) -> Event {
+        match self {
+            Change::Began { a, b, depth } => Event::Contact { a, b, depth },
+            Change::Parted { a, b, depth } => Event::Parted { a, b, depth },
+        }
+    }
 }
 
 /// The contact state a checkpoint keeps (so a resumed world neither forgets a contact nor

@@ -29,7 +29,6 @@ use mission::rng::{stream, Rng};
 use mission::wire::{self, Body, WireTarget};
 use mission::{FaultError, Mission};
 
-use crate::contact::Change;
 use crate::faults::{self, Due, Supervisor};
 use crate::reach::{Progress, Reach, Sample};
 use crate::record::{ObjectSample, Record, RecordLengths};
@@ -41,6 +40,7 @@ mod inputs;
 mod schedule;
 #[cfg(test)]
 mod tests;
+mod watchdog;
 
 pub use checkpoint::Checkpoint;
 use schedule::Hold;
@@ -562,7 +562,7 @@ impl WorldNode {
             self.world.object().map(|o| ObjectSample { x: o.positions().to_vec(), deformation: o.deformation() });
         let (min_gap, contacts) = self.world.contacts_mut().map(|c| c.take()).unzip();
         for change in contacts.into_iter().flatten() {
-            self.event(now, None, contact_event(change));
+            self.event(now, None, change.event());
         }
         self.outputs.push_back(Output::Record(Box::new(Record {
             sample: sample.clone(),
@@ -665,48 +665,7 @@ impl WorldNode {
             self.begin_tick(now);
             return;
         }
-        let n = self.mission.n();
-        let mut u = vec![Vec3::zeros(); n];
-        for (i, ui) in u.iter_mut().enumerate() {
-            if self.cfg.lockstep {
-                // In lockstep the world waits for its members' commands, so wall-clock staleness
-                // means nothing. But a robot whose agent is gone (its token vanished: killed) has
-                // nobody steering it: it is stopped, as the watchdog stops it free-running,
-                // instead of driving on with its last command for ever, and that command is
-                // forgotten, so that a restarted agent starts its robot from rest.
-                if self.alive.contains(&(i as u32)) {
-                    if self.stopped[i] {
-                        self.stopped[i] = false;
-                        self.event(now, Some(i as u32), Event::WatchdogResume {});
-                    }
-                    if let Some(c) = self.cmds[i] {
-                        *ui = c.vel;
-                    }
-                } else if let Some(c) = self.cmds[i].take() {
-                    if !self.stopped[i] {
-                        self.stopped[i] = true;
-                        self.event(now, Some(i as u32), Event::WatchdogStop { command_age_s: now - c.at });
-                    }
-                }
-                continue;
-            }
-            let fresh = self.cmds[i].filter(|c| now - c.at <= self.watchdog);
-            match fresh {
-                Some(c) => {
-                    *ui = c.vel;
-                    if self.stopped[i] {
-                        self.stopped[i] = false;
-                        self.event(now, Some(i as u32), Event::WatchdogResume {});
-                    }
-                }
-                None => {
-                    if let Some(c) = self.cmds[i].filter(|_| !self.stopped[i]) {
-                        self.stopped[i] = true;
-                        self.event(now, Some(i as u32), Event::WatchdogStop { command_age_s: now - c.at });
-                    }
-                }
-            }
-        }
+        let u = self.held_commands(now);
         self.world.step(&u);
         self.begin_tick(now);
     }
@@ -811,13 +770,5 @@ impl WorldNode {
             self.transmits.push_back(Transmit { topic: Topic::Log, body: Body::Log { record: rec.clone() } });
         }
         self.outputs.push_back(Output::Event(rec));
-    }
-}
-
-/// A change of contact as the event `events.jsonl` records.
-pub fn contact_event(c: Change) -> Event {
-    match c {
-        Change::Began { a, b, depth } => Event::Contact { a, b, depth },
-        Change::Parted { a, b, depth } => Event::Parted { a, b, depth },
     }
 }
