@@ -83,11 +83,7 @@ impl Contacts {
 
     /// Measures one physics step: robots' controlled points `q` (unicycles' headings `headings`).
     pub fn measure(&mut self, q: &[Vec3], headings: &[f64]) {
-        self.centres.clear();
-        match &self.unicycle {
-            Some(u) => self.centres.extend(q.iter().zip(headings).map(|(p, &th)| u.axle(*p, th))),
-            None => self.centres.extend_from_slice(q),
-        }
+        mission::safety::centres(self.unicycle.as_ref(), q, headings, &mut self.centres);
         let s = self.safety;
         let c = &self.centres;
         for i in 0..c.len() {

@@ -26,7 +26,10 @@ fn simulate(m: &Mission) -> Summary {
 
 /// Runs the team to its end: the summary, and the contact events the world recorded.
 fn team(m: &Mission, lockstep: bool) -> (Summary, Vec<Event>) {
-    let mut team = Team::new(m, lockstep).unwrap();
+    run_team(&mut Team::new(m, lockstep).unwrap())
+}
+
+fn run_team(team: &mut Team) -> (Summary, Vec<Event>) {
     let mut contacts = Vec::new();
     loop {
         while let Some(o) = team.poll_output() {
@@ -84,9 +87,16 @@ fn free_running_over_a_slow_lossy_link_keeps_bodies_apart() {
     m.world.dropout = 0.3;
     m.world.speed_limit = Some(0.5);
     m.world.duration_s = 40.0;
-    let (s, _) = team(&m, false);
+    let mut t = Team::new(&m, false).unwrap();
+    let (s, _) = run_team(&mut t);
     assert_eq!(s.contacts, Some(0), "{s:?}");
     assert!(s.min_gap_m.unwrap() >= 0.0);
+    // The agents did the work: each waited for its first loop, then its filter changed
+    // commands on the way (the robots start 1.2 m apart, their bodies 0.8 m).
+    for i in 0..6 {
+        let st = t.agent(i).expect("no fault: every agent is up").core().safety_stats();
+        assert!(st.waiting > 0 && st.active > 0, "agent {i}: {st:?}");
+    }
 }
 
 #[test]

@@ -131,6 +131,17 @@ impl Safety {
     }
 }
 
+/// The bodies' centres of robots whose controlled points are `q` into `out` (a unicycle's body is
+/// around its axle, `l` behind the look-ahead point along its heading): the one rule, for the
+/// world's contact measurement and the validation of a start alike.
+pub fn centres(unicycle: Option<&crate::unicycle::Unicycle>, q: &[Vec3], headings: &[f64], out: &mut Vec<Vec3>) {
+    out.clear();
+    match unicycle {
+        Some(u) => out.extend(q.iter().zip(headings).map(|(p, &th)| u.axle(*p, th))),
+        None => out.extend_from_slice(q),
+    }
+}
+
 /// One half-plane aᵀu ≤ b.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HalfPlane {

@@ -35,7 +35,6 @@ pub use error::SpecError;
 pub use fault::{FaultAction, FaultError, FaultKind, FaultSpec};
 pub use model::{Mission, Predict, Prediction, Retarget, TargetSpec, Tolerance, WorldSpec};
 pub use object::{ObjectKind, ObjectSpec};
-pub use safety::centres;
 pub use validate::validate_team_name;
 
 use error::{toml_error, Ctx};

@@ -6,8 +6,7 @@ use super::limits::MAX_COORD_M;
 use super::model::Mission;
 use super::raw::RawSafety;
 use crate::law::{Dim, Vec3};
-use crate::safety::{Deadlock, Safety};
-use crate::unicycle::Unicycle;
+use crate::safety::{centres, Deadlock, Safety};
 
 /// The largest ellipsoid stretch: a drone's downwash is a few body heights, not a column.
 const MAX_Z_SCALE: f64 = 100.0;
@@ -66,15 +65,6 @@ pub(super) fn validate_safety(cx: &Ctx<'_>, r: &RawSafety, dim: Dim) -> Result<(
     Ok((Some(Safety { enabled, radius_m, margin_m, gain, range_m, z_scale, deadlock }), false))
 }
 
-/// The bodies' centres of robots whose controlled points are `q` (a unicycle's axle is behind its
-/// look-ahead point).
-pub fn centres(unicycle: Option<&Unicycle>, q: &[Vec3], headings: &[f64]) -> Vec<Vec3> {
-    match unicycle {
-        Some(u) => q.iter().zip(headings).map(|(p, &th)| u.axle(*p, th)).collect(),
-        None => q.to_vec(),
-    }
-}
-
 /// The closest pair (i < j) of `points` by `dist`, and that distance: O(N²), for validation.
 fn closest(points: &[Vec3], dist: impl Fn(Vec3, Vec3) -> f64) -> Option<(usize, usize, f64)> {
     let mut best: Option<(usize, usize, f64)> = None;
@@ -95,7 +85,8 @@ fn closest(points: &[Vec3], dist: impl Fn(Vec3, Vec3) -> f64) -> Option<(usize, 
 pub(super) fn check_clearance(cx: &Ctx<'_>, m: &Mission) -> Result<(), SpecError> {
     let Some(s) = m.safety else { return Ok(()) };
     let uni = m.world.unicycle.as_ref();
-    let bodies = centres(uni, &m.start, &m.start_headings);
+    let mut bodies = Vec::new();
+    centres(uni, &m.start, &m.start_headings, &mut bodies);
     if let Some((i, j, gap)) = closest(&bodies, |a, b| s.gap(a, b)).filter(|c| c.2 < 0.0) {
         return Err(cx.err(
             "start.points",
