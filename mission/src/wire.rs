@@ -17,7 +17,7 @@ use crate::law::Vec3;
 use crate::spec::limits;
 
 /// The protocol version this build speaks. Bump it on any change of [`Envelope`] or [`Body`].
-pub const WIRE_VERSION: u16 = 5;
+pub const WIRE_VERSION: u16 = 6;
 
 /// Commands faster than this (m/s) are implausible and dropped: the missions' speed bound,
 /// [`limits::MAX_SPEED`] (which says how it was chosen).
@@ -90,6 +90,10 @@ pub enum Body {
     /// World → observers, on `frame` (a few per second, for `mission view`): tick `tick`'s true
     /// positions `q` (one per robot), the active target, who is live and who the watchdog
     /// stopped, and the sample's errors γ, ‖e_0‖, e_θ, e_s (`metrics`, in that order).
+    /// Version 6, for robots with bodies (issue 31): unicycles' `headings` (empty for
+    /// holonomic robots: a body's centre is `mission::safety::centres`'), the smallest
+    /// body-to-body gap since the previous frame (`min_gap`; none for point robots) and the
+    /// pairs `a < b` in contact now.
     Frame {
         epoch: u64,
         tick: u64,
@@ -101,6 +105,9 @@ pub enum Body {
         inside: bool,
         q: Vec<[f64; 3]>,
         metrics: [f64; 4],
+        headings: Vec<f64>,
+        min_gap: Option<f64>,
+        touching: Vec<[u32; 2]>,
     },
     /// World → observers, on `log`: a line the world wrote to `events.jsonl`.
     Log {
@@ -360,16 +367,20 @@ fn validate(body: &Body, n: usize) -> Result<(), WireError> {
             }
             goal.check()
         }
-        Body::Frame { t, goal, live, stopped, q, metrics, .. } => {
+        Body::Frame { t, goal, live, stopped, q, metrics, headings, min_gap, touching, .. } => {
             goal.check()?;
-            if !t.is_finite() || !metrics.iter().all(|x| x.is_finite()) {
+            let mut numbers = metrics.iter().chain(headings).chain(min_gap).chain([t]);
+            if !numbers.all(|x| x.is_finite()) {
                 return Err(WireError::NotFinite);
             }
-            if q.len() != n {
+            if q.len() != n || !(headings.is_empty() || headings.len() == n) {
                 return Err(WireError::Implausible("frame of another team size"));
             }
+            if touching.len() > n * n || touching.iter().any(|[a, b]| a >= b) {
+                return Err(WireError::Implausible("frame's contacts not pairs a < b"));
+            }
             q.iter().try_for_each(check_pos)?;
-            live.iter().chain(stopped).try_for_each(|&i| check_id(i, n))
+            live.iter().chain(stopped).chain(touching.iter().flatten()).try_for_each(|&i| check_id(i, n))
         }
         Body::Log { record } => {
             if serde_json::to_string(record).map_or(true, |t| t.len() > MAX_EVENT_BYTES) {

@@ -44,6 +44,9 @@ fn valid_bodies() -> Vec<Body> {
             inside: false,
             q: vec![[0.0, 1.0, 0.0]; N],
             metrics: [0.1, 0.2, 0.3, 0.4],
+            headings: vec![0.5; N],
+            min_gap: Some(-0.01),
+            touching: vec![[0, 2]],
         },
     ]
 }
@@ -75,10 +78,14 @@ fn assert_trustworthy(b: &Body) {
         Body::Event { id, .. } | Body::Stats { id, .. } => assert!((*id as usize) < N),
         Body::Mission { .. } | Body::Log { .. } => {}
         Body::Retarget { goal, .. } | Body::Retargeted { goal, .. } => goal_ok(goal),
-        Body::Frame { goal, q, live, stopped, metrics, .. } => {
+        Body::Frame { goal, q, live, stopped, metrics, headings, min_gap, touching, .. } => {
             goal_ok(goal);
             assert!(q.len() == N && q.iter().all(finite) && metrics.iter().all(|x| x.is_finite()));
-            assert!(live.iter().chain(stopped).all(|&i| (i as usize) < N));
+            assert!(live.iter().chain(stopped).chain(touching.iter().flatten()).all(|&i| (i as usize) < N));
+            assert!(
+                (headings.is_empty() || headings.len() == N) && headings.iter().chain(min_gap).all(|x| x.is_finite())
+            );
+            assert!(touching.iter().all(|[a, b]| a < b));
         }
     }
 }

@@ -119,6 +119,11 @@ impl Contacts {
         self.run_min
     }
 
+    /// The pairs `a < b` whose bodies overlap now.
+    pub fn touching(&self) -> impl Iterator<Item = [u32; 2]> + '_ {
+        self.touching.keys().map(|&(a, b)| [a, b])
+    }
+
     /// How many contacts began in the run.
     pub fn count(&self) -> u64 {
         self.contacts

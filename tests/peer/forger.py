@@ -29,7 +29,7 @@ import time
 
 import zenoh
 
-WIRE_VERSION = 5
+WIRE_VERSION = 6
 
 
 def varint(x):

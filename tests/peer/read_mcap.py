@@ -9,7 +9,9 @@ checks, as one JSON object:
 - time_ok: every log time equals its publish time and never decreases in file order;
 - first/last: the first and last decoded message of each topic;
 - log_levels: how many /events messages of each level;
-- live_counts: how many /metrics messages of each `live` count.
+- live_counts: how many /metrics messages of each `live` count;
+- min_gaps: each /metrics message's `min_gap` in file order (null where there is none);
+- contacts: each /robots message's `contact` metadata in file order (null where there is none).
 
 Usage: read_mcap.py FILE.mcap
 """
@@ -22,7 +24,8 @@ from mcap.reader import NonSeekingReader, SeekingReader
 
 
 def main(path):
-    out = {"channels": [], "counts": {}, "indexed": {}, "first": {}, "last": {}, "log_levels": {}, "live_counts": {}}
+    out = {"channels": [], "counts": {}, "indexed": {}, "first": {}, "last": {}, "log_levels": {}, "live_counts": {},
+           "min_gaps": [], "contacts": []}
     digest = hashlib.sha256()
     time_ok = True
     prev = -1
@@ -48,6 +51,10 @@ def main(path):
             if topic == "/metrics":
                 live = str(decoded["live"])
                 out["live_counts"][live] = out["live_counts"].get(live, 0) + 1
+                out["min_gaps"].append(decoded.get("min_gap"))
+            if topic == "/robots":
+                meta = {kv["key"]: kv["value"] for e in decoded["entities"] for kv in e["metadata"]}
+                out["contacts"].append(meta.get("contact"))
     with open(path, "rb") as f:
         reader = SeekingReader(f, validate_crcs=True)
         summary = reader.get_summary()

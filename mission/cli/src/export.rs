@@ -19,12 +19,16 @@
 //! - [`ROBOTS`]: one entity `team` in frame `world`: spheres — the N robots in id order (live
 //!   ones in their colour, the others grey), then the N ghost spheres of the active target —,
 //!   lines — the team's polygon in id order, closed, then the target's —, and one text label per
-//!   robot with its id;
+//!   robot with its id; robots with bodies (`[safety]`, issue 31) add each body to scale around
+//!   its centre (a unicycle's axle), red while it touches another (`events.jsonl`'s `contact` /
+//!   `parted`): discs as cylinders in 2D, spheres (ellipsoids) after the ghosts in 3D; the
+//!   metadata's `contact` names the pairs in contact;
 //! - [`POSES`]: the N positions;
-//! - [`METRICS`]: `t`, `gamma`, `e0`, `etheta`, `es`, `target`, `live` (how many robots are live);
+//! - [`METRICS`]: `t`, `gamma`, `e0`, `etheta`, `es`, `target`, `live` (how many robots are
+//!   live), and `min_gap` (`metrics.csv`'s smallest body-to-body gap) for robots with bodies;
 //! - [`EVENTS`]: one `foxglove.Log` per line of `events.jsonl`.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -117,6 +121,8 @@ struct Records {
     retargets: BTreeMap<usize, Target>,
     /// The world's live sets, in time order (ns).
     live_sets: Vec<(u64, Vec<u32>)>,
+    /// Contacts beginning (true) and ending, in time order (ns).
+    contacts: Vec<(u64, [u32; 2], bool)>,
 }
 
 impl Records {
@@ -129,6 +135,7 @@ impl Records {
         let events = timed_events(&events_path, rd.events()?.strict()?)?;
         let mut retargets = BTreeMap::new();
         let mut live_sets = Vec::new();
+        let mut contacts = Vec::new();
         for (line, at, e) in &events {
             match &e.event {
                 Event::Retarget { target, goal, .. } => {
@@ -140,12 +147,15 @@ impl Records {
                     retargets.insert(*target, goal.spec().target);
                 }
                 Event::LiveSet { live } => live_sets.push((*at, live.clone())),
+                Event::Contact { a, b, .. } => contacts.push((*at, [*a, *b], true)),
+                Event::Parted { a, b, .. } => contacts.push((*at, [*a, *b], false)),
                 _ => {}
             }
         }
         live_sets.sort_by_key(|(at, _)| *at);
+        contacts.sort_by_key(|(at, ..)| *at);
         let formation = mission.formation();
-        Ok(Records { mission, formation, trajectory, metrics, events, retargets, live_sets })
+        Ok(Records { mission, formation, trajectory, metrics, events, retargets, live_sets, contacts })
     }
 
     /// The goal of target `j`: the mission file's `j`-th, else the one a retarget added as `j`
@@ -196,6 +206,8 @@ impl Records {
         let mut live = vec![true; n];
         let mut next_live = 0;
         let mut ghost: Option<(usize, Vec<Vec3>)> = None;
+        let (mut touching, mut next_contact) = (BTreeSet::new(), 0);
+        let mut centres = Vec::with_capacity(n);
         let mut samples = 0u64;
         let mut logged = 0u64;
         let (traj_path, met_path) =
@@ -239,10 +251,28 @@ impl Records {
                 emit(&mut w, ch.events, at_e, &log_message(at_e, line, &e))?;
                 logged += 1;
             }
+            while let Some(&(_, pair, began)) = self.contacts.get(next_contact).filter(|(from, ..)| *from <= at) {
+                if began {
+                    touching.insert(pair);
+                } else {
+                    touching.remove(&pair);
+                }
+                next_contact += 1;
+            }
             let ghost_q = ghost.as_ref().map(|(_, g)| g.as_slice()).unwrap_or_default();
-            emit(&mut w, ch.robots, at, &look.scene(at, j, &q, &live, ghost_q))?;
+            let mut scene = look.scene(at, j, &q, &live, ghost_q);
+            if let Some(b) = self.mission.safety {
+                mission::safety::centres(
+                    self.mission.world.unicycle.as_ref(),
+                    &q,
+                    self.trajectory.headings(),
+                    &mut centres,
+                );
+                look.bodies(&mut scene, &centres, b.radius_m, b.z_scale, &touching);
+            }
+            emit(&mut w, ch.robots, at, &scene)?;
             emit(&mut w, ch.poses, at, &poses_message(at, &q))?;
-            let metrics = json!({
+            let mut metrics = json!({
                 "t": t,
                 "gamma": m.gamma,
                 "e0": m.e0,
@@ -251,6 +281,9 @@ impl Records {
                 "target": j,
                 "live": live.iter().filter(|l| **l).count(),
             });
+            if let Some(g) = m.min_gap {
+                metrics["min_gap"] = json!(g);
+            }
             emit(&mut w, ch.metrics, at, &metrics)?;
             samples += 1;
         }
@@ -408,6 +441,34 @@ impl Look {
         })
     }
 
+    /// Adds the robots' bodies (radius `r`, semi-axis `r·z_scale` in z in 3D) around `centres`
+    /// to `scene`, red where a pair in `touching` is in contact, and names those pairs in the
+    /// metadata's `contact`.
+    fn bodies(&self, scene: &mut Value, centres: &[Vec3], r: f64, z_scale: f64, touching: &BTreeSet<[u32; 2]>) {
+        let hit = |i: usize| touching.iter().any(|p| p.contains(&(i as u32)));
+        let color =
+            |i: usize| if hit(i) { Look::color([1.0, 0.0, 0.0], 0.6) } else { Look::color([0.3, 0.5, 0.9], 0.25) };
+        let entity = &mut scene["entities"][0];
+        let flat = centres.iter().all(|c| c.z == 0.0) && z_scale == 1.0;
+        for (i, c) in centres.iter().enumerate() {
+            if flat {
+                let disc = json!({
+                    "pose": pose(c), "size": { "x": 2.0 * r, "y": 2.0 * r, "z": 0.01 },
+                    "bottom_scale": 1.0, "top_scale": 1.0, "color": color(i),
+                });
+                entity["cylinders"].as_array_mut().expect("an array").push(disc);
+            } else {
+                let ball = json!({ "pose": pose(c), "size": { "x": 2.0 * r, "y": 2.0 * r, "z": 2.0 * r * z_scale }, "color": color(i) });
+                entity["spheres"].as_array_mut().expect("an array").push(ball);
+            }
+        }
+        let pairs: Vec<String> = touching.iter().map(|[a, b]| format!("{a}-{b}")).collect();
+        entity["metadata"]
+            .as_array_mut()
+            .expect("an array")
+            .push(json!({ "key": "contact", "value": pairs.join(" ") }));
+    }
+
     /// The sample's scene: one entity, replaced at every sample (same id, no lifetime).
     fn scene(&self, at: u64, target: usize, q: &[Vec3], live: &[bool], ghost: &[Vec3]) -> Value {
         let hue = |i: usize| PALETTE[i % PALETTE.len()];
@@ -537,6 +598,17 @@ mod schema {
                 "color": color("Colour of the sphere"),
             }),
         );
+        let cylinder = object(
+            "foxglove.CylinderPrimitive",
+            "A robot's body (a disc of its radius), red while it touches another",
+            json!({
+                "pose": pose("Centre of the cylinder"),
+                "size": vector3("foxglove.Vector3", "Size of the bounding box"),
+                "bottom_scale": number("Bottom radius as a share of the size (1)"),
+                "top_scale": number("Top radius as a share of the size (1)"),
+                "color": color("Colour of the cylinder"),
+            }),
+        );
         let line = object(
             "foxglove.LinePrimitive",
             "A polygon: the team's, or the target's",
@@ -581,11 +653,14 @@ mod schema {
                 "id": string("Identifier: an entity replaces the earlier one with the same id"),
                 "lifetime": time("duration", "Zero: visible until replaced"),
                 "frame_locked": boolean("Whether the entity follows its frame"),
-                "metadata": array(pair, "`target`: the index of the active target"),
+                "metadata": array(pair, "`target`: the index of the active target; `contact` (bodies): the pairs a-b in contact"),
                 "arrows": unused("foxglove.ArrowPrimitive"),
                 "cubes": unused("foxglove.CubePrimitive"),
-                "spheres": array(sphere, "The N robots in id order, then the N ghost spheres of the target"),
-                "cylinders": unused("foxglove.CylinderPrimitive"),
+                "spheres": array(
+                    sphere,
+                    "The N robots in id order, then the N ghost spheres of the target, then (3D, bodies) the N bodies"
+                ),
+                "cylinders": array(cylinder, "Robots with bodies in 2D: each body's disc, in id order"),
                 "lines": array(line, "The team's polygon in id order, then the target's"),
                 "triangles": unused("foxglove.TriangleListPrimitive"),
                 "texts": array(text, "Each robot's id"),
@@ -657,6 +732,7 @@ mod schema {
                 "es": number("e_s, the scale error"),
                 "target": integer("Index of the active target"),
                 "live": integer("How many robots are live"),
+                "min_gap": number("Robots with bodies: the smallest body-to-body gap of the sample (m; < 0: contact)"),
             }),
         )
     }

@@ -196,7 +196,29 @@ fn scene_json(m: &Mission, formation: &Formation, source: &str) -> Value {
         "start": points(&m.start),
         "targets": m.targets.iter().map(|t| target_json(formation, t)).collect::<Vec<_>>(),
         "source": source,
+        // Robots with bodies (issue 31): each body's radius, and the separation the filter keeps
+        // between controlled points (drawn as a dashed circle of half of it around each).
+        "safety": m.safety.map(|b| json!({
+            "radius": b.radius_m,
+            "z_scale": b.z_scale,
+            "separation": m.separation(),
+            "filter": b.enabled,
+        })),
     })
+}
+
+/// Where each robot's body is, when that is not its controlled point (a unicycle's axle:
+/// `mission::safety::centres`, the rule the world's contact measurement uses); null otherwise,
+/// and the page draws the body around the position.
+fn bodies_json(m: &Mission, q: &[[f64; 3]], headings: &[f64]) -> Value {
+    let (Some(u), Some(_)) = (m.world.unicycle.as_ref(), m.safety) else { return Value::Null };
+    if headings.len() != q.len() {
+        return Value::Null;
+    }
+    let q: Vec<Vec3> = q.iter().map(|p| Vec3::new(p[0], p[1], p[2])).collect();
+    let mut centres = Vec::with_capacity(q.len());
+    mission::safety::centres(Some(u), &q, headings, &mut centres);
+    Value::Array(centres.into_iter().map(point).collect())
 }
 
 /// The timeline's group and text of an event, for the events the timeline shows: the world's
@@ -237,6 +259,10 @@ fn describe(e: &Event, id: Option<u32>) -> Option<(&'static str, String)> {
             )
         }
         Event::TargetReached { target } => ("target", format!("target {target} reached")),
+        Event::Contact { a, b, depth } => ("contact", format!("CONTACT: robots {a} and {b} overlap {depth:.3} m")),
+        Event::Parted { a, b, depth } => {
+            ("contact", format!("robots {a} and {b} parted (deepest overlap {depth:.3} m)"))
+        }
         Event::WorldStart { lockstep } => {
             ("world", format!("world started{}", if *lockstep { " (lockstep)" } else { "" }))
         }
@@ -283,6 +309,32 @@ mod tests {
     fn hexagon() -> Mission {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../missions/hexagon.toml");
         Mission::load(std::path::Path::new(path)).unwrap()
+    }
+
+    /// A unicycle's body is drawn around its axle, l behind the look-ahead point along its
+    /// heading (computed here, not by `mission::safety`); the scene says the radius and the
+    /// separation; point robots have neither.
+    #[test]
+    fn bodies_are_drawn_around_the_axles_and_the_scene_gives_their_size() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../missions/turtlebots-lineup.toml");
+        let m = Mission::load(std::path::Path::new(path)).unwrap();
+        let n = m.n();
+        let q: Vec<[f64; 3]> = (0..n).map(|i| [i as f64, 1.0, 0.0]).collect();
+        let th: Vec<f64> = (0..n).map(|i| 0.5 * i as f64).collect();
+        let b = bodies_json(&m, &q, &th);
+        for i in 0..n {
+            let want = [q[i][0] - 0.1 * th[i].cos(), q[i][1] - 0.1 * th[i].sin()];
+            for (k, w) in want.iter().enumerate() {
+                assert!((b[i][k].as_f64().unwrap() - w).abs() < 1e-12, "robot {i}: {} vs {want:?}", b[i]);
+            }
+        }
+        let scene = scene_json(&m, &m.formation(), "test");
+        assert_eq!(scene["safety"]["radius"], json!(0.105));
+        assert!((scene["safety"]["separation"].as_f64().unwrap() - (0.21 + 0.02 + 0.2)).abs() < 1e-12, "{scene}");
+        assert_eq!(scene["safety"]["filter"], json!(true));
+        let h = hexagon();
+        assert_eq!(scene_json(&h, &h.formation(), "test")["safety"], Value::Null);
+        assert_eq!(bodies_json(&h, &q, &[]), Value::Null);
     }
 
     /// The ghost is the target's formula computed independently: c + s R(θ) (C_i − c̄).

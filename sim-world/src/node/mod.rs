@@ -218,6 +218,9 @@ pub struct WorldNode {
     prev_live: Vec<u32>,
     prev_inside: bool,
     last_sample: Option<Sample>,
+    /// The smallest body-to-body gap since the last frame (so a frame shows a contact that
+    /// began and ended between two frames).
+    frame_gap: Option<f64>,
     outages: Vec<Outage>,
     created: f64,
     next_status: f64,
@@ -278,6 +281,7 @@ impl WorldNode {
             prev_live: Vec::new(),
             prev_inside: false,
             last_sample: None,
+            frame_gap: None,
             outages: Vec::new(),
             created: now,
             stepping_at: None,
@@ -564,6 +568,7 @@ impl WorldNode {
         for change in contacts.into_iter().flatten() {
             self.event(now, None, change.event());
         }
+        self.frame_gap = min_gap.map(|g| self.frame_gap.map_or(g, |f| f.min(g)));
         self.outputs.push_back(Output::Record(Box::new(Record {
             sample: sample.clone(),
             q: self.world.positions().to_vec(),
@@ -685,6 +690,9 @@ impl WorldNode {
             inside: sample.inside,
             q: self.world.positions().iter().map(|&p| wire::to_wire(p)).collect(),
             metrics: [m.gamma, m.e_0.norm(), m.e_theta, m.e_s].map(|x| if x.is_finite() { x } else { 0.0 }),
+            headings: self.world.headings().to_vec(),
+            min_gap: self.frame_gap.take().filter(|g| g.is_finite()),
+            touching: self.world.contacts().map(|c| c.touching().collect()).unwrap_or_default(),
         };
         self.transmits.push_back(Transmit { topic: Topic::Frame, body });
     }

@@ -119,7 +119,10 @@ fn check_against_records(rec: &Value, out: &Path, n: usize) -> usize {
     }
 
     let (mheader, metrics) = read_csv(&out.join("metrics.csv"));
-    assert_eq!(mheader, "t,gamma,e0,e_theta,e_s,target");
+    assert!(
+        mheader == "t,gamma,e0,e_theta,e_s,target" || mheader == "t,gamma,e0,e_theta,e_s,target,min_gap",
+        "{mheader}"
+    );
     for (end, row) in [("first", &metrics[0]), ("last", &metrics[metrics.len() - 1])] {
         let m = &rec[end]["/metrics"];
         for (k, key) in ["t", "gamma", "e0", "etheta", "es", "target"].iter().enumerate() {
@@ -220,6 +223,59 @@ fn every_event_line_is_in_the_log_and_a_killed_robot_is_not_live_while_it_is_dow
     let five = metrics.iter().filter(|row| live_at(row[0]) == 5).count();
     assert!(five > 0 && five < samples, "robot 2 was down for part of the run: {five} of {samples}");
     assert_eq!(rec["live_counts"]["5"].as_u64(), Some(five as u64), "{}", rec["live_counts"]);
+}
+
+/// Robots with bodies (issue 31), the filter off so that they collide: every /metrics message
+/// carries its sample's `min_gap` of metrics.csv, every /robots message names the pairs in
+/// contact at its sample (as the world's `contact`/`parted` lines say) and draws each body,
+/// a disc of the mission's radius around the robot, red while it touches another.
+#[test]
+fn a_recording_of_robots_with_bodies_carries_the_gap_and_the_contacts() {
+    let dir = test_dir("mcap-bodies");
+    let text = std::fs::read_to_string(workspace().join("missions/hexagon-lineup.toml")).unwrap();
+    let file = dir.join("lineup-off.toml");
+    std::fs::write(&file, text.replace("radius_m = 0.2\n", "radius_m = 0.2\nenabled = false\n")).unwrap();
+    let out = dir.join("run");
+    let mcap = out.join("run.mcap");
+    let (code, said) =
+        mission(&dir, "simulate", &["simulate", s(&file), "--out", s(&out), "--free-running", "--mcap", s(&mcap)]);
+    assert_eq!(code, Some(1), "a run with contact fails: {said}");
+    let rec = read_mcap(&mcap);
+    let n = 6;
+    let samples = check_against_records(&rec, &out, n);
+    let (_, metrics) = read_csv(&out.join("metrics.csv"));
+    let gaps: Vec<Option<f64>> = rec["min_gaps"].as_array().unwrap().iter().map(Value::as_f64).collect();
+    assert_eq!(gaps, metrics.iter().map(|r| Some(r[6])).collect::<Vec<_>>(), "every sample's min_gap");
+    assert!(gaps.iter().any(|g| g.unwrap() < 0.0), "the bodies overlapped");
+
+    let events = event_lines(&out);
+    let contacts: Vec<&str> = rec["contacts"].as_array().unwrap().iter().map(|c| c.as_str().unwrap()).collect();
+    assert_eq!(contacts.len(), samples);
+    let mut touching: Vec<String> = Vec::new();
+    let mut seen = 0;
+    for (k, row) in metrics.iter().enumerate() {
+        for e in events.iter().filter(|e| e["t"].as_f64() == Some(row[0])) {
+            let pair = format!("{}-{}", e["detail"]["a"], e["detail"]["b"]);
+            match e["kind"].as_str() {
+                Some("contact") => touching.push(pair),
+                Some("parted") => touching.retain(|p| *p != pair),
+                _ => {}
+            }
+        }
+        touching.sort();
+        assert_eq!(contacts[k], touching.join(" "), "sample {k} (t = {})", row[0]);
+        seen += usize::from(!touching.is_empty());
+    }
+    assert!(seen > 0, "some sample has a pair in contact");
+    let e = &rec["last"]["/robots"]["entities"][0];
+    let discs = e["cylinders"].as_array().expect("cylinders");
+    assert_eq!(discs.len(), n, "a disc per body");
+    let (_, traj) = read_csv(&out.join("trajectory.csv"));
+    for (i, d) in discs.iter().enumerate() {
+        assert_eq!(d["size"]["x"], 0.4, "a body's diameter");
+        let row = &traj[traj.len() - n + i];
+        assert_close(xyz(&d["pose"]["position"]), [row[2], row[3], 0.0], 1e-9, &format!("body {i}"));
+    }
 }
 
 #[test]

@@ -444,6 +444,105 @@ fn a_replay_opens_at_the_chosen_time_with_who_was_live_and_stopped() {
     assert!(shown["events"].as_u64().unwrap() >= 2, "the timeline is empty: {shown}");
 }
 
+/// Robots with bodies (issue 31), the filter off: `mission view` of a run that made contact
+/// shows, at a time two bodies overlap, each body around its robot, the pair in contact (as the
+/// world's `contact` events say) and the smallest gap `metrics.csv` has for that tick; later,
+/// when they have parted, none.
+#[test]
+fn a_replay_shows_the_bodies_the_pairs_in_contact_and_the_smallest_gap() {
+    let Some(browser) = chromium() else {
+        println!("skipped: no chromium");
+        return;
+    };
+    let dir = test_dir("view-contact");
+    let out = dir.join("run");
+    let text = std::fs::read_to_string(workspace().join("missions/hexagon-lineup.toml")).unwrap();
+    let file = dir.join("lineup-off.toml");
+    std::fs::write(&file, text.replace("radius_m = 0.2\n", "radius_m = 0.2\nenabled = false\n")).unwrap();
+    let args: Vec<String> =
+        ["simulate", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--free-running"].map(String::from).into();
+    let (st, said) = run_to_end("simulate", &bin("mission"), &args, &dir, Duration::from_secs(120));
+    assert_eq!(st.code(), Some(1), "a run with contact fails: {said}");
+    assert!(said.contains("CONTACT"), "{said}");
+    let events: Vec<Value> = std::fs::read_to_string(out.join("events.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    // The pairs touching at time t, from the events.
+    let touching_at = |t: f64| {
+        let mut pairs: Vec<[u64; 2]> = Vec::new();
+        for e in events.iter().filter(|e| e["t"].as_f64().is_some_and(|et| et <= t + 1e-9)) {
+            let pair = [e["detail"]["a"].as_u64().unwrap_or(0), e["detail"]["b"].as_u64().unwrap_or(0)];
+            match e["kind"].as_str() {
+                Some("contact") => pairs.push(pair),
+                Some("parted") => pairs.retain(|p| *p != pair),
+                _ => {}
+            }
+        }
+        pairs.sort();
+        pairs
+    };
+    // Midway through the first contact (a long replay keeps every stride-th sample only).
+    let first = events.iter().find(|e| e["kind"] == "contact").expect("a contact event");
+    let parted = events.iter().find(|e| {
+        e["kind"] == "parted" && e["detail"]["a"] == first["detail"]["a"] && e["detail"]["b"] == first["detail"]["b"]
+    });
+    let (t0, t1) = (first["t"].as_f64().unwrap(), parted.expect("the pair parted")["t"].as_f64().unwrap());
+    assert!(t1 - t0 > 0.025, "a contact over several samples: {t0} to {t1}");
+    let t_contact = (t0 + t1) / 2.0;
+    assert!(!touching_at(t_contact).is_empty());
+    let m = mission::Mission::load(&out.join("mission.toml")).unwrap();
+    let addr = format!("127.0.0.1:{}", ports(1)[0]);
+    let args = vec!["view".to_string(), out.display().to_string(), "--addr".into(), addr.clone()];
+    let mut view = Proc::spawn("mission view", &bin("mission"), &args, dir.join("view.log"));
+    let served = wait_until(Duration::from_secs(30), || http_get(&addr, "/").is_some());
+    assert!(served, "mission view did not serve its page within 30 s: {}", view.output());
+    let url = format!("http://{addr}/?t={t_contact}");
+    let shown = page_state(&browse(browser, &dir, &url, "--dump-dom"));
+    screenshot(browser, &dir, &url, "contact.png");
+    // Half a second after the last pair parted.
+    let t_late =
+        events.iter().filter(|e| e["kind"] == "parted").filter_map(|e| e["t"].as_f64()).fold(0.0, f64::max) + 0.5;
+    let late = page_state(&browse(browser, &dir, &format!("http://{addr}/?t={t_late}"), "--dump-dom"));
+    view.signal("INT");
+    let _ = view.wait_timeout(Duration::from_secs(10));
+
+    let (_, rows) = read_csv(&out.join("trajectory.csv"));
+    let (_, metrics) = read_csv(&out.join("metrics.csv"));
+    for (page, what) in [(&shown, "at the contact"), (&late, "after the last parting")] {
+        let t = page["t"].as_f64().unwrap();
+        let tick = page["tick"].as_u64().unwrap() as usize;
+        assert_true_positions(page, &rows, m.n(), what);
+        // Holonomic bodies are around the positions, of the mission's radius.
+        assert_eq!(points(&page["bodies"]), points(&page["positions"]), "{what}");
+        assert_eq!(page["body_radius"], 0.2, "{what}");
+        let pairs: Vec<[u64; 2]> = page["touching"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| [p[0].as_u64().unwrap(), p[1].as_u64().unwrap()])
+            .collect();
+        assert_eq!(pairs, touching_at(t), "{what}: the pairs in contact at t = {t}");
+        let row = &metrics[tick];
+        assert!((row[0] - t).abs() < 1e-9, "{what}: metrics row {tick} is t = {}", row[0]);
+        // A long replay keeps every stride-th sample, each with the smallest gap of the
+        // metrics.csv rows since the previous one kept.
+        let frames = page["frames"].as_u64().unwrap() as usize;
+        assert_eq!(page["gap_plotted"].as_u64(), Some(frames as u64), "{what}: every kept sample's gap plotted");
+        let stride = metrics.len().div_ceil(frames);
+        let gap = page["min_gap"].as_f64().unwrap();
+        let window = |j: usize| metrics[tick + 1 - j..=tick].iter().map(|r| r[6]).fold(f64::INFINITY, f64::min);
+        assert!(
+            (1..=stride.min(tick + 1)).any(|j| window(j) == gap),
+            "{what}: the page's gap {gap} is no window's of metrics.csv before tick {tick} (row {})",
+            row[6]
+        );
+    }
+    assert!(shown["min_gap"].as_f64().unwrap() < 0.0, "overlapping at the contact: {shown}");
+    assert!(late["min_gap"].as_f64().unwrap() > 0.0 && late["touching"] == serde_json::json!([]), "{late}");
+}
+
 /// Bad input is named and refused with status 2, before anything starts: a directory without
 /// records, a malformed address, a taken port (for `mission view` and `mission run --view`).
 #[test]

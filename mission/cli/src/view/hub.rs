@@ -18,7 +18,7 @@ use mission::wire::{self, Body};
 use mission::Mission;
 use serde_json::{json, Value};
 
-use super::{scene_json, target_json, timeline_entry, KEEPALIVE};
+use super::{bodies_json, scene_json, target_json, timeline_entry, KEEPALIVE};
 
 /// Frames kept for trails and plots. Past this the older half is thinned to every other frame,
 /// so a long run keeps its whole course at a coarser step: at the world's few frames a second
@@ -180,17 +180,34 @@ impl Hub {
     pub fn frame_bytes(&self, payload: &[u8]) {
         let Some((m, f)) = self.lock().mission.clone() else { return };
         match wire::decode_for_key(payload, &self.team, m.n(), None) {
-            Ok(Body::Frame { epoch, tick, t, target, goal, live, stopped, inside, q, metrics }) => {
+            Ok(Body::Frame {
+                epoch,
+                tick,
+                t,
+                target,
+                goal,
+                live,
+                stopped,
+                inside,
+                q,
+                metrics,
+                headings,
+                min_gap,
+                touching,
+            }) => {
                 let spec = goal.spec();
                 let mut goal_json = target_json(&f, &spec);
                 let ghost = goal_json.as_object_mut().and_then(|o| o.remove("ghost")).unwrap_or(Value::Null);
+                let bodies = bodies_json(&m, &q, &headings);
                 let frame = json!({
                     "epoch": epoch, "tick": tick, "t": t, "target": target, "goal": goal_json,
                     "positions": q, "ghost": ghost, "live": live, "stopped": stopped,
-                    "inside": inside, "metrics": metrics,
+                    "inside": inside, "metrics": metrics, "bodies": bodies, "min_gap": min_gap,
+                    "touching": touching,
                 });
                 let past = json!({
                     "epoch": epoch, "tick": tick, "t": t, "target": target, "positions": q, "metrics": metrics,
+                    "min_gap": min_gap,
                 });
                 self.frame(Past { epoch, tick, t, json: past }, frame);
             }
@@ -365,6 +382,9 @@ mod tests {
             inside: false,
             q,
             metrics: [1.0, 2.0, 3.0, 4.0],
+            headings: Vec::new(),
+            min_gap: Some(-0.01 * tick as f64),
+            touching: vec![[1, 3]],
         };
         encode(team, &body)
     }
@@ -392,6 +412,12 @@ mod tests {
         assert_eq!(s["latest"]["positions"][5], json!([5.0, 30.0, 0.0]));
         assert_eq!(s["latest"]["stopped"], json!([4]));
         assert_eq!(s["latest"]["ghost"].as_array().unwrap().len(), 6);
+        // The bodies' measurement passes through: the smallest gap (also in the history, for
+        // the plot) and the pairs in contact; holonomic bodies are drawn around the positions.
+        assert_eq!(s["latest"]["min_gap"], json!(-0.3));
+        assert_eq!(s["frames"][2]["min_gap"], json!(-0.3));
+        assert_eq!(s["latest"]["touching"], json!([[1, 3]]));
+        assert_eq!(s["latest"]["bodies"], Value::Null);
         let since = s["seq"].as_str().unwrap().to_string();
         let follower = stream(&hub, Some(since));
         // A resumed world (epoch 2) continues from its checkpoint at tick 15.

@@ -20,7 +20,7 @@ use sim_world::records::{self, MetricsReader, Positions, RecordsDir, RecordsErro
 
 use crate::export::records_error;
 
-use super::{scene_json, target_json, timeline_entry};
+use super::{bodies_json, scene_json, target_json, timeline_entry};
 
 /// The most positions a replay page carries (samples kept × robots): ~20 MB of JSON at most,
 /// which a browser parses in well under a second; a 6-robot run keeps every sample up to
@@ -35,8 +35,13 @@ pub struct Sample {
     pub k: u64,
     pub t: f64,
     pub q: Vec<[f64; 3]>,
+    /// Unicycles' headings (empty for holonomic robots).
+    pub headings: Vec<f64>,
     /// γ, ‖e_0‖, e_θ, e_s, and the active target (none past the end of metrics.csv).
     pub metrics: Option<([f64; 4], u32)>,
+    /// The smallest body-to-body gap since the previous kept sample (robots with bodies), so
+    /// that thinning never hides a contact.
+    pub min_gap: Option<f64>,
 }
 
 /// A records directory, read.
@@ -118,7 +123,14 @@ fn read_trajectory(mut traj: Positions, m: &Mission) -> anyhow::Result<(Vec<Samp
             stride = Some(2 * s);
         }
         let s = stride.unwrap_or(s);
-        let done = Sample { k, t, q: q.iter().map(|p| [p.x, p.y, p.z]).collect(), metrics: None };
+        let done = Sample {
+            k,
+            t,
+            q: q.iter().map(|p| [p.x, p.y, p.z]).collect(),
+            headings: traj.headings().to_vec(),
+            metrics: None,
+            min_gap: None,
+        };
         if k.is_multiple_of(s) {
             kept.push(done);
             held = None;
@@ -132,12 +144,14 @@ fn read_trajectory(mut traj: Positions, m: &Mission) -> anyhow::Result<(Vec<Samp
 }
 
 /// Gives each kept sample its row of metrics.csv (the same index; the same t, or the records
-/// are not one run's).
+/// are not one run's), and the smallest gap of the rows since the previous kept sample.
 fn read_metrics(mut metrics: MetricsReader, traj: &Path, frames: &mut [Sample]) -> anyhow::Result<()> {
     let mut next = frames.iter_mut().peekable();
     let mut k = 0u64;
+    let mut gap: Option<f64> = None;
     while let Some(f) = next.peek_mut() {
         let Some(row) = metrics.next_row().map_err(records_error)? else { break };
+        gap = row.min_gap.map(|g| gap.map_or(g, |m| m.min(g)));
         if k == f.k {
             let t = row.t;
             if (t - f.t).abs() > 1e-9 * t.abs().max(1.0) {
@@ -151,6 +165,7 @@ fn read_metrics(mut metrics: MetricsReader, traj: &Path, frames: &mut [Sample]) 
                 .into());
             }
             f.metrics = Some(([row.gamma, row.e0, row.e_theta, row.e_s], row.target as u32));
+            f.min_gap = gap.take();
             next.next();
         }
         k += 1;
@@ -163,6 +178,8 @@ enum Change {
     Live(Vec<u32>),
     Stopped(u32, bool),
     Inside(bool),
+    /// Bodies `a < b` began (true) or stopped (false) touching.
+    Touch([u32; 2], bool),
 }
 
 /// Places every event at a simulated time: its own, or — for `mission run`'s lines, stamped
@@ -215,6 +232,8 @@ pub fn boot(r: &Records) -> Value {
             }
             Event::FormationIn { .. } => changes.push((t, Change::Inside(true))),
             Event::FormationOut { .. } => changes.push((t, Change::Inside(false))),
+            Event::Contact { a, b, .. } => changes.push((t, Change::Touch([*a, *b], true))),
+            Event::Parted { a, b, .. } => changes.push((t, Change::Touch([*a, *b], false))),
             _ => {}
         }
         timeline.extend(timeline_entry(e, t, est));
@@ -232,8 +251,9 @@ pub fn boot(r: &Records) -> Value {
     let mut live: Vec<u32> = (0..n).collect();
     let mut stopped: Vec<u32> = Vec::new();
     let mut inside = false;
+    let mut touching: Vec<[u32; 2]> = Vec::new();
     let mut states: Vec<Value> = Vec::new();
-    let mut last_state: Option<(Vec<u32>, Vec<u32>, bool)> = None;
+    let mut last_state: Option<(Vec<u32>, Vec<u32>, bool, Vec<[u32; 2]>)> = None;
     let mut pending = changes.into_iter().peekable();
     let mut frames = Vec::with_capacity(r.frames.len());
     for f in &r.frames {
@@ -247,11 +267,17 @@ pub fn boot(r: &Records) -> Value {
                 Change::Stopped(i, false) => stopped.retain(|&s| s != i),
                 Change::Stopped(..) => {}
                 Change::Inside(b) => inside = b,
+                Change::Touch(pair, true) if !touching.contains(&pair) => {
+                    touching.push(pair);
+                    touching.sort_unstable();
+                }
+                Change::Touch(pair, false) => touching.retain(|&p| p != pair),
+                Change::Touch(..) => {}
             }
         }
-        let state = (live.clone(), stopped.clone(), inside);
+        let state = (live.clone(), stopped.clone(), inside, touching.clone());
         if last_state.as_ref() != Some(&state) {
-            states.push(json!({"live": state.0, "stopped": state.1, "inside": state.2}));
+            states.push(json!({"live": state.0, "stopped": state.1, "inside": state.2, "touching": state.3}));
             last_state = Some(state);
         }
         let (metrics, target) = match f.metrics {
@@ -260,6 +286,7 @@ pub fn boot(r: &Records) -> Value {
         };
         frames.push(json!({
             "tick": f.k, "t": f.t, "positions": f.q, "metrics": metrics, "target": target, "m": states.len() - 1,
+            "bodies": bodies_json(m, &f.q, &f.headings), "min_gap": f.min_gap,
         }));
     }
     let note =
@@ -292,12 +319,57 @@ mod tests {
     use sim_world::record::METRICS_HEADER;
 
     fn dir(name: &str) -> PathBuf {
+        dir_of(name, "hexagon.toml")
+    }
+
+    fn dir_of(name: &str, mission: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("deformo-view-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(&d).unwrap();
-        let src = concat!(env!("CARGO_MANIFEST_DIR"), "/../../missions/hexagon.toml");
+        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../missions").join(mission);
         std::fs::copy(src, d.join("mission.toml")).unwrap();
         d
+    }
+
+    /// Robots with bodies: each kept sample shows the smallest gap since the previous one
+    /// (a contact between two kept samples is not thinned away) and the pairs in contact, from
+    /// the world's `contact` and `parted` events.
+    #[test]
+    fn a_replay_shows_the_smallest_gap_and_the_pairs_in_contact() {
+        let d = dir_of("bodies", "hexagon-lineup.toml");
+        let samples = 20_000u64;
+        let mut traj = String::from("t,robot,x,y\n");
+        let mut met = format!("{METRICS_HEADER},min_gap\n");
+        // One tick of contact, at a tick no stride of a thinned replay keeps.
+        let gap = |k: u64| if k == 12_347 { -0.004 } else { 0.1 + k as f64 * 1e-6 };
+        for k in 0..samples {
+            let t = k as f64 * 0.01;
+            for i in 0..6 {
+                traj.push_str(&format!("{t},{i},{},{k}\n", 2 * i));
+            }
+            met.push_str(&format!("{t},1,2,3,4,0,{}\n", gap(k)));
+        }
+        std::fs::write(d.join("trajectory.csv"), traj).unwrap();
+        std::fs::write(d.join("metrics.csv"), met).unwrap();
+        let events = [
+            ev(Some(123.47), 1, Source::World, None, Event::Contact { a: 2, b: 4, depth: 0.004 }),
+            ev(Some(150.0), 2, Source::World, None, Event::Parted { a: 2, b: 4, depth: 0.004 }),
+        ];
+        let text: String = events.iter().map(EventRecord::to_line).collect();
+        std::fs::write(d.join("events.jsonl"), text).unwrap();
+        let b = boot(&load(&d, None).unwrap());
+        let frames = b["frames"].as_array().unwrap();
+        assert!(frames.len() < 7000 && !frames.iter().any(|f| f["tick"] == 12_347), "thinned: {}", frames.len());
+        let touching = |f: &Value| b["memberships"][f["m"].as_u64().unwrap() as usize]["touching"].clone();
+        let first_after = frames.iter().find(|f| f["tick"].as_u64().unwrap() > 12_347).unwrap();
+        assert_eq!(first_after["min_gap"], json!(-0.004), "{first_after}");
+        assert_eq!(touching(first_after), json!([[2, 4]]));
+        assert!(frames.iter().filter(|f| f["min_gap"].as_f64().unwrap() < 0.0).count() == 1);
+        let later = frames.iter().find(|f| f["t"].as_f64().unwrap() > 150.0).unwrap();
+        assert_eq!(touching(later), json!([]));
+        assert_eq!(touching(&frames[0]), json!([]));
+        assert_eq!(frames[0]["bodies"], Value::Null, "holonomic bodies are around the positions");
+        assert_eq!(b["scene"]["safety"]["radius"], json!(0.2));
     }
 
     /// Writes `samples` samples of 6 robots (robot i at (i, k)) and a row being written, and
