@@ -44,6 +44,7 @@ fn warm(m: &Mission) -> (AgentCore, Vec<Output>, Input) {
         lockstep: false,
         members: Vec::new(),
         held: tick.checked_sub(41),
+        silent: Vec::new(),
     };
     for k in 0..100 {
         core.handle(now, sensed(k), &mut out);

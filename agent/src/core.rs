@@ -28,8 +28,18 @@ pub enum Input {
     /// The world (incarnation `epoch`) sensed this robot at tick `tick`.
     /// `goal` is the active target the world sensed this tick for (a retarget takes effect for
     /// every robot at the tick the world switched). `held`: the tick of our command the world
-    /// held then (for [`crate::predict`]).
-    Sensed { epoch: u64, tick: u64, pos: Vec3, goal: Target, lockstep: bool, members: Vec<u32>, held: Option<u64> },
+    /// held then (for [`crate::predict`]). `silent`: lockstep members whose pose of this tick
+    /// will not come (hung), kept with their last pose until the world drops them.
+    Sensed {
+        epoch: u64,
+        tick: u64,
+        pos: Vec3,
+        goal: Target,
+        lockstep: bool,
+        members: Vec<u32>,
+        held: Option<u64>,
+        silent: Vec<u32>,
+    },
     /// Peer `id` broadcast its position of tick `tick` of world epoch `epoch` (predicted for
     /// tick `tick + ahead`), and `vel`, the command it sent last.
     Pose { id: u32, epoch: u64, tick: u64, pos: Vec3, vel: Vec3, ahead: u32 },
@@ -76,7 +86,7 @@ impl AgentConfig {
     /// per the design; the floor keeps a 100 Hz team from dropping peers on the tens-of-ms
     /// scheduling stalls these shared machines show.
     pub fn for_mission(m: &Mission) -> AgentConfig {
-        AgentConfig { stale_after: (10.0 * m.dt()).max(0.25), pose_phase: 0.5 }
+        AgentConfig { stale_after: m.stale_after_s(), pose_phase: 0.5 }
     }
 }
 
@@ -151,6 +161,8 @@ pub struct AgentCore {
     pending: Option<u64>,
     /// Lockstep: how many members (other than us) have no pose of the pending tick yet.
     missing: usize,
+    /// Lockstep: the members the world says will send no pose this tick (hung).
+    silent: Vec<u32>,
     hold: Hold,
     affine_dropped: bool,
     world_up: bool,
@@ -217,6 +229,7 @@ impl AgentCore {
             lockstep: false,
             pending: None,
             missing: 0,
+            silent: Vec::new(),
             hold: Hold::NoSensing,
             affine_dropped: false,
             world_up: false,
@@ -303,7 +316,7 @@ impl AgentCore {
     /// publish to `out`.
     pub fn handle(&mut self, now: f64, input: Input, out: &mut Vec<Output>) {
         match input {
-            Input::Sensed { epoch, tick, pos, goal, lockstep, members, held } => {
+            Input::Sensed { epoch, tick, pos, goal, lockstep, members, held, silent } => {
                 if self.mission.dim == Dim::D2 && (goal.centroid.z != 0.0 || goal.axis != Vec3::z()) {
                     // A 2D team keeps z ≡ 0 exactly; a goal off the plane is not the world's.
                     self.refuse("target-not-planar");
@@ -336,11 +349,14 @@ impl AgentCore {
                     let members: Vec<u32> = members.into_iter().filter(|&m| (m as usize) < self.table.len()).collect();
                     self.set_members(now, members, out);
                     self.pending = Some(tick);
+                    // A silent member (hung) sends no pose of this tick: its last one stands in.
                     self.missing = self
                         .members
                         .iter()
-                        .filter(|&&j| j != self.id && self.table[j as usize].is_none_or(|e| e.tick != Some(tick)))
+                        .filter(|&&j| j != self.id && !silent.contains(&j))
+                        .filter(|&&j| self.table[j as usize].is_none_or(|e| e.tick != Some(tick)))
                         .count();
+                    self.silent = silent;
                     self.try_lockstep(out);
                 } else {
                     // Free-running: the command first, then the broadcast, so that the loop
@@ -378,7 +394,8 @@ impl AgentCore {
                         // Set aside from another epoch, now overtaken by this one's.
                         self.refuse("epoch");
                     }
-                    if let (Some(k), true) = (self.pending, self.is_member[id as usize]) {
+                    let counted = self.is_member[id as usize] && !self.silent.contains(&id);
+                    if let (Some(k), true) = (self.pending, counted) {
                         // Keep the count of members still missing tick k's pose.
                         match (old == Some(k), tick == k) {
                             (false, true) => self.missing -= 1,

@@ -257,10 +257,13 @@ impl AgentNode {
 
     fn body(&mut self, now: f64, topic: Topic, body: &Body) {
         match (topic, body) {
-            (Topic::Sense(i), Body::Sensed { epoch, tick, pos, goal, lockstep, members, held, .. }) if i == self.id => {
+            (Topic::Sense(i), Body::Sensed { epoch, tick, pos, goal, lockstep, members, held, silent, .. })
+                if i == self.id =>
+            {
                 let (epoch, tick, pos, goal, lockstep, members, held) =
                     (*epoch, *tick, *pos, goal.spec().target, *lockstep, members.clone(), *held);
-                let input = CoreInput::Sensed { epoch, tick, pos: wire::from_wire(pos), goal, lockstep, members, held };
+                let (pos, silent) = (wire::from_wire(pos), silent.clone());
+                let input = CoreInput::Sensed { epoch, tick, pos, goal, lockstep, members, held, silent };
                 self.core.handle(now, input, &mut self.out);
                 // An accepted sensing refreshed the membership, and is fresh: the control tick
                 // has nothing to do until the next sensing is overdue. While the world senses
@@ -372,6 +375,7 @@ mod tests {
             lockstep: false,
             members: vec![],
             held: None,
+            silent: Vec::new(),
         }
     }
 
@@ -453,6 +457,7 @@ mod tests {
             lockstep: true,
             members: vec![0, 1],
             held: None,
+            silent: Vec::new(),
         };
         b.handle(0.5, Input::Typed { topic: Topic::Sense(0), body: lock });
         let out: Vec<Topic> =
@@ -475,6 +480,7 @@ mod tests {
             lockstep: true,
             members: vec![0, 1],
             held: None,
+            silent: Vec::new(),
         };
         c.handle(0.5, Input::Typed { topic: Topic::Sense(2), body: early });
         assert!(drain(&mut c).is_empty(), "an agent outside the world's team spoke");
@@ -587,6 +593,7 @@ mod tests {
                 lockstep: false,
                 members: vec![],
                 held: None,
+                silent: Vec::new(),
             },
         };
         a.handle(0.0, sense(1, 10));

@@ -422,6 +422,7 @@ mod tests {
             lockstep: false,
             members: Vec::new(),
             held: tick.checked_sub(5),
+            silent: Vec::new(),
         };
         let pose = |id: u32, tick: u64| Input::Pose {
             id,

@@ -174,6 +174,7 @@ impl RobotPort {
             lockstep: false,
             members: Vec::new(),
             held: None,
+            silent: Vec::new(),
         });
     }
 

@@ -46,7 +46,11 @@ pub enum Body {
     /// says this tick, so a retarget takes effect for everyone at the tick the world chose,
     /// whatever the order in which other messages arrive. `held` (version 5) is the tick of
     /// this robot's command the world held when it sensed (none yet: `None`): the loop's delay
-    /// in the world's own ticks, for the agents' prediction (`agent::predict`).
+    /// in the world's own ticks, for the agents' prediction (`agent::predict`). `silent`
+    /// (version 6, issue 32): the members whose pose of this tick will not come — robots the
+    /// schedule hung, which a lockstep team keeps, with their last pose, until `stale_after`
+    /// of simulated time has passed, as free-running peers do; a lockstep agent does not wait
+    /// for them.
     Sensed {
         id: u32,
         epoch: u64,
@@ -58,6 +62,7 @@ pub enum Body {
         lockstep: bool,
         members: Vec<u32>,
         held: Option<u64>,
+        silent: Vec<u32>,
     },
     /// Robot `id` → team: its position as sensed at world tick `tick` of world epoch `epoch`.
     /// Version 5, for the peers' prediction (`agent::predict`): `vel`, the command it sent
@@ -310,12 +315,15 @@ fn check_vel(vel: &[f64; 3]) -> Result<(), WireError> {
 
 fn validate(body: &Body, n: usize) -> Result<(), WireError> {
     match body {
-        Body::Sensed { id, t, pos, members, goal, .. } => {
+        Body::Sensed { id, t, pos, members, goal, silent, .. } => {
             check_id(*id, n)?;
             check_pos(pos)?;
             goal.check()?;
             if !t.is_finite() {
                 return Err(WireError::NotFinite);
+            }
+            if silent.iter().any(|s| !members.contains(s)) {
+                return Err(WireError::Implausible("a silent robot that is no member"));
             }
             for m in members {
                 check_id(*m, n)?;
@@ -439,8 +447,15 @@ mod tests {
             lockstep: true,
             members: vec![0, 1, 3],
             held: None,
+            silent: vec![3],
         };
         assert_eq!(decode(&encode("t", &b), "t", 4).unwrap(), b);
+        // A silent robot is a member the world keeps: one that is not is refused.
+        let mut bad = b.clone();
+        if let Body::Sensed { silent: s, .. } = &mut bad {
+            s.push(2);
+        }
+        assert!(matches!(decode(&encode("t", &bad), "t", 4), Err(WireError::Implausible(_))));
     }
 
     #[test]

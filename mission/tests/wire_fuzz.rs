@@ -21,6 +21,7 @@ fn valid_bodies() -> Vec<Body> {
             lockstep: true,
             members: vec![0, 2, 5],
             held: Some(3),
+            silent: vec![5],
         },
         Body::Pose { id: 5, epoch: 1, tick: 1, pos: [0.5, 0.25, 3.0], vel: [0.3, -0.2, 0.1], ahead: 41 },
         Body::Command { id: 0, epoch: 1, tick: 99, vel: [0.1, 0.2, -0.3] },
@@ -62,7 +63,8 @@ fn goal_ok(g: &WireTarget) {
 fn assert_trustworthy(b: &Body) {
     let finite = |p: &[f64; 3]| p.iter().all(|x| x.is_finite());
     match b {
-        Body::Sensed { id, pos, t, members, goal, .. } => {
+        Body::Sensed { id, pos, t, members, goal, silent, .. } => {
+            assert!(silent.iter().all(|s| members.contains(s)));
             goal_ok(goal);
             assert!((*id as usize) < N && finite(pos) && t.is_finite());
             assert!(members.iter().all(|m| (*m as usize) < N));
@@ -127,7 +129,7 @@ proptest! {
     /// command's is.
     #[test]
     fn version_5_fields_round_trip_and_a_pose_velocity_is_checked(held in proptest::option::of(any::<u64>()), fast in 1001f64..1e9, bad in prop_oneof![Just(f64::NAN), Just(f64::INFINITY)]) {
-        let b = Body::Sensed { id: 1, epoch: 2, tick: 3, t: 0.03, pos: [0.0; 3], target: 0, goal: GOAL, lockstep: false, members: vec![], held };
+        let b = Body::Sensed { id: 1, epoch: 2, tick: 3, t: 0.03, pos: [0.0; 3], target: 0, goal: GOAL, lockstep: false, members: vec![], held, silent: vec![] };
         prop_assert_eq!(wire::decode(&wire::encode(TEAM, &b), TEAM, N), Ok(b));
         let p = |vel| wire::encode(TEAM, &Body::Pose { id: 1, epoch: 1, tick: 0, pos: [0.0; 3], vel, ahead: 0 });
         prop_assert!(matches!(wire::decode(&p([fast, 0.0, 0.0]), TEAM, N), Err(WireError::Implausible(_))));

@@ -9,13 +9,17 @@
 //! world holds the tick until then, so a lockstep run applies every fault at its tick whatever
 //! the wall clock does.
 //!
-//! Simulated time stands still while the world cannot step: while it is down (a world crash),
-//! and in lockstep while it waits for a robot the schedule hung (a `stop`). The faults that fall
-//! in such a stretch are counted on the runner's clock from where simulated time stopped:
-//! fault j fires (at_j − t_stop) after it. A world crash's [`Due`] carries the faults up to its
+//! Simulated time stands still while the world is down (a world crash). The faults that fall in
+//! such a stretch are counted on the runner's clock from where simulated time stopped: fault j
+//! fires (at_j − t_crash) after it. A world crash's [`Due`] carries the faults up to its
 //! `resume-world` with those delays ([`Due::outage`]), since no world is there to hand them out.
+//!
+//! A hang (`stop`) does not stop simulated time, in lockstep either (issue 32): the engine
+//! knows since when each robot is hung ([`Supervisor::hung_since`]), and the lockstep world
+//! stops waiting for it, lets the watchdog stop it and drops it from the team after
+//! `stale_after` of simulated time, as the peers and the watchdog do free-running.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 
 use mission::event::{Event, EventRecord, Source};
 use mission::{FaultAction, FaultError, FaultKind, FaultSpec};
@@ -60,9 +64,8 @@ pub struct Supervisor {
     handed: BTreeMap<usize, Due>,
     next_announce: f64,
     applied: Vec<Stamp>,
-    hung: BTreeSet<u32>,
-    /// Simulated time stopped at `t` when the runner's clock said `clock`.
-    stall: Option<(f64, f64)>,
+    /// Robots the schedule stopped and has not continued, with the simulated time of the stop.
+    hung: BTreeMap<u32, f64>,
 }
 
 /// Sorts a schedule by time (stable: equal times keep their order) and checks it.
@@ -86,8 +89,7 @@ impl Supervisor {
             handed: BTreeMap::new(),
             next_announce: f64::INFINITY,
             applied: Vec::new(),
-            hung: BTreeSet::new(),
-            stall: None,
+            hung: BTreeMap::new(),
         }
     }
 
@@ -102,16 +104,11 @@ impl Supervisor {
     /// The next fault due at simulated time `t` (runner's clock `clock`), handed out once.
     pub fn poll_due(&mut self, t: f64, clock: f64) -> Option<Due> {
         let f = *self.schedule.get(self.next)?;
-        let due = match self.stall {
-            Some((t0, c0)) => clock + EPS >= c0 + (f.at_s - t0),
-            None => f.at_s <= t + EPS,
-        };
-        if !due {
+        if f.at_s > t + EPS {
             return None;
         }
         let index = self.next;
         self.next += 1;
-        let t = self.stall.map_or(t, |(t0, _)| t0);
         let mut outage = Vec::new();
         if f.action == FaultAction::KillWorld {
             for (j, g) in self.schedule.iter().enumerate().skip(index + 1) {
@@ -140,9 +137,7 @@ impl Supervisor {
     /// When the runner's clock must next look at the schedule (`None`: only simulated time can
     /// make a fault due).
     pub fn poll_timeout(&self) -> Option<f64> {
-        let stalled = self.stall.and_then(|(t0, c0)| self.schedule.get(self.next).map(|f| c0 + (f.at_s - t0)));
-        let again = (!self.handed.is_empty()).then_some(self.next_announce);
-        stalled.into_iter().chain(again).min_by(f64::total_cmp)
+        (!self.handed.is_empty()).then_some(self.next_announce)
     }
 
     /// The runner applied fault `index` at simulated time `t`, `unix_ms` on the events' clock:
@@ -157,7 +152,7 @@ impl Supervisor {
         self.applied.push(Stamp { index, t, unix_ms });
         match f.action {
             FaultAction::Stop(i) => {
-                self.hung.insert(i);
+                self.hung.insert(i, t);
             }
             FaultAction::Cont(i) | FaultAction::Kill(i) | FaultAction::Restart(i) => {
                 self.hung.remove(&i);
@@ -210,18 +205,14 @@ impl Supervisor {
         &self.applied
     }
 
-    /// Robots the schedule stopped and has not continued.
+    /// Whether the schedule stopped robot `i` and has not continued it.
     pub fn is_hung(&self, i: u32) -> bool {
-        self.hung.contains(&i)
+        self.hung.contains_key(&i)
     }
 
-    /// Simulated time stood still at `t` from `clock` on (`waiting`), or runs again.
-    pub fn set_stalled(&mut self, waiting: bool, t: f64, clock: f64) {
-        match (waiting, self.stall) {
-            (true, None) => self.stall = Some((t, clock)),
-            (false, Some(_)) => self.stall = None,
-            _ => {}
-        }
+    /// The simulated time robot `i` was stopped at, while it is hung.
+    pub fn hung_since(&self, i: u32) -> Option<f64> {
+        self.hung.get(&i).copied()
     }
 
     /// The applied faults for the reports, in schedule terms.
@@ -423,23 +414,19 @@ mod tests {
     }
 
     #[test]
-    fn while_a_hung_robot_stalls_lockstep_the_schedule_runs_on_the_runners_clock() {
+    fn a_hang_does_not_stop_simulated_time_and_the_engine_knows_since_when() {
         let mut s = sup(&["stop:1@1s", "kill:3@1.5s", "cont:1@2s", "kill:4@3s"]);
         let d = s.poll_due(1.0, 50.0).unwrap();
         s.applied(d.index, 1.0, 0);
-        assert!(s.is_hung(1));
-        // The world waits for robot 1 from clock 50.2 on, at t = 1.0: kill:3 comes 0.5 s later.
-        s.set_stalled(true, 1.0, 50.2);
-        assert_eq!(s.poll_timeout(), Some(50.7));
-        assert!(s.poll_due(1.0, 50.6).is_none());
-        let d = s.poll_due(1.0, 50.7).unwrap();
-        assert_eq!((d.fault.action, d.t), (FaultAction::Kill(3), 1.0));
+        assert_eq!(s.hung_since(1), Some(1.0));
+        // However long the runner's clock runs, the next fault waits for its simulated time.
+        assert!(s.poll_due(1.49, 1e6).is_none());
+        let d = s.poll_due(1.5, 0.0).unwrap();
+        assert_eq!((d.fault.action, d.t), (FaultAction::Kill(3), 1.5));
         s.applied(d.index, d.t, 0);
-        let d = s.poll_due(1.0, 51.2).unwrap();
+        let d = s.poll_due(2.0, 0.0).unwrap();
         s.applied(d.index, d.t, 0);
-        assert!(!s.is_hung(1));
-        // Thawed: simulated time counts again.
-        s.set_stalled(false, 1.0, 51.2);
+        assert!(!s.is_hung(1) && s.hung_since(1).is_none());
         assert!(s.poll_due(2.99, 1000.0).is_none());
         assert!(s.poll_due(3.0, 0.0).is_some());
     }
@@ -474,7 +461,7 @@ mod tests {
             assert!((12..=16).contains(&f.len()), "seed {seed}: {} faults", f.len());
             assert_eq!(draw_schedule(8, 0.01, draw, seed), f, "seed {seed}: not a function of its seed");
             schedule(f.clone(), 8, 4.0).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
-            let mut down = BTreeSet::new();
+            let mut down = std::collections::BTreeSet::new();
             let mut world_down = false;
             for x in &f {
                 match x.action {

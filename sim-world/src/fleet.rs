@@ -261,6 +261,7 @@ mod tests {
             lockstep: false,
             members: vec![],
             held: None,
+            silent: Vec::new(),
         }
     }
 

@@ -351,22 +351,60 @@ fn a_world_crash_in_memory_resumes_from_the_last_checkpoint_and_loses_no_record(
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// Issue 21: in lockstep a hung robot stalls the tick; simulated time stands still, and the
-/// schedule goes on on the runner's clock, so its `cont` comes and the run ends.
+/// Runs `team` to its end; returns its summary.
+fn summary(team: &mut Team) -> sim_world::summary::Summary {
+    loop {
+        while let Some(o) = team.poll_output() {
+            if let Output::Done(s) = o {
+                return *s;
+            }
+        }
+        team.step();
+    }
+}
+
+/// Issue 32: in lockstep a hang is a hang, on simulated time. The world does not wait for the
+/// hung robot; its watchdog stops it; the team drops it after `stale_after` and takes it back
+/// after its `cont`; the other faults come at their own times. Each of the three figures of
+/// the hang's report agrees with a free-running team's to within a tick.
 #[test]
-fn a_hang_in_lockstep_stalls_simulated_time_until_its_cont() {
-    let mut m = mission("hexagon.toml", 3.0);
-    m.faults = faults(&["stop:3@1s", "kill:1@1.5s", "cont:3@2s", "kill:4@2.5s"]);
-    let mut team = Team::new(&m, true).unwrap();
-    let events = run(&mut team);
-    assert_eq!(team.world().k(), m.steps());
+fn a_hang_in_lockstep_is_detected_stopped_and_taken_back_as_free_running() {
+    let mut m = mission("hexagon.toml", 10.0);
+    m.faults = faults(&["stop:3@1s", "cont:3@4s", "kill:1@4.5s", "restart:1@6s"]);
+    let mut lock = Team::new(&m, true).unwrap();
+    let events = run(&mut lock);
+    assert_eq!(lock.world().k(), m.steps());
     let ts: Vec<f64> = events.iter().filter(|e| matches!(e.event, Event::Fault { .. })).map(|e| e.t.unwrap()).collect();
-    assert_eq!(ts, [1.0, 1.0, 1.0, 2.5]);
-    // On the virtual clock, the faults of the stall came at their distances from the hang.
-    let ms: Vec<u64> = team.applied().iter().map(|s| s.unix_ms).collect();
-    assert_eq!(ms[1] - ms[0], 500);
-    assert_eq!(ms[2] - ms[0], 1000);
-    assert_eq!(team.world().live(), vec![0, 2, 3, 5]);
+    assert_eq!(ts, [1.0, 4.0, 4.5, 6.0], "every fault at its own simulated time");
+    let s = summary(&mut Team::new(&m, true).unwrap());
+    let f = summary(&mut Team::new(&m, false).unwrap());
+    let tick = m.dt();
+    let (stop, free) = (&s.faults[0], &f.faults[0]);
+    assert_eq!(stop.robot, Some(3));
+    let d = stop.detection_s.expect("the hang detected in lockstep");
+    assert!((d - m.stale_after_s()).abs() <= tick + 1e-9, "detected after {d} s, stale_after {}", m.stale_after_s());
+    for (what, a, b) in [
+        ("detection", stop.detection_s, free.detection_s),
+        ("watchdog", stop.watchdog_stop_s, free.watchdog_stop_s),
+        ("re-formation", stop.reformation_s, free.reformation_s),
+    ] {
+        match (a, b) {
+            (Some(a), Some(b)) => {
+                // Re-formation is the law's own convergence, whose free-running loop differs
+                // by a tick of delay: within 20 %.
+                let tol = if what == "re-formation" { 0.2 * b } else { tick + 1e-9 };
+                assert!((a - b).abs() <= tol, "{what}: lockstep {a} s, free-running {b} s");
+            }
+            (None, None) => assert_eq!(what, "re-formation", "no {what} in either"),
+            _ => panic!("{what}: lockstep {a:?}, free-running {b:?}"),
+        }
+    }
+    // The team re-formed after the cont, in both.
+    let (a, b) = (s.faults[1].reformation_s.unwrap(), f.faults[1].reformation_s.unwrap());
+    assert!((a - b).abs() <= 0.2 * b, "re-formed after the cont: lockstep {a} s, free-running {b} s");
+    let cont = &s.faults[1];
+    assert!(cont.detection_s.is_some_and(|d| d <= 2.0 * tick), "taken back at once: {cont:?}");
+    assert!(s.converged && lock.world().live() == vec![0, 1, 2, 3, 4, 5], "{:?}", lock.world().live());
 }
 
 #[test]

@@ -70,6 +70,7 @@ def sensed(team, i, epoch, tick, pos=(0.0, 0.0, 0.0), members=(), held=None):
     body = varint(i) + varint(epoch) + varint(tick) + f64s(0.0) + f64s(*pos) + varint(0) + goal() + b"\x00"
     body += varint(len(members)) + b"".join(varint(m) for m in members)
     body += option(held)  # version 5: the tick of the robot's command the world held
+    body += varint(0)  # version 6: the silent members (robots hung in lockstep): none
     return message(team, 0, body)
 
 

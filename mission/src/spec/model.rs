@@ -258,6 +258,14 @@ impl Mission {
         self.safety.map(|s| s.separation(self.world.unicycle.map(|u| u.lookahead_m)))
     }
 
+    /// How long a peer stays a member without a new position (s): 10 control periods, at
+    /// least 250 ms. Every agent drops a peer so (`--stale-ms` overrides it for one process),
+    /// and a lockstep world drops a hung robot from the team it sends after as much simulated
+    /// time (issue 32).
+    pub fn stale_after_s(&self) -> f64 {
+        (10.0 * self.dt()).max(0.25)
+    }
+
     /// How long one command can act on a robot (s): the world's watchdog stops a robot whose
     /// commands stopped (`watchdog_ms`; default 5 control periods, at least 100 ms). A ROS 2
     /// fleet that keeps its last command has no watchdog: `None`.

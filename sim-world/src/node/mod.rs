@@ -468,23 +468,18 @@ impl WorldNode {
                     break;
                 }
                 self.held = None;
-                if h.boundary {
-                    self.begin_tick(now);
-                    continue;
-                }
+                self.begin_tick(now);
+                continue;
             }
             let due = now >= self.tick_time(self.k() + 1);
             if self.cfg.lockstep {
-                let live = self.live();
-                if live != self.members {
+                let team = self.team();
+                if team != self.members {
                     // A robot came or went while we waited: ask again with the new team.
-                    self.members = live;
+                    self.members = team;
                     self.sensing(now);
                 } else if !self.lockstep_ready() && now >= self.sent + LOCKSTEP_RESEND_S {
                     self.sensing(now);
-                }
-                if self.stalled_fault(now) {
-                    continue;
                 }
                 if !self.lockstep_ready() || (self.cfg.paced && !due) {
                     if now >= self.next_log {
@@ -513,10 +508,34 @@ impl WorldNode {
         }
     }
 
-    /// Lockstep: whether every member's command for tick k is in.
+    /// Lockstep: whether every member's command for tick k is in (a hung robot's never
+    /// comes: the world does not wait for it, issue 32).
     fn lockstep_ready(&self) -> bool {
         let k = self.k();
-        !self.members.is_empty() && self.members.iter().all(|&i| self.cmds[i as usize].is_some_and(|c| c.tick == k))
+        let mut awake = self.members.iter().filter(|&&i| self.hung_since(i).is_none()).peekable();
+        awake.peek().is_some() && awake.all(|&i| self.cmds[i as usize].is_some_and(|c| c.tick == k))
+    }
+
+    /// The team the world's sensing names. Free-running: the live robots (the agents make
+    /// their own membership). Lockstep, where the agents take the world's: the robots with a
+    /// token and not stopped by the watchdog — but a robot the schedule hung stays in it, with
+    /// its last pose (`Sensed::silent`), until `stale_after` of simulated time has passed, as
+    /// free-running peers keep a silent peer that long (issue 32).
+    fn team(&self) -> Vec<u32> {
+        if !self.cfg.lockstep {
+            return self.live();
+        }
+        let (t, stale) = (self.world.time(), self.mission.stale_after_s());
+        let keep = |i: u32| match self.hung_since(i) {
+            Some(t0) => t - t0 < stale - 1e-9,
+            None => !self.stopped[i as usize],
+        };
+        self.alive.iter().copied().filter(|&i| keep(i)).collect()
+    }
+
+    /// The simulated time the schedule hung robot `i` at, while it is hung.
+    fn hung_since(&self, i: u32) -> Option<f64> {
+        self.sup.as_ref()?.hung_since(i)
     }
 
     /// Tick k begins: checkpoint, sample and record Q_k, events, then hand out tick k's sensing
@@ -598,7 +617,7 @@ impl WorldNode {
             self.finish(now, false);
             return;
         }
-        self.members = live;
+        self.members = if self.cfg.lockstep { self.team() } else { live };
         if self.cfg.observed {
             return;
         }
@@ -621,7 +640,8 @@ impl WorldNode {
     fn sensing(&mut self, now: f64) {
         let n = self.mission.n();
         let k = self.k();
-        let members = self.live();
+        let members = self.team();
+        let silent: Vec<u32> = members.iter().copied().filter(|&i| self.hung_since(i).is_some()).collect();
         let mut sent = 0;
         self.sent = now;
         for i in 0..n {
@@ -649,6 +669,7 @@ impl WorldNode {
                     lockstep: self.cfg.lockstep,
                     members: members.clone(),
                     held: self.cmds[i].map(|c| c.tick),
+                    silent: silent.clone(),
                 },
             };
             sent += 1;

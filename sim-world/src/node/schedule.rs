@@ -1,6 +1,6 @@
 //! The world node's side of the fault schedule ([`crate::faults::Supervisor`]): handing out
-//! the faults due at a tick's start, holding a lockstep tick until a fault is applied and has
-//! taken effect, and a hung robot's stall of simulated time.
+//! the faults due at a tick's start and holding a lockstep tick until a fault is applied and
+//! has taken effect.
 
 use mission::event::EventRecord;
 use mission::FaultAction;
@@ -8,12 +8,10 @@ use mission::FaultAction;
 use super::{Output, WorldNode};
 use crate::faults::{self, Stamp};
 
-/// A fault the lockstep world waits for.
+/// A fault the lockstep world waits for, before tick k begins.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Hold {
     pub(super) index: usize,
-    /// Held before tick k began (else in the middle of a stalled tick).
-    pub(super) boundary: bool,
 }
 
 impl WorldNode {
@@ -65,26 +63,11 @@ impl WorldNode {
             let index = d.index;
             self.outputs.push_back(Output::Fault(Box::new(d)));
             if self.cfg.lockstep {
-                self.held = Some(Hold { index, boundary: true });
+                self.held = Some(Hold { index });
                 return true;
             }
         }
         false
-    }
-
-    /// Lockstep: while the tick waits for a robot the schedule hung, simulated time stands
-    /// still and the schedule runs on the runner's clock; a fault due so is handed out and
-    /// waited for (true: held).
-    pub(super) fn stalled_fault(&mut self, now: f64) -> bool {
-        let (k, t) = (self.k(), self.world.time());
-        let Some(sup) = self.sup.as_mut() else { return false };
-        let cmds = &self.cmds;
-        let hung = self.members.iter().any(|&i| sup.is_hung(i) && cmds[i as usize].is_none_or(|c| c.tick != k));
-        sup.set_stalled(hung, t, now);
-        let Some(d) = hung.then(|| sup.poll_due(t, now)).flatten() else { return false };
-        self.held = Some(Hold { index: d.index, boundary: false });
-        self.outputs.push_back(Output::Fault(Box::new(d)));
-        true
     }
 
     /// Whether fault `index` was applied and has taken effect on what the world sees.

@@ -19,7 +19,25 @@ impl WorldNode {
                 // nobody steering it: it is stopped, as the watchdog stops it free-running,
                 // instead of driving on with its last command for ever, and that command is
                 // forgotten, so that a restarted agent starts its robot from rest.
-                if self.alive.contains(&(i as u32)) {
+                let id = i as u32;
+                if self.alive.contains(&id) && self.hung_since(id).is_some() {
+                    // Hung by the schedule (issue 32): nobody sends it commands any more, and
+                    // its last one acts until the watchdog's time has passed on the simulated
+                    // clock — (k + 1 − tick)·dt at this tick's end, the age a free-running
+                    // world measures — then it is stopped and that command forgotten.
+                    let age = |c: &super::Cmd| (self.world.k() + 1 - c.tick) as f64 * self.mission.dt();
+                    match self.cmds[i] {
+                        Some(c) if age(&c) <= self.watchdog + 1e-9 => *ui = c.vel,
+                        Some(c) => {
+                            self.cmds[i] = None;
+                            if !self.stopped[i] {
+                                self.stopped[i] = true;
+                                self.event(now, Some(id), Event::WatchdogStop { command_age_s: age(&c) });
+                            }
+                        }
+                        None => {}
+                    }
+                } else if self.alive.contains(&id) {
                     if self.stopped[i] {
                         self.stopped[i] = false;
                         self.event(now, Some(i as u32), Event::WatchdogResume {});

@@ -127,6 +127,7 @@ fn the_forgers_encoders_speak_this_builds_wire() {
         lockstep: false,
         members,
         held,
+        silent: vec![],
     };
     let want = [
         hex(wire::encode(

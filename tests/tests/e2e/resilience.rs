@@ -392,6 +392,7 @@ mod hostile {
                             lockstep: false,
                             members: vec![],
                             held: None,
+                            silent: vec![],
                         },
                     ),
                 ),
