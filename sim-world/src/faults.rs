@@ -25,7 +25,7 @@ use mission::event::{Event, EventRecord, Source};
 use mission::{FaultAction, FaultError, FaultKind, FaultSpec};
 use serde::{Deserialize, Serialize};
 
-use crate::summary::{fault_reports, Applied, FaultReport, NotApplied};
+use crate::summary::{fault_reports, Applied, FaultReport, NotApplied, ReportClock};
 
 /// How often a fault handed out but not reported applied is handed out again (the driver's
 /// progress pipe may drop a line when its reader falls behind; a repeat is harmless).
@@ -217,12 +217,12 @@ impl Supervisor {
 
     /// The applied faults for the reports, in schedule terms.
     pub fn applied_faults(&self) -> Vec<Applied> {
-        self.applied.iter().map(|s| Applied { fault: self.schedule[s.index], unix_ms: s.unix_ms }).collect()
+        self.applied.iter().map(|s| Applied { fault: self.schedule[s.index], t: s.t, unix_ms: s.unix_ms }).collect()
     }
 
-    /// Each applied fault's report, read from the run's `events`.
-    pub fn reports(&self, events: &[EventRecord]) -> Vec<FaultReport> {
-        fault_reports(&self.applied_faults(), events)
+    /// Each applied fault's report, read from the run's `events` with `clock`.
+    pub fn reports(&self, events: &[EventRecord], clock: ReportClock) -> Vec<FaultReport> {
+        fault_reports(&self.applied_faults(), events, clock)
     }
 
     /// The faults never applied (the run ended first).

@@ -206,72 +206,175 @@ pub struct FaultReport {
     pub robot: Option<u32>,
     pub at_s: f64,
     pub unix_ms: u64,
-    /// Seconds until the first survivor noticed (membership change, or world down/up).
+    /// Simulated time the fault took effect at (older summaries: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub t: Option<f64>,
+    /// Seconds until the first survivor noticed (a peer's membership without the robot, or —
+    /// for a fault during a world outage — the resumed world's; a cont or restart: a peer that
+    /// had dropped the robot taking it back; world down/up).
     pub detection_s: Option<f64>,
-    /// The agent that noticed first.
+    /// The agent that noticed first (none: the world).
     pub detected_by: Option<u32>,
     /// Seconds until the world's watchdog stopped the robot (kill, stop).
     pub watchdog_stop_s: Option<f64>,
     /// Seconds until the live sub-team was back within tolerance of its target.
     pub reformation_s: Option<f64>,
+    /// Why a figure is missing when it could not be (a hang shorter than `stale_after`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
 }
 
-/// A fault as it happened: when (ms since the Unix epoch, on the clock of the events).
+impl FaultReport {
+    /// The report in words, as the runs print it.
+    pub fn line(&self) -> String {
+        let secs = |v: f64| format!("{v:.3} s");
+        let robot = self.robot.map(|r| format!(":{r}")).unwrap_or_default();
+        let mut parts = vec![match (self.detection_s, self.detected_by) {
+            (Some(d), Some(j)) => format!("detected after {} by agent {j}", secs(d)),
+            (Some(d), None) => format!("detected after {}", secs(d)),
+            (None, _) => "NOT detected".to_string(),
+        }];
+        if matches!(self.action, FaultKind::Kill | FaultKind::Stop) {
+            parts.push(
+                self.watchdog_stop_s.map_or("no watchdog stop".into(), |w| format!("watchdog stop after {}", secs(w))),
+            );
+        }
+        parts.push(self.reformation_s.map_or("not re-formed".into(), |r| format!("re-formed after {}", secs(r))));
+        if let Some(n) = &self.note {
+            parts.push(n.clone());
+        }
+        format!("fault {}{robot} @ {} s: {}", self.action.name(), self.at_s, parts.join(", "))
+    }
+}
+
+/// A fault as it happened: when, in simulated time and on the clock of the events (ms since
+/// the Unix epoch).
 #[derive(Clone, Copy, Debug)]
 pub struct Applied {
     pub fault: FaultSpec,
+    pub t: f64,
     pub unix_ms: u64,
+}
+
+/// What the reports measure with.
+#[derive(Clone, Copy, Debug)]
+pub struct ReportClock {
+    /// Lockstep: simulated time, which every event carries, so that a run at any wall-clock
+    /// pace reports the same figures; free-running: the events' clock (agents hold their
+    /// events while the world is down and send them later with their own timestamps). A world
+    /// crash is measured on the events' clock in both: simulated time stands still meanwhile.
+    pub simulated: bool,
+    /// How long a silent peer stays a member (s): a shorter hang cannot be seen by the peers.
+    pub stale_after_s: f64,
+    /// One control period (s).
+    pub dt: f64,
 }
 
 /// Each fault's report, read from the run's events: when the first survivor noticed, when the
 /// watchdog stopped the robot, when the live sub-team was back in formation.
-pub fn fault_reports(applied: &[Applied], events: &[EventRecord]) -> Vec<FaultReport> {
+pub fn fault_reports(applied: &[Applied], events: &[EventRecord], clock: ReportClock) -> Vec<FaultReport> {
     // Agents hold their events while the world is down and send them, with their own
     // timestamps, when it is back: the file is not in time order, the timestamps are.
-    let mut evs: Vec<&EventRecord> = events.iter().collect();
-    evs.sort_by_key(|e| e.unix_ms);
-    let secs = |from: u64, to: u64| to.saturating_sub(from) as f64 / 1000.0;
+    let wall = |e: &EventRecord| e.unix_ms as f64 / 1000.0;
+    let mut by_wall: Vec<&EventRecord> = events.iter().collect();
+    by_wall.sort_by(|a, b| wall(a).total_cmp(&wall(b)));
+    let sim = |e: &EventRecord| e.t.unwrap_or(f64::NAN);
+    let mut by_sim: Vec<&EventRecord> = events.iter().filter(|e| e.t.is_some()).collect();
+    by_sim.sort_by(|a, b| sim(a).total_cmp(&sim(b)));
+    let excludes = |e: &EventRecord, i: u32| {
+        e.source == Source::Agent
+            && e.id != Some(i)
+            && matches!(&e.event, Event::Membership { members, .. } if !members.contains(&i))
+    };
     applied
         .iter()
-        .map(|a| {
-            let after = || evs.iter().copied().filter(move |e| e.unix_ms >= a.unix_ms);
-            let by_agent = |e: &&EventRecord| e.source == Source::Agent;
-            let left = |i: u32| move |e: &&EventRecord| matches!(&e.event, Event::Membership { left, .. } if left.contains(&i));
-            let joined = |i: u32| {
-                move |e: &&EventRecord| {
-                    e.id != Some(i) && matches!(&e.event, Event::Membership { joined, .. } if joined.contains(&i))
-                }
-            };
+        .enumerate()
+        .map(|(n, a)| {
+            let world_fault = matches!(a.fault.action, FaultAction::KillWorld | FaultAction::ResumeWorld);
+            let simulated = clock.simulated && !world_fault;
+            let at = |e: &EventRecord| if simulated { sim(e) } else { wall(e) };
+            let a_at = |a: &Applied| if simulated { a.t } else { a.unix_ms as f64 / 1000.0 };
+            let evs = if simulated { &by_sim } else { &by_wall };
+            let from = a_at(a);
+            let after = || evs.iter().copied().filter(move |e| at(e) >= from - 1e-9);
+            // During a world outage (a kill-world applied before, its resume not yet).
+            let outage = applied[..n].iter().rev().find_map(|b| match b.fault.action {
+                FaultAction::KillWorld => Some(true),
+                FaultAction::ResumeWorld => Some(false),
+                _ => None,
+            }) == Some(true);
             let formed = |pred: &dyn Fn(&[u32]) -> bool| {
                 after().find(|e| matches!(&e.event, Event::FormationIn { live, .. } if pred(live)))
             };
+            let mut note = None;
             let (detect, watchdog, reform) = match a.fault.action {
-                FaultAction::Kill(i) | FaultAction::Stop(i) => (
-                    after().filter(by_agent).find(left(i)),
-                    after().find(|e| matches!(e.event, Event::WatchdogStop { .. }) && e.id == Some(i)),
-                    formed(&|live| !live.contains(&i)),
-                ),
+                FaultAction::Kill(i) | FaultAction::Stop(i) => {
+                    // A peer's membership without the robot; in an outage also the resumed
+                    // world's live set (the peers may have dropped everyone while no one
+                    // sensed, and then form without it: no "left" to read).
+                    let world = |e: &EventRecord| {
+                        outage && matches!(&e.event, Event::LiveSet { live } if !live.contains(&i))
+                    };
+                    if let FaultAction::Stop(_) = a.fault.action {
+                        let cont = applied[n + 1..].iter().find(|b| b.fault.action == FaultAction::Cont(i));
+                        let hang = cont.map(|c| a_at(c) - from);
+                        if let Some(h) = hang.filter(|&h| h < clock.stale_after_s + clock.dt - 1e-9) {
+                            note = Some(format!(
+                                "a hang of {h:.3} s, not longer than stale_after ({:.3} s) and a tick: no peer can tell it \
+                                 from a slow link",
+                                clock.stale_after_s
+                            ));
+                        }
+                    }
+                    (
+                        after().find(|e| excludes(e, i) || world(e)),
+                        after().find(|e| matches!(e.event, Event::WatchdogStop { .. }) && e.id == Some(i)),
+                        formed(&|live| !live.contains(&i)),
+                    )
+                }
                 FaultAction::Restart(i) | FaultAction::Cont(i) => {
-                    (after().filter(by_agent).find(joined(i)), None, formed(&|live| live.contains(&i)))
+                    // Only a peer that had dropped the robot taking it back: a fresh agent's
+                    // first membership, or another robot's return, is not this robot's.
+                    let back = after().find(|e| {
+                        matches!(&e.event, Event::Membership { joined, .. } if joined.contains(&i))
+                            && e.id != Some(i)
+                            && evs.iter().any(|d| d.id == e.id && at(d) <= at(e) && excludes(d, i))
+                    });
+                    // The peers' view of the robot when the fault came: dropped by none of them
+                    // since its own last fault, there is nothing to take back.
+                    let last = applied[..n].iter().rev().find(|b| b.fault.action.robot() == Some(i));
+                    let dropped = last.is_some_and(|b| {
+                        let since = a_at(b);
+                        evs.iter().any(|d| at(d) >= since - 1e-9 && at(d) <= from + 1e-9 && excludes(d, i))
+                    });
+                    if back.is_none() && !dropped {
+                        note = Some("no peer had dropped the robot: nothing to take back".into());
+                    }
+                    (back, None, formed(&|live| live.contains(&i)))
                 }
-                FaultAction::KillWorld => {
-                    (after().filter(by_agent).find(|e| matches!(e.event, Event::WorldDown {})), None, None)
-                }
+                FaultAction::KillWorld => (
+                    after().filter(|e| e.source == Source::Agent).find(|e| matches!(e.event, Event::WorldDown {})),
+                    None,
+                    None,
+                ),
                 FaultAction::ResumeWorld => (
-                    after().filter(by_agent).find(|e| matches!(e.event, Event::WorldUp {})),
+                    after().filter(|e| e.source == Source::Agent).find(|e| matches!(e.event, Event::WorldUp {})),
                     None,
                     formed(&|_| true),
                 ),
             };
+            let since = |e: &EventRecord| ((at(e) - from) * 1e6).round().max(0.0) / 1e6;
             FaultReport {
                 action: a.fault.action.kind(),
                 robot: a.fault.action.robot(),
                 at_s: a.fault.at_s,
                 unix_ms: a.unix_ms,
-                detection_s: detect.map(|e| secs(a.unix_ms, e.unix_ms)),
-                detected_by: detect.and_then(|e| e.id),
-                watchdog_stop_s: watchdog.map(|e| secs(a.unix_ms, e.unix_ms)),
-                reformation_s: reform.map(|e| secs(a.unix_ms, e.unix_ms)),
+                t: Some(a.t),
+                detection_s: detect.map(since),
+                detected_by: detect.and_then(|e| if e.source == Source::Agent { e.id } else { None }),
+                watchdog_stop_s: watchdog.map(since),
+                reformation_s: reform.map(since),
+                note,
             }
         })
         .collect()
@@ -309,7 +412,12 @@ mod tests {
             ev(1150, Source::World, Some(2), Event::WatchdogStop { command_age_s: 0.1 }),
             ev(2500, Source::World, None, Event::FormationIn { live: vec![0, 1], target: 0 }),
         ];
-        let r = fault_reports(&[Applied { fault: FaultSpec::parse("kill:2@1s").unwrap(), unix_ms: 1000 }], &evs);
+        let clock = ReportClock { simulated: false, stale_after_s: 0.25, dt: 0.01 };
+        let r = fault_reports(
+            &[Applied { fault: FaultSpec::parse("kill:2@1s").unwrap(), t: 1.0, unix_ms: 1000 }],
+            &evs,
+            clock,
+        );
         assert_eq!(r[0].detection_s, Some(0.2));
         assert_eq!(r[0].detected_by, Some(0));
         assert_eq!(r[0].watchdog_stop_s, Some(0.15));

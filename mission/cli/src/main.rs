@@ -212,16 +212,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 println!("bodies: {c}{}", if s.contacts.unwrap_or(0) > 0 { ": CONTACT (the run failed)" } else { "" });
             }
             for f in &s.faults {
-                let opt = |v: Option<f64>| v.map(|x| format!("{x:.3} s")).unwrap_or_else(|| "-".into());
-                println!(
-                    "fault {}{} @ {} s: detected after {}, watchdog stop after {}, re-formed after {}",
-                    f.action.name(),
-                    f.robot.map(|r| format!(":{r}")).unwrap_or_default(),
-                    f.at_s,
-                    opt(f.detection_s),
-                    opt(f.watchdog_stop_s),
-                    opt(f.reformation_s)
-                );
+                println!("{}", f.line());
             }
             println!("records: {}", out.display());
             if let Some(f) = mcap {

@@ -689,18 +689,8 @@ fn print_summary(s: &Summary, out: &Path) {
         let ms = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
         println!("  loop latency: p50 {} ms, p99 {} ms ({} samples)", ms(l.p50), ms(l.p99), l.samples);
     }
-    let opt = |v: Option<f64>| v.map(|x| format!("{x:.3} s")).unwrap_or_else(|| "-".into());
     for f in &s.faults {
-        println!(
-            "  fault {}{} @ {} s: detected after {} (by agent {}), watchdog stop after {}, re-formed after {}",
-            f.action.name(),
-            f.robot.map(|r| format!(":{r}")).unwrap_or_default(),
-            f.at_s,
-            opt(f.detection_s),
-            f.detected_by.map(|i| i.to_string()).unwrap_or_else(|| "-".into()),
-            opt(f.watchdog_stop_s),
-            opt(f.reformation_s)
-        );
+        println!("  {}", f.line());
     }
     for o in &s.outages {
         println!("  world outage: ≤ {} s, resumed at tick {}", o.duration_s, o.resumed_at_k);

@@ -94,6 +94,12 @@ impl WorldNode {
         if self.cmds[i].is_some_and(|c| c.tick > tick) {
             return; // overtaken by a newer command
         }
+        if self.cfg.lockstep && tick != self.k() {
+            // A lockstep tick takes only its own commands. An older one is a thawed agent
+            // working through what it received while hung (issue 32): whether it arrives before
+            // or after the tick ends is the wall clock's choice, and it must not steer.
+            return;
+        }
         self.cmds[i] = Some(Cmd { tick, vel, at: now });
         if let Some(&(_, at)) = self.sent_at[i].iter().find(|(t, _)| *t == tick) {
             if self.latency.len() < LATENCY_CAP {

@@ -533,6 +533,12 @@ impl WorldNode {
         self.alive.iter().copied().filter(|&i| keep(i)).collect()
     }
 
+    /// How the fault reports measure: on simulated time in lockstep, whatever the pace.
+    fn report_clock(&self) -> crate::summary::ReportClock {
+        let (stale_after_s, dt) = (self.mission.stale_after_s(), self.mission.dt());
+        crate::summary::ReportClock { simulated: self.cfg.lockstep, stale_after_s, dt }
+    }
+
     /// The simulated time the schedule hung robot `i` at, while it is hung.
     fn hung_since(&self, i: u32) -> Option<f64> {
         self.sup.as_ref()?.hung_since(i)
@@ -766,7 +772,7 @@ impl WorldNode {
             messages: self.stats.clone(),
             outages: self.outages.clone(),
             loop_latency_ms: Some(Latency::of(&self.latency)),
-            faults: self.sup.as_ref().map(|s| s.reports(&self.history)).unwrap_or_default(),
+            faults: self.sup.as_ref().map(|s| s.reports(&self.history, self.report_clock())).unwrap_or_default(),
             faults_not_applied: self.sup.as_ref().map(Supervisor::not_applied).unwrap_or_default(),
             security: None,
             min_gap_m: self.world.contacts().map(|c| c.min_gap()),

@@ -71,17 +71,24 @@ fn a_campaign_on_processes_passes_and_a_failing_one_names_its_seeds() {
     let dir = test_dir("campaign");
     let team = team("campaign");
     let file = write_mission(&dir, &mission_for("hexagon.toml", &team, "duration_s = 9.0"));
-    let args: Vec<String> = ["campaign", &file.display().to_string(), "--runs", "3", "--seed", "40", "--processes"]
+    // Both modes (the default): each seed lockstep and free-running.
+    let args: Vec<String> = ["campaign", &file.display().to_string(), "--runs", "2", "--seed", "40", "--processes"]
         .iter()
         .map(|s| s.to_string())
         .chain(["--out".into(), dir.join("runs").display().to_string()])
         .collect();
-    let (st, said) = run_to_end("campaign", &bin("mission"), &args, &dir, Duration::from_secs(240));
+    let (st, said) = run_to_end("campaign", &bin("mission"), &args, &dir, Duration::from_secs(300));
     assert_eq!(st.code(), Some(0), "{said}");
-    for seed in 40..43 {
-        assert!(said.lines().any(|l| l.trim_start().starts_with(&format!("{seed} ")) && l.ends_with("ok")), "{said}");
+    for seed in 40..42 {
+        for mode in ["lockstep", "free"] {
+            let ok = |l: &str| l.split_whitespace().take(2).eq([seed.to_string().as_str(), mode]) && l.ends_with("ok");
+            assert!(said.lines().any(ok), "seed {seed} {mode}: {said}");
+        }
     }
-    assert!(said.contains("3 runs, all passed"), "{said}");
+    assert!(said.contains("4 runs, all passed"), "{said}");
+    let tested = said.lines().find(|l| l.starts_with("tested: ")).unwrap_or_else(|| panic!("no tally: {said}"));
+    let kills: usize = tested["tested: ".len()..].split(' ').next().unwrap().parse().unwrap();
+    assert!(kills > 0 && tested.contains("hangs"), "{tested}");
 
     let short = write_mission(&dir, &mission_for("hexagon.toml", &format!("{team}-short"), "duration_s = 1.5"));
     let args: Vec<String> = ["campaign", &short.display().to_string(), "--runs", "4", "--seed", "7"]
@@ -90,8 +97,8 @@ fn a_campaign_on_processes_passes_and_a_failing_one_names_its_seeds() {
         .collect();
     let (st, said) = run_to_end("campaign-short", &bin("mission"), &args, &dir, Duration::from_secs(60));
     assert_eq!(st.code(), Some(1), "{said}");
-    assert!(said.contains("4 of 4 runs failed, seeds: 7, 8, 9, 10"), "{said}");
-    assert!(said.contains("--runs 1 --seed 7"), "{said}");
+    assert!(said.contains("8 of 8 runs failed, seeds: 7 (lockstep), 7 (free), 8 (lockstep)"), "{said}");
+    assert!(said.contains("--runs 1 --seed 7 --mode lockstep"), "{said}");
     assert!(said.contains("not re-formed"), "{said}");
 
     // Bad input is exit 2, naming it.

@@ -29,6 +29,11 @@ fn lockstep_equals_simulate_with(base: &str, name: &str, world: &str, run_args: 
     let dir = test_dir(name);
     let team = team(name);
     let file = mission_file(&dir, base, &team, world);
+    lockstep_equals_simulate_of(&dir, &file, run_args)
+}
+
+/// [`lockstep_equals_simulate_with`] of the mission file `file`, in `dir`.
+fn lockstep_equals_simulate_of(dir: &std::path::Path, file: &std::path::Path, run_args: &[&str]) -> serde_json::Value {
     let sim_out = dir.join("sim");
     let (st, out) = run_to_end(
         "simulate",
@@ -78,10 +83,11 @@ fn lockstep_equals_simulate_with(base: &str, name: &str, world: &str, run_args: 
     read_json(&run_out.join("summary.json"))
 }
 
-/// Issue 11: `mission run` had no overall deadline: a lockstep tick that never completes (here a
-/// hung agent whose token outlives the stall) held it for ever. It now gives up after
-/// `--stall-timeout-s`, exit 1, saying what the world waited for; the fault it never reached
-/// is reported, not dropped.
+/// Issue 11: `mission run` had no overall deadline: a lockstep tick that never completes held
+/// it for ever. It now gives up after `--stall-timeout-s`, exit 1, saying what the world waited
+/// for; the fault it never reached is reported, not dropped. (A hang of the schedule no longer
+/// stalls a lockstep team, issue 32: here an agent is stopped behind the world's back, with
+/// SIGSTOP from the test, so the world waits for a robot it believes awake.)
 #[test]
 fn a_run_that_makes_no_progress_ends_with_exit_1_and_reports_the_faults_it_never_reached() {
     let dir = test_dir("stall");
@@ -91,27 +97,75 @@ fn a_run_that_makes_no_progress_ends_with_exit_1_and_reports_the_faults_it_never
     let args = run_args(
         &file,
         &out,
-        &[
-            "--lockstep",
-            "--full-duration",
-            "--quiet",
-            "--stall-timeout-s",
-            "3",
-            "--fault",
-            "stop:2@0.2s",
-            "--fault",
-            "cont:2@25s",
-        ],
+        &["--lockstep", "--full-duration", "--quiet", "--stall-timeout-s", "3", "--fault", "kill:3@25s"],
     );
-    let (st, said) = run_to_end("run", &bin("mission"), &args, &dir, Duration::from_secs(90));
-    assert_eq!(st.code(), Some(1), "{said}");
+    let mut run = Proc::spawn("mission run", &bin("mission"), &args, dir.join("run.log"));
+    let stepping = wait_until(Duration::from_secs(60), || {
+        std::fs::read_to_string(out.join("trajectory.csv")).is_ok_and(|t| t.lines().count() > 6 * 20)
+    });
+    assert!(stepping, "the run never stepped: {}", run.output());
+    // Agent 2, a child of mission run, by its command line.
+    let children = std::process::Command::new("pgrep")
+        .args(["-P", &run.pid().to_string(), "-f", "--", "--id 2( |$)"])
+        .output()
+        .unwrap();
+    let pid: u32 = String::from_utf8_lossy(&children.stdout).trim().parse().expect("agent 2's pid");
+    // Killed by pid whatever happens (a stopped process cannot notice its parent is gone).
+    struct Thaw(u32);
+    impl Drop for Thaw {
+        fn drop(&mut self) {
+            let _ = std::process::Command::new("kill").args(["-KILL", &self.0.to_string()]).status();
+        }
+    }
+    let _thaw = Thaw(pid);
+    assert!(std::process::Command::new("kill").args(["-STOP", &pid.to_string()]).status().unwrap().success());
+    let st = run.wait_timeout(Duration::from_secs(60));
+    let said = run.output();
+    assert_eq!(st.and_then(|s| s.code()), Some(1), "{said}");
     assert!(said.contains("made no progress for 3 s while waiting for the commands of a tick"), "{said}");
-    assert!(said.contains("fault cont@25s was not applied"), "{said}");
+    assert!(said.contains("fault kill@25s was not applied"), "{said}");
     let s = read_json(&out.join("summary.json"));
     assert_eq!(s["interrupted"], true, "{s}");
     let na = s["faults_not_applied"].as_array().expect("faults_not_applied");
     assert_eq!(na.len(), 1, "{s}");
-    assert_eq!(na[0]["action"], "cont");
+    assert_eq!(na[0]["action"], "kill");
+}
+
+/// Issue 32: a hang, a kill and a world crash in one schedule: lockstep processes still
+/// record exactly what the simulator computes, and the hang is detected, stopped by the
+/// watchdog and taken back at the same simulated times in both.
+#[test]
+fn lockstep_with_a_hang_a_kill_and_a_world_crash_still_equals_simulate() {
+    let faults = [
+        "--fault",
+        "stop:4@0.5s",
+        "--fault",
+        "cont:4@1.5s",
+        "--fault",
+        "kill:1@2s",
+        "--fault",
+        "restart:1@2.6s",
+        "--fault",
+        "kill-world@3.2s",
+        "--fault",
+        "resume-world@3.7s",
+    ];
+    // In the mission file, so that the simulator runs the same schedule.
+    let dir = test_dir("ls-hang");
+    let mut m = mission_for("hexagon.toml", &team("ls-hang"), "duration_s = 8.0");
+    m.faults = faults.iter().skip(1).step_by(2).map(|f| mission::FaultSpec::parse(f).unwrap()).collect();
+    let file = write_mission(&dir, &m);
+    let s = lockstep_equals_simulate_of(&dir, &file, &[]);
+    assert!(s["faults_not_applied"].is_null(), "{s}");
+    let f = s["faults"].as_array().expect("faults");
+    assert_eq!(f.len(), 6, "{s}");
+    let stop = &f[0];
+    assert_eq!(stop["action"], "stop");
+    let d = stop["detection_s"].as_f64().expect("the hang detected");
+    assert!((d - 0.25).abs() < 0.011, "detected after {d} s: {stop}");
+    let w = stop["watchdog_stop_s"].as_f64().expect("stopped by the watchdog");
+    assert!((w - 0.1).abs() < 0.011, "watchdog after {w} s: {stop}");
+    assert!(f[1]["detection_s"].as_f64().is_some(), "taken back: {}", f[1]);
 }
 
 /// Issue 11: a lockstep run whose world was killed and resumed stood still at the resumed tick
