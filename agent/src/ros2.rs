@@ -138,6 +138,13 @@ impl RobotPort {
 
     /// The robot's pose sample, received at `now`. What does not decode is counted by reason
     /// and dropped.
+    /// The agent's process opened a new Zenoh session `zid` (issue 33): its velocity publisher
+    /// is a new one, with the GID of the new session and a sequence from 1 again, as rmw_zenoh
+    /// numbers each publisher's samples.
+    pub fn new_session(&mut self, zid: &str) {
+        self.own = Sequence::new(attachment::gid(zid, self.id));
+    }
+
     pub fn handle_pose(&mut self, now: f64, payload: &[u8]) {
         match self.robots.pose_type.decode(payload) {
             Ok(pose) => {
@@ -335,6 +342,23 @@ mod tests {
     /// Node time 0 is Unix time 1000 s + 0.05 s: ticks of 0.1 s fall at node times 0.05, 0.15…
     fn port(m: &Arc<Mission>, id: u32) -> RobotPort {
         RobotPort::new(m, id, 0.25, "00ff", 0.0, 1_000_050_000_000).expect("ROS 2 robots")
+    }
+
+    /// A new session of the agent's process is a new publisher: the commands' attachments
+    /// carry the new session's GID, numbered from 1 again.
+    #[test]
+    fn the_port_follows_the_current_sessions_id() {
+        let m = mission(false);
+        let mut p = port(&m, 1);
+        let gid = |p: &mut RobotPort, at: f64| {
+            p.handle_command(at, [0.05, 0.0, 0.0]);
+            let a = Attachment::decode(&p.poll_transmit().unwrap().attachment).unwrap();
+            (a.gid, a.sequence)
+        };
+        assert_eq!(gid(&mut p, 0.06), (attachment::gid("00ff", 1), 1));
+        assert_eq!(gid(&mut p, 0.16), (attachment::gid("00ff", 1), 2));
+        p.new_session("abcd");
+        assert_eq!(gid(&mut p, 0.26), (attachment::gid("abcd", 1), 1));
     }
 
     #[test]

@@ -97,6 +97,8 @@ fn a_missing_file_is_an_error_not_a_panic() {
     let e = Mission::load(&path).expect_err("a missing file cannot load");
     assert_eq!(e.field, "-");
     assert!(e.msg.contains("cannot read"), "{e}");
+    // The whole file's error names no field (it said `FILE: -: cannot read`).
+    assert_eq!(e.to_string(), format!("{}: {}", path.display(), e.msg));
 }
 
 #[test]

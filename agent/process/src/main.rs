@@ -34,7 +34,12 @@ use wiring::{lock, Robot};
 
 /// One robot of a deformo team.
 #[derive(Parser, Debug)]
-#[command(name = "agent", version, about)]
+#[command(
+    name = "agent",
+    version,
+    about = "One robot of a deformo team: joins the team over Zenoh, claims its id, fetches the mission from the \
+             world, and steers its robot by its own column of the controller"
+)]
 struct Args {
     /// Robot id: 0..N-1 in the mission's shape order, or `auto` for a free id (claimed on the network).
     #[arg(long, value_parser = args::id_arg)]
@@ -119,6 +124,7 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
         None => mission_net::fetch_mission(&opened.0, &keys, Duration::from_secs_f64(args.mission_timeout_s)).await?,
     };
     let n = mission.n();
+    let mut prefer = None;
     let mut want = match id_choice {
         IdChoice::Fixed(i) if i as usize >= n => {
             let msg = format!("agent id {i} is outside the mission {:?}, whose robots are 0..{}", mission.name, n - 1);
@@ -140,19 +146,31 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
         let (session, runtime) = opened;
         // Claim an id, declare everything the robot receives on, and only then tell the team
         // it is up: the world sends sensing to a robot from the moment it sees its token.
-        let rules = ClaimRules { n, want, settle: args.claim_settle_ms as f64 / 1e3, wait: args.claim_wait_s };
+        let settle = args.claim_settle_ms as f64 / 1e3;
+        let rules = ClaimRules { n, want, prefer, settle, wait: args.claim_wait_s };
         let mut claiming = Claiming::new(&session, &keys, rules);
         let mut subs = None;
         let (id, token) = loop {
-            match claiming.next().await {
+            // SIGTERM (or the parent gone) ends a claim at once: nothing is live yet to stop.
+            let next = tokio::select! {
+                next = claiming.next() => next,
+                _ = stop.wait() => {
+                    tracing::info!("stopped while claiming an id");
+                    return Ok(());
+                }
+            };
+            match next {
                 Ok(Claimed::Won(id)) => {
                     // The node outlives sessions; only another id (an `--id auto` agent that
                     // lost a twin) is another robot.
-                    if robot.as_ref().is_none_or(|r| lock(r).node.id() != id) {
-                        let node = AgentNode::new(mission.clone(), id, cfg, now(), clock.1);
-                        let zid = session.zid().to_string();
-                        let port = RobotPort::new(&mission, id, cfg.stale_after, &zid, now(), clock.2);
-                        robot = Some(Robot::shared(node, port, &team, clock.0, wake.clone()));
+                    let zid = session.zid().to_string();
+                    match &robot {
+                        Some(r) if lock(r).node.id() == id => lock(r).new_session(&zid),
+                        _ => {
+                            let node = AgentNode::new(mission.clone(), id, cfg, now(), clock.1);
+                            let port = RobotPort::new(&mission, id, cfg.stale_after, &zid, now(), clock.2);
+                            robot = Some(Robot::shared(node, port, &team, clock.0, wake.clone()));
+                        }
                     }
                     let r = robot.as_ref().expect("made above");
                     subs = Some(wiring::declare(&session, &keys, r).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?);
@@ -170,7 +188,12 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
             }
         };
         let live = robot.clone().expect("won before live");
-        want = Some(id);
+        // The next session claims the same id; an `--id auto` agent stays auto (it prefers this
+        // one, and takes another free id if a twin kept it).
+        match id_choice {
+            IdChoice::Fixed(_) => want = Some(id),
+            IdChoice::Auto => prefer = Some(id),
+        }
         tracing::info!(team = %team, id, zid = %session.zid(), "agent up");
         let mut redial = match args.zenoh.redials() {
             true => {

@@ -163,6 +163,13 @@ impl Robot {
         self.publish(last);
     }
 
+    /// The robot continues in a new session `zid` (the port's publisher is a new one).
+    pub fn new_session(&mut self, zid: &str) {
+        if let Some(p) = self.port.as_mut() {
+            p.new_session(zid);
+        }
+    }
+
     /// The session's publishers are gone (it closes): nothing is published until the next.
     pub fn unpublish(&mut self) {
         self.pubs = None;

@@ -12,7 +12,10 @@ fn agent(args: &[&str]) -> std::process::Output {
 fn help_exits_0() {
     let out = agent(&["--help"]);
     assert_eq!(out.status.code(), Some(0), "{out:?}");
-    assert!(String::from_utf8_lossy(&out.stdout).contains("--id"), "{out:?}");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("--id"), "{out:?}");
+    // Written for users: what the program is, not how it is built.
+    assert!(text.starts_with("One robot of a deformo team") && !text.contains("driver"), "{text}");
 }
 
 #[test]

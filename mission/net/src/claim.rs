@@ -84,6 +84,10 @@ pub struct ClaimRules {
     pub n: usize,
     /// `Some(i)`: claim id i; `None`: any free id (`--id auto`).
     pub want: Option<u32>,
+    /// `--id auto` only: the id to try first if it is free (the one held in the previous
+    /// session, issue 33: an auto agent stays auto across sessions, and takes another free id
+    /// rather than wait for a twin that kept its old one).
+    pub prefer: Option<u32>,
     /// How long a claim settles before it counts (s).
     pub settle: f64,
     /// How long a fixed id held by another session is waited for before it is refused (s): a
@@ -241,7 +245,10 @@ impl Claimer {
                 if free.is_empty() {
                     return self.fail(ClaimError::Full { n });
                 }
-                free[(self.spread % free.len() as u64) as usize]
+                match self.rules.prefer.filter(|p| free.contains(p)) {
+                    Some(p) => p,
+                    None => free[(self.spread % free.len() as u64) as usize],
+                }
             }
         };
         self.out.push_back(ClaimStep::DeclareClaim(id));
@@ -434,7 +441,21 @@ mod tests {
     const SETTLE: f64 = 0.6;
 
     fn rules(want: Option<u32>) -> ClaimRules {
-        ClaimRules { n: 3, want, settle: SETTLE, wait: 10.0 }
+        ClaimRules { n: 3, want, prefer: None, settle: SETTLE, wait: 10.0 }
+    }
+
+    /// Issue 33: an `--id auto` agent in a later session tries its previous id first, and
+    /// takes another free one, at once, when that id is held by another session.
+    #[test]
+    fn an_auto_agent_prefers_its_previous_id_and_takes_another_when_it_is_held() {
+        let mut c = Claimer::new("5a", ClaimRules { prefer: Some(2), ..rules(None) }, 0.0);
+        assert_eq!(drain(&mut c), [ClaimStep::Query(Query::Holders)]);
+        c.handle_tokens(0.0, &[robot(0, "77")]);
+        assert_eq!(drain(&mut c), [ClaimStep::DeclareClaim(2)]);
+        let mut c = Claimer::new("5a", ClaimRules { prefer: Some(2), ..rules(None) }, 0.0);
+        drain(&mut c);
+        c.handle_tokens(0.0, &[robot(0, "77"), robot(2, "88")]);
+        assert_eq!(drain(&mut c), [ClaimStep::DeclareClaim(1)], "the one free id, not a wait for id 2");
     }
 
     fn robot(id: u32, zid: &str) -> Token {

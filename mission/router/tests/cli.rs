@@ -13,6 +13,9 @@ fn help_exits_0_and_an_unknown_option_exits_2() {
     for exe in [env!("CARGO_BIN_EXE_deformo-router"), env!("CARGO_BIN_EXE_deformo-zping")] {
         let help = run(exe, &["--help"]);
         assert_eq!(help.status.code(), Some(0), "{exe}: {help:?}");
+        // Each says what it is, not what its package or its flattened arguments are.
+        let text = String::from_utf8_lossy(&help.stdout);
+        assert!(!text.starts_with("Zenoh arguments") && !text.contains("(`deformo-zping`)"), "{exe}: {text}");
         let bad = run(exe, &["--no-such-option"]);
         assert_eq!(bad.status.code(), Some(2), "{exe}: {bad:?}");
     }

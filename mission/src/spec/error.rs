@@ -4,9 +4,10 @@
 
 use crate::law::Vec3;
 
-/// A mission-file error: which file, which field, what is wrong. Displayed on one line.
+/// A mission-file error: which file, which field, what is wrong. Displayed on one line; an
+/// error of the whole file (field `-`: it cannot be read, or is not TOML) names no field.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{file}: {field}: {msg}")]
+#[error("{file}: {}{msg}", if field == "-" { String::new() } else { format!("{field}: ") })]
 pub struct SpecError {
     pub file: String,
     pub field: String,

@@ -11,7 +11,12 @@ use sim_world::rundir::RunDir;
 
 /// The world of a deformo team: true positions, kinematics, perturbations, records.
 #[derive(Parser, Debug)]
-#[command(name = "sim-world", version, about)]
+#[command(
+    name = "sim-world",
+    version,
+    about = "The world of a deformo team: integrates the robots' kinematics with the mission's perturbations, \
+             senses them for the agents and writes the run's records (or, --real-robots, records real robots)"
+)]
 pub struct Args {
     /// The mission file (TOML). Not needed with --resume (the run directory keeps a copy).
     #[arg(required_unless_present = "resume")]

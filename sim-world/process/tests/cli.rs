@@ -12,6 +12,8 @@ fn world(args: &[&str]) -> std::process::Output {
 fn help_exits_0() {
     let out = world(&["--help"]);
     assert_eq!(out.status.code(), Some(0), "{out:?}");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.starts_with("The world of a deformo team") && !text.contains("driver"), "{text}");
 }
 
 #[test]

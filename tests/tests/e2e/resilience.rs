@@ -109,6 +109,15 @@ fn a_second_agent_with_a_taken_id_refuses_and_the_first_runs_on() {
     };
     let port = ports(1)[0];
     t.agent_with("duplicate", "3", port);
+    // Issue 33: SIGTERM ends an agent still waiting in its claim at once, with a clean exit.
+    t.agent_with("patient", "3", ports(1)[0]);
+    let waiting = wait_until(Duration::from_secs(20), || t.proc("patient").output().contains("waiting for it to go"));
+    assert!(waiting, "the second duplicate never waited: {}", t.proc("patient").output());
+    t.proc("patient").signal("TERM");
+    let st = t.proc("patient").wait_timeout(Duration::from_secs(3));
+    let out = t.proc("patient").output();
+    assert_eq!(st.and_then(|s| s.code()), Some(0), "SIGTERM in the claim: {out}");
+    assert!(out.contains("stopped while claiming an id"), "{out}");
     let st = t.proc("duplicate").wait_timeout(Duration::from_secs(20));
     let out = t.proc("duplicate").output();
     assert_eq!(st.and_then(|s| s.code()), Some(2), "{out}");

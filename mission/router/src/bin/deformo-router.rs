@@ -19,7 +19,12 @@ use mission_process as process;
 
 /// A Zenoh router for a deformo team.
 #[derive(Parser, Debug)]
-#[command(name = "deformo-router", version, about)]
+#[command(
+    name = "deformo-router",
+    version,
+    about = "A host's Zenoh router for a deformo team: the world and the agents of `mission run` are its clients \
+             (no team logic)"
+)]
 struct Args {
     /// Exit when the process that started this one exits (used by `mission run`).
     #[arg(long)]

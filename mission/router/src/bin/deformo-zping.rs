@@ -10,7 +10,13 @@ use mission::wire::{self, Body};
 use mission_net::ZenohArgs;
 use zenoh::qos::{CongestionControl, Priority};
 
+/// The raw Zenoh round trip of `mission bench`: a pinger and an echoing ponger.
 #[derive(Parser)]
+#[command(
+    name = "deformo-zping",
+    version,
+    about = "The raw Zenoh round trip `mission bench` measures deformo against: `ping` sends, `pong` echoes"
+)]
 struct Args {
     #[command(subcommand)]
     role: Role,
