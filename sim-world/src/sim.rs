@@ -249,6 +249,7 @@ pub fn simulate_as(
                 targets: sim.progress().outcomes(),
                 final_errors: FinalErrors::from(&last.metrics),
                 final_live: last.live,
+                no_pose: Vec::new(),
                 steps,
                 dt: mission.dt(),
                 sim_time_s: last.t,

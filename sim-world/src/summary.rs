@@ -98,6 +98,10 @@ pub struct Summary {
     #[serde(rename = "final")]
     pub final_errors: FinalErrors,
     pub final_live: Vec<u32>,
+    /// A recorder of real robots: the robots that never published a pose (not live, and
+    /// their rows of trajectory.csv are their `[start]` points, never observed).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub no_pose: Vec<u32>,
     /// Control ticks stepped.
     pub steps: u64,
     pub dt: f64,

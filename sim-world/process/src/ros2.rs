@@ -85,7 +85,7 @@ impl FleetLink {
         let world = node.world();
         match self.fleet.handle(key, bytes, |i| world.headings().get(i as usize).copied()) {
             Some(FleetInput::Command(topic, body)) => node.handle(now, Input::Typed { topic, body }),
-            Some(FleetInput::Observed(i, p, heading)) => node.observe(i, p, heading),
+            Some(FleetInput::Observed(i, p, heading)) => node.observe(now, i, p, heading),
             None => {}
         }
         // The fleet's refusals since the last arrival, counted with the node's own.

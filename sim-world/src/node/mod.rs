@@ -87,7 +87,9 @@ pub struct WorldConfig {
     /// A recorder of real robots (`mission run --real-robots`, issue 22): the positions are
     /// observed ([`WorldNode::observe`], from the robots' own pose topics), not integrated, and
     /// nothing is sensed for the agents, which read their robots themselves. The world starts
-    /// once every expected robot has an agent and has been observed.
+    /// once every expected robot has an agent and has been observed (or the wait runs out). A
+    /// robot with no pose fresher than `stale_after` is not live (issue 33): the target is
+    /// judged on the robots that report, as the agents steer them.
     pub observed: bool,
 }
 
@@ -198,8 +200,10 @@ pub struct WorldNode {
     alive: BTreeSet<u32>,
     cmds: Vec<Option<Cmd>>,
     stopped: Vec<bool>,
-    /// A recorder: which robots have been observed at least once.
-    observed: Vec<bool>,
+    /// A recorder: when each robot was last observed (none: never).
+    seen: Vec<Option<f64>>,
+    /// A recorder: whether each robot's last pose was fresh at this tick's start.
+    fresh: Vec<bool>,
     watchdog: f64,
     sent_at: Vec<VecDeque<(u64, f64)>>,
     latency: Vec<f64>,
@@ -266,7 +270,8 @@ impl WorldNode {
             alive: BTreeSet::new(),
             cmds: vec![None; n],
             stopped: vec![false; n],
-            observed: vec![false; n],
+            seen: vec![None; n],
+            fresh: vec![false; n],
             watchdog: watchdog_s(&mission),
             sent_at: vec![VecDeque::new(); n],
             latency: Vec::new(),
@@ -360,9 +365,19 @@ impl WorldNode {
         self.phase == Phase::Done
     }
 
-    /// The robots the world counts as live: a token, and not stopped by the watchdog.
+    /// The robots the world counts as live: a token, and not stopped by the watchdog (a
+    /// recorder: and a fresh pose).
     pub fn live(&self) -> Vec<u32> {
-        self.alive.iter().copied().filter(|&i| !self.stopped[i as usize]).collect()
+        let reports = |i: u32| !self.cfg.observed || self.fresh[i as usize];
+        self.alive.iter().copied().filter(|&i| !self.stopped[i as usize] && reports(i)).collect()
+    }
+
+    /// A recorder's robots that never published a pose (told apart from one that stopped).
+    pub fn never_observed(&self) -> Vec<u32> {
+        if !self.cfg.observed {
+            return Vec::new();
+        }
+        (0..self.mission.n() as u32).filter(|&i| self.seen[i as usize].is_none()).collect()
     }
 
     /// The sample of the tick begun last (Q_k measured).
@@ -450,7 +465,7 @@ impl WorldNode {
             self.apply_command(now, id, tick, vel);
         }
         if let Phase::Waiting { deadline } = self.phase {
-            let seen = self.observed.iter().filter(|&&o| o).count();
+            let seen = self.seen.iter().filter(|o| o.is_some()).count();
             let ready = self.alive.len() >= self.wait_for && (!self.cfg.observed || seen >= self.wait_for);
             if ready || now >= deadline {
                 tracing::info!("starting with {}/{} agents live", self.alive.len(), self.mission.n());
@@ -551,6 +566,12 @@ impl WorldNode {
         if self.fault_gate(now) {
             return;
         }
+        if self.cfg.observed {
+            let stale = self.mission.stale_after_s();
+            for (f, s) in self.fresh.iter_mut().zip(&self.seen) {
+                *f = s.is_some_and(|at| now - at <= stale);
+            }
+        }
         let k = self.k();
         if let Some(every_s) = self.cfg.checkpoint_every_s {
             let every = ((every_s / self.mission.dt()).round() as u64).max(1);
@@ -634,10 +655,10 @@ impl WorldNode {
     /// A recorder's observation of robot `i` (`WorldConfig::observed`): its controlled point
     /// (a unicycle's look-ahead point) and heading, from its own pose topic. The latest one is
     /// the position of the next sample.
-    pub fn observe(&mut self, i: u32, p: Vec3, heading: f64) {
+    pub fn observe(&mut self, now: f64, i: u32, p: Vec3, heading: f64) {
         if (i as usize) < self.mission.n() && self.cfg.observed {
             self.world.observe(i as usize, p, heading);
-            self.observed[i as usize] = true;
+            self.seen[i as usize] = Some(now);
         }
     }
 
@@ -764,6 +785,7 @@ impl WorldNode {
             targets: self.reach.progress().outcomes(),
             final_errors: FinalErrors::from(&last.metrics),
             final_live: last.live.clone(),
+            no_pose: self.never_observed(),
             steps: last.k,
             dt: self.mission.dt(),
             sim_time_s: last.t,

@@ -215,3 +215,36 @@ mod retarget {
         assert_eq!(w.stats().dropped_by_reason.get("target-not-planar"), Some(&1));
     }
 }
+
+/// Issue 33: a recorder of real robots counts a robot live only while its pose is fresh. One
+/// robot of three never publishes: the other two, observed at their places in the target,
+/// reach it as a live sub-team; the silent one is no member, and is named as never observed.
+#[test]
+fn a_recorder_judges_the_robots_that_report_and_names_the_one_that_never_did() {
+    let m = mission("duration_s = 2.0");
+    let keys = mission::keys::Keys::new("t");
+    let target = m.targets[0].target;
+    let places: Vec<Vec3> = (0..3).map(|i| m.formation().target_position(&target, i)).collect();
+    let mut w = WorldNode::new(m, WorldConfig { observed: true, ..cfg(false) }, 0.0).unwrap();
+    for i in 0..3 {
+        w.handle(0.0, Input::Liveliness { key: &keys.alive(i, "z"), up: true });
+    }
+    let (mut now, mut summary) = (0.0, None);
+    while summary.is_none() && now < 10.0 {
+        // Robots 0 and 1 report where they stand, every tick; robot 2 never does.
+        w.observe(now, 0, places[0], 0.0);
+        w.observe(now, 1, places[1], 0.0);
+        w.handle_timeout(now);
+        for o in outputs(&mut w) {
+            if let Output::Done(s) = o {
+                summary = Some(s);
+            }
+        }
+        while w.poll_transmit().is_some() {}
+        now = w.poll_timeout().unwrap_or(now + 0.01).max(now + 1e-3);
+    }
+    let s = summary.expect("the recorder finished");
+    assert_eq!(s.final_live, vec![0, 1], "{s:?}");
+    assert_eq!(s.no_pose, vec![2]);
+    assert!(s.converged, "judged on the two that report: {s:?}");
+}
