@@ -282,9 +282,10 @@ pub fn fault_reports(applied: &[Applied], events: &[EventRecord], clock: ReportC
     let wall = |e: &EventRecord| e.unix_ms as f64 / 1000.0;
     let mut by_wall: Vec<&EventRecord> = events.iter().collect();
     by_wall.sort_by(|a, b| wall(a).total_cmp(&wall(b)));
+    // Lockstep: the world's own order, which is causal; a resumed world's simulated time starts
+    // again at its checkpoint, so "after" is a place in the record, not a time.
     let sim = |e: &EventRecord| e.t.unwrap_or(f64::NAN);
-    let mut by_sim: Vec<&EventRecord> = events.iter().filter(|e| e.t.is_some()).collect();
-    by_sim.sort_by(|a, b| sim(a).total_cmp(&sim(b)));
+    let by_sim: Vec<&EventRecord> = events.iter().filter(|e| e.t.is_some()).collect();
     let excludes = |e: &EventRecord, i: u32| {
         e.source == Source::Agent
             && e.id != Some(i)
@@ -299,8 +300,18 @@ pub fn fault_reports(applied: &[Applied], events: &[EventRecord], clock: ReportC
             let at = |e: &EventRecord| if simulated { sim(e) } else { wall(e) };
             let a_at = |a: &Applied| if simulated { a.t } else { a.unix_ms as f64 / 1000.0 };
             let evs = if simulated { &by_sim } else { &by_wall };
+            // Where fault `b` stands in `evs`: its own event (lockstep), else its time.
+            let start = |b: &Applied| {
+                let own = |e: &&EventRecord| {
+                    matches!(e.event, Event::Fault { action, at_s } if action == b.fault.action.kind() && at_s == b.fault.at_s)
+                        && e.id == b.fault.action.robot()
+                };
+                let by_time = || evs.iter().position(|e| at(e) >= a_at(b) - 1e-9).unwrap_or(evs.len());
+                if simulated { evs.iter().position(own).unwrap_or_else(by_time) } else { by_time() }
+            };
             let from = a_at(a);
-            let after = || evs.iter().copied().filter(move |e| at(e) >= from - 1e-9);
+            let first = start(a);
+            let after = || evs[first..].iter().copied();
             // During a world outage (a kill-world applied before, its resume not yet).
             let outage = applied[..n].iter().rev().find_map(|b| match b.fault.action {
                 FaultAction::KillWorld => Some(true),
@@ -339,18 +350,16 @@ pub fn fault_reports(applied: &[Applied], events: &[EventRecord], clock: ReportC
                 FaultAction::Restart(i) | FaultAction::Cont(i) => {
                     // Only a peer that had dropped the robot taking it back: a fresh agent's
                     // first membership, or another robot's return, is not this robot's.
-                    let back = after().find(|e| {
+                    let back = evs.iter().enumerate().skip(first).find(|(k, e)| {
                         matches!(&e.event, Event::Membership { joined, .. } if joined.contains(&i))
                             && e.id != Some(i)
-                            && evs.iter().any(|d| d.id == e.id && at(d) <= at(e) && excludes(d, i))
+                            && evs[..*k].iter().any(|d| d.id == e.id && excludes(d, i))
                     });
+                    let back = back.map(|(_, e)| *e);
                     // The peers' view of the robot when the fault came: dropped by none of them
                     // since its own last fault, there is nothing to take back.
                     let last = applied[..n].iter().rev().find(|b| b.fault.action.robot() == Some(i));
-                    let dropped = last.is_some_and(|b| {
-                        let since = a_at(b);
-                        evs.iter().any(|d| at(d) >= since - 1e-9 && at(d) <= from + 1e-9 && excludes(d, i))
-                    });
+                    let dropped = last.is_some_and(|b| evs[start(b).min(first)..first].iter().any(|d| excludes(d, i)));
                     if back.is_none() && !dropped {
                         note = Some("no peer had dropped the robot: nothing to take back".into());
                     }
@@ -367,6 +376,7 @@ pub fn fault_reports(applied: &[Applied], events: &[EventRecord], clock: ReportC
                     formed(&|_| true),
                 ),
             };
+            // (A resumed world's times may come before the fault's: it detected it at once.)
             let since = |e: &EventRecord| ((at(e) - from) * 1e6).round().max(0.0) / 1e6;
             FaultReport {
                 action: a.fault.action.kind(),

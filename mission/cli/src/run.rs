@@ -47,7 +47,8 @@ pub struct RunArgs {
     /// command, computed from exactly the tick-k positions.
     #[arg(long)]
     pub lockstep: bool,
-    /// Keep running for the mission's whole duration even after every target is reached.
+    /// Keep running for the mission's whole duration even after every target is reached (a
+    /// mission with faults always does, as `mission simulate` does).
     #[arg(long)]
     pub full_duration: bool,
     /// First loopback port to use (the world takes it, agent i takes port + 1 + i). Default:
@@ -360,11 +361,14 @@ async fn act(action: Action, agents: &mut [Option<Proc>], launch: &mut Launcher)
     Ok(())
 }
 
-async fn run_async(args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> {
+async fn run_async(mut args: RunArgs, mission: Mission) -> anyhow::Result<ExitCode> {
     let n = mission.n();
     let mut all: Vec<Fault> = mission.faults.clone();
     all.extend(args.faults.iter().copied());
     sim_world::faults::schedule(all.clone(), n, mission.world.duration_s)?;
+    // A fault schedule is run whole, as `mission simulate` runs it: a team that converged
+    // before its faults would otherwise end the run with none of them tried (issue 32).
+    args.full_duration |= !all.is_empty();
     let file = args.file.display();
     if mission.robots.is_some() && args.lockstep {
         let why = "a ROS 2 fleet runs on its robots' clock and cannot be run in lockstep (drop --lockstep; `mission simulate` gives the exact run)";
