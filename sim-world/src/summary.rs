@@ -413,6 +413,57 @@ mod tests {
         EventRecord { t: None, unix_ms, source, id, event }
     }
 
+    fn membership(unix_ms: u64, id: u32, members: &[u32], joined: &[u32], left: &[u32]) -> EventRecord {
+        let (members, joined, left) = (members.to_vec(), joined.to_vec(), left.to_vec());
+        ev(unix_ms, Source::Agent, Some(id), Event::Membership { members, joined, left, t_agent: 0.0 })
+    }
+
+    fn applied(f: &str, unix_ms: u64) -> Applied {
+        Applied { fault: FaultSpec::parse(f).unwrap(), t: unix_ms as f64 / 1000.0, unix_ms }
+    }
+
+    const WALL: ReportClock = ReportClock { simulated: false, stale_after_s: 0.25, dt: 0.01 };
+
+    /// Issue 32: a hang that begins while the world is down (the peers dropped everyone when
+    /// sensing stopped, and form again without it: no "left" to read) is detected when the
+    /// peers first form without it, or the resumed world's live set leaves it out.
+    #[test]
+    fn a_hang_during_a_world_outage_is_detected_when_it_is_first_left_out() {
+        let evs = [
+            membership(1300, 0, &[0], &[], &[1, 2]),
+            ev(2100, Source::World, None, Event::LiveSet { live: vec![0, 1] }),
+            membership(2150, 0, &[0, 1], &[1], &[]),
+        ];
+        let faults = [applied("kill-world@1s", 1000), applied("stop:2@1.5s", 1500), applied("resume-world@2s", 2000)];
+        let r = fault_reports(&faults, &evs, WALL);
+        assert_eq!(r[1].detection_s, Some(0.6), "the resumed world left robot 2 out: {:?}", r[1]);
+        assert_eq!(r[1].detected_by, None, "by the world");
+        // Without the outage, the world's live set is not a detection (the watchdog's is not
+        // the peers'): the peer's membership is.
+        let r = fault_reports(&[applied("stop:2@1.5s", 1500)], &evs, WALL);
+        assert_eq!((r[0].detection_s, r[0].detected_by), (Some(0.65), Some(0)));
+    }
+
+    /// A cont or restart is credited only to a peer that had dropped its robot taking it
+    /// back: not to a fresh agent's first membership, nor to another robot's return.
+    #[test]
+    fn a_cont_is_credited_only_with_its_own_robots_return() {
+        let evs = [
+            membership(1300, 0, &[0, 1, 3], &[], &[2]),
+            // Robot 3 restarts: its first membership lists robot 2 as joined.
+            membership(2100, 3, &[0, 1, 2, 3], &[0, 1, 2, 3], &[]),
+            membership(2400, 0, &[0, 1, 2, 3], &[2], &[]),
+        ];
+        let r = fault_reports(&[applied("stop:2@1s", 1000), applied("cont:2@2s", 2000)], &evs, WALL);
+        assert_eq!((r[1].detection_s, r[1].detected_by), (Some(0.4), Some(0)), "{:?}", r[1]);
+        // A hang no peer saw (0.1 s): nothing to take back, and both reports say so in words.
+        let r = fault_reports(&[applied("stop:2@1s", 1000), applied("cont:2@1.1s", 1100)], &evs[1..], WALL);
+        assert!(r[0].note.as_deref().is_some_and(|n| n.contains("stale_after")), "{:?}", r[0]);
+        assert_eq!(r[1].detection_s, None);
+        assert!(r[1].note.as_deref().is_some_and(|n| n.contains("nothing to take back")), "{:?}", r[1]);
+        assert!(r[1].line().contains("NOT detected") && r[1].line().contains("nothing to take back"));
+    }
+
     #[test]
     fn report_reads_detection_and_reformation_from_events() {
         let evs = [
