@@ -188,6 +188,18 @@ pub struct Status {
 }
 
 impl Status {
+    /// The world's line to `mission run`: `STATUS {json}` (no newline; issue 33: one encoder
+    /// and one decoder, side by side, as `faults::Due`'s and `Stamp`'s).
+    pub fn to_line(&self) -> String {
+        format!("STATUS {}", serde_json::to_string(self).expect("a status serialises"))
+    }
+
+    /// Reads [`Status::to_line`]'s line back: `None` for another kind of line, an error for a
+    /// `STATUS` line that does not parse.
+    pub fn parse_line(line: &str) -> Option<Result<Status, serde_json::Error>> {
+        Some(serde_json::from_str(line.trim_end().strip_prefix("STATUS ")?))
+    }
+
     pub fn of(s: &Sample, n: usize) -> Status {
         let m = &s.metrics;
         Status {
@@ -462,6 +474,14 @@ mod tests {
         assert_eq!(r[1].detection_s, None);
         assert!(r[1].note.as_deref().is_some_and(|n| n.contains("nothing to take back")), "{:?}", r[1]);
         assert!(r[1].line().contains("NOT detected") && r[1].line().contains("nothing to take back"));
+    }
+
+    #[test]
+    fn the_status_line_reads_back_and_other_lines_do_not() {
+        let st = Status { t: 1.5, gamma: 0.1, e0: 0.2, e_theta: -0.3, e_s: 0.4, live: 5, n: 6, target: 1 };
+        assert_eq!(Status::parse_line(&st.to_line()).unwrap().unwrap(), st);
+        assert!(Status::parse_line("FAULT {}").is_none());
+        assert!(Status::parse_line("STATUS {\"t\": 1").unwrap().is_err(), "a torn line is an error");
     }
 
     #[test]

@@ -494,12 +494,16 @@ async fn run_async(mut args: RunArgs, mission: Mission) -> anyhow::Result<ExitCo
             line = next_line(&mut lines) => match line {
                 Ok(Some(l)) if world_down => drop(l),
                 Ok(Some(l)) => {
-                    if let Some(json) = l.strip_prefix("STATUS ") {
+                    if let Some(status) = Status::parse_line(&l) {
                         stepping = true;
                         progress_by = tokio::time::Instant::now() + stall;
-                        if !args.quiet && (tty || last_print.elapsed() >= Duration::from_secs(2)) {
-                            progress(json, tty);
-                            last_print = Instant::now();
+                        match status {
+                            Ok(v) if !args.quiet && (tty || last_print.elapsed() >= Duration::from_secs(2)) => {
+                                progress(&v, tty);
+                                last_print = Instant::now();
+                            }
+                            Ok(_) => {}
+                            Err(e) => eprintln!("warning: a STATUS line of the world's that does not parse ({e}): {l}"),
                         }
                     } else if let Some(d) = Due::parse_line(&l) {
                         if let Some(s) = stamps.iter().find(|s| s.index == d.index) {
@@ -648,8 +652,7 @@ async fn stop_all(procs: &mut [Proc]) {
     }
 }
 
-fn progress(json: &str, tty: bool) {
-    let Ok(v) = serde_json::from_str::<Status>(json) else { return };
+fn progress(v: &Status, tty: bool) {
     let line = format!(
         "t {:7.2} s  γ {:9.3e}  |e0| {:9.3e}  eθ {:9.3e}  es {:9.3e}  live {}/{}  target {}",
         v.t, v.gamma, v.e0, v.e_theta, v.e_s, v.live, v.n, v.target

@@ -147,7 +147,7 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
                 Output::Record(r) => disk.write(disk::Write::Record(r))?,
                 Output::Event(e) => disk.write(disk::Write::Event(e))?,
                 Output::Checkpoint(ck) => disk.write(disk::Write::Checkpoint(ck))?,
-                Output::Status(s) => lines.send(format!("STATUS {}", serde_json::to_string(&s)?)),
+                Output::Status(s) => lines.send(s.to_line()),
                 Output::Fault(d) => lines.send(d.to_line()),
                 Output::Done(mut s) => {
                     s.security =
@@ -169,11 +169,11 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
                     node.handle(now(), a.input());
                 }
             }
-            Some(l) = async { stdin.as_mut()?.recv().await } => {
-                if let Some(stamp) = Stamp::parse_line(&l) {
-                    node.fault_applied(now(), stamp);
-                }
-            }
+            Some(l) = async { stdin.as_mut()?.recv().await } => match Stamp::parse_line(&l) {
+                Some(stamp) => node.fault_applied(now(), stamp),
+                // Only `mission run` writes here: anything else is its bug, said, not swallowed.
+                None => tracing::error!(line = %l, "not an APPLIED line on stdin; ignored"),
+            },
             _ = tokio::time::sleep_until(deadline(clock, node.poll_timeout())) => node.handle_timeout(now()),
             _ = stop.wait() => node.interrupt(now()),
         }

@@ -71,3 +71,59 @@ fn the_network_library_depends_on_no_logging_set_up_or_anyhow() {
     }
     assert!(names.contains("zenoh"), "the depth-1 tree is not what it seems: {names:?}");
 }
+
+/// Serde traits are derived only by the typed contracts ARCHITECTURE.md lists (issue 33: it said
+/// "only mission::wire" while six more files derived them): a derive anywhere else in the
+/// library crates fails here, so that a new contract is a deliberate, documented one.
+#[test]
+fn serde_is_derived_only_by_the_listed_contracts() {
+    const ALLOWED: &[&str] = &[
+        "mission/src/event.rs",
+        "mission/src/goal.rs",
+        "mission/src/rng.rs",
+        "mission/src/ros2/msg.rs",
+        "mission/src/spec/fault.rs",
+        "mission/src/spec/object.rs",
+        "mission/src/spec/raw.rs",
+        "mission/src/wire.rs",
+        "mission/net/src/tls.rs",
+        "mission/cli/src/procstat.rs",
+        "sim-world/src/contact.rs",
+        "sim-world/src/faults.rs",
+        "sim-world/src/node/checkpoint.rs",
+        "sim-world/src/physics.rs",
+        "sim-world/src/reach.rs",
+        "sim-world/src/record.rs",
+        "sim-world/src/summary.rs",
+        "sim-world/src/world.rs",
+    ];
+    let root = deformo_tests::workspace();
+    let mut found = Vec::new();
+    let mut stack = vec![root.join("mission"), root.join("sim-world"), root.join("agent")];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap().flatten() {
+            let path = entry.path();
+            let rel = path.strip_prefix(&root).unwrap().to_string_lossy().to_string();
+            if path.is_dir() {
+                // Tests, benches and the experiments (results.json, their own records) aside.
+                if !["tests", "benches", "target", "experiments", "fixtures"]
+                    .contains(&entry.file_name().to_str().unwrap_or(""))
+                {
+                    stack.push(path);
+                }
+            } else if rel.ends_with(".rs") && !rel.ends_with("/tests.rs") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                let derives = text.lines().any(|l| {
+                    let l = l.trim_start();
+                    l.starts_with("#[derive(") && (l.contains("Serialize") || l.contains("Deserialize"))
+                });
+                if derives {
+                    found.push(rel);
+                }
+            }
+        }
+    }
+    assert!(found.len() >= 15, "the scan found too few files to mean anything: {found:?}");
+    let stray: Vec<&String> = found.iter().filter(|f| !ALLOWED.contains(&f.as_str())).collect();
+    assert!(stray.is_empty(), "serde derived outside the contracts ARCHITECTURE.md lists: {stray:?}");
+}
