@@ -90,6 +90,21 @@ pub struct Outcome {
     pub failure: Option<String>,
 }
 
+impl Outcome {
+    /// Run `seed` of `m`, nothing measured yet.
+    fn new(seed: u64, lockstep: bool, m: &Mission) -> Outcome {
+        Outcome {
+            seed,
+            lockstep,
+            faults: m.faults.len(),
+            applied: 0,
+            ticks: 0,
+            tested: Tested::default(),
+            failure: None,
+        }
+    }
+}
+
 /// How many faults of each kind a run's detectors were held to.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Tested {
@@ -127,15 +142,7 @@ impl Ticks {
 /// free-running).
 pub fn run_simulated(mission: &Mission, seed: u64, faults: (usize, usize), lockstep: bool) -> Outcome {
     let m = mission_for_seed(mission, seed, faults);
-    let mut outcome = Outcome {
-        seed,
-        lockstep,
-        faults: m.faults.len(),
-        applied: 0,
-        ticks: 0,
-        tested: Tested::default(),
-        failure: None,
-    };
+    let mut outcome = Outcome::new(seed, lockstep, &m);
     let lockstep = lockstep && m.world.is_link_ideal();
     let run =
         std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> Result<(u64, Summary, Option<String>), String> {
@@ -271,15 +278,7 @@ fn run_processes(
         .stderr(std::fs::File::create(run_dir.join("run.log"))?)
         .status()
         .context("running mission run")?;
-    let mut outcome = Outcome {
-        seed,
-        lockstep,
-        faults: m.faults.len(),
-        applied: 0,
-        ticks: 0,
-        tested: Tested::default(),
-        failure: None,
-    };
+    let mut outcome = Outcome::new(seed, lockstep, &m);
     let log = run_dir.join("run.log");
     let records = RecordsDir::open(&out).and_then(|r| Ok((r.summary()?, r.trajectory(&m)?)));
     let (s, mut trajectory) = match records {

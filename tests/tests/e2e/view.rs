@@ -399,6 +399,16 @@ fn a_standalone_observer_fetches_the_mission_and_follows_the_team() {
     assert_eq!(st.and_then(|s| s.code()), Some(0), "mission view on SIGTERM{}", procs.report());
 }
 
+/// `mission view OUT` serving, and its address.
+fn serve_replay(dir: &Path, out: &Path) -> (Proc, String) {
+    let addr = format!("127.0.0.1:{}", ports(1)[0]);
+    let args = vec!["view".to_string(), out.display().to_string(), "--addr".into(), addr.clone()];
+    let view = Proc::spawn("mission view", &bin("mission"), &args, dir.join("view.log"));
+    let served = wait_until(Duration::from_secs(30), || http_get(&addr, "/").is_some());
+    assert!(served, "mission view did not serve its page within 30 s: {}", view.output());
+    (view, addr)
+}
+
 /// `mission view DIR` of a run where robot 2 was killed: at `?t=4`, two seconds after the
 /// kill, the page shows the true positions of the sample it stands on (the last at or before
 /// t = 4 s), robot 2 out of the live sub-team and stopped by the watchdog, and the fault on
@@ -420,11 +430,7 @@ fn a_replay_opens_at_the_chosen_time_with_who_was_live_and_stopped() {
         assert!(st.code().is_some(), "mission run crashed: {said}");
     }
     let m = mission::Mission::load(&out.join("mission.toml")).unwrap();
-    let addr = format!("127.0.0.1:{}", ports(1)[0]);
-    let args = vec!["view".to_string(), out.display().to_string(), "--addr".into(), addr.clone()];
-    let mut view = Proc::spawn("mission view", &bin("mission"), &args, dir.join("view.log"));
-    let served = wait_until(Duration::from_secs(30), || http_get(&addr, "/").is_some());
-    assert!(served, "mission view did not serve its page within 30 s: {}", view.output());
+    let (mut view, addr) = serve_replay(&dir, &out);
     let url = format!("http://{addr}/?t=4");
     let shown = page_state(&browse(browser, &dir, &url, "--dump-dom"));
     screenshot(browser, &dir, &url, "replay.png");
@@ -493,11 +499,7 @@ fn a_replay_shows_the_bodies_the_pairs_in_contact_and_the_smallest_gap() {
     let t_contact = (t0 + t1) / 2.0;
     assert!(!touching_at(t_contact).is_empty());
     let m = mission::Mission::load(&out.join("mission.toml")).unwrap();
-    let addr = format!("127.0.0.1:{}", ports(1)[0]);
-    let args = vec!["view".to_string(), out.display().to_string(), "--addr".into(), addr.clone()];
-    let mut view = Proc::spawn("mission view", &bin("mission"), &args, dir.join("view.log"));
-    let served = wait_until(Duration::from_secs(30), || http_get(&addr, "/").is_some());
-    assert!(served, "mission view did not serve its page within 30 s: {}", view.output());
+    let (mut view, addr) = serve_replay(&dir, &out);
     let url = format!("http://{addr}/?t={t_contact}");
     let shown = page_state(&browse(browser, &dir, &url, "--dump-dom"));
     screenshot(browser, &dir, &url, "contact.png");
