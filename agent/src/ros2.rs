@@ -187,7 +187,7 @@ impl RobotPort {
 
     /// The point the law steers: a unicycle's look-ahead point, else the robot's origin.
     fn controlled_point(&self, pose: &RobotPose) -> Vec3 {
-        self.unicycle.map_or(pose.position, |u| u.point(pose.position, pose.yaw))
+        mission::unicycle::Unicycle::controlled(self.unicycle.as_ref(), pose.position, pose.yaw)
     }
 
     /// A liveliness change of the team (`alive/**`): the dead man's switch watches robots'
@@ -224,7 +224,7 @@ impl RobotPort {
 
     fn push_own(&mut self, now: f64, linear: Vec3, angular: f64) {
         let ns = self.unix_ns(now);
-        let payload = self.robots.cmd_type.encode(linear, angular, ns, "base_link");
+        let payload = self.robots.cmd_type.encode(linear, angular, ns, mission::ros2::CMD_FRAME);
         let attachment = self.own.next(ns);
         self.transmits.push_back(RosTransmit { robot: self.id, payload, attachment });
     }
@@ -251,7 +251,7 @@ impl RobotPort {
                 (0..self.live.len() as u32).filter(|&j| self.seen[j as usize] && !self.live[j as usize]).collect();
             let ns = self.unix_ns(now);
             for j in dead {
-                let payload = self.robots.cmd_type.encode(Vec3::zeros(), 0.0, ns, "base_link");
+                let payload = self.robots.cmd_type.encode(Vec3::zeros(), 0.0, ns, mission::ros2::CMD_FRAME);
                 // One publisher GID per robot we speak for (endpoint ids past ours).
                 let seq = self
                     .switch

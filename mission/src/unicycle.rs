@@ -40,6 +40,22 @@ impl Unicycle {
         (k * v, k * w)
     }
 
+    /// The velocity of the look-ahead point under (v, ω) at heading `theta`: ṗ = v·(cos θ,
+    /// sin θ) + l·ω·(−sin θ, cos θ), the inverse of [`Unicycle::command`] within the limits
+    /// (what a world integrates from a robot's velocity sample).
+    pub fn point_velocity(&self, (v, w): (f64, f64), theta: f64) -> Vec3 {
+        let (s, c) = theta.sin_cos();
+        let l = self.lookahead_m;
+        Vec3::new(v * c - l * w * s, v * s + l * w * c, 0.0)
+    }
+
+    /// The point the law steers for a robot whose frame's origin (a unicycle's axle) is at
+    /// `origin` with heading `theta`: the look-ahead point, or (holonomic, `None`) the origin
+    /// itself. The one rule for agents' sensing and the recorder's observation.
+    pub fn controlled(unicycle: Option<&Unicycle>, origin: Vec3, theta: f64) -> Vec3 {
+        unicycle.map_or(origin, |u| u.point(origin, theta))
+    }
+
     /// The axle of a robot whose look-ahead point is `p` at heading `theta`.
     pub fn axle(&self, p: Vec3, theta: f64) -> Vec3 {
         let (s, c) = theta.sin_cos();
@@ -76,9 +92,8 @@ mod tests {
             [(Vec3::new(0.3, -0.2, 0.0), 0.0), (Vec3::new(-1.0, 0.5, 0.0), 2.0), (Vec3::new(0.0, 0.7, 0.0), -1.3)]
         {
             let (v, w) = FREE.command(u, theta);
-            // ṗ = v·(cos θ, sin θ) + l·ω·(−sin θ, cos θ), exactly u.
-            let (s, c) = f64::sin_cos(theta);
-            let pdot = Vec3::new(v * c - 0.1 * w * s, v * s + 0.1 * w * c, 0.0);
+            // ṗ, exactly u.
+            let pdot = FREE.point_velocity((v, w), theta);
             assert!((pdot - u).norm() < 1e-12, "{pdot} vs {u}");
             // And the Euler step agrees to first order: a small step moves p by ≈ u·h.
             let h = 1e-6;

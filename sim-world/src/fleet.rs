@@ -114,7 +114,7 @@ impl Fleet {
         let id = self.pose_keys.iter().position(|k| k == key)? as u32;
         match self.robots.pose_type.decode(payload) {
             Ok(pose) => {
-                let p = self.unicycle.map_or(pose.position, |u| u.point(pose.position, pose.yaw));
+                let p = Unicycle::controlled(self.unicycle.as_ref(), pose.position, pose.yaw);
                 Some((id, p, pose.yaw))
             }
             Err(e) => {
@@ -139,7 +139,8 @@ impl Fleet {
             _ => (p, 0.0),
         };
         let pose = RobotPose { position, yaw, stamp_ns: unix_ns, linear: 0.0, angular: 0.0 };
-        let payload = self.robots.pose_type.encode(&pose, unix_ns, "odom", "base_footprint");
+        let payload =
+            self.robots.pose_type.encode(&pose, unix_ns, mission::ros2::ODOM_FRAME, mission::ros2::BASE_FRAME);
         let attachment = self.seqs[i].next(unix_ns);
         Some(PoseSample { robot: *id, key: self.pose_keys[i].clone(), payload, attachment })
     }
@@ -166,11 +167,7 @@ impl Fleet {
             return None;
         };
         let u = match (self.unicycle, heading(id)) {
-            (Some(uni), Some(theta)) => {
-                let (s, c) = theta.sin_cos();
-                let (v, l) = (linear.x, uni.lookahead_m);
-                Vec3::new(v * c - l * w * s, v * s + l * w * c, 0.0)
-            }
+            (Some(uni), Some(theta)) => uni.point_velocity((linear.x, w), theta),
             _ => linear,
         };
         Some((Topic::Cmd(id), Body::Command { id, epoch, tick, vel: [u.x, u.y, u.z] }))

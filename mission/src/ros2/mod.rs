@@ -8,6 +8,12 @@
 //! (`geometry_msgs/msg/Twist` or `TwistStamped`). Nothing here knows Zenoh: the drivers put
 //! these bytes on these keys.
 
+/// REP 105's frame ids deformo writes: a velocity command's (`TwistStamped`), and an
+/// odometry's pose frame and child frame (a simulated fleet's `Odometry`).
+pub const CMD_FRAME: &str = "base_link";
+pub const ODOM_FRAME: &str = "odom";
+pub const BASE_FRAME: &str = "base_footprint";
+
 pub mod attachment;
 pub mod graph;
 pub mod keys;
