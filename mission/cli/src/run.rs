@@ -370,12 +370,8 @@ async fn run_async(mut args: RunArgs, mission: Mission) -> anyhow::Result<ExitCo
     // before its faults would otherwise end the run with none of them tried (issue 32).
     args.full_duration |= !all.is_empty();
     let file = args.file.display();
-    if mission.robots.is_some() && args.lockstep {
-        let why = "a ROS 2 fleet runs on its robots' clock and cannot be run in lockstep (drop --lockstep; `mission simulate` gives the exact run)";
-        return Err(BadInput(format!("{file}: robots.kind: {why}")).into());
-    }
-    if args.real_robots && mission.robots.is_none() {
-        return Err(BadInput(format!("{file}: robots.kind: --real-robots needs [robots] kind = \"ros2\"")).into());
+    if let Some(why) = mission.runner_refusal(args.lockstep, args.real_robots) {
+        return Err(BadInput(format!("{file}: {why}")).into());
     }
     if args.real_robots && (args.secure || args.tls.is_some() || args.topology == Topology::Mesh) {
         let why = "--real-robots joins the robots' own router, in the open: --secure, --tls and --topology mesh do not apply (README, \"Driving real ROS 2 robots\")";

@@ -247,6 +247,24 @@ impl Mission {
         t
     }
 
+    /// Why this mission cannot run so (`lockstep`, `real_robots`: the runner's options), in
+    /// words naming the field: the one refusal `mission run` and `sim-world` both give.
+    pub fn runner_refusal(&self, lockstep: bool, real_robots: bool) -> Option<String> {
+        if real_robots && self.robots.is_none() {
+            return Some(
+                "robots.kind: --real-robots needs [robots] kind = \"ros2\": there are no real robots to record".into(),
+            );
+        }
+        if self.robots.is_some() && lockstep {
+            return Some(
+                "robots.kind: a ROS 2 fleet runs on its robots' clock and cannot be run in lockstep (drop --lockstep; \
+                 `mission simulate` gives the exact run)"
+                    .into(),
+            );
+        }
+        None
+    }
+
     /// The safety filter's settings when the agents filter their commands.
     pub fn filter(&self) -> Option<&Safety> {
         self.safety.as_ref().filter(|s| s.enabled)

@@ -23,19 +23,10 @@ pub struct FleetLink {
     dropped: BTreeMap<&'static str, u64>,
 }
 
-/// The ROS 2 missions' own refusals of the world's options.
+/// The ROS 2 missions' own refusals of the world's options (`Mission::runner_refusal`, as
+/// `mission run` gives them).
 pub fn check(mission: &Mission, lockstep: bool, real_robots: bool) -> Result<(), BadInput> {
-    if real_robots && mission.robots.is_none() {
-        return Err(BadInput(
-            "--real-robots: the mission has no [robots] kind = \"ros2\": there are no real robots to record".into(),
-        ));
-    }
-    if mission.robots.is_some() && lockstep {
-        return Err(BadInput(
-            "robots.kind: a ROS 2 fleet runs on its own clock and cannot be run in lockstep (drop --lockstep)".into(),
-        ));
-    }
-    Ok(())
+    mission.runner_refusal(lockstep, real_robots).map_or(Ok(()), |why| Err(BadInput(why)))
 }
 
 impl FleetLink {
