@@ -14,8 +14,7 @@ use std::collections::{BTreeMap, HashMap};
 use mission::keys::Topic;
 use mission::law::Vec3;
 use mission::ros2::attachment::{self, Sequence};
-use mission::ros2::graph::{self, Endpoint};
-use mission::ros2::{RobotPose, Ros2Robots};
+use mission::ros2::{GraphSide, RobotPose, Ros2Robots};
 use mission::unicycle::Unicycle;
 use mission::wire::Body;
 use mission::Mission;
@@ -182,38 +181,10 @@ impl Fleet {
     /// its pose and subscribing its velocity (`zid`: the world's session). A recorder has none:
     /// the real robots declare their own.
     pub fn graph_tokens(&self, zid: &str, n: u32) -> Vec<String> {
-        let r = &self.robots;
-        let mut tokens = Vec::new();
         if self.recorder {
-            return tokens;
+            return Vec::new();
         }
-        for i in 0..n {
-            let nid = 3 * i;
-            let node = graph::Node {
-                domain: r.domain_id,
-                zid: zid.into(),
-                nid,
-                namespace: r.namespace_of(i),
-                name: "sim_robot".into(),
-            };
-            tokens.push(node.token());
-            let (pt, ct) = (r.pose_type, r.cmd_type);
-            tokens.push(node.endpoint(
-                Endpoint::Publisher,
-                nid + 1,
-                &r.pose_topic_of(i),
-                pt.dds(),
-                pt.hash(r.type_hash),
-            ));
-            tokens.push(node.endpoint(
-                Endpoint::Subscription,
-                nid + 2,
-                &r.cmd_topic_of(i),
-                ct.dds(),
-                ct.hash(r.type_hash),
-            ));
-        }
-        tokens
+        (0..n).flat_map(|i| self.robots.graph_tokens(zid, i, i, GraphSide::Robot)).collect()
     }
 }
 

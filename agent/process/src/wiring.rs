@@ -7,7 +7,6 @@ use std::time::Instant;
 use agent::node::{AgentNode, Input, Transmit};
 use agent::ros2::{RobotPort, RosTransmit};
 use mission::keys::Topic;
-use mission::ros2::graph::{self, Endpoint};
 use mission::wire::{self, Body};
 use mission_net::driver::{control_publisher, declare_incoming};
 use mission_net::tls::acl_denied;
@@ -306,33 +305,10 @@ pub async fn declare(session: &zenoh::Session, keys: &Keys, robot: &Arc<Mutex<Ro
         .await?;
     let mut subs: Subs = vec![Box::new(sense), Box::new(poses), Box::new(alive), Box::new(incoming)];
     if let Some(r) = &ros {
-        for token in graph_tokens(r, id, &session.zid().to_string()) {
+        // The agent's node in the robot's namespace, the session's only node.
+        for token in r.graph_tokens(&session.zid().to_string(), 0, id, mission::ros2::GraphSide::Agent) {
             subs.push(Box::new(session.liveliness().declare_token(token).await?));
         }
     }
     Ok(subs)
-}
-
-/// The ROS graph's tokens of robot `id`'s agent: its node `deformo_agent` in the robot's
-/// namespace, subscribing the pose topic and publishing the velocity topic, so that
-/// `ros2 node list` and `ros2 topic info` show it.
-fn graph_tokens(r: &mission::ros2::Ros2Robots, id: u32, zid: &str) -> Vec<String> {
-    let node = graph::Node {
-        domain: r.domain_id,
-        zid: zid.into(),
-        nid: 0,
-        namespace: r.namespace_of(id),
-        name: "deformo_agent".into(),
-    };
-    vec![
-        node.token(),
-        node.endpoint(
-            Endpoint::Subscription,
-            1,
-            &r.pose_topic_of(id),
-            r.pose_type.dds(),
-            r.pose_type.hash(r.type_hash),
-        ),
-        node.endpoint(Endpoint::Publisher, 2, &r.cmd_topic_of(id), r.cmd_type.dds(), r.cmd_type.hash(r.type_hash)),
-    ]
 }

@@ -86,7 +86,42 @@ impl Default for Ros2Robots {
     }
 }
 
+/// Which side of a robot's two topics a ROS node is on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GraphSide {
+    /// The robot (a simulated fleet's `sim_robot`): publishes its pose, subscribes its velocity.
+    Robot,
+    /// Its agent (`deformo_agent`): subscribes the pose, publishes the velocity.
+    Agent,
+}
+
 impl Ros2Robots {
+    /// The ROS graph's tokens (rmw_zenoh's `@ros2_lv`) of the `k`-th node of session `zid`, on
+    /// robot `id`'s topics, from `side`: its node token and its two endpoints, so that `ros2
+    /// node list` and `ros2 topic info` show it. One id scheme for every session (issue 33):
+    /// node 3k, the pose endpoint 3k + 1, the velocity endpoint 3k + 2.
+    pub fn graph_tokens(&self, zid: &str, k: u32, id: u32, side: GraphSide) -> Vec<String> {
+        use graph::Endpoint::{Publisher, Subscription};
+        let (name, pose, cmd) = match side {
+            GraphSide::Robot => ("sim_robot", Publisher, Subscription),
+            GraphSide::Agent => ("deformo_agent", Subscription, Publisher),
+        };
+        let nid = 3 * k;
+        let node = graph::Node {
+            domain: self.domain_id,
+            zid: zid.into(),
+            nid,
+            namespace: self.namespace_of(id),
+            name: name.into(),
+        };
+        let (pt, ct) = (self.pose_type, self.cmd_type);
+        vec![
+            node.token(),
+            node.endpoint(pose, nid + 1, &self.pose_topic_of(id), pt.dds(), pt.hash(self.type_hash)),
+            node.endpoint(cmd, nid + 2, &self.cmd_topic_of(id), ct.dds(), ct.hash(self.type_hash)),
+        ]
+    }
+
     /// Robot `i`'s namespace, `/robot3`.
     pub fn namespace_of(&self, i: u32) -> String {
         self.namespace.replace("{i}", &i.to_string())
@@ -174,6 +209,22 @@ pub(crate) mod tests {
     pub(crate) fn hex(s: &str) -> Vec<u8> {
         let s = s.trim();
         (0..s.len() / 2).map(|k| u8::from_str_radix(&s[2 * k..2 * k + 2], 16).unwrap()).collect()
+    }
+
+    /// One id scheme for the graph's tokens (issue 33): node 3k, the pose endpoint 3k + 1, the
+    /// velocity endpoint 3k + 2, publisher and subscription swapped between a robot and its
+    /// agent.
+    #[test]
+    fn graph_tokens_have_one_id_scheme_and_the_two_sides_mirror_each_other() {
+        let r = Ros2Robots::default();
+        let robot = r.graph_tokens("ab", 2, 2, GraphSide::Robot);
+        let agent = r.graph_tokens("cd", 0, 2, GraphSide::Agent);
+        assert!(robot[0].contains("/ab/6/6/NN/") && robot[0].ends_with("/%robot2/sim_robot"), "{}", robot[0]);
+        assert!(robot[1].contains("/ab/6/7/MP/") && robot[1].contains("%robot2%odom"), "{}", robot[1]);
+        assert!(robot[2].contains("/ab/6/8/MS/") && robot[2].contains("%robot2%cmd_vel"), "{}", robot[2]);
+        assert!(agent[0].contains("/cd/0/0/NN/") && agent[0].ends_with("/deformo_agent"), "{}", agent[0]);
+        assert!(agent[1].contains("/cd/0/1/MS/") && agent[1].contains("%robot2%odom"), "{}", agent[1]);
+        assert!(agent[2].contains("/cd/0/2/MP/") && agent[2].contains("%robot2%cmd_vel"), "{}", agent[2]);
     }
 
     #[test]
