@@ -99,26 +99,31 @@ pub enum Body {
     /// holonomic robots: a body's centre is `mission::safety::centres`'), the smallest
     /// body-to-body gap since the previous frame (`min_gap`; none for point robots) and the
     /// pairs `a < b` in contact now.
-    Frame {
-        epoch: u64,
-        tick: u64,
-        t: f64,
-        target: u32,
-        goal: WireTarget,
-        live: Vec<u32>,
-        stopped: Vec<u32>,
-        inside: bool,
-        q: Vec<[f64; 3]>,
-        metrics: [f64; 4],
-        headings: Vec<f64>,
-        min_gap: Option<f64>,
-        touching: Vec<[u32; 2]>,
-    },
+    /// Boxed: the largest message by far, and the rarest; the others stay small to move.
+    Frame(Box<Frame>),
     /// World → observers, on `log`: a line the world wrote to `events.jsonl`.
     Log {
         #[serde(with = "record_as_json")]
         record: EventRecord,
     },
+}
+
+/// A [`Body::Frame`]'s content (bincode encodes it exactly as the variant's fields).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Frame {
+    pub epoch: u64,
+    pub tick: u64,
+    pub t: f64,
+    pub target: u32,
+    pub goal: WireTarget,
+    pub live: Vec<u32>,
+    pub stopped: Vec<u32>,
+    pub inside: bool,
+    pub q: Vec<[f64; 3]>,
+    pub metrics: [f64; 4],
+    pub headings: Vec<f64>,
+    pub min_gap: Option<f64>,
+    pub touching: Vec<[u32; 2]>,
 }
 
 /// The check of a decoded target is the wire's, beside the other checks of a message (the
@@ -375,7 +380,8 @@ fn validate(body: &Body, n: usize) -> Result<(), WireError> {
             }
             goal.check()
         }
-        Body::Frame { t, goal, live, stopped, q, metrics, headings, min_gap, touching, .. } => {
+        Body::Frame(f) => {
+            let Frame { t, goal, live, stopped, q, metrics, headings, min_gap, touching, .. } = &**f;
             goal.check()?;
             let mut numbers = metrics.iter().chain(headings).chain(min_gap).chain([t]);
             if !numbers.all(|x| x.is_finite()) {
@@ -407,11 +413,9 @@ pub fn body_id(body: &Body) -> Option<u32> {
         | Body::Command { id, .. }
         | Body::Event { id, .. }
         | Body::Stats { id, .. } => Some(*id),
-        Body::Mission { .. }
-        | Body::Retarget { .. }
-        | Body::Retargeted { .. }
-        | Body::Frame { .. }
-        | Body::Log { .. } => None,
+        Body::Mission { .. } | Body::Retarget { .. } | Body::Retargeted { .. } | Body::Frame(_) | Body::Log { .. } => {
+            None
+        }
     }
 }
 

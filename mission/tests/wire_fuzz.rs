@@ -34,7 +34,7 @@ fn valid_bodies() -> Vec<Body> {
         Body::Mission { toml: "name = \"x\"".into() },
         Body::Retarget { nonce: 7, goal: GOAL },
         Body::Retargeted { epoch: 1, nonce: 7, index: 1, tick: 8, t: 0.08, goal: GOAL },
-        Body::Frame {
+        Body::Frame(Box::new(wire::Frame {
             epoch: 1,
             tick: 8,
             t: 0.08,
@@ -48,7 +48,7 @@ fn valid_bodies() -> Vec<Body> {
             headings: vec![0.5; N],
             min_gap: Some(-0.01),
             touching: vec![[0, 2]],
-        },
+        })),
     ]
 }
 
@@ -80,7 +80,8 @@ fn assert_trustworthy(b: &Body) {
         Body::Event { id, .. } | Body::Stats { id, .. } => assert!((*id as usize) < N),
         Body::Mission { .. } | Body::Log { .. } => {}
         Body::Retarget { goal, .. } | Body::Retargeted { goal, .. } => goal_ok(goal),
-        Body::Frame { goal, q, live, stopped, metrics, headings, min_gap, touching, .. } => {
+        Body::Frame(f) => {
+            let wire::Frame { goal, q, live, stopped, metrics, headings, min_gap, touching, .. } = &**f;
             goal_ok(goal);
             assert!(q.len() == N && q.iter().all(finite) && metrics.iter().all(|x| x.is_finite()));
             assert!(live.iter().chain(stopped).chain(touching.iter().flatten()).all(|&i| (i as usize) < N));

@@ -727,7 +727,7 @@ impl WorldNode {
     /// active target and the errors.
     fn frame(&mut self, sample: &Sample) {
         let m = &sample.metrics;
-        let body = Body::Frame {
+        let body = Body::Frame(Box::new(wire::Frame {
             epoch: self.epoch,
             tick: sample.k,
             t: sample.t,
@@ -741,7 +741,7 @@ impl WorldNode {
             headings: self.world.headings().to_vec(),
             min_gap: self.frame_gap.take().filter(|g| g.is_finite()),
             touching: self.world.contacts().map(|c| c.touching().collect()).unwrap_or_default(),
-        };
+        }));
         self.transmits.push_back(Transmit { topic: Topic::Frame, body });
     }
 

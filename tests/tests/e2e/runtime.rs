@@ -39,7 +39,7 @@ fn lockstep_equals_simulate_of(dir: &std::path::Path, file: &std::path::Path, ru
         "simulate",
         &bin("mission"),
         &["simulate".into(), file.display().to_string(), "--out".into(), sim_out.display().to_string()],
-        &dir,
+        dir,
         Duration::from_secs(60),
     );
     assert!(st.code().is_some(), "simulate crashed: {out}");
@@ -59,7 +59,7 @@ fn lockstep_equals_simulate_of(dir: &std::path::Path, file: &std::path::Path, ru
         .into_iter()
         .chain(run_args.iter().map(|a| a.to_string()))
         .collect::<Vec<String>>(),
-        &dir,
+        dir,
         Duration::from_secs(120),
     );
     assert!(st.code().is_some(), "mission run crashed: {out}");

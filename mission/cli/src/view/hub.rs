@@ -180,21 +180,22 @@ impl Hub {
     pub fn frame_bytes(&self, payload: &[u8]) {
         let Some((m, f)) = self.lock().mission.clone() else { return };
         match wire::decode_for_key(payload, &self.team, m.n(), None) {
-            Ok(Body::Frame {
-                epoch,
-                tick,
-                t,
-                target,
-                goal,
-                live,
-                stopped,
-                inside,
-                q,
-                metrics,
-                headings,
-                min_gap,
-                touching,
-            }) => {
+            Ok(Body::Frame(frame)) => {
+                let wire::Frame {
+                    epoch,
+                    tick,
+                    t,
+                    target,
+                    goal,
+                    live,
+                    stopped,
+                    inside,
+                    q,
+                    metrics,
+                    headings,
+                    min_gap,
+                    touching,
+                } = *frame;
                 let spec = goal.spec();
                 let mut goal_json = target_json(&f, &spec);
                 let ghost = goal_json.as_object_mut().and_then(|o| o.remove("ghost")).unwrap_or(Value::Null);
@@ -371,7 +372,7 @@ mod tests {
     fn frame_of(team: &str, epoch: u64, tick: u64) -> Vec<u8> {
         let goal = WireTarget { centroid: [4.0, 2.0, 0.0], theta: 0.5, axis: [0.0, 0.0, 1.0], scale: 1.5, hold_s: 0.0 };
         let q = (0..6).map(|i| [i as f64, tick as f64, 0.0]).collect();
-        let body = Body::Frame {
+        let body = Body::Frame(Box::new(mission::wire::Frame {
             epoch,
             tick,
             t: tick as f64 / 100.0,
@@ -385,7 +386,7 @@ mod tests {
             headings: Vec::new(),
             min_gap: Some(-0.01 * tick as f64),
             touching: vec![[1, 3]],
-        };
+        }));
         encode(team, &body)
     }
 

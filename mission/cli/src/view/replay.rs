@@ -253,7 +253,9 @@ pub fn boot(r: &Records) -> Value {
     let mut inside = false;
     let mut touching: Vec<[u32; 2]> = Vec::new();
     let mut states: Vec<Value> = Vec::new();
-    let mut last_state: Option<(Vec<u32>, Vec<u32>, bool, Vec<[u32; 2]>)> = None;
+    // (live, stopped, inside, touching)
+    type State = (Vec<u32>, Vec<u32>, bool, Vec<[u32; 2]>);
+    let mut last_state: Option<State> = None;
     let mut pending = changes.into_iter().peekable();
     let mut frames = Vec::with_capacity(r.frames.len());
     for f in &r.frames {
