@@ -523,42 +523,6 @@ impl WorldNode {
         }
     }
 
-    /// Lockstep: whether every member's command for tick k is in (a hung robot's never
-    /// comes: the world does not wait for it, issue 32).
-    fn lockstep_ready(&self) -> bool {
-        let k = self.k();
-        let mut awake = self.members.iter().filter(|&&i| self.hung_since(i).is_none()).peekable();
-        awake.peek().is_some() && awake.all(|&i| self.cmds[i as usize].is_some_and(|c| c.tick == k))
-    }
-
-    /// The team the world's sensing names. Free-running: the live robots (the agents make
-    /// their own membership). Lockstep, where the agents take the world's: the robots with a
-    /// token and not stopped by the watchdog — but a robot the schedule hung stays in it, with
-    /// its last pose (`Sensed::silent`), until `stale_after` of simulated time has passed, as
-    /// free-running peers keep a silent peer that long (issue 32).
-    fn team(&self) -> Vec<u32> {
-        if !self.cfg.lockstep {
-            return self.live();
-        }
-        let (t, stale) = (self.world.time(), self.mission.stale_after_s());
-        let keep = |i: u32| match self.hung_since(i) {
-            Some(t0) => t - t0 < stale - 1e-9,
-            None => !self.stopped[i as usize],
-        };
-        self.alive.iter().copied().filter(|&i| keep(i)).collect()
-    }
-
-    /// How the fault reports measure: on simulated time in lockstep, whatever the pace.
-    fn report_clock(&self) -> crate::summary::ReportClock {
-        let (stale_after_s, dt) = (self.mission.stale_after_s(), self.mission.dt());
-        crate::summary::ReportClock { simulated: self.cfg.lockstep, stale_after_s, dt }
-    }
-
-    /// The simulated time the schedule hung robot `i` at, while it is hung.
-    fn hung_since(&self, i: u32) -> Option<f64> {
-        self.sup.as_ref()?.hung_since(i)
-    }
-
     /// Tick k begins: checkpoint, sample and record Q_k, events, then hand out tick k's sensing
     /// (or finish).
     fn begin_tick(&mut self, now: f64) {

@@ -1,6 +1,7 @@
 //! The world node's side of the fault schedule ([`crate::faults::Supervisor`]): handing out
 //! the faults due at a tick's start and holding a lockstep tick until a fault is applied and
-//! has taken effect.
+//! has taken effect; a hang in lockstep (issue 32: the team a tick waits for and senses, with
+//! its silent members); how the fault reports measure.
 
 use mission::event::EventRecord;
 use mission::FaultAction;
@@ -79,5 +80,41 @@ impl WorldNode {
                 FaultAction::Restart(i) => self.alive.contains(&i),
                 _ => true,
             }
+    }
+
+    /// Lockstep: whether every member's command for tick k is in (a hung robot's never
+    /// comes: the world does not wait for it, issue 32).
+    pub(super) fn lockstep_ready(&self) -> bool {
+        let k = self.k();
+        let mut awake = self.members.iter().filter(|&&i| self.hung_since(i).is_none()).peekable();
+        awake.peek().is_some() && awake.all(|&i| self.cmds[i as usize].is_some_and(|c| c.tick == k))
+    }
+
+    /// The team the world's sensing names. Free-running: the live robots (the agents make
+    /// their own membership). Lockstep, where the agents take the world's: the robots with a
+    /// token and not stopped by the watchdog — but a robot the schedule hung stays in it, with
+    /// its last pose (`Sensed::silent`), until `stale_after` of simulated time has passed, as
+    /// free-running peers keep a silent peer that long (issue 32).
+    pub(super) fn team(&self) -> Vec<u32> {
+        if !self.cfg.lockstep {
+            return self.live();
+        }
+        let (t, stale) = (self.world.time(), self.mission.stale_after_s());
+        let keep = |i: u32| match self.hung_since(i) {
+            Some(t0) => t - t0 < stale - 1e-9,
+            None => !self.stopped[i as usize],
+        };
+        self.alive.iter().copied().filter(|&i| keep(i)).collect()
+    }
+
+    /// How the fault reports measure: on simulated time in lockstep, whatever the pace.
+    pub(super) fn report_clock(&self) -> crate::summary::ReportClock {
+        let (stale_after_s, dt) = (self.mission.stale_after_s(), self.mission.dt());
+        crate::summary::ReportClock { simulated: self.cfg.lockstep, stale_after_s, dt }
+    }
+
+    /// The simulated time the schedule hung robot `i` at, while it is hung.
+    pub(super) fn hung_since(&self, i: u32) -> Option<f64> {
+        self.sup.as_ref()?.hung_since(i)
     }
 }
