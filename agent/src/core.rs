@@ -149,6 +149,8 @@ pub struct AgentCore {
     heard: Vec<f64>,
     /// Scratch: the sub-team's positions of the last command.
     q: Vec<Vec3>,
+    /// The near members' law commands by robot id, for giving way (a buffer kept across ticks).
+    wants: Vec<Vec3>,
     /// is_member[j]: j is in `members` (a pose is checked in O(1): a 1 000-robot team
     /// delivers a million poses per tick).
     is_member: Vec<bool>,
@@ -206,6 +208,7 @@ impl AgentCore {
                 separation: mission.separation().expect("a filter has bodies"),
                 gain_bound: 1.0 + mission.world.gain_spread,
                 dt: mission.dt(),
+                give_way: mission.world.unicycle.is_none(),
             })
         });
         // The filter grows its separation by the loop delay: measure it.
@@ -223,6 +226,7 @@ impl AgentCore {
             members: Vec::new(),
             heard: vec![f64::NEG_INFINITY; n],
             q: Vec::with_capacity(n),
+            wants: Vec::new(),
             is_member: vec![false; n],
             join_waiting: false,
             formation: None,
@@ -573,7 +577,20 @@ impl AgentCore {
         let s = f.snapshot(&q, &target);
         let ks = ctl.needs_krick_sums().then(|| KrickSums::new(f, &s, &q));
         let vel = ctl.command(&s, ks.as_ref(), me, q[me]);
-        let vel = self.guard(tick, vel);
+        // Where the near mates want to go, from the same snapshot: the filter gives way to them
+        // (`mission::safety`, giving way; beyond its band, a few separations, nobody does).
+        let mut wants = std::mem::take(&mut self.wants);
+        wants.clear();
+        if let Some(reach) = self.safety.as_ref().and_then(|f| f.gives_way().then(|| f.give_way_reach())) {
+            wants.resize(self.table.len(), Vec3::zeros());
+            for (m, &j) in self.members.iter().enumerate() {
+                if m != me && (q[m] - q[me]).norm() < reach {
+                    wants[j as usize] = ctl.command(&s, ks.as_ref(), m, q[m]);
+                }
+            }
+        }
+        let vel = self.guard(tick, vel, &wants);
+        self.wants = wants;
         self.q = q;
         self.set_hold(Hold::None, out);
         self.send(epoch, tick, vel, out);
@@ -589,7 +606,7 @@ impl AgentCore {
     /// age and our loop delay (the longest of the last measured), in the world's ticks — at the
     /// world's speed bound (`Mission::max_speed`; without one, at the speeds they last
     /// commanded, an estimate).
-    fn guard(&mut self, tick: u64, nominal: Vec3) -> Vec3 {
+    fn guard(&mut self, tick: u64, nominal: Vec3, wants: &[Vec3]) -> Vec3 {
         let Some(filter) = self.safety.as_mut() else { return nominal };
         let Some(own) = self.own.as_ref() else { return nominal };
         let m = &*self.mission;
@@ -644,13 +661,20 @@ impl AgentCore {
             // commands still on their way: within `ahead` ticks of travel of the sensed one.
             let age = (e.tick.map_or(0, |k| tick.saturating_sub(k)) + e.ahead as u64) as f64 * dt;
             Some(if is_member[j] {
-                Neighbour { pos: e.pos, grow: speed * (age + lag) + own_speed * lag, cooperative: true, speed }
+                Neighbour {
+                    pos: e.pos,
+                    grow: speed * (age + lag) + own_speed * lag,
+                    cooperative: true,
+                    speed,
+                    wants: wants.get(j).copied().unwrap_or_else(Vec3::zeros),
+                }
             } else {
                 Neighbour {
                     pos: e.pos,
                     grow: speed * (stop_s + age + lag) + own_speed * lag,
                     cooperative: false,
                     speed,
+                    wants: Vec3::zeros(),
                 }
             })
         });

@@ -51,7 +51,13 @@ fn lined_up_robots_touch_without_the_filter_and_never_with_it() {
     let on = simulate(&m);
     assert!(on.success(), "{on:?}");
     assert_eq!(on.contacts, Some(0));
-    let gap = on.min_gap_m.unwrap();
+    let margin = m.safety.unwrap().margin_m;
+    assert!(on.min_gap_m.unwrap() >= margin - 1e-6, "{on:?}");
+    // The certificate alone (no giving way, which steps robots aside before they press against
+    // the margin): it keeps the margin and uses it — the filter, not luck, keeps them apart.
+    let plain = simulate(&with_safety(&m, |s| s.deadlock = Deadlock::None));
+    assert_eq!(plain.contacts, Some(0), "{plain:?}");
+    let gap = plain.min_gap_m.unwrap();
     assert!((0.0..0.05).contains(&gap), "the filter keeps the margin (0.02 m) and uses it: {gap}");
     // The same start with the bodies measured but not protected: the law runs them together.
     let off = with_safety(&m, |s| s.enabled = false);

@@ -148,11 +148,12 @@ fn mission(
         world.delay_ms = 200.0;
         world.jitter_ms = 50.0;
         world.dropout = 0.5;
-        // Under delay only a speed bound bounds what the positions an agent has can be off
-        // by: a lab robot's 0.5 m/s (the TurtleBots have theirs).
-        if kind != Kind::Turtlebot {
-            world.speed_limit = Some(0.5);
-        }
+    }
+    // Under delay, and for a robot killed or hung (it drives on blind at the command it sent
+    // last, which its mates have not seen), only a speed bound bounds how far the positions an
+    // agent has can be off: a lab robot's 0.5 m/s (the TurtleBots have theirs).
+    if cond != Condition::Ideal && kind != Kind::Turtlebot {
+        world.speed_limit = Some(0.5);
     }
     let mut b = MissionBuilder::new(format!("safety-{n}"), dim, law)
         .shape(&ring(kind, n))

@@ -243,6 +243,9 @@ pub struct Neighbour {
     /// direction differs from ours by up to asin(grow/‖d‖), and so its half of the constraint
     /// by up to that share of its speed, for as long as a command acts.
     pub speed: f64,
+    /// Its law command as we compute it from our snapshot (zero if unknown, or if it is not a
+    /// team member): where it wants to go, for giving way.
+    pub wants: Vec3,
 }
 
 /// What one filtering did, for the agent's counters.
@@ -271,13 +274,18 @@ pub struct FilterConfig {
     pub gain_bound: f64,
     /// The control period (s).
     pub dt: f64,
+    /// Whether this team gives way to its mates (with the right-hand rule). Holonomic teams
+    /// do; unicycles do not: a sidestep of the look-ahead point is a sharp turn of the body,
+    /// and measured on the packed starts (EXPERIMENTS.md §9) giving way cost six-TurtleBot
+    /// teams 8 % of their arrivals for a gain only at N = 12.
+    pub give_way: bool,
 }
 
 /// The deadlock detector's timing: held back for `DETECT_S`, far from the goal (nominal speed
 /// above `FAR_MPS`), the robot turns right for `RESOLVE_S`, its nominal turned by `TURN_RAD`.
 const DETECT_S: f64 = 0.5;
 const RESOLVE_S: f64 = 1.5;
-const FAR_MPS: f64 = 0.005;
+const FAR_MPS: f64 = 0.2;
 const TURN_RAD: f64 = std::f64::consts::FRAC_PI_2;
 /// "Little progress": the filtered command moves the robot along its nominal less than this
 /// share of the nominal's own progress.
@@ -303,6 +311,18 @@ impl Filter {
 
     pub fn config(&self) -> &FilterConfig {
         &self.cfg
+    }
+
+    /// Whether this filter gives way to team mates (with the right-hand rule: `deadlock`'s
+    /// default), so that it wants their law commands (`Neighbour::wants`).
+    pub fn gives_way(&self) -> bool {
+        self.cfg.give_way && self.cfg.safety.deadlock == Deadlock::RightHand
+    }
+
+    /// How far (between controlled points, in the scaled metric) a mate may be for us to give
+    /// way to it, grown views aside: the agent computes the law's commands of those only.
+    pub fn give_way_reach(&self) -> f64 {
+        (2.0 + GIVE_WAY_BAND) * self.cfg.separation
     }
 
     /// The half-plane that keeps `me` clear of `n` (a of the module's doc, pointing from n to
@@ -351,23 +371,26 @@ impl Filter {
         let mut cs = std::mem::take(&mut self.cs);
         cs.clear();
         let mut min_barrier = f64::INFINITY;
-        let wanted = if self.resolving > 0 {
+        let mut wanted = if self.resolving > 0 {
             self.resolving -= 1;
             turn_right(nominal)
         } else {
             nominal
         };
-        // With every b ≥ 0 the optimum is within ‖û‖ of û (u = 0 is feasible), so a
-        // half-plane with b ≥ 2‖û‖‖a‖ cannot bind: left out, the QP stays a few constraints.
-        let reach = 2.0 * wanted.norm();
+        let give_way = self.gives_way();
         for n in neighbours {
+            if give_way {
+                wanted += self.give_way(me, &n);
+            }
             let Some((mut c, g)) = self.half_plane(me, &n, hold_s) else { continue };
             min_barrier = min_barrier.min(g);
             c.b = c.b.max(0.0);
-            if c.b < reach * c.a.norm() {
-                cs.push(c);
-            }
+            cs.push(c);
         }
+        // With every b ≥ 0 the optimum is within ‖û‖ of û (u = 0 is feasible), so a
+        // half-plane with b ≥ 2‖û‖‖a‖ cannot bind: left out, the QP stays a few constraints.
+        let reach = 2.0 * wanted.norm();
+        cs.retain(|c| c.b < reach * c.a.norm());
         // Always feasible (u = 0); `None` only from rounding at a degenerate vertex.
         let u = project(self.cfg.dim, wanted, &cs).unwrap_or_else(Vec3::zeros);
         self.cs = cs;
@@ -385,6 +408,46 @@ impl Filter {
         Filtered { u, active, resolving, inside: min_barrier < 0.0, min_barrier }
     }
 }
+
+impl Filter {
+    /// Giving way: a sidestep out of the path of a near team mate whose law command pushes into
+    /// us. In a packed team the robots that have arrived form a wall (a ring whose neighbours
+    /// are barely a separation apart) that a robot still on its way cannot pass, and turning
+    /// that robot (the right-hand rule) only slides it along the wall; the wall has to open.
+    /// We step sideways off its line of travel, on the side we are already on (to its right
+    /// when dead ahead, as the right-hand rule turns), as fast as it pushes into us, in full
+    /// at the separation and fading out a separation further. (A sidestep is sudden: a robot
+    /// killed or hung in one drives on blind at a command its mates have not seen, and only a
+    /// speed bound, `Mission::max_speed`, bounds where it may be.) The law pulls us back once it
+    /// has passed. Every robot computes its mates' commands from the same snapshot, so in
+    /// lockstep a pair agrees on who pushes whom; the sidestep goes through the filter like
+    /// any command, so it can never bring us into contact.
+    fn give_way(&self, me: Vec3, n: &Neighbour) -> Vec3 {
+        let w = n.wants;
+        let speed = w.norm();
+        if !n.cooperative || speed <= FAR_MPS {
+            return Vec3::zeros();
+        }
+        let d = me - n.pos;
+        let dist = self.cfg.safety.scaled(d).norm();
+        if dist <= 0.0 {
+            return Vec3::zeros();
+        }
+        let push = w.dot(&d) / d.norm();
+        let sep = self.cfg.separation;
+        let near = (1.0 - (dist - sep - n.grow) / (GIVE_WAY_BAND * sep)).clamp(0.0, 1.0);
+        if push <= 0.0 || near <= 0.0 {
+            return Vec3::zeros();
+        }
+        let along = w / speed;
+        let side = d - along * d.dot(&along);
+        let side = if side.norm() > 1e-6 * dist { side.normalize() } else { turn_right(along) };
+        side * (push * near)
+    }
+}
+
+/// Giving way starts this many separations beyond the separation.
+const GIVE_WAY_BAND: f64 = 1.0;
 
 /// The right-hand rule: `u` turned clockwise about z.
 fn turn_right(u: Vec3) -> Vec3 {

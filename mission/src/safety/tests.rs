@@ -100,7 +100,7 @@ fn safety() -> Safety {
 }
 
 fn config(safety: Safety, dim: Dim) -> FilterConfig {
-    FilterConfig { dim, safety, separation: safety.separation(None), gain_bound: 1.0, dt: 0.01 }
+    FilterConfig { dim, safety, separation: safety.separation(None), gain_bound: 1.0, dt: 0.01, give_way: true }
 }
 
 /// Two robots driven straight at each other's places (a swap), each filtering with the other
@@ -117,7 +117,7 @@ fn swap(deadlock: Deadlock, offset: f64, limit: f64, steps: usize) -> (f64, [Vec
         let mut u = [Vec3::zeros(); 2];
         for i in 0..2 {
             let nominal = (goal[i] - p[i]) * 2.0;
-            let n = Neighbour { pos: p[1 - i], grow: 0.0, cooperative: true, speed: 0.0 };
+            let n = Neighbour { pos: p[1 - i], grow: 0.0, cooperative: true, speed: 0.0, wants: Vec3::zeros() };
             u[i] = f[i].command(p[i], nominal, 0.01, [n]).u;
             if u[i].norm() > limit {
                 u[i] *= limit / u[i].norm();
@@ -158,7 +158,7 @@ fn an_obstacle_takes_the_whole_constraint_and_the_ellipsoid_keeps_its_height() {
     // above it as beside it.
     let s = Safety { z_scale: 2.0, ..safety() };
     let mut f = Filter::new(config(s, Dim::D3));
-    let obstacle = Neighbour { pos: Vec3::zeros(), grow: 0.0, cooperative: false, speed: 0.0 };
+    let obstacle = Neighbour { pos: Vec3::zeros(), grow: 0.0, cooperative: false, speed: 0.0, wants: Vec3::zeros() };
     let mut p = v(0.0, 0.0, 3.0);
     for _ in 0..2000 {
         let u = f.command(p, v(0.0, 0.0, -5.0), 0.01, [obstacle]).u;
@@ -174,13 +174,72 @@ fn a_far_neighbour_and_an_unreached_one_change_nothing() {
     let s = Safety { range_m: Some(1.0), ..safety() };
     let mut f = Filter::new(config(s, Dim::D2));
     let nominal = v(0.3, 0.1, 0.0);
-    let far = Neighbour { pos: v(5.0, 0.0, 0.0), grow: 0.0, cooperative: true, speed: 0.0 };
+    let far = Neighbour { pos: v(5.0, 0.0, 0.0), grow: 0.0, cooperative: true, speed: 0.0, wants: Vec3::zeros() };
     let r = f.command(Vec3::zeros(), nominal, 0.01, [far]);
     assert_eq!(r.u, nominal);
     assert!(!r.active);
     // Within range but behind us: the half-plane does not bind, the command is the law's.
-    let behind = Neighbour { pos: v(-0.6, 0.0, 0.0), grow: 0.0, cooperative: true, speed: 0.0 };
+    let behind = Neighbour { pos: v(-0.6, 0.0, 0.0), grow: 0.0, cooperative: true, speed: 0.0, wants: Vec3::zeros() };
     let r = f.command(Vec3::zeros(), nominal, 0.01, [behind]);
     assert_eq!(r.u, nominal);
     assert!(r.min_barrier > 0.0 && r.min_barrier < 1.0);
+}
+
+/// A ring of robots that have arrived, neighbours 1.25 separations apart (the safety
+/// experiment's target), and one robot caught inside whose goal is outside, all stepped at the control period at 1 m/s at
+/// most. Each robot's law is k(goal − p); with `share`, every robot knows its neighbours' law
+/// commands (`Neighbour::wants`, as the agents compute them from their snapshot). Returns the
+/// smallest gap over the run, the traveller's distance to its goal at the end and the ring's
+/// largest distance to its places.
+fn wall(share: bool, steps: usize) -> (f64, f64, f64) {
+    let s = Safety::with_radius(0.2);
+    let sep = s.separation(None);
+    let pi = std::f64::consts::PI;
+    let radius = 1.25 * sep / (2.0 * (pi / 9.0).sin());
+    let mut goal: Vec<Vec3> = (0..9)
+        .map(|k| v(radius * (2.0 * pi * k as f64 / 9.0).cos(), radius * (2.0 * pi * k as f64 / 9.0).sin(), 0.0))
+        .collect();
+    goal.push(v(radius + 1.0, 0.3, 0.0));
+    let mut p = goal.clone();
+    p[9] = v(0.0, 0.05, 0.0);
+    let mut f: Vec<Filter> = (0..10).map(|_| Filter::new(config(s, Dim::D2))).collect();
+    let mut min_gap = f64::INFINITY;
+    for _ in 0..steps {
+        let nominal: Vec<Vec3> = (0..10).map(|i| (goal[i] - p[i]) * 2.0).collect();
+        let mut u = vec![Vec3::zeros(); 10];
+        for i in 0..10 {
+            let near = (0..10).filter(|&j| j != i).map(|j| Neighbour {
+                pos: p[j],
+                grow: 0.0,
+                cooperative: true,
+                speed: 0.0,
+                wants: if share { nominal[j] } else { Vec3::zeros() },
+            });
+            let c = f[i].command(p[i], nominal[i], 0.01, near).u;
+            u[i] = if c.norm() > 1.0 { c / c.norm() } else { c };
+        }
+        for i in 0..10 {
+            p[i] += u[i] * 0.01;
+        }
+        for i in 0..10 {
+            for j in i + 1..10 {
+                min_gap = min_gap.min(s.gap(p[i], p[j]));
+            }
+        }
+    }
+    let wall_off = (0..9).map(|i| (p[i] - goal[i]).norm()).fold(0.0, f64::max);
+    (min_gap, (p[9] - goal[9]).norm(), wall_off)
+}
+
+#[test]
+fn a_ring_of_arrived_robots_gives_way_to_one_caught_inside() {
+    // Turning alone (the right-hand rule, nobody giving way) only slides the traveller along
+    // the ring: it never gets out.
+    let (gap, left, _) = wall(false, 3000);
+    assert!(gap >= 0.0, "gap {gap}");
+    assert!(left > 1.0, "through without giving way? {left} m left");
+    // The ring opens for it, closes behind it, and nobody touches.
+    let (gap, left, wall_off) = wall(true, 3000);
+    assert!(gap >= Safety::DEFAULT_MARGIN_M * 0.999, "gap {gap}");
+    assert!(left < 1e-3 && wall_off < 1e-3, "{left} m left to the traveller, the ring {wall_off} m off");
 }
