@@ -8,13 +8,16 @@
 //!   the simulator's in-process network alike;
 //! - [`predict`]: the positions the law is given, predicted over the loop's delay (issue 23);
 //! - [`ros2`]: [`ros2::RobotPort`], a ROS 2 robot's topics as the node's sensing and commands,
-//!   and the dead man's switch (issue 22).
+//!   and the dead man's switch (issue 22);
+//! - [`robot`]: [`robot::Robot`], the node and a ROS 2 robot's port as one machine, what the
+//!   `agent` binary's driver and the in-process team run (issue 33).
 //!
 //! The agent never sees another robot's position from the world.
 
 pub mod core;
 pub mod node;
 pub mod predict;
+pub mod robot;
 pub mod ros2;
 
 pub use crate::core::{AgentConfig, AgentCore, Input, Output};

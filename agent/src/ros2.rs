@@ -284,14 +284,16 @@ impl RobotPort {
     /// pose or for a vanished agent's robot), else the first boundary after our pose would go
     /// stale. No wake-up every tick: the agents of a team share the grid's boundaries, and a
     /// team of them all waking at once would compete for the cores with the poses arriving.
-    pub fn poll_timeout(&self) -> f64 {
+    /// Always `Some` (a robot always has a next boundary to be checked at), in the shape of
+    /// every machine's `poll_timeout`.
+    pub fn poll_timeout(&self) -> Option<f64> {
         let switching = !self.switch.is_empty() || self.live.iter().zip(&self.seen).any(|(l, s)| *s && !*l);
-        match self.last {
+        Some(match self.last {
             _ if switching => self.next_tick,
             None => self.next_tick,
             Some((_, _, _, false)) => self.next_tick,
             Some((at, ..)) => self.tick_time(self.tick_at(at + self.stale_after) + 1).max(self.next_tick),
-        }
+        })
     }
 
     /// The pose samples refused, by reason.
@@ -365,7 +367,7 @@ mod tests {
     fn senses_the_look_ahead_point_on_the_unix_grid_and_maps_the_command() {
         let m = mission(true);
         let mut p = port(&m, 0);
-        assert!((p.poll_timeout() - 0.05).abs() < 1e-9, "{}", p.poll_timeout());
+        assert!((p.poll_timeout().unwrap() - 0.05).abs() < 1e-9, "{}", p.poll_timeout().unwrap());
         // A pose is sensed the moment it arrives, as the tick it arrives in.
         p.handle_pose(0.01, &pose(1.0, 2.0, std::f64::consts::FRAC_PI_2));
         let Some(Body::Sensed { tick, pos, epoch, .. }) = p.poll_sensing() else { panic!("no sensing") };
@@ -388,7 +390,7 @@ mod tests {
         assert!(matches!(p.poll_sensing(), Some(Body::Sensed { tick: 10_001, .. })));
         p.handle_pose(0.07, &pose(1.5, 2.0, 0.0));
         assert!(p.poll_sensing().is_none());
-        p.handle_timeout(p.poll_timeout());
+        p.handle_timeout(p.poll_timeout().unwrap());
         let Some(Body::Sensed { tick: 10_002, pos, .. }) = p.poll_sensing() else { panic!("the waiting pose") };
         assert!((pos[0] - 1.6).abs() < 1e-12);
     }
@@ -417,15 +419,15 @@ mod tests {
         let m = mission(false);
         let mut p = port(&m, 0);
         // No pose yet: zeros at every tick.
-        assert!((p.poll_timeout() - 0.05).abs() < 1e-9);
+        assert!((p.poll_timeout().unwrap() - 0.05).abs() < 1e-9);
         p.handle_pose(0.06, &pose(1.0, 0.0, 0.0));
         assert!(p.poll_sensing().is_some());
         // A fresh pose given: nothing to do until the first tick after it goes stale (0.31).
         p.handle_timeout(0.05);
-        assert!((p.poll_timeout() - 0.35).abs() < 1e-9, "{}", p.poll_timeout());
+        assert!((p.poll_timeout().unwrap() - 0.35).abs() < 1e-9, "{}", p.poll_timeout().unwrap());
         // A second pose in the same tick waits for the next boundary.
         p.handle_pose(0.07, &pose(1.1, 0.0, 0.0));
-        assert!((p.poll_timeout() - 0.15).abs() < 1e-9, "{}", p.poll_timeout());
+        assert!((p.poll_timeout().unwrap() - 0.15).abs() < 1e-9, "{}", p.poll_timeout().unwrap());
     }
 
     #[test]

@@ -19,6 +19,8 @@ use mission::unicycle::Unicycle;
 use mission::wire::Body;
 use mission::Mission;
 
+use crate::node::{Input, Transmit, WorldNode};
+
 /// A pose sample to publish on `key`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PoseSample {
@@ -38,6 +40,16 @@ pub enum FleetInput {
     Observed(u32, Vec3, f64),
 }
 
+/// Where one of the world node's transmits goes, at the fleet's edge.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Outgoing {
+    /// Not the fleet's: on the team's keys, as the node gave it.
+    Team,
+    /// A robot's sensing: a ROS 2 robot is sensed on its pose topic only, as this sample (none
+    /// for a recorder, whose robots publish their own).
+    Robot(Option<PoseSample>),
+}
+
 /// The fleet's side of the world's process.
 pub struct Fleet {
     /// A recorder of real robots (`sim-world --real-robots`) rather than a simulated fleet.
@@ -50,6 +62,8 @@ pub struct Fleet {
     sensed: Vec<Option<(u64, u64)>>,
     seqs: Vec<Sequence>,
     dropped: BTreeMap<&'static str, u64>,
+    /// The refusals already given to the world node's counters.
+    given: BTreeMap<&'static str, u64>,
 }
 
 impl Fleet {
@@ -67,6 +81,7 @@ impl Fleet {
             unicycle: mission.world.unicycle,
             robots,
             dropped: BTreeMap::new(),
+            given: BTreeMap::new(),
         })
     }
 
@@ -170,6 +185,38 @@ impl Fleet {
             _ => linear,
         };
         Some((Topic::Cmd(id), Body::Command { id, epoch, tick, vel: [u.x, u.y, u.z] }))
+    }
+
+    /// The world node's transmit `t` at the fleet's edge (issue 33: the decision the world's
+    /// driver used to make): a robot's sensing becomes its pose sample at the heading the
+    /// node's world holds, stamped `unix_ns`; anything else stays on the team's keys.
+    pub fn outgoing(&mut self, node: &WorldNode, t: &Transmit, unix_ns: i64) -> Outgoing {
+        let Topic::Sense(i) = t.topic else { return Outgoing::Team };
+        let heading = node.world().headings().get(i as usize).copied();
+        Outgoing::Robot(self.pose(&t.body, heading, unix_ns))
+    }
+
+    /// A sample on `key` arrived at `now`: if it is the fleet's (returns whether), the node is
+    /// given what it means (a command, or a recorder's observation), and the fleet's refusals
+    /// since the last sample are counted with the node's own.
+    pub fn arrival(&mut self, node: &mut WorldNode, key: &str, payload: &[u8], now: f64) -> bool {
+        if !self.hears(key) {
+            return false;
+        }
+        let world = node.world();
+        match self.handle(key, payload, |i| world.headings().get(i as usize).copied()) {
+            Some(FleetInput::Command(topic, body)) => node.handle(now, Input::Typed { topic, body }),
+            Some(FleetInput::Observed(i, p, heading)) => node.observe(now, i, p, heading),
+            None => {}
+        }
+        for (&reason, &n) in &self.dropped {
+            let given = self.given.entry(reason).or_default();
+            if n > *given {
+                node.handle(now, Input::Dropped { reason, n: n - *given });
+                *given = n;
+            }
+        }
+        true
     }
 
     /// The velocity samples refused, by reason.

@@ -15,6 +15,7 @@
 //!
 //! Only the world holds true positions; a robot's controller sees them only through sensing.
 
+pub mod batch;
 pub mod contact;
 pub mod faults;
 pub mod fleet;

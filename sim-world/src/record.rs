@@ -26,6 +26,8 @@ pub const OBJECT: &str = "object.csv";
 pub const OBJECT_METRICS: &str = "object_metrics.csv";
 pub const EVENTS: &str = "events.jsonl";
 pub const SUMMARY: &str = "summary.json";
+/// A world process's checkpoint ([`crate::rundir`]).
+pub const CHECKPOINT: &str = "checkpoint.json";
 
 /// What a mission's robot records hold: its dimension, the unicycles' headings (`theta` in
 /// `trajectory.csv`, so that the bodies' contact can be measured from the records alone) and,

@@ -44,6 +44,36 @@ pub struct RunDir {
 }
 
 impl RunDir {
+    /// The run-directory rule of the world process (`sim-world`'s `MISSION`, `--out`,
+    /// `--resume`, `--fresh`):
+    /// - a mission and `--out DIR` without `--resume`, or with `--fresh`, or where DIR holds no
+    ///   checkpoint yet: a fresh run there (earlier records replaced);
+    /// - a mission and `--resume DIR` with `--out DIR`: continue DIR's run, which must be of
+    ///   that same mission file;
+    /// - `--resume DIR` alone: continue DIR's run of the mission recorded there;
+    /// - anything else is bad input, said in words.
+    pub fn open(
+        mission: Option<&Path>,
+        out: Option<&Path>,
+        resume: Option<&Path>,
+        fresh: bool,
+    ) -> Result<RunDir, RunDirError> {
+        match (mission, out, resume) {
+            (Some(_), out, Some(dir)) if out != Some(dir) => {
+                Err(bad("--resume DIR with a mission file needs --out DIR, the same DIR".into()))
+            }
+            (Some(file), Some(out), resume) if resume.is_none() || fresh || !RunDir::has_checkpoint(out) => {
+                RunDir::create(file, out)
+            }
+            (Some(file), Some(out), Some(_)) => {
+                RunDir::check_same_mission(file, out)?;
+                RunDir::resume(out)
+            }
+            (None, _, Some(dir)) => RunDir::resume(dir),
+            _ => Err(bad("give a mission file and --out DIR, or --resume DIR".into())),
+        }
+    }
+
     /// A fresh run of the mission in `file`, recorded into `out` (created; earlier records,
     /// checkpoint and summary there are replaced).
     pub fn create(file: &Path, out: &Path) -> Result<RunDir, RunDirError> {
@@ -51,9 +81,9 @@ impl RunDir {
         let io = |what| move |source| RunDirError::Io { what, dir: out.to_path_buf(), source };
         let text = std::fs::read_to_string(file).map_err(io("reading the mission"))?;
         std::fs::create_dir_all(out).map_err(io("creating the directory"))?;
-        std::fs::write(out.join("mission.toml"), &text).map_err(io("copying the mission"))?;
-        let _ = std::fs::remove_file(out.join("checkpoint.json"));
-        let _ = std::fs::remove_file(out.join("summary.json"));
+        std::fs::write(out.join(record::MISSION), &text).map_err(io("copying the mission"))?;
+        let _ = std::fs::remove_file(out.join(record::CHECKPOINT));
+        let _ = std::fs::remove_file(out.join(record::SUMMARY));
         let records = Records::create(out, Format::of(&mission), mission.object.is_some(), true)
             .map_err(io("creating the records"))?;
         Ok(RunDir { mission, text, dir: out.to_path_buf(), records, checkpoint: None, history: Vec::new() })
@@ -64,7 +94,7 @@ impl RunDir {
     /// place of the mission the user gave.
     pub fn check_same_mission(file: &Path, dir: &Path) -> Result<(), RunDirError> {
         let given = std::fs::read_to_string(file).map_err(|e| bad(format!("{}: {e}", file.display())))?;
-        let recorded_path = dir.join("mission.toml");
+        let recorded_path = dir.join(record::MISSION);
         let recorded = std::fs::read_to_string(&recorded_path).unwrap_or_default();
         if given == recorded {
             return Ok(());
@@ -84,18 +114,18 @@ impl RunDir {
 
     /// Whether `dir` holds a checkpoint to resume from.
     pub fn has_checkpoint(dir: &Path) -> bool {
-        dir.join("checkpoint.json").exists()
+        dir.join(record::CHECKPOINT).exists()
     }
 
     /// Continues the run recorded in `dir` from its last checkpoint. The checkpoint is checked
     /// against the mission first; only then are the records cut back to it (rows after it
     /// describe a state the crash lost, and a torn last line is cut too).
     pub fn resume(dir: &Path) -> Result<RunDir, RunDirError> {
-        let mission_path = dir.join("mission.toml");
+        let mission_path = dir.join(record::MISSION);
         let text = std::fs::read_to_string(&mission_path)
             .map_err(|e| bad(format!("--resume {}: cannot read {}: {e}", dir.display(), mission_path.display())))?;
         let mission = Mission::parse(&mission_path.display().to_string(), &text).map_err(|e| bad(e.to_string()))?;
-        let ck_path = dir.join("checkpoint.json");
+        let ck_path = dir.join(record::CHECKPOINT);
         let ck: Checkpoint = std::fs::read_to_string(&ck_path)
             .map_err(|e| bad(format!("--resume {}: cannot read {}: {e}", dir.display(), ck_path.display())))
             .and_then(|t| serde_json::from_str(&t).map_err(|e| bad(format!("{}: {e}", ck_path.display()))))?;
@@ -104,21 +134,22 @@ impl RunDir {
         let l = ck.lengths;
         // Every length is checked before any file is cut: a checkpoint that does not fit the
         // records (another run's, or a damaged one) must not destroy them.
-        let mut cuts = vec![("trajectory.csv", l.trajectory_bytes), ("metrics.csv", l.metrics_bytes)];
+        let mut cuts = vec![(record::TRAJECTORY, l.trajectory_bytes), (record::METRICS, l.metrics_bytes)];
         if let Some((pb, mb)) = l.object_bytes {
-            cuts.extend([("object.csv", pb), ("object_metrics.csv", mb)]);
+            cuts.extend([(record::OBJECT, pb), (record::OBJECT_METRICS, mb)]);
         }
         for (name, len) in &cuts {
             record::check_cut(&dir.join(name), *len)
                 .map_err(|e| bad(format!("{}: does not fit {name}: {e}", ck_path.display())))?;
         }
-        record::truncate(&dir.join("trajectory.csv"), l.trajectory_bytes).map_err(io("cutting trajectory.csv"))?;
-        record::truncate(&dir.join("metrics.csv"), l.metrics_bytes).map_err(io("cutting metrics.csv"))?;
-        if let Some((pb, mb)) = l.object_bytes {
-            record::truncate(&dir.join("object.csv"), pb).map_err(io("cutting object.csv"))?;
-            record::truncate(&dir.join("object_metrics.csv"), mb).map_err(io("cutting object_metrics.csv"))?;
+        for (name, len) in &cuts {
+            record::truncate(&dir.join(name), *len).map_err(|source| RunDirError::Io {
+                what: "cutting the records back to the checkpoint",
+                dir: dir.join(name),
+                source,
+            })?;
         }
-        let torn = record::cut_torn_line(&dir.join("events.jsonl")).unwrap_or(0);
+        let torn = record::cut_torn_line(&dir.join(record::EVENTS)).unwrap_or(0);
         if torn > 0 {
             tracing::warn!(bytes = torn, "cut a torn last line off events.jsonl");
         }
@@ -139,6 +170,70 @@ impl RunDir {
     /// is written by rename, so it never points past what is on disk.
     pub fn checkpoint(&mut self, ck: &mut Checkpoint) -> std::io::Result<()> {
         ck.lengths = self.records.sync_lengths()?;
-        record::write_json_atomic(&self.dir.join("checkpoint.json"), ck)
+        record::write_json_atomic(&self.dir.join(record::CHECKPOINT), ck)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("deformo-rundir-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    fn missions(file: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../missions").join(file)
+    }
+
+    fn bad_input(r: Result<RunDir, RunDirError>) -> String {
+        match r {
+            Err(RunDirError::Bad(BadInput(m))) => m,
+            Err(e) => panic!("not bad input: {e}"),
+            Ok(_) => panic!("opened"),
+        }
+    }
+
+    /// Every branch of the rule: fresh, resumed (of the same mission only), refused.
+    #[test]
+    fn a_run_directory_is_fresh_resumed_or_refused_by_one_rule() {
+        let hexagon = missions("hexagon.toml");
+        let square = missions("square-two-targets.toml");
+        let out = temp("rule");
+        // Nothing to open.
+        assert!(bad_input(RunDir::open(None, Some(&out), None, false)).contains("give a mission file"));
+        // --resume of another directory than --out.
+        let other = temp("other");
+        assert!(bad_input(RunDir::open(Some(&hexagon), Some(&out), Some(&other), false)).contains("the same DIR"));
+        // --resume of a directory with no run in it.
+        assert!(bad_input(RunDir::open(None, None, Some(&out), false)).contains("cannot read"));
+        // --resume with the mission, but no checkpoint yet: a fresh run.
+        let d = RunDir::open(Some(&hexagon), Some(&out), Some(&out), false).unwrap();
+        assert!(d.checkpoint.is_none());
+        assert_eq!(
+            std::fs::read_to_string(out.join(record::MISSION)).unwrap(),
+            std::fs::read_to_string(&hexagon).unwrap()
+        );
+        drop(d);
+        // A checkpoint there (a damaged one: the rule, not the checkpoint, is under test): now
+        // --resume continues from it, with or without the mission file, and reads it …
+        std::fs::write(out.join(record::CHECKPOINT), "{").unwrap();
+        assert!(RunDir::has_checkpoint(&out));
+        for file in [Some(hexagon.as_path()), None] {
+            let e = bad_input(RunDir::open(file, file.map(|_| out.as_path()), Some(&out), false));
+            assert!(e.starts_with(&out.join(record::CHECKPOINT).display().to_string()), "{e}");
+        }
+        // … but not as a run of another mission file, which is named.
+        let e = bad_input(RunDir::open(Some(&square), Some(&out), Some(&out), false));
+        assert!(e.contains("holds a run of another mission") && e.contains("--fresh"), "{e}");
+        // --fresh replaces it; so does a run without --resume.
+        assert!(RunDir::open(Some(&square), Some(&out), Some(&out), true).unwrap().checkpoint.is_none());
+        assert!(!RunDir::has_checkpoint(&out));
+        std::fs::write(out.join(record::CHECKPOINT), "{").unwrap();
+        assert!(RunDir::open(Some(&hexagon), Some(&out), None, false).unwrap().checkpoint.is_none());
+        assert!(!RunDir::has_checkpoint(&out));
+        let _ = std::fs::remove_dir_all(&out);
     }
 }

@@ -49,9 +49,13 @@ pub struct Simulation {
 impl Simulation {
     /// The closed form for an ideal mission, the team of nodes otherwise (lockstep unless the
     /// links are perturbed). A safety filter is the agents' (`[safety]`): a mission with one on
-    /// runs the nodes. Fails on a fault schedule the simulator cannot run (a world crash).
+    /// runs the nodes, and so does a ROS 2 mission (`[robots] kind = "ros2"`), free-running
+    /// over the ROS 2 path as its robots run (issue 33). Fails on a fault schedule the
+    /// simulator cannot run (a world crash).
     pub fn new(mission: &Mission) -> Result<Simulation, TeamError> {
-        if mission.world.is_ideal() && mission.faults.is_empty() && mission.filter().is_none() {
+        if mission.robots.is_some() {
+            Simulation::team(mission, false)
+        } else if mission.world.is_ideal() && mission.faults.is_empty() && mission.filter().is_none() {
             Ok(Simulation::closed_form(mission))
         } else {
             Simulation::team(mission, mission.world.is_link_ideal())

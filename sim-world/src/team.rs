@@ -16,11 +16,20 @@
 //! `resume-world` builds a new one from that checkpoint (`WorldNode::resume`), with the events
 //! the old one had kept for the fault reports. The faults of an outage are applied on the
 //! virtual clock, (at_s − the crash's at_s) after the crash.
+//!
+//! ROS 2 robots (`[robots] kind = "ros2"`, issue 33) take the ROS 2 path, as the processes do:
+//! the world's sensing of a robot goes through the simulated fleet ([`Fleet`]) as a CDR pose
+//! sample with its rmw_zenoh attachment, to that robot's agent's port (`agent::robot::Robot`),
+//! whose velocity samples (its own robot's, and the dead man's switch's zeros for a robot whose
+//! agent has gone) go back through the fleet as the world's commands. The agents' ports watch
+//! the same liveliness tokens as the nodes.
 
 use std::cmp::{Ordering, Reverse};
 use std::collections::{BinaryHeap, VecDeque};
 
 use agent::node::AgentNode;
+use agent::robot::{self, Robot};
+use agent::ros2::RobotPort;
 use agent::AgentConfig;
 use mission::event::{EventRecord, Source};
 use mission::keys::{Keys, Topic};
@@ -32,6 +41,7 @@ use mission::{FaultAction, FaultSpec, Mission};
 use mission::node::{Input, Transmit};
 
 use crate::faults::{self, Due, Stamp};
+use crate::fleet::{Fleet, Outgoing};
 use crate::node::{Checkpoint, Output, WorldConfig, WorldError, WorldNode};
 use crate::object::ElasticObject;
 
@@ -83,9 +93,16 @@ impl Ord for Timer {
 enum Slot {
     /// Killed (or never started).
     Dead,
-    Running(Box<AgentNode>),
+    Running(Box<Robot>),
     /// SIGSTOPped: what is sent to it waits in its inbox.
-    Stopped(Box<AgentNode>, Vec<(Topic, Body)>),
+    Stopped(Box<Robot>, Vec<Inbound>),
+}
+
+/// What waits for a stopped agent.
+enum Inbound {
+    Typed(Topic, Body),
+    /// A sample of its robot's pose topic.
+    Pose(Vec<u8>),
 }
 
 /// A message in flight on the in-process network.
@@ -94,6 +111,10 @@ enum Msg {
     ToAgent(u32, Topic, Body),
     /// A pose for every agent but its sender.
     Broadcast(u32, Body),
+    /// A sample of robot i's ROS 2 pose topic (CDR), for its agent.
+    RosPose(u32, Vec<u8>),
+    /// A sample of robot i's ROS 2 velocity topic (CDR), for the fleet.
+    RosCmd(u32, Vec<u8>),
 }
 
 /// The world and its agents on one virtual clock.
@@ -103,6 +124,8 @@ pub struct Team {
     shared: std::sync::Arc<Mission>,
     keys: Keys,
     world: WorldNode,
+    /// ROS 2 robots: the simulated fleet at the world's edge.
+    fleet: Option<Fleet>,
     agents: Vec<Slot>,
     /// How many times each robot's agent was started (its sessions' "zid"s).
     generation: Vec<u32>,
@@ -167,6 +190,7 @@ impl Team {
         let mut team = Team {
             keys: Keys::new(&mission.name),
             world: WorldNode::new(mission.clone(), cfg.clone(), 0.0)?,
+            fleet: Fleet::new(mission, "sim-world", false),
             agents: (0..n).map(|_| Slot::Dead).collect(),
             generation: vec![0; n],
             cfg: AgentConfig::for_mission(mission),
@@ -229,6 +253,11 @@ impl Team {
 
     /// Robot `i`'s agent, if its process is running or stopped.
     pub fn agent(&self, i: u32) -> Option<&AgentNode> {
+        self.robot(i).map(Robot::node)
+    }
+
+    /// Robot `i`'s agent with its ROS 2 port, if its process is running or stopped.
+    pub fn robot(&self, i: u32) -> Option<&Robot> {
         match &self.agents[i as usize] {
             Slot::Running(a) | Slot::Stopped(a, _) => Some(a),
             Slot::Dead => None,
@@ -317,7 +346,7 @@ impl Team {
                     Node::Agent(i) => {
                         self.scheduled[i as usize] = f64::INFINITY;
                         if let Slot::Running(a) = &mut self.agents[i as usize] {
-                            a.handle_timeout(self.now);
+                            a.handle_timeout(self.now, 0);
                             self.after_agent(i);
                         }
                     }
@@ -357,8 +386,16 @@ impl Team {
                         self.world.handle(now, Input::Typed { topic, body });
                         self.after_world();
                     }
-                    Msg::ToAgent(i, topic, body) => self.deliver(i, topic, body),
+                    Msg::ToAgent(i, topic, body) => self.deliver(i, Inbound::Typed(topic, body)),
                     Msg::Broadcast(from, body) => poses.push((Topic::Pose(from), body)),
+                    Msg::RosPose(i, payload) => self.deliver(i, Inbound::Pose(payload)),
+                    Msg::RosCmd(..) if self.down => {}
+                    Msg::RosCmd(j, payload) => {
+                        if let (Some(fleet), Some(robots)) = (self.fleet.as_mut(), self.mission.robots.as_ref()) {
+                            fleet.arrival(&mut self.world, &robots.cmd_key(j), &payload, now);
+                            self.after_world();
+                        }
+                    }
                 }
             }
             if !poses.is_empty() {
@@ -368,9 +405,12 @@ impl Team {
                             a.handle_typed(now, &poses);
                             self.after_agent(j);
                         }
-                        Slot::Stopped(_, inbox) => {
-                            inbox.extend(poses.iter().filter(|(t, _)| *t != Topic::Pose(j)).cloned());
-                        }
+                        Slot::Stopped(_, inbox) => inbox.extend(
+                            poses
+                                .iter()
+                                .filter(|(t, _)| *t != Topic::Pose(j))
+                                .map(|(t, b)| Inbound::Typed(*t, b.clone())),
+                        ),
                         Slot::Dead => {}
                     }
                 }
@@ -379,22 +419,29 @@ impl Team {
         }
     }
 
-    fn deliver(&mut self, i: u32, topic: Topic, body: Body) {
+    fn deliver(&mut self, i: u32, m: Inbound) {
         match &mut self.agents[i as usize] {
             Slot::Running(a) => {
-                a.handle(self.now, Input::Typed { topic, body });
+                match m {
+                    Inbound::Typed(topic, body) => a.handle(self.now, Input::Typed { topic, body }),
+                    Inbound::Pose(payload) => a.handle_pose(self.now, &payload),
+                }
                 self.after_agent(i);
             }
-            Slot::Stopped(_, inbox) => inbox.push((topic, body)),
+            Slot::Stopped(_, inbox) => inbox.push(m),
             Slot::Dead => {}
         }
     }
 
     /// Routes the world's transmits, collects its outputs, re-arms its timer.
     fn after_world(&mut self) {
-        while let Some(Transmit { topic, body }) = self.world.poll_transmit() {
-            if let Topic::Sense(i) = topic {
-                self.send(Msg::ToAgent(i, topic, body));
+        let unix_ns = UNIX_ORIGIN_MS as i64 * 1_000_000 + (self.now * 1e9) as i64;
+        while let Some(t) = self.world.poll_transmit() {
+            let Topic::Sense(i) = t.topic else { continue };
+            match self.fleet.as_mut().map(|f| f.outgoing(&self.world, &t, unix_ns)) {
+                None | Some(Outgoing::Team) => self.send(Msg::ToAgent(i, t.topic, t.body)),
+                Some(Outgoing::Robot(Some(p))) => self.send(Msg::RosPose(p.robot, p.payload)),
+                Some(Outgoing::Robot(None)) => {}
             }
         }
         while let Some(o) = self.world.poll_output() {
@@ -429,10 +476,11 @@ impl Team {
     fn after_agent(&mut self, i: u32) {
         let Slot::Running(a) = &mut self.agents[i as usize] else { return };
         let mut sent = Vec::new();
-        while let Some(Transmit { topic, body }) = a.poll_transmit() {
-            sent.push(match topic {
-                Topic::Pose(_) => Msg::Broadcast(i, body),
-                _ => Msg::ToWorld(topic, body),
+        while let Some(t) = a.poll_transmit() {
+            sent.push(match t {
+                robot::Transmit::Team(Transmit { topic: Topic::Pose(_), body }) => Msg::Broadcast(i, body),
+                robot::Transmit::Team(Transmit { topic, body }) => Msg::ToWorld(topic, body),
+                robot::Transmit::Ros(r) => Msg::RosCmd(r.robot, r.payload),
             });
         }
         let timeout = a.poll_timeout();
@@ -476,7 +524,16 @@ impl Team {
     /// Starts robot `i`'s agent: it sees every token alive (history), everyone sees its token.
     fn start_agent(&mut self, i: u32) {
         self.generation[i as usize] += 1;
-        let mut a = AgentNode::new(self.shared.clone(), i, self.cfg, self.now, UNIX_ORIGIN_MS);
+        let node = AgentNode::new(self.shared.clone(), i, self.cfg, self.now, UNIX_ORIGIN_MS);
+        let port = RobotPort::new(
+            &self.shared,
+            i,
+            self.cfg.stale_after,
+            &self.zid(i),
+            self.now,
+            UNIX_ORIGIN_MS as i64 * 1_000_000,
+        );
+        let mut a = Robot::new(node, port, 0);
         if !self.down {
             a.handle(self.now, Input::Liveliness { key: &self.keys.alive_world("sim-world"), up: true });
         }
@@ -625,11 +682,11 @@ impl Team {
             FaultAction::Cont(i) => {
                 if let Slot::Stopped(a, inbox) = std::mem::replace(&mut self.agents[i as usize], Slot::Dead) {
                     self.agents[i as usize] = Slot::Running(a);
-                    for (topic, body) in inbox {
-                        self.deliver(i, topic, body);
+                    for m in inbox {
+                        self.deliver(i, m);
                     }
                     if let Slot::Running(a) = &mut self.agents[i as usize] {
-                        a.handle_timeout(self.now);
+                        a.handle_timeout(self.now, 0);
                     }
                     self.after_agent(i);
                 }

@@ -504,3 +504,91 @@ fn unicycles_reach_the_hexagon_and_lockstep_steps_them_exactly_as_the_closed_for
         sim.world().headings().iter().zip(&short.start_headings).filter(|(a, b)| (*a - *b).abs() > 0.1).count();
     assert!(turned >= 3, "{:?}", sim.world().headings());
 }
+
+/// A shipped ROS 2 mission as it is (unicycles, `[robots] kind = "ros2"`, `[safety]`).
+fn ros2_mission(file: &str) -> Mission {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../missions").join(file);
+    let m = Mission::load(&path).unwrap();
+    assert!(m.robots.is_some(), "{file} is a ROS 2 mission");
+    m
+}
+
+/// Every record of a run: positions and headings, bit for bit.
+type Rows = Vec<(Vec<mission::law::Vec3>, Vec<f64>)>;
+
+/// Runs `team` to its end: every record and the summary.
+fn records(team: &mut Team) -> (Rows, sim_world::summary::Summary) {
+    let mut rows = Vec::new();
+    loop {
+        while let Some(o) = team.poll_output() {
+            match o {
+                Output::Record(r) => rows.push((r.q.clone(), r.headings.clone())),
+                Output::Done(s) => return (rows, *s),
+                _ => {}
+            }
+        }
+        team.step();
+    }
+}
+
+/// Issue 33: `mission simulate` of a ROS 2 mission runs the ROS 2 path in memory — each robot's
+/// odometry as CDR with its attachment from the simulated fleet to its agent's port, the
+/// agents' velocity samples back through the fleet — free-running, as the robots run, and the
+/// same run twice.
+#[test]
+fn the_turtlebots_take_the_ros2_path_in_memory_and_reach_the_hexagon_reproducibly() {
+    let m = ros2_mission("turtlebots.toml");
+    assert_eq!(Simulation::new(&m).unwrap().mode(), sim_world::summary::Mode::FreeRunning);
+    let mut team = Team::new(&m, false).unwrap();
+    for i in 0..m.n() as u32 {
+        assert!(team.robot(i).unwrap().port().is_some(), "robot {i}'s agent has no ROS 2 port");
+    }
+    let (rows, s) = records(&mut team);
+    assert!(s.converged && s.contacts == Some(0), "{s:?}");
+    // The world sensed the robots only through the fleet's pose samples, and took their
+    // commands only from their velocity samples: none was refused.
+    let refused = &s.messages.dropped_by_reason;
+    assert!(refused.keys().all(|r| !r.starts_with("ros2")), "{refused:?}");
+    let (again, s2) = records(&mut Team::new(&m, false).unwrap());
+    assert!(rows == again, "two runs of one mission differ");
+    assert_eq!(s.steps, s2.steps);
+}
+
+/// Issue 33: the dead man's switch, in memory and deterministic. A TurtleBot whose driver keeps
+/// its last command (no watchdog would stop it) loses its agent to a `kill -9` while moving:
+/// the lowest live agent publishes zeros on its velocity topic, and it stands still within a
+/// period until its agent is restarted, then moves again.
+#[test]
+fn a_killed_agents_robot_is_stopped_by_the_dead_mans_switch_in_memory() {
+    let mut m = ros2_mission("turtlebots.toml");
+    m.robots.as_mut().unwrap().keep_last_command = true;
+    assert_eq!(m.watchdog_s(), None, "the world itself would stop nothing");
+    m.faults = faults(&["kill:2@2s", "restart:2@6s"]);
+    m.world.duration_s = 12.0;
+    let mut team = Team::new(&m, false).unwrap();
+    let (mut traj, dt) = (Vec::new(), m.dt());
+    let mut zeros_before_restart = 0;
+    while !team.world().is_done() {
+        team.step();
+        while let Some(o) = team.poll_output() {
+            if let Output::Record(r) = o {
+                traj.push((r.sample.t, r.q[2]));
+            }
+        }
+        if team.now() < 6.0 {
+            zeros_before_restart = team.robot(0).unwrap().port().unwrap().zeros_switch;
+        }
+    }
+    let at = |t: f64| traj.iter().find(|(s, _)| *s >= t - 1e-9).map(|(_, p)| *p).unwrap();
+    assert!((at(2.0) - at(1.5)).norm() > 0.02, "robot 2 was not moving before the kill: the test proves nothing");
+    // From a period after the kill to the restart: still, to the bit.
+    let still =
+        traj.iter().filter(|(t, _)| *t >= 2.0 + 2.0 * dt && *t < 6.0).map(|(_, p)| (p - at(2.0 + 2.0 * dt)).norm());
+    assert_eq!(still.fold(0.0, f64::max), 0.0, "robot 2 drove on after its agent was killed");
+    // Agent 0, the lowest live one, spoke for it: a zero every period of the outage.
+    let periods = (4.0 / dt) as u64;
+    assert!(zeros_before_restart + 2 >= periods && zeros_before_restart <= periods + 2, "{zeros_before_restart} zeros");
+    assert!((at(11.0) - at(6.0)).norm() > 0.01, "robot 2 never moved again");
+    let after = team.robot(0).unwrap().port().unwrap().zeros_switch;
+    assert!(after <= zeros_before_restart + 2, "the switch went on speaking after the restart: {after}");
+}

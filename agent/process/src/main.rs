@@ -165,7 +165,7 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
                     // lost a twin) is another robot.
                     let zid = session.zid().to_string();
                     match &robot {
-                        Some(r) if lock(r).node.id() == id => lock(r).new_session(&zid),
+                        Some(r) if lock(r).id() == id => lock(r).new_session(&zid),
                         _ => {
                             let node = AgentNode::new(mission.clone(), id, cfg, now(), clock.1);
                             let port = RobotPort::new(&mission, id, cfg.stale_after, &zid, now(), clock.2);

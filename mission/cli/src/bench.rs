@@ -201,11 +201,9 @@ fn fault_bench(dir: &Path, file: &Path, args: &BenchArgs) -> anyhow::Result<()> 
     Ok(())
 }
 
-/// The typed `summary.json` of a run directory.
+/// The typed `summary.json` of a run directory (its one reader, `sim_world::records`).
 fn read_summary(dir: &Path) -> anyhow::Result<Summary> {
-    let path = dir.join("summary.json");
-    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+    Ok(sim_world::records::read_summary(&dir.join(sim_world::record::SUMMARY))?)
 }
 
 /// Runs the benchmark and prints its table.

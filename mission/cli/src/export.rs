@@ -353,7 +353,7 @@ fn log_message(at: u64, line: usize, e: &EventRecord) -> Value {
         "level": level,
         "name": name,
         "message": format!("{about}{} {detail}", e.event.kind()),
-        "file": "events.jsonl",
+        "file": record::EVENTS,
         "line": line,
     })
 }
@@ -714,7 +714,7 @@ mod schema {
                 ),
                 "message": string("The event's kind and its detail (JSON)"),
                 "name": string("Who observed it: world, agent or mission-run"),
-                "file": string("events.jsonl"),
+                "file": string(sim_world::record::EVENTS),
                 "line": integer("Its line in events.jsonl"),
             }),
         )

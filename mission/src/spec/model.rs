@@ -258,7 +258,7 @@ impl Mission {
         if self.robots.is_some() && lockstep {
             return Some(
                 "robots.kind: a ROS 2 fleet runs on its robots' clock and cannot be run in lockstep (drop --lockstep; \
-                 `mission simulate` gives the exact run)"
+                 `mission simulate` runs its ROS 2 path in memory, reproducibly)"
                     .into(),
             );
         }

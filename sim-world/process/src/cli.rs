@@ -78,19 +78,5 @@ pub fn open(args: &Args) -> anyhow::Result<RunDir> {
             BadInput(format!("--checkpoint-every-s {}: must be a positive number", args.checkpoint_every_s)).into()
         );
     }
-    match (&args.mission, &args.out, &args.resume) {
-        (Some(_), out, Some(dir)) if out.as_ref() != Some(dir) => {
-            Err(BadInput("--resume DIR with a mission file needs --out DIR, the same DIR".into()).into())
-        }
-        (Some(file), Some(out), resume) if resume.is_none() || args.fresh || !RunDir::has_checkpoint(out) => {
-            Ok(RunDir::create(file, out)?)
-        }
-        (Some(file), Some(out), Some(_)) => {
-            // Resuming with a mission given: only the run of that same mission file.
-            RunDir::check_same_mission(file, out)?;
-            Ok(RunDir::resume(out)?)
-        }
-        (_, _, Some(dir)) => Ok(RunDir::resume(dir)?),
-        _ => Err(BadInput("give a mission file and --out DIR, or --resume DIR".into()).into()),
-    }
+    Ok(RunDir::open(args.mission.as_deref(), args.out.as_deref(), args.resume.as_deref(), args.fresh)?)
 }

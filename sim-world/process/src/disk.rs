@@ -9,12 +9,8 @@
 //! checkpoint still counts exactly the rows before it, and the loop waits only if the disk
 //! falls [`QUEUE`] batches behind (back-pressure rather than lost records).
 //!
-//! The rows go over in batches ([`BATCH_ROWS`] rows or [`BATCH_AGE`], whichever comes first; an
-//! event or a checkpoint at once, with the rows before it): handing a row over every control
-//! tick woke the writer thread every tick, two context switches per tick for a few hundred
-//! bytes (issue 24). A world that stops ticking holds back at most the last batch's rows until
-//! its next event, checkpoint or its end; a checkpoint never counts them, so a world resumed
-//! from it has every row it counts.
+//! The rows go over in batches, an event or a checkpoint at once with the rows before it: the
+//! rule is [`sim_world::batch::Batch`]'s.
 
 use std::sync::mpsc::{sync_channel, SyncSender};
 use std::thread::JoinHandle;
@@ -22,6 +18,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use mission::event::EventRecord;
+use sim_world::batch::Batch;
 use sim_world::node::Checkpoint;
 use sim_world::record::Record;
 use sim_world::rundir::RunDir;
@@ -30,10 +27,6 @@ use sim_world::summary::Summary;
 /// How many batches may wait for the disk before the loop waits too (at least 40 s of rows at
 /// 100 Hz).
 pub const QUEUE: usize = 4096;
-/// Rows handed over together (0.1 s at 100 Hz).
-pub const BATCH_ROWS: usize = 10;
-/// The oldest row waiting is handed over, with the rest, at the next write after this.
-pub const BATCH_AGE: Duration = Duration::from_millis(100);
 /// A write slower than this is logged: the disk, not the network, is what is slow.
 const SLOW: Duration = Duration::from_secs(1);
 
@@ -47,8 +40,8 @@ pub enum Write {
 /// The writer thread and the way to it.
 pub struct Disk {
     tx: Option<SyncSender<Vec<Write>>>,
-    pending: Vec<Write>,
-    oldest: Option<Instant>,
+    batch: Batch<Write>,
+    clock: Instant,
     thread: Option<JoinHandle<anyhow::Result<RunDir>>>,
 }
 
@@ -85,28 +78,28 @@ impl Disk {
                 Ok(dir)
             })
             .context("starting the records thread")?;
-        Ok(Disk { tx: Some(tx), pending: Vec::with_capacity(BATCH_ROWS), oldest: None, thread: Some(thread) })
+        Ok(Disk { tx: Some(tx), batch: Batch::default(), clock: Instant::now(), thread: Some(thread) })
     }
 
     /// Queues `w` for the writer, in order; the batch goes over when it is due (see the
     /// module). If the writer has stopped, its error.
     pub fn write(&mut self, w: Write) -> anyhow::Result<()> {
-        let now = Instant::now();
         let urgent = !matches!(w, Write::Record(_));
-        self.pending.push(w);
-        let oldest = *self.oldest.get_or_insert(now);
-        if urgent || self.pending.len() >= BATCH_ROWS || now.duration_since(oldest) >= BATCH_AGE {
-            return self.hand_over();
+        match self.batch.push(w, urgent, self.clock.elapsed().as_secs_f64()) {
+            Some(batch) => self.send(batch),
+            None => Ok(()),
         }
-        Ok(())
     }
 
     fn hand_over(&mut self) -> anyhow::Result<()> {
-        self.oldest = None;
-        if self.pending.is_empty() {
+        let batch = self.batch.take();
+        self.send(batch)
+    }
+
+    fn send(&mut self, batch: Vec<Write>) -> anyhow::Result<()> {
+        if batch.is_empty() {
             return Ok(());
         }
-        let batch = std::mem::replace(&mut self.pending, Vec::with_capacity(BATCH_ROWS));
         let sent = self.tx.as_ref().map(|tx| tx.send(batch).is_ok()).unwrap_or(false);
         if sent {
             return Ok(());

@@ -70,7 +70,7 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     }
     .map_err(|e| BadInput(e.to_string()))?;
     if let Some(n) = args.expect_agents {
-        node.expect_agents(n.min(mission.n()));
+        node.expect_agents(n);
     }
     node.adopt_history(&dir.history);
     let mut lines = pipe::Lines::start().context("starting the stdout writer")?;

@@ -2,14 +2,11 @@
 //! and graph tokens of a `sim_world::fleet::Fleet`, and the bytes between it and the node. The
 //! fleet decides what a sample is; this only moves it.
 
-use std::collections::BTreeMap;
-
 use mission::exit::BadInput;
-use mission::keys::Topic;
 use mission::Mission;
 use mission_net::driver::{control_publisher, Arrival, Inbox, Lane};
-use sim_world::fleet::{Fleet, FleetInput};
-use sim_world::node::{Input, Transmit, WorldNode};
+use sim_world::fleet::{Fleet, Outgoing};
+use sim_world::node::{Transmit, WorldNode};
 use zenoh::pubsub::Publisher;
 use zenoh::qos::Priority;
 
@@ -19,8 +16,6 @@ pub struct FleetLink {
     pubs: Vec<Publisher<'static>>,
     /// Held for their liveliness; dropping them undeclares them.
     _declared: Vec<Box<dyn std::any::Any + Send>>,
-    /// The fleet's refusals already handed to the node.
-    dropped: BTreeMap<&'static str, u64>,
 }
 
 /// The ROS 2 missions' own refusals of the world's options (`Mission::runner_refusal`, as
@@ -51,42 +46,23 @@ impl FleetLink {
         for token in fleet.graph_tokens(&zid, mission.n() as u32) {
             declared.push(Box::new(session.liveliness().declare_token(token).await?));
         }
-        Ok(Some(FleetLink { fleet, pubs, _declared: declared, dropped: BTreeMap::new() }))
+        Ok(Some(FleetLink { fleet, pubs, _declared: declared }))
     }
 
-    /// Publishes `t` if it is the fleet's (a robot's sensing, as its pose sample); returns
-    /// whether it was.
+    /// Publishes `t` if it is the fleet's (`Fleet::outgoing`); returns whether it was.
     pub async fn publish(&mut self, node: &WorldNode, t: &Transmit) -> bool {
-        let Topic::Sense(i) = t.topic else { return false };
-        let heading = node.world().headings().get(i as usize).copied();
-        if let Some(p) = self.fleet.pose(&t.body, heading, mission_net::unix_ns()) {
-            if let Err(e) = self.pubs[i as usize].put(p.payload).attachment(p.attachment.to_vec()).await {
-                tracing::warn!(robot = i, error = %e, "publishing a pose failed");
+        let Outgoing::Robot(sample) = self.fleet.outgoing(node, t, mission_net::unix_ns()) else { return false };
+        if let Some(p) = sample {
+            if let Err(e) = self.pubs[p.robot as usize].put(p.payload).attachment(p.attachment.to_vec()).await {
+                tracing::warn!(robot = p.robot, error = %e, "publishing a pose failed");
             }
         }
         true
     }
 
-    /// Hands `a` to the node if it is the fleet's; returns whether it was.
+    /// Hands `a` to the node if it is the fleet's (`Fleet::arrival`); returns whether it was.
     pub fn arrival(&mut self, node: &mut WorldNode, a: &Arrival, now: f64) -> bool {
         let Arrival::Msg { key, bytes } = a else { return false };
-        if !self.fleet.hears(key) {
-            return false;
-        }
-        let world = node.world();
-        match self.fleet.handle(key, bytes, |i| world.headings().get(i as usize).copied()) {
-            Some(FleetInput::Command(topic, body)) => node.handle(now, Input::Typed { topic, body }),
-            Some(FleetInput::Observed(i, p, heading)) => node.observe(now, i, p, heading),
-            None => {}
-        }
-        // The fleet's refusals since the last arrival, counted with the node's own.
-        for (reason, n) in self.fleet.dropped_by_reason() {
-            let before = self.dropped.entry(reason).or_default();
-            if *n > *before {
-                node.handle(now, Input::Dropped { reason, n: n - *before });
-                *before = *n;
-            }
-        }
-        true
+        self.fleet.arrival(node, key, bytes, now)
     }
 }

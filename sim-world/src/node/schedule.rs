@@ -30,9 +30,10 @@ impl WorldNode {
 
     /// How many robots' tokens a waiting world waits for before it steps (an in-process team
     /// that resumes its world knows who is up; a process waits for those live at its
-    /// checkpoint, or `wait_agents_s`).
+    /// checkpoint, or `wait_agents_s`). More than the mission's robots is its robots: a world
+    /// told to wait for more would wait out `wait_agents_s` for agents that cannot exist.
     pub fn expect_agents(&mut self, n: usize) {
-        self.wait_for = n;
+        self.wait_for = n.min(self.mission.n());
     }
 
     /// Whether fault `index` of the schedule was reported applied.

@@ -141,6 +141,20 @@ fn lockstep_waits_for_every_members_command_and_resends_to_latecomers() {
     assert_eq!(w.k(), 1);
 }
 
+/// `sim-world --expect-agents 9` for a mission of three robots waits for the three, not for
+/// `wait_agents_s`.
+#[test]
+fn a_world_told_to_expect_more_agents_than_robots_starts_with_all_of_them() {
+    let keys = Keys::new("t");
+    let mut w = WorldNode::new(mission(""), WorldConfig { wait_agents_s: 30.0, ..cfg(false) }, 0.0).unwrap();
+    w.expect_agents(9);
+    for i in 0..3 {
+        assert!(!w.is_stepping(), "started with {i} agents of 3");
+        w.handle(0.0, Input::Liveliness { key: &keys.alive(i, "z"), up: true });
+    }
+    assert!(w.is_stepping());
+}
+
 /// An operator's retargets.
 mod retarget {
     use super::*;
