@@ -616,8 +616,9 @@ impl AgentCore {
             // world's sensing has said which of our commands it held (a loop): until then, a
             // robot that moved could not bound how far it is from where it thinks. It waits one
             // loop, still (a still robot is always safe while every gap is ≥ 0). A ROS 2 robot's
-            // port measures no loop yet (its pose says nothing of our commands): its loop delay
-            // is taken as nothing but the pose's age.
+            // port measures the loop from its odometry's stamps, which a robot may not give (a
+            // stamp of 0): it does not wait, and until measured its loop delay is taken as
+            // nothing but the pose's age.
             self.safety_stats.waiting += 1;
             return Vec3::zeros();
         }

@@ -122,6 +122,12 @@ impl AgentNode {
         self.counters
     }
 
+    /// Whether robot `id`'s agent is up: some session holds its liveliness token (the one
+    /// tracking of the team's tokens, which the ROS 2 port's dead man's switch reads too).
+    pub fn peer_live(&self, id: u32) -> bool {
+        self.tokens.is_live(id)
+    }
+
     /// Events waiting for the world.
     pub fn unsent_events(&self) -> usize {
         self.unsent.len()

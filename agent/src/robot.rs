@@ -9,8 +9,8 @@
 //! until [`Robot::poll_timeout`].
 //!
 //! What it decides:
-//! - a liveliness change goes to the node and to the port (the dead man's switch watches the
-//!   robots' tokens);
+//! - a liveliness change goes to the node, which keeps the team's one table of tokens, and what
+//!   it then says of that robot's agent goes to the port (the dead man's switch watches them);
 //! - a ROS 2 robot's command does not go on the team's `cmd/<i>` topic: the port turns it
 //!   into the robot's velocity sample ([`Transmit::Ros`]); everything else the node sends
 //!   goes out as it is ([`Transmit::Team`]);
@@ -20,7 +20,7 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
-use mission::keys::{Keys, Topic};
+use mission::keys::{Keys, Token, Topic};
 use mission::wire::Body;
 
 use crate::node::{AgentNode, Input};
@@ -41,6 +41,7 @@ pub struct Robot {
     port: Option<RobotPort>,
     /// Where our robot is sensed: its ROS 2 pose topic, or the world's `sense/<i>`.
     sensing_key: String,
+    keys: Keys,
     /// The port's refusals, and the access control's, already given to the node.
     port_dropped: BTreeMap<&'static str, u64>,
     acl_seen: u64,
@@ -52,14 +53,16 @@ impl Robot {
     /// access-control refusals so far (counted from here on).
     pub fn new(node: AgentNode, port: Option<RobotPort>, acl_denied: u64) -> Robot {
         let (m, id) = (node.core().mission(), node.id());
+        let keys = Keys::new(&m.name);
         let sensing_key = match (&m.robots, &port) {
             (Some(r), Some(_)) => r.pose_key(id),
-            _ => Keys::new(&m.name).sense(id),
+            _ => keys.sense(id),
         };
         Robot {
             node,
             port,
             sensing_key,
+            keys,
             port_dropped: BTreeMap::new(),
             acl_seen: acl_denied,
             transmits: VecDeque::new(),
@@ -87,10 +90,18 @@ impl Robot {
 
     /// One input for the node, received at `now`.
     pub fn handle(&mut self, now: f64, input: Input<'_>) {
-        if let (Input::Liveliness { key, up }, Some(port)) = (&input, self.port.as_mut()) {
-            port.handle_liveliness(key, *up);
-        }
+        let peer = match (&input, &self.port) {
+            (Input::Liveliness { key, .. }, Some(_)) => match self.keys.parse_token(key) {
+                Some(Token::Robot { id, .. }) => Some(id),
+                _ => None,
+            },
+            _ => None,
+        };
         self.node.handle(now, input);
+        // The node keeps the one table of the team's tokens; the port's switch reads it.
+        if let (Some(id), Some(port)) = (peer, self.port.as_mut()) {
+            port.handle_peer(id, self.node.peer_live(id));
+        }
         self.flush(now);
     }
 

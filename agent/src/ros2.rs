@@ -11,6 +11,12 @@
 //! pose is stale gets a zero command every tick instead, as the world's watchdog would give it,
 //! and so does a team of fewer than two live robots (the core's `TooFewLive` hold).
 //!
+//! The loop's delay, which the predictor and the safety filter need, without a world to say
+//! which command it held (`Sensed::held`): from each pose's header stamp and its arrival, with
+//! the links taken as symmetric, the port finds the last command the robot had when it measured
+//! that pose ([`RobotPort`]'s `held_at`). It needs the hosts' clocks within a tick of each
+//! other, as the tick grid does.
+//!
 //! A unicycle's pose is its axle and heading; the law steers its look-ahead point
 //! (`mission::unicycle`), so the port senses p = axle + l·(cos θ, sin θ) and maps the law's
 //! point velocity u to (v, ω) with the heading of the same pose.
@@ -24,10 +30,9 @@
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
 
-use mission::keys::{Keys, Token, TokenTable};
 use mission::law::Vec3;
 use mission::ros2::attachment::{self, Sequence};
-use mission::ros2::{RobotPose, Ros2Robots};
+use mission::ros2::{self, Endpoint, RobotPose, Ros2Robots};
 use mission::unicycle::Unicycle;
 use mission::wire::{Body, WireTarget};
 use mission::Mission;
@@ -35,6 +40,10 @@ use mission::Mission;
 /// The epoch of a team with no world: ticks come from the Unix clock, never restart, so one
 /// epoch serves for ever. Not 0, which no world uses either.
 pub const CLOCK_EPOCH: u64 = 1;
+
+/// How many of our commands the port remembers for the loop's measurement: 5 s at 50 Hz, more
+/// than any loop a law survives.
+pub const SENT_KEPT: usize = 256;
 
 /// A velocity sample to publish: on robot `robot`'s command topic, with its attachment.
 #[derive(Clone, Debug, PartialEq)]
@@ -52,20 +61,26 @@ pub struct RobotPort {
     goal: WireTarget,
     rate_hz: f64,
     stale_after: f64,
-    keys: Keys,
     /// Node time 0 on the Unix clock (ns).
     unix_origin_ns: i64,
     /// The latest pose: when it came (node time), the controlled point, the heading, and
     /// whether the node has been given it.
     last: Option<(f64, Vec3, f64, bool)>,
+    /// Which of our commands the robot held when the latest pose was measured: the sensing
+    /// tick it was computed from (`Sensed::held`, for the predictor and the safety filter).
+    last_held: Option<u64>,
+    /// Our commands to our robot: when each was published (Unix ns) and the sensing tick it
+    /// was computed from, the newest last (at most [`SENT_KEPT`]).
+    sent: VecDeque<(i64, u64)>,
     /// The tick last given to the node.
     sensed_tick: Option<u64>,
     /// Node time of the next tick on the Unix grid.
     next_tick: f64,
     own: Sequence,
-    /// The dead man's switch: who holds each robot's token, which robots were seen live, and
-    /// the sequence of the zeros we publish for each.
-    tokens: TokenTable,
+    /// The agent's current session, for the publishers' GIDs (`mission::ros2::gid`).
+    zid: String,
+    /// The dead man's switch: which robots' agents are up (as the node's table of tokens
+    /// says), which were seen up, and the sequence of the zeros we publish for each.
     live: Vec<bool>,
     seen: Vec<bool>,
     switch: BTreeMap<u32, Sequence>,
@@ -99,13 +114,14 @@ impl RobotPort {
             goal: WireTarget::from(&mission.targets[0]),
             rate_hz: mission.rate_hz,
             stale_after,
-            keys: Keys::new(&mission.name),
             unix_origin_ns,
             last: None,
+            last_held: None,
+            sent: VecDeque::new(),
             sensed_tick: None,
             next_tick: now,
-            own: Sequence::new(attachment::gid(zid, id)),
-            tokens: TokenTable::default(),
+            own: Sequence::new(ros2::gid(zid, Endpoint::Velocity { k: 0 })),
+            zid: zid.to_string(),
             live: vec![false; n],
             seen: vec![false; n],
             switch: BTreeMap::new(),
@@ -142,7 +158,9 @@ impl RobotPort {
     /// is a new one, with the GID of the new session and a sequence from 1 again, as rmw_zenoh
     /// numbers each publisher's samples.
     pub fn new_session(&mut self, zid: &str) {
-        self.own = Sequence::new(attachment::gid(zid, self.id));
+        self.own = Sequence::new(ros2::gid(zid, Endpoint::Velocity { k: 0 }));
+        self.zid = zid.to_string();
+        self.switch.clear();
     }
 
     pub fn handle_pose(&mut self, now: f64, payload: &[u8]) {
@@ -150,6 +168,7 @@ impl RobotPort {
             Ok(pose) => {
                 let p = self.controlled_point(&pose);
                 self.last = Some((now, p, pose.yaw, false));
+                self.last_held = self.held_at(pose.stamp_ns, self.unix_ns(now));
                 self.sense(now);
             }
             Err(e) => *self.dropped.entry(e.reason()).or_default() += 1,
@@ -180,9 +199,23 @@ impl RobotPort {
             goal: self.goal,
             lockstep: false,
             members: Vec::new(),
-            held: None,
+            held: self.last_held,
             silent: Vec::new(),
         });
+    }
+
+    /// The loop without a world (issue 33): which of our commands the robot held when it
+    /// measured a pose stamped `stamp_ns` that arrived at `arrived_ns` (Unix ns). The pose took
+    /// `arrived − stamp` to come; the links are taken as symmetric (NTP's assumption), so the
+    /// robot held the last command we published at least that long before the stamp. A world
+    /// says this outright (`Sensed::held`); here it rests on the hosts' clocks agreeing, as the
+    /// Unix tick grid already does. No stamp (0), or one from the future: unknown.
+    fn held_at(&self, stamp_ns: i64, arrived_ns: i64) -> Option<u64> {
+        if stamp_ns <= 0 || stamp_ns > arrived_ns {
+            return None;
+        }
+        let cutoff = stamp_ns - (arrived_ns - stamp_ns);
+        self.sent.iter().rev().find(|(at, _)| *at <= cutoff).map(|&(_, k)| k)
     }
 
     /// The point the law steers: a unicycle's look-ahead point, else the robot's origin.
@@ -190,18 +223,15 @@ impl RobotPort {
         mission::unicycle::Unicycle::controlled(self.unicycle.as_ref(), pose.position, pose.yaw)
     }
 
-    /// A liveliness change of the team (`alive/**`): the dead man's switch watches robots'
-    /// tokens.
-    pub fn handle_liveliness(&mut self, key: &str, up: bool) {
-        if let Some(Token::Robot { id, zid }) = self.keys.parse_token(key) {
-            if (id as usize) < self.live.len() && id != self.id {
-                if let Some(live) = self.tokens.apply(id, &zid, up) {
-                    self.live[id as usize] = live;
-                    self.seen[id as usize] |= live;
-                    if live {
-                        self.switch.remove(&id);
-                    }
-                }
+    /// Robot `id`'s agent is up (`live`) or gone, as the node's one table of the team's
+    /// liveliness tokens says after a change (`AgentNode::peer_live`): the dead man's switch
+    /// watches the robots' agents.
+    pub fn handle_peer(&mut self, id: u32, live: bool) {
+        if (id as usize) < self.live.len() && id != self.id && self.live[id as usize] != live {
+            self.live[id as usize] = live;
+            self.seen[id as usize] |= live;
+            if live {
+                self.switch.remove(&id);
             }
         }
     }
@@ -219,6 +249,12 @@ impl RobotPort {
             }
             (Some(_), None) => (u, 0.0),
         };
+        if let (Some(k), Some(_)) = (self.sensed_tick, fresh) {
+            if self.sent.len() == SENT_KEPT {
+                self.sent.pop_front();
+            }
+            self.sent.push_back((self.unix_ns(now), k));
+        }
         self.push_own(now, linear, angular);
     }
 
@@ -252,11 +288,12 @@ impl RobotPort {
             let ns = self.unix_ns(now);
             for j in dead {
                 let payload = self.robots.cmd_type.encode(Vec3::zeros(), 0.0, ns, mission::ros2::CMD_FRAME);
-                // One publisher GID per robot we speak for (endpoint ids past ours).
+                // One publisher GID per robot we speak for.
+                let (zid, by) = (&self.zid, self.id);
                 let seq = self
                     .switch
                     .entry(j)
-                    .or_insert_with(|| Sequence::new(attachment::gid("", 0x8000_0000 | (self.id << 16) | j)));
+                    .or_insert_with(|| Sequence::new(ros2::gid(zid, Endpoint::Switch { by, robot: j })));
                 let attachment = seq.next(ns);
                 self.zeros_switch += 1;
                 self.transmits.push_back(RosTransmit { robot: j, payload, attachment });
@@ -346,6 +383,43 @@ mod tests {
         RobotPort::new(m, id, 0.25, "00ff", 0.0, 1_000_050_000_000).expect("ROS 2 robots")
     }
 
+    /// A pose stamped `stamp_ns` (Unix ns) at (x, 0).
+    fn stamped(x: f64, stamp_ns: i64) -> Vec<u8> {
+        let p = RobotPose { position: Vec3::new(x, 0.0, 0.0), yaw: 0.0, stamp_ns, linear: 0.0, angular: 0.0 };
+        PoseType::Odometry.encode(&p, stamp_ns, "odom", "base_footprint")
+    }
+
+    /// Issue 33, item 4: the loop without a world. A pose that took 0.16 s to come was measured
+    /// while the robot held the last command published 0.16 s before its stamp (the links taken
+    /// as symmetric): its sensing says that command's tick, as a world's `held` would.
+    #[test]
+    fn the_port_measures_which_command_the_robot_held_from_the_odometry_stamps() {
+        let m = mission(false);
+        let mut p = port(&m, 0);
+        let unix = |t: f64| 1_000_050_000_000 + (t * 1e9).round() as i64;
+        let held = |p: &mut RobotPort| match p.poll_sensing() {
+            Some(Body::Sensed { tick, held, .. }) => (tick, held),
+            other => panic!("no sensing: {other:?}"),
+        };
+        // Poses with no delay, one a tick, each answered by a command at once.
+        for k in 0..6 {
+            let at = 0.01 + 0.1 * k as f64;
+            p.handle_pose(at, &stamped(k as f64, unix(at)));
+            let (tick, _) = held(&mut p);
+            assert_eq!(tick, 10_000 + k);
+            p.handle_command(at, [0.1, 0.0, 0.0]);
+        }
+        // A pose stamped 0.45 arriving at 0.61: the robot then held the command of 0.21 at the
+        // latest, computed from the sensing of tick 10 002.
+        p.handle_pose(0.61, &stamped(6.0, unix(0.45)));
+        assert_eq!(held(&mut p), (10_006, Some(10_002)));
+        // No stamp, or one from the future (clocks apart): unknown, not made up.
+        p.handle_pose(0.71, &stamped(7.0, 0));
+        assert_eq!(held(&mut p), (10_007, None));
+        p.handle_pose(0.81, &stamped(8.0, unix(0.9)));
+        assert_eq!(held(&mut p), (10_008, None));
+    }
+
     /// A new session of the agent's process is a new publisher: the commands' attachments
     /// carry the new session's GID, numbered from 1 again.
     #[test]
@@ -357,10 +431,10 @@ mod tests {
             let a = Attachment::decode(&p.poll_transmit().unwrap().attachment).unwrap();
             (a.gid, a.sequence)
         };
-        assert_eq!(gid(&mut p, 0.06), (attachment::gid("00ff", 1), 1));
-        assert_eq!(gid(&mut p, 0.16), (attachment::gid("00ff", 1), 2));
+        assert_eq!(gid(&mut p, 0.06), (ros2::gid("00ff", Endpoint::Velocity { k: 0 }), 1));
+        assert_eq!(gid(&mut p, 0.16), (ros2::gid("00ff", Endpoint::Velocity { k: 0 }), 2));
         p.new_session("abcd");
-        assert_eq!(gid(&mut p, 0.26), (attachment::gid("abcd", 1), 1));
+        assert_eq!(gid(&mut p, 0.26), (ros2::gid("abcd", Endpoint::Velocity { k: 0 }), 1));
     }
 
     #[test]
@@ -445,16 +519,15 @@ mod tests {
     #[test]
     fn the_lowest_live_agent_stops_a_vanished_agents_robot_until_it_is_back() {
         let m = mission(false);
-        let keys = Keys::new("rostest");
         let (mut a, mut b) = (port(&m, 0), port(&m, 1));
         for p in [&mut a, &mut b] {
             for j in 0..3 {
-                p.handle_liveliness(&keys.alive(j, &format!("z{j}")), true);
+                p.handle_peer(j, true);
             }
         }
         // Robot 2's agent is killed: only robot 0's agent (the lowest live) speaks for it.
-        a.handle_liveliness(&keys.alive(2, "z2"), false);
-        b.handle_liveliness(&keys.alive(2, "z2"), false);
+        a.handle_peer(2, false);
+        b.handle_peer(2, false);
         a.handle_timeout(0.05);
         b.handle_timeout(0.05);
         let from_a: Vec<RosTransmit> = std::iter::from_fn(|| a.poll_transmit()).collect();
@@ -464,12 +537,12 @@ mod tests {
         assert_eq!(m.robots.as_ref().unwrap().cmd_type.decode(&z.payload).unwrap(), (Vec3::zeros(), 0.0));
         assert_eq!(Attachment::decode(&z.attachment).unwrap().sequence, 1);
         // Robot 0's agent dies too: robot 1's takes over for both.
-        b.handle_liveliness(&keys.alive(0, "z0"), false);
+        b.handle_peer(0, false);
         b.handle_timeout(0.15);
         let robots: Vec<u32> = std::iter::from_fn(|| b.poll_transmit()).map(|t| t.robot).collect();
         assert_eq!(robots, vec![1, 0, 2]);
         // Robot 2's agent is back: the switch leaves it alone.
-        b.handle_liveliness(&keys.alive(2, "z2b"), true);
+        b.handle_peer(2, true);
         b.handle_timeout(0.25);
         let robots: Vec<u32> = std::iter::from_fn(|| b.poll_transmit()).map(|t| t.robot).collect();
         assert_eq!(robots, vec![1, 0]);

@@ -231,6 +231,12 @@ impl TokenTable {
         let is = held(self);
         (was != is).then_some(is)
     }
+
+    /// Whether robot `id` is live: some session holds its token.
+    pub fn is_live(&self, id: u32) -> bool {
+        let i = self.holders.partition_point(|&(h, _)| h < id);
+        self.holders.get(i).is_some_and(|&(h, _)| h == id)
+    }
 }
 
 /// A session's Zenoh id (lowercase hex, at most 32 digits) as a number; anything else (a test's

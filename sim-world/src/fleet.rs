@@ -14,7 +14,7 @@ use std::collections::{BTreeMap, HashMap};
 use mission::keys::Topic;
 use mission::law::Vec3;
 use mission::ros2::attachment::{self, Sequence};
-use mission::ros2::{GraphSide, RobotPose, Ros2Robots};
+use mission::ros2::{self, Endpoint, GraphSide, RobotPose, Ros2Robots};
 use mission::unicycle::Unicycle;
 use mission::wire::Body;
 use mission::Mission;
@@ -77,7 +77,7 @@ impl Fleet {
             pose_keys: (0..n).map(|i| robots.pose_key(i)).collect(),
             cmd_keys: (0..n).map(|i| (robots.cmd_key(i), i)).collect(),
             sensed: vec![None; n as usize],
-            seqs: (0..n).map(|i| Sequence::new(attachment::gid(zid, 0x4000_0000 | i))).collect(),
+            seqs: (0..n).map(|k| Sequence::new(ros2::gid(zid, Endpoint::Pose { k }))).collect(),
             unicycle: mission.world.unicycle,
             robots,
             dropped: BTreeMap::new(),

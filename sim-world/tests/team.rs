@@ -592,3 +592,32 @@ fn a_killed_agents_robot_is_stopped_by_the_dead_mans_switch_in_memory() {
     let after = team.robot(0).unwrap().port().unwrap().zeros_switch;
     assert!(after <= zeros_before_restart + 2, "the switch went on speaking after the restart: {after}");
 }
+
+/// Issue 33, item 4: prediction reaches ROS 2 robots. The in-process bus delays every sample
+/// by 0.2 s (the odometry on its way to the agents, their commands on the way back, the
+/// agents' broadcasts): with no world to say which command the robot held, each port measures
+/// the loop from the odometry's stamps, and `predict = "full"` reaches the hexagon within twice
+/// the time it takes without latency, where the plain law does not reach it at all.
+#[test]
+fn prediction_reaches_ros2_robots_over_a_slow_bus() {
+    let base = ros2_mission("turtlebots.toml");
+    let reached = |latency: f64, mode: mission::Predict| {
+        let mut m = base.clone();
+        m.prediction.mode = mode;
+        let mut team = match latency > 0.0 {
+            true => Team::with_bus_delay(&m, false, latency, 0.0, 7).unwrap(),
+            false => Team::new(&m, false).unwrap(),
+        };
+        let (_, s) = records(&mut team);
+        assert_eq!(s.contacts, Some(0), "{s:?}");
+        s.targets[0].time_s
+    };
+    let quick = reached(0.0, mission::Predict::None).expect("reached without latency");
+    let full = reached(0.2, mission::Predict::Full);
+    assert!(full.is_some_and(|t| t <= 2.0 * quick), "full prediction at 0.2 s each way: {full:?} against {quick} s");
+    let plain = reached(0.2, mission::Predict::None);
+    assert!(
+        plain.is_none(),
+        "the plain law reached the hexagon at 0.2 s each way ({plain:?}): the test proves nothing"
+    );
+}

@@ -21,7 +21,12 @@ Log (--log, JSON lines): {"kind":"ready"} once all robots are declared (and `rea
 {"kind":"cmd",...} for every cmd_vel sample; {"kind":"pose",...} at most 10 a second per robot;
 {"kind":"final","poses":[[x,y,theta],...]} on exit. Exits 0 on SIGTERM/SIGINT or after
 --duration-s.
+
+--latency-s L: a slow robot link, each way. A command is applied L seconds after it arrives,
+and an odometry sample is published L seconds after it was measured, stamped with the time of
+its measurement (as a robot behind a slow radio, whose clock is synced).
 """
+import collections
 import argparse
 import json
 import math
@@ -88,6 +93,8 @@ class Robot:
         self.v = 0.0
         self.w = 0.0
         self.cmd_at = None  # monotonic time of the latest applied command
+        self.pending = collections.deque()  # --latency-s: (apply_at, v, w) of commands on their way
+        self.outbox = collections.deque()  # --latency-s: (publish_at, stamp_ns, x, y, theta, v, w)
         self.last_pose_log = -math.inf
         self.silent = False
         self.pub = None
@@ -113,9 +120,13 @@ def main():
     stale = ap.add_mutually_exclusive_group()
     stale.add_argument("--hold-last", action="store_true", help="keep the last command forever (default)")
     stale.add_argument("--cmd-timeout-s", type=float, help="stop a robot whose last cmd_vel is older")
+    ap.add_argument("--latency-s", type=float, default=0.0,
+                    help="a slow link each way: commands applied, odometry published this much later")
     args = ap.parse_args()
     if args.rate_hz <= 0:
         ap.error("--rate-hz must be positive")
+    if not args.latency_s >= 0:
+        ap.error("--latency-s must be zero or positive")
 
     ros2_common.use_local_msgs()  # before the sdk's registry is first used
     from rosbags.typesys import Stores, get_typestore
@@ -153,9 +164,12 @@ def main():
         entry["applied"] = parsed is not None and entry["v"] is not None
         if entry["applied"]:
             with lock:
-                robot.v, robot.w, robot.cmd_at = entry["v"], entry["w"], time.monotonic()
-                if first_cmd[0] is None:
-                    first_cmd[0] = robot.cmd_at
+                if args.latency_s > 0:
+                    robot.pending.append((time.monotonic() + args.latency_s, entry["v"], entry["w"]))
+                else:
+                    robot.v, robot.w, robot.cmd_at = entry["v"], entry["w"], time.monotonic()
+                    if first_cmd[0] is None:
+                        first_cmd[0] = robot.cmd_at
         log.write(entry)
 
     # One node per robot: the sdk gives each publisher/subscriber its own node id and NN token,
@@ -221,6 +235,11 @@ def main():
             measure()
         for r in robots:
             with lock:
+                while r.pending and r.pending[0][0] <= now:
+                    _, r.v, r.w = r.pending.popleft()
+                    r.cmd_at = now
+                    if first_cmd[0] is None:
+                        first_cmd[0] = now
                 v, w = r.v, r.w
                 if args.cmd_timeout_s is not None and (r.cmd_at is None or now - r.cmd_at > args.cmd_timeout_s):
                     v = w = 0.0
@@ -236,15 +255,18 @@ def main():
                 log.write({"kind": "silence" if silent else "speak", "robot": r.i, "t": stamp_ns / 1e9})
             if silent:
                 continue
-            r.pub.publish(
-                header=Header(stamp=Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9), frame_id="odom"),
-                child_frame_id="base_footprint",
-                pose=PoseWC(pose=Pose(position=Point(x=x, y=y, z=0.0),
-                                      orientation=Quat(x=0.0, y=0.0, z=math.sin(th / 2), w=math.cos(th / 2))),
-                            covariance=zeros36),
-                twist=TwistWC(twist=Twist(linear=Vector3(x=v, y=0.0, z=0.0), angular=Vector3(x=0.0, y=0.0, z=w)),
-                              covariance=zeros36),
-            )
+            r.outbox.append((now + args.latency_s, stamp_ns, x, y, th, v, w))
+            while r.outbox and r.outbox[0][0] <= now:
+                _, st, px, py, pth, pv, pw = r.outbox.popleft()
+                r.pub.publish(
+                    header=Header(stamp=Time(sec=st // 10**9, nanosec=st % 10**9), frame_id="odom"),
+                    child_frame_id="base_footprint",
+                    pose=PoseWC(pose=Pose(position=Point(x=px, y=py, z=0.0),
+                                          orientation=Quat(x=0.0, y=0.0, z=math.sin(pth / 2), w=math.cos(pth / 2))),
+                                covariance=zeros36),
+                    twist=TwistWC(twist=Twist(linear=Vector3(x=pv, y=0.0, z=0.0), angular=Vector3(x=0.0, y=0.0, z=pw)),
+                                  covariance=zeros36),
+                )
             if now - r.last_pose_log >= 0.1:
                 r.last_pose_log = now
                 log.write({"kind": "pose", "robot": r.i, "t": stamp_ns / 1e9, "x": x, "y": y, "theta": th})

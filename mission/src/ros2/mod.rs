@@ -86,6 +86,38 @@ impl Default for Ros2Robots {
     }
 }
 
+/// An endpoint of ours on the ROS graph, for its id: one scheme (issue 33) for the graph's
+/// tokens ([`Ros2Robots::graph_tokens`]) and the publishers' GIDs in every sample's attachment
+/// ([`gid`]). The `k`-th node of a session has id 3k, its pose endpoint 3k + 1, its velocity
+/// endpoint 3k + 2 (an agent's session holds one node, k = 0; the simulated fleet's one per
+/// robot, k = the robot).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Endpoint {
+    /// The pose topic's endpoint of the session's `k`-th node.
+    Pose { k: u32 },
+    /// The velocity topic's endpoint of the session's `k`-th node.
+    Velocity { k: u32 },
+    /// The dead man's switch: the zeros agent `by` puts on robot `robot`'s velocity topic (no
+    /// declared endpoint, so no graph token; ids past every node's).
+    Switch { by: u32, robot: u32 },
+}
+
+impl Endpoint {
+    /// The endpoint's id in its session.
+    pub fn id(self) -> u32 {
+        match self {
+            Endpoint::Pose { k } => 3 * k + 1,
+            Endpoint::Velocity { k } => 3 * k + 2,
+            Endpoint::Switch { by, robot } => 0x8000_0000 | (by << 16) | robot,
+        }
+    }
+}
+
+/// The GID of endpoint `e`'s publisher in session `zid` (rmw_zenoh's attachment carries it).
+pub fn gid(zid: &str, e: Endpoint) -> [u8; 16] {
+    attachment::gid(zid, e.id())
+}
+
 /// Which side of a robot's two topics a ROS node is on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum GraphSide {
@@ -98,8 +130,7 @@ pub enum GraphSide {
 impl Ros2Robots {
     /// The ROS graph's tokens (rmw_zenoh's `@ros2_lv`) of the `k`-th node of session `zid`, on
     /// robot `id`'s topics, from `side`: its node token and its two endpoints, so that `ros2
-    /// node list` and `ros2 topic info` show it. One id scheme for every session (issue 33):
-    /// node 3k, the pose endpoint 3k + 1, the velocity endpoint 3k + 2.
+    /// node list` and `ros2 topic info` show it, with [`Endpoint`]'s ids.
     pub fn graph_tokens(&self, zid: &str, k: u32, id: u32, side: GraphSide) -> Vec<String> {
         use graph::Endpoint::{Publisher, Subscription};
         let (name, pose, cmd) = match side {
@@ -107,6 +138,7 @@ impl Ros2Robots {
             GraphSide::Agent => ("deformo_agent", Subscription, Publisher),
         };
         let nid = 3 * k;
+        let (pose_id, cmd_id) = (Endpoint::Pose { k }.id(), Endpoint::Velocity { k }.id());
         let node = graph::Node {
             domain: self.domain_id,
             zid: zid.into(),
@@ -117,8 +149,8 @@ impl Ros2Robots {
         let (pt, ct) = (self.pose_type, self.cmd_type);
         vec![
             node.token(),
-            node.endpoint(pose, nid + 1, &self.pose_topic_of(id), pt.dds(), pt.hash(self.type_hash)),
-            node.endpoint(cmd, nid + 2, &self.cmd_topic_of(id), ct.dds(), ct.hash(self.type_hash)),
+            node.endpoint(pose, pose_id, &self.pose_topic_of(id), pt.dds(), pt.hash(self.type_hash)),
+            node.endpoint(cmd, cmd_id, &self.cmd_topic_of(id), ct.dds(), ct.hash(self.type_hash)),
         ]
     }
 

@@ -50,6 +50,57 @@ fn in_target(m: &Mission, q: &[Vec3]) -> bool {
     sim_world::reach::within(&metrics, m.n(), sim_world::reach::shape_size(&f), t, &m.reach_tolerance())
 }
 
+/// The ROS 2 network's router: ours (no rmw_zenohd on these machines), and its endpoint.
+fn router(dir: &Path) -> (Proc, String) {
+    let ep = format!("tcp/127.0.0.1:{}", ports(1)[0]);
+    let router_args = vec!["--listen".into(), ep.clone(), "--no-multicast-scouting".into()];
+    let router = Proc::spawn("router", &bin("deformo-router"), &router_args, dir.join("router.log"));
+    assert!(wait_until(Duration::from_secs(10), || router.output().contains("ready")), "{}", router.output());
+    (router, ep)
+}
+
+/// The independent fleet of mission `m`'s robots on the router at `ep`, started where the
+/// mission says its look-ahead points are (the axles behind them), its bodies measured, with
+/// `extra` arguments; ready. Returns it and its log.
+fn fleet(dir: &Path, name: &str, m: &Mission, ep: &str, domain: u32, extra: &[&str]) -> (Proc, PathBuf) {
+    let radius = m.safety.expect("the TurtleBots have bodies").radius_m;
+    let uni = m.world.unicycle.expect("unicycles");
+    let start: Vec<String> = m
+        .start
+        .iter()
+        .zip(&m.start_headings)
+        .map(|(p, th)| {
+            let a = uni.axle(*p, *th);
+            format!("{},{},{}", a.x, a.y, th)
+        })
+        .collect();
+    let log = dir.join(format!("{name}.jsonl"));
+    let mut fleet_args: Vec<String> = vec![
+        s(&workspace().join("tests/peer/ros2_fleet.py")),
+        "--router".into(),
+        ep.into(),
+        "--domain".into(),
+        domain.to_string(),
+        "--namespace".into(),
+        "/robot{i}".into(),
+        // One argument, `=`-joined: a start's first coordinate may be negative (the lined-up
+        // robots), which argparse would take for an option.
+        format!("--start={}", start.join(";")),
+        // Odometry at 25 Hz, a TurtleBot 3's rate, and light on this 2-core machine's CPU.
+        "--rate-hz".into(),
+        "25".into(),
+        "--hold-last".into(),
+        "--log".into(),
+        s(&log),
+        "--radius".into(),
+        radius.to_string(),
+    ];
+    fleet_args.extend(extra.iter().map(|a| a.to_string()));
+    let fleet = Proc::spawn(name, python(), &fleet_args, dir.join(format!("{name}.log")));
+    assert!(wait_until(Duration::from_secs(30), || fleet.output().contains("ready")), "{}", fleet.output());
+    (fleet, log)
+}
+
 /// The ROS graph the independent reader sees through the router at `port`.
 fn graph(port: u16, domain: u32) -> Value {
     let out = std::process::Command::new(python())
@@ -137,50 +188,10 @@ fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
     let dir = test_dir("ros2-real");
     let domain = 22;
     let (file, m) = shipped(&dir, "turtlebots-lineup", "ros2-real", domain, "");
-    let radius = m.safety.expect("the lined-up TurtleBots have bodies").radius_m;
-    let port = ports(1)[0];
-    let ep = format!("tcp/127.0.0.1:{port}");
-    // The ROS 2 network's router: ours here (no rmw_zenohd on these machines).
-    let router_args = vec!["--listen".into(), ep.clone(), "--no-multicast-scouting".into()];
-    let router = Proc::spawn("router", &bin("deformo-router"), &router_args, dir.join("router.log"));
-    assert!(wait_until(Duration::from_secs(10), || router.output().contains("ready")), "{}", router.output());
-    // The fleet starts where the mission says its look-ahead points are: the axles behind them.
+    let (_router, ep) = router(&dir);
+    // Robot 2's odometry goes silent for 2 s: it must leave the team and come back.
+    let (mut fleet, log) = fleet(&dir, "fleet", &m, &ep, domain, &["--silence", "2:2:4"]);
     let uni = m.world.unicycle.expect("unicycles");
-    let start: Vec<String> = m
-        .start
-        .iter()
-        .zip(&m.start_headings)
-        .map(|(p, th)| {
-            let a = uni.axle(*p, *th);
-            format!("{},{},{}", a.x, a.y, th)
-        })
-        .collect();
-    let log = dir.join("fleet.jsonl");
-    let fleet_args: Vec<String> = vec![
-        s(&workspace().join("tests/peer/ros2_fleet.py")),
-        "--router".into(),
-        ep.clone(),
-        "--domain".into(),
-        domain.to_string(),
-        "--namespace".into(),
-        "/robot{i}".into(),
-        // One argument, `=`-joined: a start's first coordinate may be negative (the lined-up
-        // robots), which argparse would take for an option.
-        format!("--start={}", start.join(";")),
-        // Odometry at 25 Hz, a TurtleBot 3's rate, and light on this 2-core machine's CPU.
-        "--rate-hz".into(),
-        "25".into(),
-        "--hold-last".into(),
-        // Robot 2's odometry goes silent for 2 s: it must leave the team and come back.
-        "--silence".into(),
-        "2:2:4".into(),
-        "--log".into(),
-        s(&log),
-        "--radius".into(),
-        radius.to_string(),
-    ];
-    let mut fleet = Proc::spawn("fleet", python(), &fleet_args, dir.join("fleet.log"));
-    assert!(wait_until(Duration::from_secs(30), || fleet.output().contains("ready")), "{}", fleet.output());
 
     let out = dir.join("run");
     let args = run_args(&file, &out, &["--real-robots", "--ros2-router", &ep, "-q"]);
@@ -355,4 +366,46 @@ fn the_type_hashes_and_fixtures_are_the_independent_packages_own() {
             .unwrap_or_else(|| panic!("no hash line for {ty}:\n{said}"));
         assert!(line.contains(&format!("rosbags {hash}")) && line.contains(&format!("sdk {hash}")), "{line} vs {hash}");
     }
+}
+
+/// Issue 33, item 4: prediction reaches real robots on a slow link. The independent fleet
+/// delays its odometry and its commands by 0.2 s each way (`--latency-s`, stamping each pose
+/// when it was measured): with `predict = "full"` the agents, which measure the loop from the
+/// odometry's stamps, bring the six TurtleBots into the hexagon within twice the time they take
+/// without latency; the plain law does not within that time.
+#[test]
+fn an_independent_fleet_on_a_slow_link_reaches_the_hexagon_with_full_prediction() {
+    let dir = test_dir("ros2-latency");
+    let (_router, ep) = router(&dir);
+    let reached = |name: &str, domain: u32, latency: &str, predict: &str, duration_s: Option<f64>| {
+        let (file, _) = shipped(&dir, "turtlebots", name, domain, "");
+        let mut text = std::fs::read_to_string(&file).unwrap().replacen(
+            "[control]\n",
+            &format!("[control]\npredict = \"{predict}\"\n"),
+            1,
+        );
+        if let Some(d) = duration_s {
+            text = text.replace("duration_s = 60.0", &format!("duration_s = {d:.1}"));
+        }
+        std::fs::write(&file, text).unwrap();
+        let m = Mission::load(&file).expect("the test's mission is valid");
+        assert_eq!(m.prediction.mode.name(), predict);
+        let (fleet, _) = fleet(&dir, &format!("{name}-fleet"), &m, &ep, domain, &["--latency-s", latency]);
+        let out = dir.join(name);
+        let args = run_args(&file, &out, &["--real-robots", "--ros2-router", &ep, "-q"]);
+        let (_, said) = run_to_end(name, &bin("mission"), &args, &dir, Duration::from_secs(150));
+        fleet.signal("TERM");
+        let summary = read_json(&out.join("summary.json"));
+        assert_eq!(summary["contacts"], 0, "{name}: {summary:#}\n{said}");
+        summary["targets"][0]["time_s"].as_f64()
+    };
+    let quick =
+        reached("ros2-lat-quick", 31, "0", "none", None).expect("the fleet reaches the hexagon without latency");
+    let full = reached("ros2-lat-full", 32, "0.2", "full", None);
+    assert!(full.is_some_and(|t| t <= 2.0 * quick), "full prediction at 0.2 s each way: {full:?} against {quick} s");
+    let plain = reached("ros2-lat-plain", 33, "0.2", "none", Some(2.0 * quick + 2.0));
+    assert!(
+        plain.is_none(),
+        "the plain law reached the hexagon at 0.2 s each way ({plain:?}): the test proves nothing"
+    );
 }
