@@ -9,7 +9,7 @@
 use std::hint::black_box;
 use std::time::Duration;
 
-use agent::{AgentConfig, AgentCore, Input, Output};
+use agent::{AgentConfig, AgentCore, CoreInput, CoreOutput};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use mission::law::{Dim, Law, Target, Vec3};
 use mission::{Mission, MissionBuilder, Predict, Prediction, TargetKeys};
@@ -30,13 +30,13 @@ fn mission(n: usize, mode: Predict) -> Mission {
 }
 
 /// A core of robot 0 that has heard every peer and the world for a while.
-fn warm(m: &Mission) -> (AgentCore, Vec<Output>, Input) {
+fn warm(m: &Mission) -> (AgentCore, Vec<CoreOutput>, CoreInput) {
     let n = m.n();
     let mut core = AgentCore::new(m.clone(), 0, AgentConfig::for_mission(m));
     let mut out = Vec::new();
     let goal = Target::new(Vec3::new(3.0, 1.0, 0.0), 0.0, Vec3::z(), 1.0);
     let now = 1.0;
-    let sensed = |tick: u64| Input::Sensed {
+    let sensed = |tick: u64| CoreInput::Sensed {
         epoch: 1,
         tick,
         pos: Vec3::new(1.1, 0.1, 0.0),
@@ -50,9 +50,9 @@ fn warm(m: &Mission) -> (AgentCore, Vec<Output>, Input) {
         core.handle(now, sensed(k), &mut out);
     }
     for j in 1..n as u32 {
-        core.handle(now, Input::PeerUp(j), &mut out);
+        core.handle(now, CoreInput::PeerUp(j), &mut out);
         let a = j as f64 * std::f64::consts::TAU / n as f64;
-        let pose = Input::Pose {
+        let pose = CoreInput::Pose {
             id: j,
             epoch: 1,
             tick: 80,
@@ -62,7 +62,7 @@ fn warm(m: &Mission) -> (AgentCore, Vec<Output>, Input) {
         };
         core.handle(now, pose, &mut out);
     }
-    core.handle(now, Input::Tick, &mut out);
+    core.handle(now, CoreInput::Tick, &mut out);
     assert_eq!(core.members().len(), n, "every peer is a member");
     (core, out, sensed(100))
 }

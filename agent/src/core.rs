@@ -1,5 +1,5 @@
-//! The controller of one robot, sans I/O: [`AgentCore`] takes events ([`Input`]) with the
-//! time they happened and returns what to publish ([`Output`]). [`crate::AgentNode`] wraps it
+//! The controller of one robot, sans I/O: [`AgentCore`] takes events ([`CoreInput`]) with the
+//! time they happened and returns what to publish ([`CoreOutput`]). [`crate::AgentNode`] wraps it
 //! with the protocol (decoding, timers, emulated link).
 //!
 //! The agent computes only its own column u_i of the global controller, from its own sensed
@@ -24,7 +24,7 @@ use crate::predict::Predictor;
 
 /// What happened.
 #[derive(Clone, Debug, PartialEq)]
-pub enum Input {
+pub enum CoreInput {
     /// The world (incarnation `epoch`) sensed this robot at tick `tick`.
     /// `goal` is the active target the world sensed this tick for (a retarget takes effect for
     /// every robot at the tick the world switched). `held`: the tick of our command the world
@@ -55,7 +55,7 @@ pub enum Input {
 
 /// What to do.
 #[derive(Clone, Debug, PartialEq)]
-pub enum Output {
+pub enum CoreOutput {
     /// Broadcast our position (sensed at world tick `tick` of `epoch`; with `predict = "full"`
     /// predicted for tick `tick + ahead`) to the team, with the command we sent last.
     Pose { epoch: u64, tick: u64, pos: Vec3, vel: Vec3, ahead: u32 },
@@ -318,9 +318,9 @@ impl AgentCore {
 
     /// Feeds one event that happened at `now` (s, any monotonic origin) and appends what to
     /// publish to `out`.
-    pub fn handle(&mut self, now: f64, input: Input, out: &mut Vec<Output>) {
+    pub fn handle(&mut self, now: f64, input: CoreInput, out: &mut Vec<CoreOutput>) {
         match input {
-            Input::Sensed { epoch, tick, pos, goal, lockstep, members, held, silent } => {
+            CoreInput::Sensed { epoch, tick, pos, goal, lockstep, members, held, silent } => {
                 if self.mission.dim == Dim::D2 && (goal.centroid.z != 0.0 || goal.axis != Vec3::z()) {
                     // A 2D team keeps z ≡ 0 exactly; a goal off the plane is not the world's.
                     self.refuse("target-not-planar");
@@ -349,7 +349,7 @@ impl AgentCore {
                 }
                 if lockstep {
                     // Lockstep: the peers need our tick-k pose before anyone can command.
-                    out.push(Output::Pose { epoch, tick, pos, vel: self.last_vel, ahead: 0 });
+                    out.push(CoreOutput::Pose { epoch, tick, pos, vel: self.last_vel, ahead: 0 });
                     let members: Vec<u32> = members.into_iter().filter(|&m| (m as usize) < self.table.len()).collect();
                     self.set_members(now, members, out);
                     self.pending = Some(tick);
@@ -367,10 +367,10 @@ impl AgentCore {
                     // to the world does not wait behind N − 1 pose writes.
                     self.refresh_members(now, out);
                     let (pos, ahead) = self.command(tick, out);
-                    out.push(Output::Pose { epoch, tick, pos, vel: self.last_vel, ahead });
+                    out.push(CoreOutput::Pose { epoch, tick, pos, vel: self.last_vel, ahead });
                 }
             }
-            Input::Pose { id, epoch, tick, pos, vel, ahead } => {
+            CoreInput::Pose { id, epoch, tick, pos, vel, ahead } => {
                 if id == self.id || id as usize >= self.table.len() {
                     return;
                 }
@@ -418,7 +418,7 @@ impl AgentCore {
                     self.join_waiting = true;
                 }
             }
-            Input::PeerUp(id) => {
+            CoreInput::PeerUp(id) => {
                 if id != self.id && (id as usize) < self.table.len() {
                     self.has_token[id as usize] = true;
                     // Only a peer with a fresh position can change the membership.
@@ -428,19 +428,19 @@ impl AgentCore {
                     }
                 }
             }
-            Input::PeerDown(id) => {
+            CoreInput::PeerDown(id) => {
                 let had = (id as usize) < self.has_token.len() && std::mem::take(&mut self.has_token[id as usize]);
                 if had && !self.lockstep && self.is_member[id as usize] {
                     self.refresh_members(now, out);
                 }
             }
-            Input::World(up) => {
+            CoreInput::World(up) => {
                 if up != self.world_up {
                     self.world_up = up;
-                    out.push(Output::Event(if up { Event::WorldUp {} } else { Event::WorldDown {} }));
+                    out.push(CoreOutput::Event(if up { Event::WorldUp {} } else { Event::WorldDown {} }));
                 }
             }
-            Input::Tick => {
+            CoreInput::Tick => {
                 if !self.lockstep {
                     self.refresh_members(now, out);
                 }
@@ -453,7 +453,7 @@ impl AgentCore {
     }
 
     /// Free-running membership: ourselves plus every peer with a token and a fresh position.
-    fn refresh_members(&mut self, now: f64, out: &mut Vec<Output>) {
+    fn refresh_members(&mut self, now: f64, out: &mut Vec<CoreOutput>) {
         self.join_waiting = false;
         if self.own.is_none() {
             // Before its first sensing an agent knows neither the world's mode nor where it
@@ -472,7 +472,7 @@ impl AgentCore {
         self.set_members(now, m, out);
     }
 
-    fn set_members(&mut self, now: f64, members: Vec<u32>, out: &mut Vec<Output>) {
+    fn set_members(&mut self, now: f64, members: Vec<u32>, out: &mut Vec<CoreOutput>) {
         if members == self.members {
             return;
         }
@@ -480,7 +480,7 @@ impl AgentCore {
         let new: BTreeSet<u32> = members.iter().copied().collect();
         let joined: Vec<u32> = new.difference(&old).copied().collect();
         let left: Vec<u32> = old.difference(&new).copied().collect();
-        out.push(Output::Event(Event::Membership { members: members.clone(), joined, left, t_agent: now }));
+        out.push(CoreOutput::Event(Event::Membership { members: members.clone(), joined, left, t_agent: now }));
         for &j in &self.members {
             self.is_member[j as usize] = false;
         }
@@ -496,7 +496,7 @@ impl AgentCore {
             let wants_affine = self.mission.controller.gains.alpha_g > 0.0;
             if wants_affine && !f.has_affine() && !self.affine_dropped {
                 self.affine_dropped = true;
-                out.push(Output::Event(Event::AffineDropped {
+                out.push(CoreOutput::Event(Event::AffineDropped {
                     members: self.members.clone(),
                     why: "live sub-shape is not of full rank".into(),
                 }));
@@ -506,7 +506,7 @@ impl AgentCore {
         }
     }
 
-    fn try_lockstep(&mut self, out: &mut Vec<Output>) {
+    fn try_lockstep(&mut self, out: &mut Vec<CoreOutput>) {
         let Some(k) = self.pending else { return };
         if self.missing == 0 {
             self.pending = None;
@@ -517,7 +517,7 @@ impl AgentCore {
     /// Computes and emits our column u_i for the sensing of `tick`; returns the position to
     /// broadcast and how many ticks ahead of `tick` it is (with `predict = "full"` our own
     /// prediction for when this command acts, else the sensed one and 0).
-    fn command(&mut self, tick: u64, out: &mut Vec<Output>) -> (Vec3, u32) {
+    fn command(&mut self, tick: u64, out: &mut Vec<CoreOutput>) -> (Vec3, u32) {
         let Some(own) = self.own.clone() else { return (Vec3::zeros(), 0) };
         let epoch = own.epoch;
         // When this command will act, and where we will be then (`predict`; none: now, here).
@@ -694,19 +694,19 @@ impl AgentCore {
     }
 
     /// Our command of `tick`, remembered for the prediction and for our next pose.
-    fn send(&mut self, epoch: u64, tick: u64, vel: Vec3, out: &mut Vec<Output>) {
+    fn send(&mut self, epoch: u64, tick: u64, vel: Vec3, out: &mut Vec<CoreOutput>) {
         self.predictor.sent(tick, vel);
         self.last_vel = vel;
-        out.push(Output::Command { epoch, tick, vel });
+        out.push(CoreOutput::Command { epoch, tick, vel });
     }
 
-    fn set_hold(&mut self, h: Hold, out: &mut Vec<Output>) {
+    fn set_hold(&mut self, h: Hold, out: &mut Vec<CoreOutput>) {
         if h == self.hold {
             return;
         }
         let members = self.members.clone();
         self.hold = h;
-        out.push(Output::Event(match h {
+        out.push(CoreOutput::Event(match h {
             Hold::None => Event::Moving { members },
             Hold::NoSensing => Event::HoldNoSensing { members },
             Hold::TooFewLive => Event::HoldTooFewLive { members },

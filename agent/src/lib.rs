@@ -20,5 +20,5 @@ pub mod predict;
 pub mod robot;
 pub mod ros2;
 
-pub use crate::core::{AgentConfig, AgentCore, Input, Output};
+pub use crate::core::{AgentConfig, AgentCore, CoreInput, CoreOutput};
 pub use crate::node::{AgentNode, Transmit};

@@ -25,7 +25,7 @@ use mission::rng::{stream, Rng};
 use mission::wire::{self, Body, Counters};
 use mission::Mission;
 
-use crate::core::{AgentConfig, AgentCore, Input as CoreInput, Output as CoreOutput};
+use crate::core::{AgentConfig, AgentCore, CoreInput, CoreOutput};
 
 /// Events kept while the world is down (a few per second at most: membership and holds). Less
 /// than the burst the world accepts from one agent (500), so that a backlog is not cut by the

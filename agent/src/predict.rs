@@ -400,7 +400,7 @@ mod tests {
     /// as without it: nothing is extrapolated from a pose that old.
     #[test]
     fn a_stale_peer_is_dropped_not_extrapolated() {
-        use crate::core::{AgentConfig, AgentCore, Input, Output};
+        use crate::core::{AgentConfig, AgentCore, CoreInput, CoreOutput};
         use mission::law::{Dim, Law};
         use mission::{MissionBuilder, TargetKeys};
         let ring: Vec<Vec3> = (0..4).map(|i| Vec3::new((i as f64).cos(), (i as f64).sin(), 0.0)).collect();
@@ -414,7 +414,7 @@ mod tests {
         let mut core = AgentCore::new(m.clone(), 0, cfg);
         let mut out = Vec::new();
         let goal = Target::new(Vec3::new(1.0, 1.0, 0.0), 0.0, Vec3::z(), 1.0);
-        let sensed = |tick: u64| Input::Sensed {
+        let sensed = |tick: u64| CoreInput::Sensed {
             epoch: 1,
             tick,
             pos: Vec3::new(1.0, 0.0, 0.0),
@@ -424,7 +424,7 @@ mod tests {
             held: tick.checked_sub(5),
             silent: Vec::new(),
         };
-        let pose = |id: u32, tick: u64| Input::Pose {
+        let pose = |id: u32, tick: u64| CoreInput::Pose {
             id,
             epoch: 1,
             tick,
@@ -433,7 +433,7 @@ mod tests {
             ahead: 4,
         };
         for j in 1..4 {
-            core.handle(1.0, Input::PeerUp(j), &mut out);
+            core.handle(1.0, CoreInput::PeerUp(j), &mut out);
             core.handle(1.0, pose(j, 10), &mut out);
         }
         core.handle(1.0, sensed(12), &mut out);
@@ -449,7 +449,7 @@ mod tests {
         core.handle(later, sensed(42), &mut out);
         assert_eq!(core.members(), [0, 1, 2], "the silent peer is still a member");
         let cmd = out.iter().find_map(|o| match o {
-            Output::Command { tick: 42, vel, .. } => Some(*vel),
+            CoreOutput::Command { tick: 42, vel, .. } => Some(*vel),
             _ => None,
         });
         assert!(cmd.is_some_and(|v| v.iter().all(|x| x.is_finite()) && v.norm() > 0.0), "{out:?}");
