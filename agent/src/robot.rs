@@ -220,26 +220,8 @@ mod tests {
     use super::*;
     use crate::AgentConfig;
 
-    fn mission_text() -> String {
-        r#"
-            name = "robot"
-            [shape]
-            points = [[0, 0], [1, 0], [0, 1]]
-            [[target]]
-            centroid = [0, 0]
-            [control]
-            law = "decoupled"
-            rate_hz = 10
-            [robots]
-            kind = "ros2"
-            [safety]
-            enabled = false
-        "#
-        .to_string()
-    }
-
     fn mission() -> Arc<Mission> {
-        Arc::new(Mission::parse("test", &mission_text()).unwrap())
+        crate::ros2::tests::mission(false)
     }
 
     fn robot(m: &Arc<Mission>, id: u32, acl: u64) -> Robot {
@@ -311,12 +293,15 @@ mod tests {
         assert!(out.iter().any(|t| matches!(t, Transmit::Team(t) if t.topic == Topic::Pose(1))), "not sensed: {out:?}");
         // The same bytes on the team's own sense key are no sensing of a ROS 2 robot: the node
         // refuses them as what they are not (a wire message).
-        r.handle_sample(0.02, &Keys::new("robot").sense(1), &pose(1.0, 0.0));
+        r.handle_sample(0.02, &Keys::new("rostest").sense(1), &pose(1.0, 0.0));
         assert!(r.node().dropped_by_reason().values().sum::<u64>() >= 1);
         // A robot of the world's is sensed on `sense/<i>`.
-        let sim = Arc::new(Mission::parse("t", &mission_text().replace("kind = \"ros2\"", "kind = \"sim\"")).unwrap());
+        let sim = Arc::new(
+            Mission::parse("t", &crate::ros2::tests::mission_text(false).replace("kind = \"ros2\"", "kind = \"sim\""))
+                .unwrap(),
+        );
         let node = AgentNode::new(sim.clone(), 1, AgentConfig::for_mission(&sim), 0.0, 0);
-        assert_eq!(Robot::new(node, None, 0).sensing_key(), Keys::new("robot").sense(1));
+        assert_eq!(Robot::new(node, None, 0).sensing_key(), Keys::new("rostest").sense(1));
     }
 
     /// Liveliness reaches the port as well as the node: when a mate's token goes, the lowest
@@ -325,7 +310,7 @@ mod tests {
     #[test]
     fn a_vanished_mates_robot_gets_zeros_from_the_lowest_live_robot() {
         let m = mission();
-        let keys = Keys::new("robot");
+        let keys = Keys::new("rostest");
         let mut r = robot(&m, 0, 0);
         r.handle(0.0, Input::Liveliness { key: &keys.alive(1, "z1"), up: true });
         r.handle(0.0, Input::Liveliness { key: &keys.alive(1, "z1"), up: false });

@@ -345,13 +345,15 @@ impl RobotPort {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use mission::ros2::attachment::Attachment;
     use mission::ros2::PoseType;
 
-    fn mission(unicycle: bool) -> Arc<Mission> {
-        let text = format!(
+    /// A three-robot ROS 2 mission (team `rostest`, 10 Hz, no safety), of unicycles or not:
+    /// also the robot machine's tests' (`crate::robot`).
+    pub(crate) fn mission_text(unicycle: bool) -> String {
+        format!(
             r#"
             name = "rostest"
             [shape]
@@ -369,8 +371,11 @@ mod tests {
             enabled = false
             "#,
             if unicycle { "kinematics = \"unicycle\"\nlookahead_m = 0.1" } else { "" }
-        );
-        Arc::new(Mission::parse("test", &text).unwrap())
+        )
+    }
+
+    pub(crate) fn mission(unicycle: bool) -> Arc<Mission> {
+        Arc::new(Mission::parse("test", &mission_text(unicycle)).unwrap())
     }
 
     fn pose(x: f64, y: f64, yaw: f64) -> Vec<u8> {

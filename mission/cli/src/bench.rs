@@ -201,6 +201,18 @@ fn fault_bench(dir: &Path, file: &Path, args: &BenchArgs) -> anyhow::Result<()> 
     Ok(())
 }
 
+/// The ring of `n` robots a team size runs: on the team's keys, or (`ros2`) as a simulated ROS
+/// 2 fleet of point robots, as on the team's keys: the loop is compared, not the safety filter.
+fn bench_mission(name: &str, n: usize, seconds: f64, rate_hz: f64, ros2: bool) -> Result<Mission, SpecError> {
+    let mut mission = ring_mission(name, n, seconds, rate_hz)?;
+    if ros2 {
+        mission.robots = Some(mission::ros2::Ros2Robots::default());
+        // A ROS 2 mission must say whether its robots have bodies (issue 31): these do not.
+        mission.safety_off = true;
+    }
+    Ok(mission)
+}
+
 /// The typed `summary.json` of a run directory (its one reader, `sim_world::records`).
 fn read_summary(dir: &Path) -> anyhow::Result<Summary> {
     Ok(sim_world::records::read_summary(&dir.join(sim_world::record::SUMMARY))?)
@@ -236,11 +248,8 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         let name = format!("bench{n}-{}", std::process::id());
         let file = args.out.join(format!("{name}{}.toml", if ros2 { "-ros2" } else { "" }));
         // A bad team size or duration is the user's to fix.
-        let mut mission =
-            ring_mission(&name, n, args.seconds, args.rate_hz).map_err(|e| crate::BadInput(e.to_string()))?;
-        if ros2 {
-            mission.robots = Some(mission::ros2::Ros2Robots::default());
-        }
+        let mission =
+            bench_mission(&name, n, args.seconds, args.rate_hz, ros2).map_err(|e| crate::BadInput(e.to_string()))?;
         std::fs::write(&file, mission.to_toml()).with_context(|| format!("writing {}", file.display()))?;
         let tag = match (args.secure, args.ros2) {
             (true, _) => format!("n{n}-{}-{k}", if secure { "secure" } else { "open" }),
@@ -498,5 +507,22 @@ fn topology_name(t: crate::run::Topology) -> &'static str {
     match t {
         crate::run::Topology::Router => "router",
         crate::run::Topology::Mesh => "mesh",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// Every team `mission bench` runs is a mission `mission run` takes, `--ros2`'s too: it was
+    /// refused, and the benchmark failed, once ROS 2 missions had to say whether their robots
+    /// have bodies (issue 31).
+    #[test]
+    fn every_team_the_bench_runs_is_a_mission_the_runner_takes() {
+        for ros2 in [false, true] {
+            let m = super::bench_mission("bench6", 6, 15.0, 100.0, ros2).unwrap();
+            let back =
+                mission::Mission::parse("bench6.toml", &m.to_toml()).unwrap_or_else(|e| panic!("ros2 {ros2}: {e}"));
+            assert_eq!(back.robots.is_some(), ros2);
+            assert_eq!(back.runner_refusal(false, false), None);
+        }
     }
 }
