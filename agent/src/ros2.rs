@@ -49,6 +49,10 @@ pub const SENT_KEPT: usize = 256;
 #[derive(Clone, Debug, PartialEq)]
 pub struct RosTransmit {
     pub robot: u32,
+    /// `None`: our own robot's topic, on the publisher declared for it (every period).
+    /// `Some(key)`: another robot's topic, for the dead man's switch's zeros (rare: put on the
+    /// key without declaring a publisher).
+    pub key: Option<String>,
     pub payload: Vec<u8>,
     pub attachment: [u8; attachment::LEN],
 }
@@ -262,7 +266,7 @@ impl RobotPort {
         let ns = self.unix_ns(now);
         let payload = self.robots.cmd_type.encode(linear, angular, ns, mission::ros2::CMD_FRAME);
         let attachment = self.own.next(ns);
-        self.transmits.push_back(RosTransmit { robot: self.id, payload, attachment });
+        self.transmits.push_back(RosTransmit { robot: self.id, key: None, payload, attachment });
     }
 
     /// The control tick: a pose that waited for it is given to the node, a stale one gets a zero
@@ -296,7 +300,8 @@ impl RobotPort {
                     .or_insert_with(|| Sequence::new(ros2::gid(zid, Endpoint::Switch { by, robot: j })));
                 let attachment = seq.next(ns);
                 self.zeros_switch += 1;
-                self.transmits.push_back(RosTransmit { robot: j, payload, attachment });
+                let key = Some(self.robots.cmd_key(j));
+                self.transmits.push_back(RosTransmit { robot: j, key, payload, attachment });
             }
         }
     }
@@ -552,5 +557,22 @@ pub(crate) mod tests {
         let robots: Vec<u32> = std::iter::from_fn(|| b.poll_transmit()).map(|t| t.robot).collect();
         assert_eq!(robots, vec![1, 0]);
         assert_eq!(b.switched().collect::<Vec<_>>(), vec![0]);
+    }
+
+    /// Where each velocity sample goes is the port's decision, not the driver's: our own robot's
+    /// on the publisher declared for it (no key), the switch's zeros on the dead robot's key.
+    #[test]
+    fn the_port_says_which_topic_each_velocity_sample_goes_to() {
+        let m = mission(false);
+        let mut a = port(&m, 0);
+        for j in 0..3 {
+            a.handle_peer(j, true);
+        }
+        a.handle_peer(2, false);
+        a.handle_timeout(0.05);
+        let out: Vec<RosTransmit> = std::iter::from_fn(|| a.poll_transmit()).collect();
+        let keys: Vec<(u32, Option<String>)> = out.into_iter().map(|t| (t.robot, t.key)).collect();
+        let robots = m.robots.as_ref().unwrap();
+        assert_eq!(keys, vec![(0, None), (2, Some(robots.cmd_key(2)))]);
     }
 }

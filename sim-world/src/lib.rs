@@ -8,8 +8,8 @@
 //! - [`team`]: the world node and the agent nodes on a deterministic in-process network;
 //! - [`sim`]: the simulator (`mission simulate`): the closed form, or the team of nodes;
 //! - [`faults`]: the fault engine, stepped by the world node in simulated time;
-//! - [`record`], [`summary`], [`rundir`]: the run's files and their typed contents;
-//!   [`records`], their one reader.
+//! - [`records`] (its [`records::write`] writer and [`records::read`] reader), [`summary`],
+//!   [`rundir`]: the run's files and their typed contents;
 //!
 //! - [`fleet`]: the world's robots as a ROS 2 fleet on rmw_zenoh's keys (issue 22).
 //!
@@ -23,7 +23,6 @@ pub mod node;
 pub mod object;
 pub mod physics;
 pub mod reach;
-pub mod record;
 pub mod records;
 pub mod rundir;
 pub mod sim;

@@ -8,7 +8,7 @@ use mission::exit::BadInput;
 use mission::Mission;
 
 use crate::node::Checkpoint;
-use crate::record::{self, Format, Records};
+use crate::records::write::{self, Format, Records};
 
 /// Why a run directory cannot be opened.
 #[derive(Debug, thiserror::Error)]
@@ -81,9 +81,9 @@ impl RunDir {
         let io = |what| move |source| RunDirError::Io { what, dir: out.to_path_buf(), source };
         let text = std::fs::read_to_string(file).map_err(io("reading the mission"))?;
         std::fs::create_dir_all(out).map_err(io("creating the directory"))?;
-        std::fs::write(out.join(record::MISSION), &text).map_err(io("copying the mission"))?;
-        let _ = std::fs::remove_file(out.join(record::CHECKPOINT));
-        let _ = std::fs::remove_file(out.join(record::SUMMARY));
+        std::fs::write(out.join(write::MISSION), &text).map_err(io("copying the mission"))?;
+        let _ = std::fs::remove_file(out.join(write::CHECKPOINT));
+        let _ = std::fs::remove_file(out.join(write::SUMMARY));
         let records = Records::create(out, Format::of(&mission), mission.object.is_some(), true)
             .map_err(io("creating the records"))?;
         Ok(RunDir { mission, text, dir: out.to_path_buf(), records, checkpoint: None, history: Vec::new() })
@@ -94,7 +94,7 @@ impl RunDir {
     /// place of the mission the user gave.
     pub fn check_same_mission(file: &Path, dir: &Path) -> Result<(), RunDirError> {
         let given = std::fs::read_to_string(file).map_err(|e| bad(format!("{}: {e}", file.display())))?;
-        let recorded_path = dir.join(record::MISSION);
+        let recorded_path = dir.join(write::MISSION);
         let recorded = std::fs::read_to_string(&recorded_path).unwrap_or_default();
         if given == recorded {
             return Ok(());
@@ -114,18 +114,18 @@ impl RunDir {
 
     /// Whether `dir` holds a checkpoint to resume from.
     pub fn has_checkpoint(dir: &Path) -> bool {
-        dir.join(record::CHECKPOINT).exists()
+        dir.join(write::CHECKPOINT).exists()
     }
 
     /// Continues the run recorded in `dir` from its last checkpoint. The checkpoint is checked
     /// against the mission first; only then are the records cut back to it (rows after it
     /// describe a state the crash lost, and a torn last line is cut too).
     pub fn resume(dir: &Path) -> Result<RunDir, RunDirError> {
-        let mission_path = dir.join(record::MISSION);
+        let mission_path = dir.join(write::MISSION);
         let text = std::fs::read_to_string(&mission_path)
             .map_err(|e| bad(format!("--resume {}: cannot read {}: {e}", dir.display(), mission_path.display())))?;
         let mission = Mission::parse(&mission_path.display().to_string(), &text).map_err(|e| bad(e.to_string()))?;
-        let ck_path = dir.join(record::CHECKPOINT);
+        let ck_path = dir.join(write::CHECKPOINT);
         let ck: Checkpoint = std::fs::read_to_string(&ck_path)
             .map_err(|e| bad(format!("--resume {}: cannot read {}: {e}", dir.display(), ck_path.display())))
             .and_then(|t| serde_json::from_str(&t).map_err(|e| bad(format!("{}: {e}", ck_path.display()))))?;
@@ -134,22 +134,22 @@ impl RunDir {
         let l = ck.lengths;
         // Every length is checked before any file is cut: a checkpoint that does not fit the
         // records (another run's, or a damaged one) must not destroy them.
-        let mut cuts = vec![(record::TRAJECTORY, l.trajectory_bytes), (record::METRICS, l.metrics_bytes)];
+        let mut cuts = vec![(write::TRAJECTORY, l.trajectory_bytes), (write::METRICS, l.metrics_bytes)];
         if let Some((pb, mb)) = l.object_bytes {
-            cuts.extend([(record::OBJECT, pb), (record::OBJECT_METRICS, mb)]);
+            cuts.extend([(write::OBJECT, pb), (write::OBJECT_METRICS, mb)]);
         }
         for (name, len) in &cuts {
-            record::check_cut(&dir.join(name), *len)
+            write::check_cut(&dir.join(name), *len)
                 .map_err(|e| bad(format!("{}: does not fit {name}: {e}", ck_path.display())))?;
         }
         for (name, len) in &cuts {
-            record::truncate(&dir.join(name), *len).map_err(|source| RunDirError::Io {
+            write::truncate(&dir.join(name), *len).map_err(|source| RunDirError::Io {
                 what: "cutting the records back to the checkpoint",
                 dir: dir.join(name),
                 source,
             })?;
         }
-        let torn = record::cut_torn_line(&dir.join(record::EVENTS)).unwrap_or(0);
+        let torn = write::cut_torn_line(&dir.join(write::EVENTS)).unwrap_or(0);
         if torn > 0 {
             tracing::warn!(bytes = torn, "cut a torn last line off events.jsonl");
         }
@@ -157,7 +157,7 @@ impl RunDir {
             .map_err(io("reopening the records"))?;
         let history = match mission.faults.is_empty() {
             true => Vec::new(),
-            false => crate::records::Events::read(&dir.join(record::EVENTS))
+            false => crate::records::read::Events::read(&dir.join(write::EVENTS))
                 .map_err(|e| bad(format!("--resume {}: {e}", dir.display())))?
                 .records()
                 .cloned()
@@ -170,7 +170,7 @@ impl RunDir {
     /// is written by rename, so it never points past what is on disk.
     pub fn checkpoint(&mut self, ck: &mut Checkpoint) -> std::io::Result<()> {
         ck.lengths = self.records.sync_lengths()?;
-        record::write_json_atomic(&self.dir.join(record::CHECKPOINT), ck)
+        write::write_json_atomic(&self.dir.join(write::CHECKPOINT), ck)
     }
 }
 
@@ -213,17 +213,17 @@ mod tests {
         let d = RunDir::open(Some(&hexagon), Some(&out), Some(&out), false).unwrap();
         assert!(d.checkpoint.is_none());
         assert_eq!(
-            std::fs::read_to_string(out.join(record::MISSION)).unwrap(),
+            std::fs::read_to_string(out.join(write::MISSION)).unwrap(),
             std::fs::read_to_string(&hexagon).unwrap()
         );
         drop(d);
         // A checkpoint there (a damaged one: the rule, not the checkpoint, is under test): now
         // --resume continues from it, with or without the mission file, and reads it …
-        std::fs::write(out.join(record::CHECKPOINT), "{").unwrap();
+        std::fs::write(out.join(write::CHECKPOINT), "{").unwrap();
         assert!(RunDir::has_checkpoint(&out));
         for file in [Some(hexagon.as_path()), None] {
             let e = bad_input(RunDir::open(file, file.map(|_| out.as_path()), Some(&out), false));
-            assert!(e.starts_with(&out.join(record::CHECKPOINT).display().to_string()), "{e}");
+            assert!(e.starts_with(&out.join(write::CHECKPOINT).display().to_string()), "{e}");
         }
         // … but not as a run of another mission file, which is named.
         let e = bad_input(RunDir::open(Some(&square), Some(&out), Some(&out), false));
@@ -231,7 +231,7 @@ mod tests {
         // --fresh replaces it; so does a run without --resume.
         assert!(RunDir::open(Some(&square), Some(&out), Some(&out), true).unwrap().checkpoint.is_none());
         assert!(!RunDir::has_checkpoint(&out));
-        std::fs::write(out.join(record::CHECKPOINT), "{").unwrap();
+        std::fs::write(out.join(write::CHECKPOINT), "{").unwrap();
         assert!(RunDir::open(Some(&hexagon), Some(&out), None, false).unwrap().checkpoint.is_none());
         assert!(!RunDir::has_checkpoint(&out));
         let _ = std::fs::remove_dir_all(&out);

@@ -21,7 +21,7 @@ use mission::Mission;
 use crate::node::Output;
 use crate::object::{ElasticObject, ObjectDeformation};
 use crate::reach::{Progress, Reach, Sample};
-use crate::record::{Format, ObjectSample, Record, Records};
+use crate::records::write::{Format, ObjectSample, Record, Records};
 use crate::summary::{FinalErrors, Mode, Summary};
 use crate::team::{Team, TeamError};
 use crate::world::World;

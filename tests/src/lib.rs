@@ -217,10 +217,10 @@ pub fn zenoh_args(listen: u16, connect: Option<u16>) -> Vec<String> {
 }
 
 /// Reads a record CSV file (`trajectory.csv`, `metrics.csv`, `object.csv`, …) into its header
-/// and rows of numbers, with the records' own reader (`sim_world::records`): a torn last line
+/// and rows of numbers, with the records' own reader (`sim_world::records::read`): a torn last line
 /// is left out, anything else the writer would not write fails the test, naming file and line.
 pub fn read_csv(path: &Path) -> (String, Vec<Vec<f64>>) {
-    sim_world::records::Table::read_all(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()))
+    sim_world::records::read::Table::read_all(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()))
 }
 
 /// The arguments of `mission run FILE --out OUT` followed by `extra`.
@@ -342,8 +342,8 @@ pub fn consecutive_ports(count: u16) -> u16 {
 /// A run's `events.jsonl` through the records reader (none if there is no file; a torn last
 /// line is left out, as the reader leaves it).
 pub fn events(out: &Path) -> Vec<mission::event::EventRecord> {
-    let path = out.join(sim_world::record::EVENTS);
-    let e = sim_world::records::Events::read(&path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    let path = out.join(sim_world::records::write::EVENTS);
+    let e = sim_world::records::read::Events::read(&path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
     e.records().cloned().collect()
 }
 

@@ -165,7 +165,7 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
                     // lost a twin) is another robot.
                     let zid = session.zid().to_string();
                     match &robot {
-                        Some(r) if lock(r).id() == id => lock(r).new_session(&zid),
+                        Some(r) if lock(r).machine.id() == id => lock(r).machine.new_session(&zid),
                         _ => {
                             let node = AgentNode::new(mission.clone(), id, cfg, now(), clock.1);
                             let port = RobotPort::new(&mission, id, cfg.stale_after, &zid, now(), clock.2);
@@ -179,7 +179,7 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
                 Ok(Claimed::Retract(_)) => {
                     subs = None;
                     if let Some(r) = &robot {
-                        lock(r).unpublish();
+                        lock(r).pubs = None;
                     }
                 }
                 Ok(Claimed::Live(id, token)) => break (id, token),
@@ -210,7 +210,7 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
         let why = loop {
             let due = {
                 let mut r = lock(&live);
-                let due = r.poll_timeout();
+                let due = r.machine.poll_timeout();
                 r.armed = due.unwrap_or(f64::INFINITY);
                 due
             };
@@ -247,13 +247,13 @@ async fn run(mut args: Args) -> anyhow::Result<()> {
         };
         drop(subs);
         let Some(why) = why else {
-            lock(&live).shutdown();
+            lock(&live).with(|m, now| m.shutdown(now));
             drop((redial, token));
             let _ = session.close().await;
             return Ok(());
         };
         tracing::info!(?why, "closing this session for a new one");
-        lock(&live).unpublish();
+        lock(&live).pubs = None;
         known = redial.as_ref().map(Redial::directory);
         drop((redial, token));
         let _ = session.close().await;

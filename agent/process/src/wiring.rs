@@ -22,7 +22,8 @@ use zenoh::Wait;
 /// the current session's publishers.
 pub struct Robot {
     pub machine: robot::Robot,
-    pubs: Option<Pubs>,
+    /// The current session's publishers (`None` between sessions: nothing is published).
+    pub pubs: Option<Pubs>,
     team: String,
     clock: Instant,
     /// The deadline the timer loop sleeps until; a callback that makes the machine's timeout
@@ -32,7 +33,7 @@ pub struct Robot {
 }
 
 /// The agent's publishers, one per topic it speaks on.
-struct Pubs {
+pub struct Pubs {
     cmd: Publisher<'static>,
     pose: Publisher<'static>,
     event: Publisher<'static>,
@@ -41,7 +42,6 @@ struct Pubs {
     /// other robots' topics (rare: put, not declared).
     ros_cmd: Option<Publisher<'static>>,
     session: zenoh::Session,
-    ros_keys: Option<mission::ros2::Ros2Robots>,
 }
 
 /// The subscribers and declared keys of one session (dropping them undeclares them).
@@ -66,78 +66,31 @@ impl Robot {
         Arc::new(Mutex::new(Robot { machine, pubs: None, team: team.to_string(), clock, armed: f64::INFINITY, wake }))
     }
 
-    fn now(&self) -> f64 {
-        self.clock.elapsed().as_secs_f64()
-    }
-
-    pub fn id(&self) -> u32 {
-        self.machine.id()
-    }
-
-    fn handle(&mut self, input: Input<'_>) {
-        let now = self.now();
-        self.machine.handle(now, input);
+    /// Gives the machine one event at the driver's clock, publishes what it answers (a
+    /// sensing's command at once) and wakes the timer loop if its timeout came earlier.
+    pub fn with(&mut self, event: impl FnOnce(&mut robot::Robot, f64)) {
+        event(&mut self.machine, self.clock.elapsed().as_secs_f64());
         self.flush();
-        self.wake_if_sooner();
-    }
-
-    /// A sample on `key`: what the machine answers is published from this callback (a
-    /// sensing's command at once).
-    fn handle_sample(&mut self, key: &str, payload: &[u8]) {
-        let now = self.now();
-        self.machine.handle_sample(now, key, payload);
-        self.flush();
-        self.wake_if_sooner();
-    }
-
-    /// A callback that made the machine's timeout earlier than the timer loop's wakes it.
-    fn wake_if_sooner(&self) {
-        if self.poll_timeout().is_some_and(|t| t < self.armed) {
+        if self.machine.poll_timeout().is_some_and(|t| t < self.armed) {
             self.wake.notify_one();
         }
     }
 
-    pub fn poll_timeout(&self) -> Option<f64> {
-        self.machine.poll_timeout()
-    }
-
     pub fn timeout(&mut self) {
-        let now = self.now();
-        self.machine.handle_timeout(now, acl_denied());
-        self.flush();
+        self.with(|m, now| m.handle_timeout(now, acl_denied()));
     }
 
-    /// A clean stop: the machine's last words, published.
-    pub fn shutdown(&mut self) {
-        let now = self.now();
-        self.machine.shutdown(now);
-        self.flush();
-    }
-
-    /// The robot continues in a new session `zid`.
-    pub fn new_session(&mut self, zid: &str) {
-        self.machine.new_session(zid);
-    }
-
-    /// The session's publishers are gone (it closes): nothing is published until the next.
-    pub fn unpublish(&mut self) {
-        self.pubs = None;
-    }
-
-    /// Publishes what the machine hands back.
+    /// Publishes what the machine hands back (nothing while no session has publishers).
     fn flush(&mut self) {
         while let Some(t) = self.machine.poll_transmit() {
             let Some(pubs) = &self.pubs else { continue };
             let (what, result) = match t {
                 Transmit::Ros(t) => {
-                    let key = pubs.ros_keys.as_ref().map(|k| k.cmd_key(t.robot));
                     let attachment = t.attachment.to_vec();
-                    let result = match (&pubs.ros_cmd, key) {
-                        (Some(own), _) if t.robot == self.machine.id() => {
-                            own.put(t.payload).attachment(attachment).wait()
-                        }
-                        (_, Some(key)) => pubs.session.put(key, t.payload).attachment(attachment).wait(),
-                        _ => continue,
+                    let result = match (&t.key, &pubs.ros_cmd) {
+                        (None, Some(own)) => own.put(t.payload).attachment(attachment).wait(),
+                        (Some(key), _) => pubs.session.put(key, t.payload).attachment(attachment).wait(),
+                        (None, None) => continue,
                     };
                     ("velocity command", result)
                 }
@@ -170,7 +123,7 @@ pub async fn declare(session: &zenoh::Session, keys: &Keys, robot: &Arc<Mutex<Ro
     let (n, id, sensing, ros) = {
         let r = lock(robot);
         let m = r.machine.node().core().mission();
-        (m.n() as u32, r.id(), r.machine.sensing_key().to_string(), m.robots.clone())
+        (m.n() as u32, r.machine.id(), r.machine.sensing_key().to_string(), m.robots.clone())
     };
     let peers = (0..n).filter(|&j| j != id).map(|j| keys.pose(j));
     let incoming = declare_incoming(session, peers.chain([sensing.clone()])).await?;
@@ -187,7 +140,6 @@ pub async fn declare(session: &zenoh::Session, keys: &Keys, robot: &Arc<Mutex<Ro
         stats: session.declare_publisher(keys.stats(id)).await?,
         ros_cmd,
         session: session.clone(),
-        ros_keys: ros.clone(),
     };
     lock(robot).pubs = Some(pubs);
 
@@ -198,11 +150,11 @@ pub async fn declare(session: &zenoh::Session, keys: &Keys, robot: &Arc<Mutex<Ro
             // The size first: an oversized payload (which may arrive in fragments) is not
             // even made contiguous.
             if s.payload().len() > wire::MAX_MESSAGE_BYTES {
-                lock(&robot).handle(Input::Dropped { reason: "too-large", n: 1 });
+                lock(&robot).with(|m, now| m.handle(now, Input::Dropped { reason: "too-large", n: 1 }));
                 return;
             }
             let bytes = s.payload().to_bytes();
-            lock(&robot).handle_sample(s.key_expr().as_str(), &bytes);
+            lock(&robot).with(|m, now| m.handle_sample(now, s.key_expr().as_str(), &bytes));
         }
     };
     // Our robot's sensing: the world's `sense/<i>`, or a ROS 2 robot's pose topic.
@@ -218,7 +170,8 @@ pub async fn declare(session: &zenoh::Session, keys: &Keys, robot: &Arc<Mutex<Ro
         .declare_subscriber(keys.alive_all())
         .history(true)
         .callback(move |s| {
-            lock(&r).handle(Input::Liveliness { key: s.key_expr().as_str(), up: s.kind() == SampleKind::Put })
+            let up = s.kind() == SampleKind::Put;
+            lock(&r).with(|m, now| m.handle(now, Input::Liveliness { key: s.key_expr().as_str(), up }))
         })
         .await?;
     let mut subs: Subs = vec![Box::new(sense), Box::new(poses), Box::new(alive), Box::new(incoming)];

@@ -213,9 +213,9 @@ fn bench_mission(name: &str, n: usize, seconds: f64, rate_hz: f64, ros2: bool) -
     Ok(mission)
 }
 
-/// The typed `summary.json` of a run directory (its one reader, `sim_world::records`).
+/// The typed `summary.json` of a run directory (its one reader, `sim_world::records::read`).
 fn read_summary(dir: &Path) -> anyhow::Result<Summary> {
-    Ok(sim_world::records::read_summary(&dir.join(sim_world::record::SUMMARY))?)
+    Ok(sim_world::records::read::read_summary(&dir.join(sim_world::records::write::SUMMARY))?)
 }
 
 /// Runs the benchmark and prints its table.

@@ -16,7 +16,7 @@ use mission::Mission;
 use sim_world::faults::{draw_schedule, Draw};
 use sim_world::node::Output;
 use sim_world::reach::Reach;
-use sim_world::records::RecordsDir;
+use sim_world::records::read::RecordsDir;
 use sim_world::summary::Summary;
 use sim_world::team::Team;
 

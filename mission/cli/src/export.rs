@@ -38,8 +38,8 @@ use mission::event::{Event, EventRecord};
 use mission::exit::BadInput;
 use mission::{Formation, Mission, Target, Vec3};
 use serde_json::{json, Value};
-use sim_world::record;
-use sim_world::records::{EventLine, MetricsReader, Positions, Problem, RecordsDir, RecordsError};
+use sim_world::records::read::{EventLine, MetricsReader, Positions, Problem, RecordsDir, RecordsError};
+use sim_world::records::write;
 
 /// The team in 3D: `foxglove.SceneUpdate`.
 pub const ROBOTS: &str = "/robots";
@@ -131,7 +131,7 @@ impl Records {
         let mission = rd.mission()?;
         let trajectory = rd.trajectory(&mission)?;
         let metrics = rd.metrics()?;
-        let events_path = rd.file(record::EVENTS);
+        let events_path = rd.file(write::EVENTS);
         let events = timed_events(&events_path, rd.events()?.strict()?)?;
         let mut retargets = BTreeMap::new();
         let mut live_sets = Vec::new();
@@ -353,7 +353,7 @@ fn log_message(at: u64, line: usize, e: &EventRecord) -> Value {
         "level": level,
         "name": name,
         "message": format!("{about}{} {detail}", e.event.kind()),
-        "file": record::EVENTS,
+        "file": write::EVENTS,
         "line": line,
     })
 }
@@ -714,7 +714,7 @@ mod schema {
                 ),
                 "message": string("The event's kind and its detail (JSON)"),
                 "name": string("Who observed it: world, agent or mission-run"),
-                "file": string(sim_world::record::EVENTS),
+                "file": string(sim_world::records::write::EVENTS),
                 "line": integer("Its line in events.jsonl"),
             }),
         )

@@ -181,10 +181,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             // export` reads the records with it. Read before written: FILE may be that copy.
             let text = std::fs::read_to_string(&file).with_context(|| format!("reading {}", file.display()))?;
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            let copy = out.join(sim_world::record::MISSION);
+            let copy = out.join(sim_world::records::write::MISSION);
             std::fs::write(&copy, text).with_context(|| format!("writing {}", copy.display()))?;
             // An ideal run writes no events.jsonl: an earlier run's must not pass for this one's.
-            let _ = std::fs::remove_file(out.join(sim_world::record::EVENTS));
+            let _ = std::fs::remove_file(out.join(sim_world::records::write::EVENTS));
             let started = std::time::Instant::now();
             let wall = move || started.elapsed().as_secs_f64();
             let s = match sim_world::simulate_as(&m, Some(&out), free_running, &wall) {

@@ -579,8 +579,8 @@ async fn run_async(mut args: RunArgs, mission: Mission) -> anyhow::Result<ExitCo
     }
 
     // The world's summary is whole (its fault reports included): read, never rewritten.
-    let summary_path = args.out.join(sim_world::record::SUMMARY);
-    let summary: Option<Summary> = sim_world::records::read_summary(&summary_path).ok();
+    let summary_path = args.out.join(sim_world::records::write::SUMMARY);
+    let summary: Option<Summary> = sim_world::records::read::read_summary(&summary_path).ok();
     let Some(summary) = summary else {
         bail!(
             "the world ended ({world_status}) without writing {}; see {}:\n{}",

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use mission::law::{Metrics, Vec3};
 use mission::Mission;
 use sim_world::object::{ElasticObject, ObjectDeformation};
-use sim_world::records::{MetricsReader, Positions, RecordsDir, RecordsError};
+use sim_world::records::read::{MetricsReader, Positions, RecordsDir, RecordsError};
 use sim_world::{Sample, Simulation};
 
 use crate::{ExperimentError, Runner};

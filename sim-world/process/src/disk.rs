@@ -20,7 +20,7 @@ use anyhow::Context;
 use mission::event::EventRecord;
 use sim_world::batch::Batch;
 use sim_world::node::Checkpoint;
-use sim_world::record::Record;
+use sim_world::records::write::Record;
 use sim_world::rundir::RunDir;
 use sim_world::summary::Summary;
 

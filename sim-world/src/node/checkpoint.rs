@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::faults::Stamp;
 use crate::reach::Progress;
-use crate::record::RecordLengths;
+use crate::records::write::RecordLengths;
 use crate::summary::Outage;
 use crate::world::{Mismatch, World, WorldState};
 

@@ -31,7 +31,7 @@ use mission::{FaultError, Mission};
 
 use crate::faults::{self, Due, Supervisor};
 use crate::reach::{Progress, Reach, Sample};
-use crate::record::{ObjectSample, Record, RecordLengths};
+use crate::records::write::{ObjectSample, Record, RecordLengths};
 use crate::summary::{FinalErrors, Latency, Mode, Outage, Status, Summary, WorldStats};
 use crate::world::{watchdog_s, Mismatch, World};
 

@@ -93,12 +93,30 @@ fn serde_is_derived_only_by_the_listed_contracts() {
         "sim-world/src/node/checkpoint.rs",
         "sim-world/src/physics.rs",
         "sim-world/src/reach.rs",
-        "sim-world/src/record.rs",
+        "sim-world/src/records/write.rs",
         "sim-world/src/summary.rs",
         "sim-world/src/world.rs",
     ];
-    let root = deformo_tests::workspace();
     let mut found = Vec::new();
+    for (rel, text) in library_sources() {
+        let derives = text.lines().any(|l| {
+            let l = l.trim_start();
+            l.starts_with("#[derive(") && (l.contains("Serialize") || l.contains("Deserialize"))
+        });
+        if derives {
+            found.push(rel);
+        }
+    }
+    assert!(found.len() >= 15, "the scan found too few files to mean anything: {found:?}");
+    let stray: Vec<&String> = found.iter().filter(|f| !ALLOWED.contains(&f.as_str())).collect();
+    assert!(stray.is_empty(), "serde derived outside the contracts ARCHITECTURE.md lists: {stray:?}");
+}
+
+/// Every Rust file of the library and process crates under `mission/`, `sim-world/` and
+/// `agent/` (workspace-relative path and text): tests, benches and the experiments aside.
+fn library_sources() -> Vec<(String, String)> {
+    let root = deformo_tests::workspace();
+    let mut files = Vec::new();
     let mut stack = vec![root.join("mission"), root.join("sim-world"), root.join("agent")];
     while let Some(dir) = stack.pop() {
         for entry in std::fs::read_dir(&dir).unwrap().flatten() {
@@ -112,18 +130,38 @@ fn serde_is_derived_only_by_the_listed_contracts() {
                     stack.push(path);
                 }
             } else if rel.ends_with(".rs") && !rel.ends_with("/tests.rs") {
-                let text = std::fs::read_to_string(&path).unwrap();
-                let derives = text.lines().any(|l| {
-                    let l = l.trim_start();
-                    l.starts_with("#[derive(") && (l.contains("Serialize") || l.contains("Deserialize"))
-                });
-                if derives {
-                    found.push(rel);
-                }
+                files.push((rel, std::fs::read_to_string(&path).unwrap()));
             }
         }
     }
-    assert!(found.len() >= 15, "the scan found too few files to mean anything: {found:?}");
-    let stray: Vec<&String> = found.iter().filter(|f| !ALLOWED.contains(&f.as_str())).collect();
-    assert!(stray.is_empty(), "serde derived outside the contracts ARCHITECTURE.md lists: {stray:?}");
+    files.sort();
+    files
+}
+
+/// The drivers stay drivers and the core files stay readable (ARCHITECTURE.md, issue 33): the
+/// agent's wiring at most 200 lines, every other file of the two process crates at most 300,
+/// and no library file over 800. A driver that grows is usually one that started deciding.
+#[test]
+fn the_drivers_and_the_core_files_stay_small() {
+    let files = library_sources();
+    assert!(files.len() >= 60, "the scan found too few files to mean anything: {}", files.len());
+    let mut over = Vec::new();
+    for (rel, text) in &files {
+        let limit = if rel == "agent/process/src/wiring.rs" {
+            200
+        } else if rel.starts_with("agent/process/src/") || rel.starts_with("sim-world/process/src/") {
+            300
+        } else {
+            800
+        };
+        let lines = text.lines().count();
+        if lines > limit {
+            over.push(format!("{rel}: {lines} lines (at most {limit})"));
+        }
+    }
+    assert!(
+        files.iter().any(|(rel, _)| rel == "agent/process/src/wiring.rs"),
+        "the agent's wiring is not where ARCHITECTURE.md says"
+    );
+    assert!(over.is_empty(), "{over:#?}");
 }

@@ -6,7 +6,7 @@
 //! was in tolerance, and the goals of retargets (target indices past the mission's own). A
 //! long run is thinned to at most [`MAX_POINTS`] positions, every stride-th sample (and the
 //! last), so the page stays light; the records are read once, a sample at a time, by
-//! `sim_world::records`.
+//! `sim_world::records::read`.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -15,8 +15,8 @@ use mission::event::{Event, EventRecord, Source};
 use mission::exit::BadInput;
 use mission::{Mission, TargetSpec, Vec3};
 use serde_json::{json, Value};
-use sim_world::record;
-use sim_world::records::{self, MetricsReader, Positions, RecordsDir, RecordsError};
+use sim_world::records::read::{self, MetricsReader, Positions, RecordsDir, RecordsError};
+use sim_world::records::write;
 
 use crate::export::records_error;
 
@@ -61,8 +61,8 @@ pub struct Records {
 /// where its records end for now.
 pub fn load(dir: &Path, mission_file: Option<&Path>) -> anyhow::Result<Records> {
     let rd = RecordsDir::open(dir).map_err(records_error)?;
-    let mission_path = mission_file.map(Path::to_path_buf).unwrap_or_else(|| rd.file(record::MISSION));
-    let mission = records::read_mission(&mission_path).map_err(|e| match e {
+    let mission_path = mission_file.map(Path::to_path_buf).unwrap_or_else(|| rd.file(write::MISSION));
+    let mission = read::read_mission(&mission_path).map_err(|e| match e {
         RecordsError::Missing(p) => BadInput(format!(
             "{}: no such file: a run's records directory holds its mission (for records without one, give \
              --mission FILE)",
@@ -72,7 +72,7 @@ pub fn load(dir: &Path, mission_file: Option<&Path>) -> anyhow::Result<Records> 
         e => records_error(e),
     })?;
     let none_yet = || -> anyhow::Error {
-        let path = rd.file(record::TRAJECTORY);
+        let path = rd.file(write::TRAJECTORY);
         BadInput(format!("{}: no complete sample recorded yet", path.display())).into()
     };
     let traj = match rd.trajectory(&mission) {
@@ -85,7 +85,7 @@ pub fn load(dir: &Path, mission_file: Option<&Path>) -> anyhow::Result<Records> 
         return Err(none_yet());
     }
     match rd.metrics() {
-        Ok(m) => read_metrics(m, &rd.file(record::TRAJECTORY), &mut frames)?,
+        Ok(m) => read_metrics(m, &rd.file(write::TRAJECTORY), &mut frames)?,
         // Its first rows may not be flushed yet: the frames go without metrics.
         Err(RecordsError::Empty(_)) => {}
         Err(e) => return Err(records_error(e)),
@@ -318,7 +318,7 @@ fn target_of(boot: &Value, i: usize) -> Option<mission::law::Target> {
 mod tests {
     use super::*;
     use mission::wire::WireTarget;
-    use sim_world::record::METRICS_HEADER;
+    use sim_world::records::write::METRICS_HEADER;
 
     fn dir(name: &str) -> PathBuf {
         dir_of(name, "hexagon.toml")

@@ -1,4 +1,4 @@
-//! The run's records read back: the one typed reader beside [`crate::record`]'s writer, for
+//! The run's records read back: the one typed reader beside [`crate::records::write`]'s writer, for
 //! `mission export`, the view's replay, the experiments' runtime runner and the end-to-end
 //! tests alike.
 //!
@@ -15,7 +15,7 @@
 //! **A torn last line** — one without its newline: a row the world is still writing while a
 //! page reads the directory, or the tail a run killed mid-write left — is not a record. Every
 //! reader leaves it out and says so ([`Table::torn`], [`Events::torn`]), as the view's replay
-//! always did and as `sim-world --resume` cuts it (`record::cut_torn_line`). Everything else
+//! always did and as `sim-world --resume` cuts it (`write::cut_torn_line`). Everything else
 //! that does not match what the writer writes is a [`RecordsError`] naming the file and line.
 
 use std::fs::File;
@@ -26,7 +26,7 @@ use mission::event::EventRecord;
 use mission::law::{Dim, Vec3};
 use mission::{Mission, SpecError};
 
-use crate::record::{self, metrics_header, trajectory_header, Format, METRICS_HEADER, OBJECT_HEADER};
+use crate::records::write::{self, metrics_header, trajectory_header, Format, METRICS_HEADER, OBJECT_HEADER};
 use crate::summary::Summary;
 
 /// Why records cannot be read.
@@ -490,30 +490,30 @@ impl RecordsDir {
 
     /// The mission the run used (`mission.toml`).
     pub fn mission(&self) -> Result<Mission, RecordsError> {
-        read_mission(&self.file(record::MISSION))
+        read_mission(&self.file(write::MISSION))
     }
 
     /// `trajectory.csv`, for `mission`'s team.
     pub fn trajectory(&self, mission: &Mission) -> Result<Positions, RecordsError> {
-        Positions::trajectory(&self.file(record::TRAJECTORY), Format::of(mission), mission.n())
+        Positions::trajectory(&self.file(write::TRAJECTORY), Format::of(mission), mission.n())
     }
 
     pub fn metrics(&self) -> Result<MetricsReader, RecordsError> {
-        MetricsReader::open(&self.file(record::METRICS))
+        MetricsReader::open(&self.file(write::METRICS))
     }
 
     /// `object.csv`, of an object of `particles` particles.
     pub fn object(&self, particles: usize) -> Result<Positions, RecordsError> {
-        Positions::object(&self.file(record::OBJECT), particles)
+        Positions::object(&self.file(write::OBJECT), particles)
     }
 
     /// `events.jsonl` (none without nodes).
     pub fn events(&self) -> Result<Events, RecordsError> {
-        Events::read(&self.file(record::EVENTS))
+        Events::read(&self.file(write::EVENTS))
     }
 
     pub fn summary(&self) -> Result<Summary, RecordsError> {
-        read_summary(&self.file(record::SUMMARY))
+        read_summary(&self.file(write::SUMMARY))
     }
 }
 
@@ -526,7 +526,7 @@ mod tests {
 
     use super::*;
     use crate::reach::Sample;
-    use crate::record::{Record, Records};
+    use crate::records::write::{Record, Records};
 
     fn temp(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("deformo-records-{name}-{}", std::process::id()));
@@ -648,7 +648,7 @@ mod tests {
     fn the_mission_and_summary_of_a_simulated_run_read_back() {
         let dir = temp("sim");
         let m = mission("hexagon.toml").with_world_toml("duration_s = 0.5").unwrap();
-        std::fs::write(dir.join(record::MISSION), m.to_toml()).unwrap();
+        std::fs::write(dir.join(write::MISSION), m.to_toml()).unwrap();
         let summary = crate::simulate_as(&m, Some(&dir), true, &|| 0.0).unwrap();
         let rd = RecordsDir::open(&dir).unwrap();
         assert_eq!(rd.mission().unwrap().to_toml(), m.to_toml());
@@ -666,7 +666,7 @@ mod tests {
         let dir = temp("torn");
         let m = mission("hexagon.toml");
         write(&dir, &m, 3, &[event(Some(0.0), Event::WorldStart { lockstep: false })]);
-        for f in [record::TRAJECTORY, record::METRICS, record::EVENTS] {
+        for f in [write::TRAJECTORY, write::METRICS, write::EVENTS] {
             let mut file = std::fs::OpenOptions::new().append(true).open(dir.join(f)).unwrap();
             file.write_all(b"0.3,0,0.12").unwrap();
         }
@@ -695,7 +695,7 @@ mod tests {
     fn wrong_records_are_named_by_file_and_line() {
         let dir = temp("wrong");
         let m = mission("hexagon.toml");
-        let traj = dir.join(record::TRAJECTORY);
+        let traj = dir.join(write::TRAJECTORY);
         let read = |text: &str| {
             std::fs::write(&traj, text).unwrap();
             let e = Positions::trajectory(&traj, Format::of(&m), 2).and_then(|p| p.read_all()).unwrap_err();
@@ -719,15 +719,15 @@ mod tests {
         assert!(e.to_string().contains("mission.toml: no such file"), "{e}");
         let e = RecordsDir::open(&dir.join("nowhere")).unwrap_err();
         assert!(e.to_string().contains("nowhere: no such directory") && e.is_bad_input(), "{e}");
-        std::fs::write(dir.join(record::EVENTS), "{\"t\":1}\n\n{\"torn").unwrap();
+        std::fs::write(dir.join(write::EVENTS), "{\"t\":1}\n\n{\"torn").unwrap();
         let ev = RecordsDir::open(&dir).unwrap().events().unwrap();
         assert_eq!((ev.unparsed.len(), ev.torn), (1, true));
         let e = ev.strict().unwrap_err().to_string();
         assert!(e.starts_with(&format!("{} line 1: not an event record: ", dir.join("events.jsonl").display())), "{e}");
-        std::fs::write(dir.join(record::METRICS), format!("{METRICS_HEADER}\n0,1,2,3,4,-1\n")).unwrap();
+        std::fs::write(dir.join(write::METRICS), format!("{METRICS_HEADER}\n0,1,2,3,4,-1\n")).unwrap();
         let e = RecordsDir::open(&dir).unwrap().metrics().unwrap().read_all().unwrap_err();
         assert!(e.to_string().ends_with("line 2: target -1 is not an index"), "{e}");
-        std::fs::write(dir.join(record::SUMMARY), "{}").unwrap();
+        std::fs::write(dir.join(write::SUMMARY), "{}").unwrap();
         assert!(matches!(RecordsDir::open(&dir).unwrap().summary(), Err(RecordsError::Summary { .. })));
     }
 

@@ -4,7 +4,7 @@
 //! One format for every producer (the centralized simulator, the networked world), so the same
 //! tools read both. Rows are written whole, one `write_all` per line, and floats are printed
 //! with Rust's shortest round-trip representation (full f64 precision). Their one reader is
-//! [`crate::records`].
+//! [`crate::records::read`].
 
 use std::fs::{File, OpenOptions};
 use std::io::{self, BufWriter, Write};
@@ -18,7 +18,7 @@ use crate::object::ObjectDeformation;
 use crate::reach::Sample;
 use crate::summary::Summary;
 
-/// The files of a records directory ([`crate::records`] reads them back).
+/// The files of a records directory ([`crate::records::read`] reads them back).
 pub const MISSION: &str = "mission.toml";
 pub const TRAJECTORY: &str = "trajectory.csv";
 pub const METRICS: &str = "metrics.csv";
