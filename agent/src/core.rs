@@ -123,6 +123,11 @@ enum Hold {
     BadShape,
 }
 
+/// How long (in `stale_after`s) a free-running agent with a safety filter holds still for a
+/// peer whose token it sees and whose pose it has never had (issue 33): 1 s at 100 Hz, 2 s for
+/// the TurtleBots' 20 Hz.
+pub const PLACE_WAIT_STALES: f64 = 4.0;
+
 /// One robot's controller state.
 pub struct AgentCore {
     /// Shared, not copied: a simulator holds a thousand agents of one mission.
@@ -132,6 +137,9 @@ pub struct AgentCore {
     /// has_token[j]: peer j's liveliness token exists (a flat table: membership is refreshed
     /// every tick by every agent, over every peer).
     has_token: Vec<bool>,
+    /// token_at[j]: when peer j's token last came (node time): a peer with a token and no
+    /// pose is waited for [`PLACE_WAIT_STALES`] × `stale_after` from then, no longer.
+    token_at: Vec<f64>,
     table: Vec<Option<Entry>>,
     /// early[j]: peer j's latest pose of an epoch not ours (yet): the world resumed and j
     /// heard it first, or a forgery. Taken into the table if our next epoch is that one.
@@ -218,6 +226,7 @@ impl AgentCore {
             id,
             cfg,
             has_token: vec![false; n],
+            token_at: vec![f64::NEG_INFINITY; n],
             table: vec![None; n],
             early: vec![None; n],
             pose_slack,
@@ -420,7 +429,9 @@ impl AgentCore {
             }
             CoreInput::PeerUp(id) => {
                 if id != self.id && (id as usize) < self.table.len() {
-                    self.has_token[id as usize] = true;
+                    if !std::mem::replace(&mut self.has_token[id as usize], true) {
+                        self.token_at[id as usize] = now;
+                    }
                     // Only a peer with a fresh position can change the membership.
                     let fresh = self.table[id as usize].is_some_and(|e| now - e.at <= self.cfg.stale_after);
                     if !self.lockstep && fresh {
@@ -622,10 +633,17 @@ impl AgentCore {
             self.safety_stats.waiting += 1;
             return Vec3::zeros();
         }
-        let unplaced = |j: usize| j as u32 != self.id && self.has_token[j] && self.table[j].is_none();
+        // A peer whose token says it is there but whose pose has not reached us: we know it is
+        // somewhere, not where. Still until it is placed — but not for ever: a peer whose robot
+        // never reports (its odometry never started, issue 33) would hold the team still for
+        // good. Its first pose normally follows its token within a period or two; after
+        // PLACE_WAIT_STALES × stale_after without one, the team goes on without it, a robot
+        // nobody can see being one nobody can keep clear of (README, "Safety").
+        let (now, wait) = (own.at, PLACE_WAIT_STALES * self.cfg.stale_after);
+        let unplaced = |j: usize| {
+            j as u32 != self.id && self.has_token[j] && self.table[j].is_none() && now - self.token_at[j] <= wait
+        };
         if !self.lockstep && (0..self.table.len()).any(unplaced) {
-            // A peer whose token says it is there but whose pose has not reached us: we know it
-            // is somewhere, not where. Still until it is placed.
             self.safety_stats.waiting += 1;
             return Vec3::zeros();
         }

@@ -185,6 +185,10 @@ pub struct Status {
     pub live: usize,
     pub n: usize,
     pub target: usize,
+    /// A recorder of real robots: the robots that have never published a pose (issue 33), told
+    /// apart from a robot that reported and then stopped (which is only not live).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub no_pose: Vec<u32>,
 }
 
 impl Status {
@@ -200,7 +204,8 @@ impl Status {
         Some(serde_json::from_str(line.trim_end().strip_prefix("STATUS ")?))
     }
 
-    pub fn of(s: &Sample, n: usize) -> Status {
+    /// The status of sample `s` of `n` robots, `no_pose` of which never reported.
+    pub fn of(s: &Sample, n: usize, no_pose: Vec<u32>) -> Status {
         let m = &s.metrics;
         Status {
             t: s.t,
@@ -211,6 +216,7 @@ impl Status {
             live: s.live.len(),
             n,
             target: s.target,
+            no_pose,
         }
     }
 }
@@ -478,8 +484,13 @@ mod tests {
 
     #[test]
     fn the_status_line_reads_back_and_other_lines_do_not() {
-        let st = Status { t: 1.5, gamma: 0.1, e0: 0.2, e_theta: -0.3, e_s: 0.4, live: 5, n: 6, target: 1 };
+        let st =
+            Status { t: 1.5, gamma: 0.1, e0: 0.2, e_theta: -0.3, e_s: 0.4, live: 5, n: 6, target: 1, no_pose: vec![] };
         assert_eq!(Status::parse_line(&st.to_line()).unwrap().unwrap(), st);
+        // A robot that never reported is said (issue 33), and read back.
+        let silent = Status { no_pose: vec![5], ..st.clone() };
+        assert!(silent.to_line().contains("\"no_pose\":[5]"), "{}", silent.to_line());
+        assert_eq!(Status::parse_line(&silent.to_line()).unwrap().unwrap(), silent);
         assert!(Status::parse_line("FAULT {}").is_none());
         assert!(Status::parse_line("STATUS {\"t\": 1").unwrap().is_err(), "a torn line is an error");
     }

@@ -129,6 +129,8 @@ pub struct Team {
     agents: Vec<Slot>,
     /// How many times each robot's agent was started (its sessions' "zid"s).
     generation: Vec<u32>,
+    /// silent[i]: robot i's odometry is never published ([`Team::with_silent_odometry`]).
+    silent: Vec<bool>,
     cfg: AgentConfig,
     now: f64,
     timers: BinaryHeap<Reverse<Timer>>,
@@ -161,10 +163,22 @@ impl Team {
     /// A team of `mission` (every agent started at t = 0), stepped in lockstep or free-running,
     /// with the mission's `[[fault]]` schedule. The world runs the whole duration.
     pub fn new(mission: &Mission, lockstep: bool) -> Result<Team, TeamError> {
-        Team::new_inner(mission, lockstep, None)
+        Team::new_inner(mission, lockstep, None, &[])
     }
 
-    fn new_inner(mission: &Mission, lockstep: bool, bus: Option<(f64, f64, Rng)>) -> Result<Team, TeamError> {
+    /// A team of ROS 2 robots (free-running) whose robots in `silent` never publish odometry,
+    /// from the start: robots whose driver failed to boot while their agents run (issue 33).
+    /// Their sensing is dropped at the fleet's edge; their agents have nothing to steer by.
+    pub fn with_silent_odometry(mission: &Mission, silent: &[u32]) -> Result<Team, TeamError> {
+        Team::new_inner(mission, false, None, silent)
+    }
+
+    fn new_inner(
+        mission: &Mission,
+        lockstep: bool,
+        bus: Option<(f64, f64, Rng)>,
+        silent: &[u32],
+    ) -> Result<Team, TeamError> {
         let faults = faults::schedule(mission.faults.clone(), mission.n(), mission.world.duration_s)?;
         // A world crash needs its resume here: nothing else would ever end the run.
         let last_world = faults.iter().rfind(|f| f.action.robot().is_none());
@@ -193,6 +207,7 @@ impl Team {
             fleet: Fleet::new(mission, "sim-world", false),
             agents: (0..n).map(|_| Slot::Dead).collect(),
             generation: vec![0; n],
+            silent: (0..n as u32).map(|i| silent.contains(&i)).collect(),
             cfg: AgentConfig::for_mission(mission),
             now: 0.0,
             timers: BinaryHeap::new(),
@@ -235,7 +250,7 @@ impl Team {
         jitter: f64,
         seed: u64,
     ) -> Result<Team, TeamError> {
-        Team::new_inner(mission, lockstep, Some((latency, jitter, Rng::new(seed))))
+        Team::new_inner(mission, lockstep, Some((latency, jitter, Rng::new(seed))), &[])
     }
 
     pub fn mission(&self) -> &Mission {
@@ -440,8 +455,10 @@ impl Team {
             let Topic::Sense(i) = t.topic else { continue };
             match self.fleet.as_mut().map(|f| f.outgoing(&self.world, &t, unix_ns)) {
                 None | Some(Outgoing::Team) => self.send(Msg::ToAgent(i, t.topic, t.body)),
-                Some(Outgoing::Robot(Some(p))) => self.send(Msg::RosPose(p.robot, p.payload)),
-                Some(Outgoing::Robot(None)) => {}
+                Some(Outgoing::Robot(Some(p))) if !self.silent[p.robot as usize] => {
+                    self.send(Msg::RosPose(p.robot, p.payload))
+                }
+                Some(Outgoing::Robot(_)) => {}
             }
         }
         while let Some(o) = self.world.poll_output() {

@@ -621,3 +621,42 @@ fn prediction_reaches_ros2_robots_over_a_slow_bus() {
         "the plain law reached the hexagon at 0.2 s each way ({plain:?}): the test proves nothing"
     );
 }
+
+/// Issue 33: a silent odometry, in memory. Six TurtleBots, robot 5's odometry never starts
+/// (its driver failed to boot) while its agent runs. Its token says it is there, its pose
+/// never comes: the others wait for it a bounded time (`PLACE_WAIT_STALES` × `stale_after`,
+/// the safety filter's rule for a robot it cannot place), then form a team of five and reach
+/// their own places of the target. Robot 5 never moves: its agent has nothing to steer by.
+#[test]
+fn a_robot_whose_odometry_never_starts_is_left_out_and_the_five_reach_their_places() {
+    let mut m = ros2_mission("turtlebots.toml");
+    m.world.duration_s = 40.0;
+    let mut team = Team::with_silent_odometry(&m, &[5]).unwrap();
+    let start5 = team.world().world().positions()[5];
+    let five = [0u32, 1, 2, 3, 4];
+    let (f, target) = (m.formation(), m.targets[0].target);
+    let size = f.rms_radius() * target.scale;
+    let placed = |team: &Team| {
+        five.iter().all(|&i| {
+            (team.world().world().positions()[i as usize] - f.target_position(&target, i as usize)).norm() < 0.05 * size
+        })
+    };
+    let mut reached_at = None;
+    while !team.world().is_done() && reached_at.is_none() {
+        team.step();
+        while team.poll_output().is_some() {}
+        if placed(&team) {
+            reached_at = Some(team.now());
+        }
+    }
+    let t = reached_at.expect("the five never reached their places: a robot nobody can place held the team still");
+    let wait = agent::core::PLACE_WAIT_STALES * m.stale_after_s();
+    eprintln!("the five reached their places at {t} s");
+    assert!(t > wait, "reached at {t} s, before the {wait} s wait for robot 5's pose: the test proves nothing");
+    for &i in &five {
+        let a = team.agent(i).unwrap();
+        assert_eq!(a.core().members(), five, "agent {i}'s team");
+        assert!(a.core().safety_stats().waiting > 0, "agent {i} never waited for robot 5's pose");
+    }
+    assert_eq!(team.world().world().positions()[5], start5, "robot 5 moved with no pose to steer by");
+}

@@ -22,6 +22,9 @@ Log (--log, JSON lines): {"kind":"ready"} once all robots are declared (and `rea
 {"kind":"final","poses":[[x,y,theta],...]} on exit. Exits 0 on SIGTERM/SIGINT or after
 --duration-s.
 
+--no-odom I: robot I's odometry never starts, as a robot whose driver failed to boot (its
+command topic is still subscribed).
+
 --latency-s L: a slow robot link, each way. A command is applied L seconds after it arrives,
 and an odometry sample is published L seconds after it was measured, stamped with the time of
 its measurement (as a robot behind a slow radio, whose clock is synced).
@@ -117,6 +120,9 @@ def main():
     ap.add_argument("--silence", type=parse_silence, action="append", default=[],
                     help="ROBOT:FROM:TO: that robot publishes no odom from FROM to TO seconds after "
                          "the fleet's first applied command (repeatable)")
+    ap.add_argument("--no-odom", type=int, action="append", default=[], metavar="ROBOT",
+                    help="that robot never publishes odom (its driver failed to boot): its cmd_vel "
+                         "subscriber is declared, its pose never comes (repeatable)")
     stale = ap.add_mutually_exclusive_group()
     stale.add_argument("--hold-last", action="store_true", help="keep the last command forever (default)")
     stale.add_argument("--cmd-timeout-s", type=float, help="stop a robot whose last cmd_vel is older")
@@ -249,7 +255,8 @@ def main():
                 x, y, th = r.x, r.y, r.theta
             with lock:
                 since = None if first_cmd[0] is None else now - first_cmd[0]
-            silent = since is not None and any(i == r.i and a <= since < b for i, a, b in args.silence)
+            silent = r.i in args.no_odom or (
+                since is not None and any(i == r.i and a <= since < b for i, a, b in args.silence))
             if silent != r.silent:
                 r.silent = silent
                 log.write({"kind": "silence" if silent else "speak", "robot": r.i, "t": stamp_ns / 1e9})

@@ -82,6 +82,11 @@ pub struct RunArgs {
     /// comes).
     #[arg(long, default_value_t = 30.0, value_parser = mission_process::args::seconds_arg)]
     pub stall_timeout_s: f64,
+    /// How long the world waits for every robot before it starts with those it has: each
+    /// robot's agent, and with --real-robots each robot's first pose (a robot that never
+    /// reports is then left out, named in summary.json's `no_pose`).
+    #[arg(long, default_value_t = 30.0, value_name = "S", value_parser = mission_process::args::seconds_arg)]
+    pub wait_robots_s: f64,
     /// Exit when the process that started this one exits (`mission campaign --processes`),
     /// taking the team with it.
     #[arg(long, hide = true)]
@@ -231,6 +236,7 @@ impl Launcher {
         if args.real_robots {
             cmd.arg("--real-robots");
         }
+        cmd.arg("--wait-agents-s").arg(args.wait_robots_s.to_string());
         self.link(cmd.as_std_mut(), None, "world");
         cmd.args(["--status", "--supervised", "--exit-with-parent"]);
         let log = self.logs.join(if resume.is_some() { "world-resumed.log" } else { "world.log" });
@@ -467,8 +473,9 @@ async fn run_async(mut args: RunArgs, mission: Mission) -> anyhow::Result<ExitCo
     let mut world_down = false;
     let mut plan: VecDeque<(tokio::time::Instant, usize, Fault, f64)> = VecDeque::new();
     let stall = Duration::from_secs_f64(args.stall_timeout_s);
-    // The world waits up to 30 s for its agents before it steps (`sim-world --wait-agents-s`).
-    let mut progress_by = tokio::time::Instant::now() + Duration::from_secs(30) + stall;
+    // The world waits up to `--wait-robots-s` for its robots before it steps
+    // (`sim-world --wait-agents-s`).
+    let mut progress_by = tokio::time::Instant::now() + Duration::from_secs_f64(args.wait_robots_s) + stall;
     let mut stalled: Option<String> = None;
     let far = || tokio::time::Instant::now() + Duration::from_secs(3600);
     let world_status = loop {
@@ -550,7 +557,7 @@ async fn run_async(mut args: RunArgs, mission: Mission) -> anyhow::Result<ExitCo
                     for s in stamps.clone() {
                         report(&mut world_in, s).await;
                     }
-                    progress_by = tokio::time::Instant::now() + Duration::from_secs(30) + stall;
+                    progress_by = tokio::time::Instant::now() + Duration::from_secs_f64(args.wait_robots_s) + stall;
                 } else {
                     act(f.action, &mut agents, &mut launch).await?;
                 }
@@ -648,10 +655,15 @@ async fn stop_all(procs: &mut [Proc]) {
 }
 
 fn progress(v: &Status, tty: bool) {
-    let line = format!(
+    let mut line = format!(
         "t {:7.2} s  γ {:9.3e}  |e0| {:9.3e}  eθ {:9.3e}  es {:9.3e}  live {}/{}  target {}",
         v.t, v.gamma, v.e0, v.e_theta, v.e_s, v.live, v.n, v.target
     );
+    if !v.no_pose.is_empty() {
+        // Never reported (a robot that failed to boot), as against one that stopped.
+        let ids: Vec<String> = v.no_pose.iter().map(u32::to_string).collect();
+        line.push_str(&format!("  no pose: {}", ids.join(",")));
+    }
     let mut err = std::io::stderr().lock();
     if tty {
         let _ = write!(err, "\r{line}\x1b[K");

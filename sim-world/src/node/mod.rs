@@ -596,7 +596,7 @@ impl WorldNode {
             }
         }
         if let Some(every) = self.cfg.status_every_s.filter(|_| now >= self.next_status) {
-            self.outputs.push_back(Output::Status(Status::of(&sample, self.mission.n())));
+            self.outputs.push_back(Output::Status(Status::of(&sample, self.mission.n(), self.never_observed())));
             self.next_status = now + every;
         }
         let done = self.reach.progress().done() && !self.cfg.full_duration;
@@ -735,7 +735,7 @@ impl WorldNode {
             }
         };
         if self.cfg.status_every_s.is_some() {
-            self.outputs.push_back(Output::Status(Status::of(&last, self.mission.n())));
+            self.outputs.push_back(Output::Status(Status::of(&last, self.mission.n(), self.never_observed())));
         }
         let converged = self.reach.progress().done();
         let summary = Summary {

@@ -409,3 +409,52 @@ fn an_independent_fleet_on_a_slow_link_reaches_the_hexagon_with_full_prediction(
         "the plain law reached the hexagon at 0.2 s each way ({plain:?}): the test proves nothing"
     );
 }
+
+/// Issue 33, item 3: one robot of six never boots. The independent fleet declares robot 5's
+/// command topic but never publishes its odometry (`--no-odom 5`), while all six agents run.
+/// The recorder starts without it after `--wait-robots-s`; the agents wait a bounded time for
+/// a pose of robot 5 (the safety filter's rule for a robot it cannot place), then steer the
+/// five into their places. The run ends reached, judged on the five; the summary names robot 5
+/// as never observed and counts it out of the live team; no body touched another.
+#[test]
+fn a_robot_that_never_publishes_is_left_out_and_the_five_reach_their_places() {
+    let dir = test_dir("ros2-five");
+    let domain = 34;
+    let (file, m) = shipped(&dir, "turtlebots", "ros2-five", domain, "");
+    let (_router, ep) = router(&dir);
+    let (mut fleet, log) = fleet(&dir, "fleet", &m, &ep, domain, &["--no-odom", "5"]);
+    let out = dir.join("run");
+    let args = run_args(&file, &out, &["--real-robots", "--ros2-router", &ep, "--wait-robots-s", "5", "-q"]);
+    let (st, said) = run_to_end("run", &bin("mission"), &args, &dir, Duration::from_secs(120));
+    fleet.signal("TERM");
+    assert!(fleet.wait_timeout(Duration::from_secs(10)).is_some_and(|s| s.success()), "{}", fleet.output());
+    assert!(st.success(), "mission run --real-robots with a silent robot exited {st}:\n{said}\n{}", fleet.output());
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["converged"], true, "{summary:#}");
+    assert_eq!(summary["no_pose"], serde_json::json!([5]), "{summary:#}");
+    assert_eq!(summary["final_live"], serde_json::json!([0, 1, 2, 3, 4]), "{summary:#}");
+    assert_eq!(summary["contacts"], 0, "{summary:#}");
+    // By the fleet's own integration: the five are at their places of the full target, robot 5
+    // never moved, and no two bodies touched (robot 5's included).
+    let lines: Vec<Value> = std::fs::read_to_string(&log)
+        .expect("the fleet's log")
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("fleet log line {l:?}: {e}")))
+        .collect();
+    assert!(!lines.iter().any(|l| l["kind"] == "pose" && l["robot"] == 5), "robot 5 published a pose");
+    let fin = lines.iter().rfind(|l| l["kind"] == "final").expect("the fleet's final line");
+    assert!(fin["min_gap"].as_f64().expect("the fleet measured its gaps") > 0.0, "{fin}");
+    let uni = m.world.unicycle.expect("unicycles");
+    let (f, target) = (m.formation(), m.targets[0].target);
+    let size = f.rms_radius() * target.scale;
+    for (i, p) in fin["poses"].as_array().expect("poses").iter().enumerate() {
+        let (x, y, th) = (p[0].as_f64().unwrap(), p[1].as_f64().unwrap(), p[2].as_f64().unwrap());
+        let q = Vec3::new(x + uni.lookahead_m * th.cos(), y + uni.lookahead_m * th.sin(), 0.0);
+        if i == 5 {
+            assert!((q - m.start[5]).norm() < 1e-9, "robot 5 moved: {q:?} from {:?}", m.start[5]);
+        } else {
+            let err = (q - f.target_position(&target, i)).norm();
+            assert!(err < 0.1 * size, "robot {i} is {err} m from its place");
+        }
+    }
+}
