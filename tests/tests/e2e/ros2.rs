@@ -458,3 +458,54 @@ fn a_robot_that_never_publishes_is_left_out_and_the_five_reach_their_places() {
         }
     }
 }
+
+/// Issue 33, item 2: a `mission run` of a ROS 2 mission with the simulated fleet (processes,
+/// Zenoh, CDR, each agent on the Unix clock's tick grid) equals `mission simulate`'s ROS 2 path
+/// in memory, to within what the ticks allow. The processes' agents and world each tick on
+/// their own clock, so a command can act a tick or two later than in memory: measured, every
+/// robot within 0.022 m at every common sample (1.2 ticks' travel at the look-ahead point's
+/// speed bound, 0.36 m/s) and the target reached 2 ticks apart (9.65 s against 9.55 s).
+/// Asserted with room for a scheduling stall on a loaded machine: 4 ticks' travel (0.072 m)
+/// and 4 ticks (0.2 s). (With the safety filter active, as in
+/// `turtlebots-lineup`, the filter's discrete choices let the paths part mid-run by up to
+/// 0.4 m; the target is reached within a tick of each other there, and not asserted here.)
+#[test]
+fn a_run_of_the_simulated_fleet_equals_the_in_process_ros2_path_within_the_ticks() {
+    let dir = test_dir("ros2-equal");
+    let (file, m) = shipped(&dir, "turtlebots", "ros2-equal", 35, "");
+    let sim = dir.join("sim");
+    let simulate = ["simulate".to_string(), s(&file), "--out".into(), s(&sim)];
+    let (st, said) = run_to_end("simulate", &bin("mission"), &simulate, &dir, Duration::from_secs(60));
+    assert!(st.success(), "mission simulate exited {st}:\n{said}");
+    let out = dir.join("run");
+    let base = consecutive_ports(m.n() as u16 + 1);
+    let args = run_args(&file, &out, &["--base-port", &base.to_string(), "-q"]);
+    let (st, said) = run_to_end("run", &bin("mission"), &args, &dir, Duration::from_secs(120));
+    assert!(st.success(), "mission run exited {st}:\n{said}");
+    let reach = |d: &Path| read_json(&d.join("summary.json"))["targets"][0]["time_s"].as_f64().expect("reached");
+    let (in_memory, processes) = (reach(&sim), reach(&out));
+    let tick = m.dt();
+    let travel = m.max_speed().expect("the TurtleBots' speed bound") * tick;
+    assert!(
+        (in_memory - processes).abs() <= 4.0 * tick + 1e-9,
+        "reached at {processes} s by processes, {in_memory} s in memory"
+    );
+    // Every sample both wrote (the run ends at its reach; simulate runs its whole duration).
+    let rows = |d: &Path| {
+        let (_, rows) = read_csv(&d.join("trajectory.csv"));
+        rows.into_iter()
+            .map(|r| ((r[0] / tick).round() as i64, r[1] as usize, Vec3::new(r[2], r[3], 0.0)))
+            .collect::<Vec<_>>()
+    };
+    let mem: std::collections::HashMap<(i64, usize), Vec3> =
+        rows(&sim).into_iter().map(|(k, i, p)| ((k, i), p)).collect();
+    let mut compared = 0;
+    for (k, i, p) in rows(&out) {
+        if let Some(q) = mem.get(&(k, i)) {
+            let d = (p - q).norm();
+            assert!(d <= 4.0 * travel + 1e-9, "robot {i} at tick {k}: {d} m between processes and memory");
+            compared += 1;
+        }
+    }
+    assert!(compared >= m.n() * (processes / tick) as usize * 9 / 10, "only {compared} samples in common");
+}
