@@ -125,6 +125,18 @@ impl World {
         }
     }
 
+    /// A recorder's contact measurement: a robot never observed (`unseen[i]`) is nowhere, so
+    /// no contact is measured with it (its NaN centre's gaps are neither < 0 nor a minimum).
+    fn measure_seen(&mut self, unseen: &[bool]) {
+        let Some(c) = self.contacts.as_mut() else { return };
+        if !unseen.contains(&true) {
+            return c.measure(&self.q, &self.headings);
+        }
+        let q: Vec<Vec3> =
+            self.q.iter().zip(unseen).map(|(p, &u)| if u { Vec3::repeat(f64::NAN) } else { *p }).collect();
+        c.measure(&q, &self.headings);
+    }
+
     /// True positions Q_k.
     pub fn positions(&self) -> &[Vec3] {
         &self.q
@@ -217,9 +229,10 @@ impl World {
     }
 
     /// A recorder's tick: time advances, the robots are where they were last observed (and
-    /// their contact is measured there, at the tick rate of the observations).
-    pub fn advance(&mut self) {
-        self.measure();
+    /// their contact is measured there, at the tick rate of the observations); a robot never
+    /// observed (`unseen[i]`, issue 33) is nowhere.
+    pub fn advance(&mut self, unseen: &[bool]) {
+        self.measure_seen(unseen);
         self.k += 1;
     }
 

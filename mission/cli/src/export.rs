@@ -22,8 +22,10 @@
 //!   robot with its id; robots with bodies (`[safety]`, issue 31) add each body to scale around
 //!   its centre (a unicycle's axle), red while it touches another (`events.jsonl`'s `contact` /
 //!   `parted`): discs as cylinders in 2D, spheres (ellipsoids) after the ghosts in 3D; the
-//!   metadata's `contact` names the pairs in contact;
-//! - [`POSES`]: the N positions;
+//!   metadata's `contact` names the pairs in contact; a recorder's robot that never published a
+//!   pose (NaN in `trajectory.csv`, issue 33) has no sphere, label or body and is not on the
+//!   polygon;
+//! - [`POSES`]: the N positions (those with a pose);
 //! - [`METRICS`]: `t`, `gamma`, `e0`, `etheta`, `es`, `target`, `live` (how many robots are
 //!   live), and `min_gap` (`metrics.csv`'s smallest body-to-body gap) for robots with bodies;
 //! - [`EVENTS`]: one `foxglove.Log` per line of `events.jsonl`.
@@ -329,8 +331,10 @@ fn pose(p: &Vec3) -> Value {
     json!({ "position": xyz(p), "orientation": { "x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0 } })
 }
 
+/// The robots' poses; a robot with no pose (NaN, issue 33) is left out.
 fn poses_message(at: u64, q: &[Vec3]) -> Value {
-    json!({ "timestamp": stamp(at), "frame_id": FRAME, "poses": q.iter().map(pose).collect::<Vec<_>>() })
+    let poses: Vec<Value> = q.iter().filter(|p| p.x.is_finite()).map(pose).collect();
+    json!({ "timestamp": stamp(at), "frame_id": FRAME, "poses": poses })
 }
 
 /// Foxglove's log levels.
@@ -449,8 +453,8 @@ impl Look {
         let color =
             |i: usize| if hit(i) { Look::color([1.0, 0.0, 0.0], 0.6) } else { Look::color([0.3, 0.5, 0.9], 0.25) };
         let entity = &mut scene["entities"][0];
-        let flat = centres.iter().all(|c| c.z == 0.0) && z_scale == 1.0;
-        for (i, c) in centres.iter().enumerate() {
+        let flat = centres.iter().filter(|c| c.x.is_finite()).all(|c| c.z == 0.0) && z_scale == 1.0;
+        for (i, c) in centres.iter().enumerate().filter(|(_, c)| c.x.is_finite()) {
             if flat {
                 let disc = json!({
                     "pose": pose(c), "size": { "x": 2.0 * r, "y": 2.0 * r, "z": 0.01 },
@@ -472,10 +476,12 @@ impl Look {
     /// The sample's scene: one entity, replaced at every sample (same id, no lifetime).
     fn scene(&self, at: u64, target: usize, q: &[Vec3], live: &[bool], ghost: &[Vec3]) -> Value {
         let hue = |i: usize| PALETTE[i % PALETTE.len()];
-        let robots =
-            q.iter().enumerate().map(|(i, p)| self.sphere(p, Look::color(if live[i] { hue(i) } else { GREY }, 1.0)));
+        // A robot with no pose (NaN: a recorder's robot that never published, issue 33) is not
+        // drawn anywhere.
+        let placed = || q.iter().enumerate().filter(|(_, p)| p.x.is_finite());
+        let robots = placed().map(|(i, p)| self.sphere(p, Look::color(if live[i] { hue(i) } else { GREY }, 1.0)));
         let ghosts = ghost.iter().enumerate().map(|(i, p)| self.sphere(p, Look::color(hue(i), GHOST_ALPHA)));
-        let labels = q.iter().enumerate().map(|(i, p)| {
+        let labels = placed().map(|(i, p)| {
             json!({
                 "pose": pose(&(p + Vec3::new(0.0, 0.0, self.size))),
                 "billboard": true,
@@ -497,7 +503,7 @@ impl Look {
             "spheres": robots.chain(ghosts).collect::<Vec<_>>(),
             "cylinders": [],
             "lines": [
-                self.polygon(q, Look::color([0.8, 0.8, 0.8], 1.0)),
+                self.polygon(&placed().map(|(_, p)| *p).collect::<Vec<_>>(), Look::color([0.8, 0.8, 0.8], 1.0)),
                 self.polygon(ghost, Look::color([0.8, 0.8, 0.8], GHOST_ALPHA)),
             ],
             "triangles": [],

@@ -37,6 +37,7 @@ use crate::world::{watchdog_s, Mismatch, World};
 
 mod checkpoint;
 mod inputs;
+mod recorder;
 mod schedule;
 #[cfg(test)]
 mod tests;
@@ -372,14 +373,6 @@ impl WorldNode {
         self.alive.iter().copied().filter(|&i| !self.stopped[i as usize] && reports(i)).collect()
     }
 
-    /// A recorder's robots that never published a pose (told apart from one that stopped).
-    pub fn never_observed(&self) -> Vec<u32> {
-        if !self.cfg.observed {
-            return Vec::new();
-        }
-        (0..self.mission.n() as u32).filter(|&i| self.seen[i as usize].is_none()).collect()
-    }
-
     /// The sample of the tick begun last (Q_k measured).
     pub fn sample(&self) -> Option<&Sample> {
         self.last_sample.as_ref()
@@ -579,10 +572,11 @@ impl WorldNode {
             self.event(now, None, change.event());
         }
         self.frame_gap = min_gap.map(|g| self.frame_gap.map_or(g, |f| f.min(g)));
+        let (q, headings) = self.shown();
         self.outputs.push_back(Output::Record(Box::new(Record {
             sample: sample.clone(),
-            q: self.world.positions().to_vec(),
-            headings: self.world.headings().to_vec(),
+            q,
+            headings,
             min_gap,
             object,
         })));
@@ -614,16 +608,6 @@ impl WorldNode {
         }
         self.sensed = (0..self.mission.n()).map(|i| self.world.sense(i)).collect();
         self.sensing(now);
-    }
-
-    /// A recorder's observation of robot `i` (`WorldConfig::observed`): its controlled point
-    /// (a unicycle's look-ahead point) and heading, from its own pose topic. The latest one is
-    /// the position of the next sample.
-    pub fn observe(&mut self, now: f64, i: u32, p: Vec3, heading: f64) {
-        if (i as usize) < self.mission.n() && self.cfg.observed {
-            self.world.observe(i as usize, p, heading);
-            self.seen[i as usize] = Some(now);
-        }
     }
 
     /// The sensing of tick k for every robot, through the emulated link (lost ones are counted
@@ -678,7 +662,8 @@ impl WorldNode {
     fn end_tick(&mut self, now: f64) {
         if self.cfg.observed {
             // The robots moved themselves: only time advances.
-            self.world.advance();
+            let unseen = self.unseen();
+            self.world.advance(&unseen);
             self.begin_tick(now);
             return;
         }
@@ -691,6 +676,7 @@ impl WorldNode {
     /// active target and the errors.
     fn frame(&mut self, sample: &Sample) {
         let m = &sample.metrics;
+        let shown = self.shown();
         let body = Body::Frame(Box::new(wire::Frame {
             epoch: self.epoch,
             tick: sample.k,
@@ -700,9 +686,9 @@ impl WorldNode {
             live: sample.live.clone(),
             stopped: (0..self.mission.n() as u32).filter(|&i| self.stopped[i as usize]).collect(),
             inside: sample.inside,
-            q: self.world.positions().iter().map(|&p| wire::to_wire(p)).collect(),
+            q: shown.0.iter().map(|&p| wire::to_wire(p)).collect(),
             metrics: [m.gamma, m.e_0.norm(), m.e_theta, m.e_s].map(|x| if x.is_finite() { x } else { 0.0 }),
-            headings: self.world.headings().to_vec(),
+            headings: shown.1,
             min_gap: self.frame_gap.take().filter(|g| g.is_finite()),
             touching: self.world.contacts().map(|c| c.touching().collect()).unwrap_or_default(),
         }));

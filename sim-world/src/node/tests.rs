@@ -243,15 +243,27 @@ fn a_recorder_judges_the_robots_that_report_and_names_the_one_that_never_did() {
     for i in 0..3 {
         w.handle(0.0, Input::Liveliness { key: &keys.alive(i, "z"), up: true });
     }
-    let (mut now, mut summary) = (0.0, None);
+    let (mut now, mut summary, mut records) = (0.0, None, 0);
     while summary.is_none() && now < 10.0 {
         // Robots 0 and 1 report where they stand, every tick; robot 2 never does.
         w.observe(now, 0, places[0], 0.0);
         w.observe(now, 1, places[1], 0.0);
         w.handle_timeout(now);
         for o in outputs(&mut w) {
-            if let Output::Done(s) = o {
-                summary = Some(s);
+            match o {
+                Output::Done(s) => summary = Some(s),
+                // Issue 33: no phantom — robot 2 has no position in the records, not its start.
+                Output::Record(r) => {
+                    assert!(r.q[2].iter().all(|x| x.is_nan()), "robot 2 recorded at {:?}", r.q[2]);
+                    // Robot 0 where it reported itself, once it has (a sample taken before its
+                    // first pose has none for it either).
+                    if r.q[0] == places[0] {
+                        records += 1;
+                    } else {
+                        assert!(r.q[0].iter().all(|x| x.is_nan()) && records == 0, "robot 0 at {:?}", r.q[0]);
+                    }
+                }
+                _ => {}
             }
         }
         while w.poll_transmit().is_some() {}
@@ -261,4 +273,5 @@ fn a_recorder_judges_the_robots_that_report_and_names_the_one_that_never_did() {
     assert_eq!(s.final_live, vec![0, 1], "{s:?}");
     assert_eq!(s.no_pose, vec![2]);
     assert!(s.converged, "judged on the two that report: {s:?}");
+    assert!(records > 0, "no record was written");
 }

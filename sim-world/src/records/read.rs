@@ -284,7 +284,8 @@ impl Positions {
     }
 
     /// Reads the next sample into `q` (`n` long; z = 0 in 2D) and gives its t; none at the
-    /// end. A file that ends inside a sample is [`RecordsError::Unfinished`]: a strict reader
+    /// end. A recorder's robot that never published a pose is NaN in `q` (and its heading):
+    /// every reader must leave it out rather than draw it anywhere. A file that ends inside a sample is [`RecordsError::Unfinished`]: a strict reader
     /// refuses it, one of a run still being written stops there.
     pub fn next_sample(&mut self, q: &mut [Vec3]) -> Result<Option<f64>, RecordsError> {
         let what = self.what;
@@ -298,10 +299,25 @@ impl Positions {
                 };
             };
             let (t, id) = (r[0], r[1]);
-            let fifth = r.get(4).copied().unwrap_or(0.0);
-            let p = Vec3::new(r[2], r[3], if self.theta { 0.0 } else { fifth });
+            // A recorder's robot that never published a pose has NaN for every value (issue
+            // 33): no position, not a made-up one. A NaN anywhere else is refused below.
+            let no_pose = r[2..].iter().all(|x| x.is_nan());
+            let fifth = r.get(4).copied().unwrap_or(if no_pose { f64::NAN } else { 0.0 });
+            let p = Vec3::new(
+                r[2],
+                r[3],
+                if self.theta {
+                    if no_pose {
+                        f64::NAN
+                    } else {
+                        0.0
+                    }
+                } else {
+                    fifth
+                },
+            );
             if self.theta {
-                if !fifth.is_finite() {
+                if !fifth.is_finite() && !no_pose {
                     return Err(self.table.bad(Problem::NotFinite { what: "a heading" }));
                 }
                 self.headings[i] = fifth;
@@ -318,7 +334,7 @@ impl Positions {
             if t != sample {
                 return Err(self.table.bad(Problem::MixedTimes { found: t, sample }));
             }
-            if !p.iter().all(|x| x.is_finite()) {
+            if !no_pose && !p.iter().all(|x| x.is_finite()) {
                 return Err(self.table.bad(Problem::NotFinite { what: "a position" }));
             }
             *qi = p;
@@ -635,6 +651,42 @@ mod tests {
         let m = mission("turtlebots.toml");
         assert!(m.world.unicycle.is_some() && m.safety.is_some());
         check_round_trip(&m, "bodies");
+    }
+
+    /// Issue 33: a recorder's robot that never published a pose is written NaN in every
+    /// column but t and robot, and read back as no position (NaN), its peers bit for bit; a
+    /// NaN in only some columns is still refused (`wrong_records_are_named_by_file_and_line`).
+    #[test]
+    fn a_robot_with_no_pose_is_written_and_read_back_as_none() {
+        let m = mission("turtlebots.toml");
+        let dir = temp("no-pose");
+        let mut w = Records::create(&dir, Format::of(&m), false, true).unwrap();
+        let mut q: Vec<Vec3> = (0..m.n()).map(|i| Vec3::new(i as f64 + 0.5, -1.25, 0.0)).collect();
+        let mut headings: Vec<f64> = (0..m.n()).map(|i| i as f64 / 4.0).collect();
+        q[2] = Vec3::repeat(f64::NAN);
+        headings[2] = f64::NAN;
+        let sample = Sample {
+            k: 0,
+            t: 0.0,
+            metrics: m.formation().snapshot(&q, &m.targets[0].target).metrics(&q),
+            target: 0,
+            reached: None,
+            live: vec![0, 1, 3, 4, 5],
+            inside: false,
+            retarget: None,
+        };
+        w.write(&Record { sample, q: q.clone(), headings: headings.clone(), min_gap: Some(0.3), object: None })
+            .unwrap();
+        w.sync_lengths().unwrap();
+        let text = std::fs::read_to_string(dir.join(write::TRAJECTORY)).unwrap();
+        assert!(text.lines().any(|l| l == "0,2,NaN,NaN,NaN"), "{text}");
+        let mut traj = RecordsDir::open(&dir).unwrap().trajectory(&m).unwrap();
+        let mut back = vec![Vec3::zeros(); m.n()];
+        assert_eq!(traj.next_sample(&mut back).unwrap(), Some(0.0));
+        assert!(back[2].iter().all(|x| x.is_nan()) && traj.headings()[2].is_nan());
+        for i in [0, 1, 3, 4, 5] {
+            assert_eq!((back[i], traj.headings()[i]), (q[i], headings[i]), "robot {i}");
+        }
     }
 
     #[test]

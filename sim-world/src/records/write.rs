@@ -103,7 +103,10 @@ impl Recorder {
         &self.dir
     }
 
-    /// One trajectory row per robot, in robot order (with the unicycles' `headings`).
+    /// One trajectory row per robot, in robot order (with the unicycles' `headings`). A robot
+    /// with no position (a recorder's robot that never published, issue 33) is NaN in `q` and
+    /// is written as `NaN` in every column but `t` and `robot`: the row is there, so a sample
+    /// is whole, but no position is made up.
     pub fn positions(&mut self, t: f64, q: &[Vec3], headings: &[f64]) -> io::Result<()> {
         use std::fmt::Write as _;
         for (i, p) in q.iter().enumerate() {

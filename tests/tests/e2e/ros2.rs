@@ -434,6 +434,28 @@ fn a_robot_that_never_publishes_is_left_out_and_the_five_reach_their_places() {
     assert_eq!(summary["no_pose"], serde_json::json!([5]), "{summary:#}");
     assert_eq!(summary["final_live"], serde_json::json!([0, 1, 2, 3, 4]), "{summary:#}");
     assert_eq!(summary["contacts"], 0, "{summary:#}");
+    // No phantom: trajectory.csv has robot 5's row in every sample, with no position in it (not
+    // its `[start]` point), and the other five at observed positions.
+    let (_, rows) = read_csv(&out.join("trajectory.csv"));
+    assert!(rows.len() >= 6 * 20, "{} rows", rows.len());
+    for r in &rows {
+        let none = r[2..].iter().all(|x| x.is_nan());
+        assert_eq!(none, r[1] == 5.0, "row {r:?}");
+    }
+    // The Foxglove export (read by PyPI's `mcap`) draws five robots, nowhere a sixth.
+    let mcap = dir.join("run.mcap");
+    let export = vec!["export".into(), s(&out), "--mcap".into(), s(&mcap)];
+    let (st, said) = run_to_end("export", &bin("mission"), &export, &dir, Duration::from_secs(60));
+    assert!(st.success(), "mission export: {said}");
+    let read = std::process::Command::new(python())
+        .arg(workspace().join("tests/peer/read_mcap.py"))
+        .arg(&mcap)
+        .output()
+        .expect("running read_mcap.py");
+    assert!(read.status.success(), "read_mcap.py: {}", String::from_utf8_lossy(&read.stderr));
+    let rec: Value = serde_json::from_slice(&read.stdout).expect("read_mcap.py prints JSON");
+    let poses = &rec["last"]["/robots/poses"]["poses"];
+    assert_eq!(poses.as_array().map(Vec::len), Some(5), "{poses}");
     // By the fleet's own integration: the five are at their places of the full target, robot 5
     // never moved, and no two bodies touched (robot 5's included).
     let lines: Vec<Value> = std::fs::read_to_string(&log)

@@ -592,3 +592,54 @@ fn bad_input_is_refused_with_status_2_naming_it() {
     assert!(!out.join("logs/world.log").exists() && !out.join("logs/router.log").exists(), "a process was started");
     drop(held);
 }
+
+/// Issue 33: a recorder's robot that never published a pose has no position in the records
+/// (NaN in `trajectory.csv`, as `sim-world --real-robots` writes it). A replay in a real
+/// browser draws the other five, says robot 5 has no pose, and draws it nowhere — where the
+/// page used to take a missing position for a robot at its start.
+#[test]
+fn a_replay_says_which_robot_has_no_pose_and_draws_it_nowhere() {
+    let Some(browser) = chromium() else {
+        println!("skipped: no chromium");
+        return;
+    };
+    let dir = test_dir("view-no-pose");
+    let out = dir.join("run");
+    let file = mission_file(&dir, "hexagon.toml", &team("view-no-pose"), "duration_s = 3.0");
+    let args = vec!["simulate".to_string(), file.display().to_string(), "--out".into(), out.display().to_string()];
+    let (st, said) = run_to_end("simulate", &bin("mission"), &args, &dir, Duration::from_secs(60));
+    assert!(st.code().is_some(), "mission simulate crashed: {said}");
+    // Robot 5's rows as a recorder writes a robot it never heard from.
+    let traj = out.join("trajectory.csv");
+    let text: String = std::fs::read_to_string(&traj)
+        .unwrap()
+        .lines()
+        .map(|l| match l.split(',').collect::<Vec<_>>()[..] {
+            [t, "5", _, _] => format!("{t},5,NaN,NaN\n"),
+            _ => format!("{l}\n"),
+        })
+        .collect();
+    std::fs::write(&traj, text).unwrap();
+    let (mut view, addr) = serve_replay(&dir, &out);
+    let dom = browse(browser, &dir, &format!("http://{addr}/?t=2"), "--dump-dom");
+    let shown = page_state(&dom);
+    screenshot(browser, &dir, &format!("http://{addr}/?t=2"), "replay-no-pose.png");
+    view.signal("INT");
+    assert_eq!(view.wait_timeout(Duration::from_secs(10)).and_then(|s| s.code()), Some(0), "{}", view.output());
+    assert_eq!(shown["mode"], "replay", "{shown}");
+    assert_eq!(shown["no_pose"], serde_json::json!([5]), "{shown}");
+    assert_eq!(shown["positions"][5], serde_json::json!([null, null, null]), "{shown}");
+    for i in 0..5 {
+        assert!(
+            shown["positions"][i].as_array().is_some_and(|p| p.iter().all(|x| x.as_f64().is_some())),
+            "robot {i}: {shown}"
+        );
+    }
+    // The page's panel says it in words (the scene drew without an error: #state is written
+    // after the scene).
+    assert!(
+        dom.contains("no pose") && dom.contains("never reported"),
+        "the panel does not say it:
+{dom}"
+    );
+}

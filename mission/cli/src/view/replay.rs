@@ -435,6 +435,28 @@ mod tests {
         assert!((fault["t"].as_f64().unwrap() - 0.2).abs() < 1e-9 && fault["est"] == true, "{fault}");
     }
 
+    /// Issue 33: a recorder's robot that never published is NaN in trajectory.csv; the replay
+    /// page gets no position for it (null: the page draws it nowhere), the others as written.
+    #[test]
+    fn a_robot_with_no_pose_has_no_position_on_the_page() {
+        let d = dir("no-pose");
+        write(&d, 20, &[]);
+        let traj = std::fs::read_to_string(d.join("trajectory.csv")).unwrap();
+        let traj: String = traj
+            .lines()
+            .map(|l| match l.split(',').collect::<Vec<_>>()[..] {
+                [t, "5", _, _] => format!("{t},5,NaN,NaN\n"),
+                _ => format!("{l}\n"),
+            })
+            .collect();
+        std::fs::write(d.join("trajectory.csv"), traj.trim_end_matches('\n')).unwrap();
+        let r = load(&d, None).unwrap();
+        let b = boot(&r);
+        let f = &b["frames"][10];
+        assert_eq!(f["positions"][5], json!([null, null, null]), "{f}");
+        assert_eq!(f["positions"][4], json!([4.0, 10.0, 0.0]));
+    }
+
     #[test]
     fn a_long_run_is_thinned_to_every_strideth_sample_and_the_last() {
         let d = dir("thin");
