@@ -160,6 +160,17 @@ pub enum Security {
     MutualTls,
 }
 
+impl Security {
+    /// A session with the team's credentials (`--tls`) is mutual TLS; one without is open.
+    pub fn of(credentials: bool) -> Security {
+        if credentials {
+            Security::MutualTls
+        } else {
+            Security::Open
+        }
+    }
+}
+
 /// A fault of the schedule that never fired.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct NotApplied {

@@ -199,6 +199,7 @@ impl Team {
             frame_every_s: None,
             faults: Some(Source::Simulator),
             observed: false,
+            security: None,
         };
         let n = mission.n();
         let mut team = Team {
@@ -277,6 +278,14 @@ impl Team {
             Slot::Running(a) | Slot::Stopped(a, _) => Some(a),
             Slot::Dead => None,
         }
+    }
+
+    /// A hostile or broken publisher on robot `robot`'s ROS 2 pose topic: `payload` reaches
+    /// its agent's port now, as the robot's own samples do (issue 33: forgeries tested in
+    /// memory). ROS 2's topics are not authenticated; what the port can refuse, it refuses.
+    pub fn forge_pose(&mut self, robot: u32, payload: Vec<u8>) {
+        self.send(Msg::RosPose(robot, payload));
+        self.settle();
     }
 
     /// Replaces the world's elastic object before the run (experiments that build their own).

@@ -660,3 +660,58 @@ fn a_robot_whose_odometry_never_starts_is_left_out_and_the_five_reach_their_plac
     }
     assert_eq!(team.world().world().positions()[5], start5, "robot 5 moved with no pose to steer by");
 }
+
+/// Issue 33: forged poses on a ROS 2 robot's odometry topic, in memory. From 2 s on, a hostile
+/// publisher sends robot 2's agent a broken sample every period — a truncated CDR, a payload
+/// with a wrong encapsulation header, a pose at a non-finite position. The port refuses each,
+/// counted by reason, and the run is the same, bit for bit, as the run without them.
+#[test]
+fn forged_poses_on_a_ros2_robots_topic_are_refused_and_change_nothing() {
+    use mission::ros2::{PoseType, RobotPose};
+    let m = ros2_mission("turtlebots.toml");
+    let (clean, _) = records(&mut Team::new(&m, false).unwrap());
+    let good = |x: f64| {
+        let p = RobotPose {
+            position: mission::law::Vec3::new(x, 0.3, 0.0),
+            yaw: 0.5,
+            stamp_ns: 1,
+            linear: 0.0,
+            angular: 0.0,
+        };
+        PoseType::Odometry.encode(&p, 1, mission::ros2::ODOM_FRAME, mission::ros2::BASE_FRAME)
+    };
+    let truncated = good(1.0)[..20].to_vec();
+    let mut wrong_header = good(1.0);
+    wrong_header[1] = 0x07;
+    let not_finite = good(f64::NAN);
+    let mut team = Team::new(&m, false).unwrap();
+    let (mut rows, mut forged, mut next) = (Vec::new(), 0u64, 2.0);
+    let summary = loop {
+        let mut done = None;
+        while let Some(o) = team.poll_output() {
+            match o {
+                Output::Record(r) => rows.push((r.q.clone(), r.headings.clone())),
+                Output::Done(s) => done = Some(*s),
+                _ => {}
+            }
+        }
+        if let Some(s) = done {
+            break s;
+        }
+        if team.now() >= next {
+            for p in [&truncated, &wrong_header, &not_finite] {
+                team.forge_pose(2, p.clone());
+                forged += 1;
+            }
+            next += m.dt();
+        }
+        team.step();
+    };
+    assert!(forged >= 3 * 20, "only {forged} forgeries sent");
+    assert!(summary.converged, "{summary:?}");
+    assert!(rows == clean, "the forgeries changed the run");
+    let refused = team.agent(2).unwrap().dropped_by_reason();
+    for reason in ["ros2-cdr", "ros2-encapsulation", "ros2-not-finite"] {
+        assert!(refused.get(reason).is_some_and(|&n| n >= forged / 3), "{reason}: {refused:?}");
+    }
+}

@@ -63,6 +63,7 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
         frame_every_s: Some(sim_world::node::FRAME_EVERY_S),
         faults: args.supervised.then_some(Source::MissionRun),
         observed: args.real_robots,
+        security: Some(Security::of(args.zenoh.credentials.is_some())),
     };
     let mut node = match &dir.checkpoint {
         Some(ck) => WorldNode::resume(mission.clone(), cfg, ck, now()),
@@ -118,16 +119,9 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     // declared before it.
     let _token = session.liveliness().declare_token(keys.alive_world(&session.zid().to_string())).await.map_err(z)?;
     let mut stop = Stop::new(args.exit_with_parent).context("SIGTERM handler")?;
-    let mut acl_seen = acl_denied();
-
     loop {
-        // What Zenoh's access control refused since the last turn, counted with the node's
-        // own refusals.
-        let acl = acl_denied();
-        if acl > acl_seen {
-            node.handle(now(), sim_world::node::Input::Dropped { reason: "acl", n: acl - acl_seen });
-            acl_seen = acl;
-        }
+        // What Zenoh's access control has refused (a process-wide total), for the node to count.
+        node.handle_acl_total(now(), acl_denied());
         while let Some(t) = node.poll_transmit() {
             if let Some(f) = fleet.as_mut() {
                 if f.publish(&node, &t).await {
@@ -149,9 +143,7 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
                 Output::Checkpoint(ck) => disk.write(disk::Write::Checkpoint(ck))?,
                 Output::Status(s) => lines.send(s.to_line()),
                 Output::Fault(d) => lines.send(d.to_line()),
-                Output::Done(mut s) => {
-                    s.security =
-                        Some(if args.zenoh.credentials.is_some() { Security::MutualTls } else { Security::Open });
+                Output::Done(s) => {
                     // Every row, event and checkpoint first, then the summary.
                     disk.finish(&s)?;
                     tracing::info!(converged = s.converged, "world done");

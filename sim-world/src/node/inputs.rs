@@ -9,6 +9,18 @@ use mission::wire::{self, Body};
 use super::{Cmd, Phase, Transmit, WorldNode, EVENT_BURST, EVENT_RATE_PER_S, LATENCY_CAP};
 
 impl WorldNode {
+    /// Zenoh's access control's refusals so far, a process-wide total the driver reads each
+    /// turn: those since the last call are counted with the node's own refusals ("acl"). The
+    /// first total is the baseline — refusals before the world's loop (its session's set-up)
+    /// are not traffic to the team.
+    pub fn handle_acl_total(&mut self, now: f64, total: u64) {
+        match self.acl_seen.replace(total) {
+            Some(seen) if total > seen => self.handle(now, super::Input::Dropped { reason: "acl", n: total - seen }),
+            // A total that went down (it cannot) is a new baseline, never a negative count.
+            _ => {}
+        }
+    }
+
     pub(super) fn body(&mut self, now: f64, topic: Topic, body: Body) {
         match (topic, body) {
             (Topic::Cmd(_), Body::Command { id, epoch, tick, vel }) => {

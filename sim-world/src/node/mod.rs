@@ -32,7 +32,7 @@ use mission::{FaultError, Mission};
 use crate::faults::{self, Due, Supervisor};
 use crate::reach::{Progress, Reach, Sample};
 use crate::records::write::{ObjectSample, Record, RecordLengths};
-use crate::summary::{FinalErrors, Latency, Mode, Outage, Status, Summary, WorldStats};
+use crate::summary::{FinalErrors, Latency, Mode, Outage, Security, Status, Summary, WorldStats};
 use crate::world::{watchdog_s, Mismatch, World};
 
 mod checkpoint;
@@ -92,6 +92,8 @@ pub struct WorldConfig {
     /// robot with no pose fresher than `stale_after` is not live (issue 33): the target is
     /// judged on the robots that report, as the agents steer them.
     pub observed: bool,
+    /// How the world's session is secured, for the summary (`None`: not a process).
+    pub security: Option<Security>,
 }
 
 impl WorldConfig {
@@ -108,6 +110,7 @@ impl WorldConfig {
             frame_every_s: Some(FRAME_EVERY_S),
             faults: None,
             observed: false,
+            security: None,
         }
     }
 }
@@ -206,6 +209,8 @@ pub struct WorldNode {
     /// A recorder: whether each robot's last pose was fresh at this tick's start.
     fresh: Vec<bool>,
     watchdog: f64,
+    /// The access control's refusal total last counted ([`WorldNode::handle_acl_total`]).
+    acl_seen: Option<u64>,
     sent_at: Vec<VecDeque<(u64, f64)>>,
     latency: Vec<f64>,
     stats: WorldStats,
@@ -274,6 +279,7 @@ impl WorldNode {
             seen: vec![None; n],
             fresh: vec![false; n],
             watchdog: watchdog_s(&mission),
+            acl_seen: None,
             sent_at: vec![VecDeque::new(); n],
             latency: Vec::new(),
             stats: WorldStats::default(),
@@ -746,7 +752,7 @@ impl WorldNode {
             loop_latency_ms: Some(Latency::of(&self.latency)),
             faults: self.sup.as_ref().map(|s| s.reports(&self.history, self.report_clock())).unwrap_or_default(),
             faults_not_applied: self.sup.as_ref().map(Supervisor::not_applied).unwrap_or_default(),
-            security: None,
+            security: self.cfg.security,
             min_gap_m: self.world.contacts().map(|c| c.min_gap()),
             contacts: self.world.contacts().map(|c| c.count()),
         };

@@ -275,3 +275,17 @@ fn a_recorder_judges_the_robots_that_report_and_names_the_one_that_never_did() {
     assert!(s.converged, "judged on the two that report: {s:?}");
     assert!(records > 0, "no record was written");
 }
+
+/// Issue 33: the access control's refusals are counted by the node (the driver only reads the
+/// process-wide total): the first total is the baseline, each increase is counted once.
+#[test]
+fn the_access_controls_refusals_are_counted_from_the_first_total_on() {
+    let mut w = WorldNode::new(mission(""), cfg(false), 0.0).unwrap();
+    w.handle_acl_total(0.0, 5);
+    assert_eq!(w.stats().dropped_by_reason.get("acl"), None, "set-up refusals are not the team's");
+    w.handle_acl_total(0.1, 5);
+    w.handle_acl_total(0.2, 8);
+    w.handle_acl_total(0.3, 8);
+    w.handle_acl_total(0.4, 9);
+    assert_eq!(w.stats().dropped_by_reason.get("acl"), Some(&4));
+}
