@@ -82,7 +82,7 @@ pub fn summary(m: &Mission) -> String {
         );
     }
     if !m.world.is_ideal() {
-        let _ = writeln!(s, "world: perturbed ({:?})", m.world);
+        let _ = writeln!(s, "world: perturbed ({})", perturbations(&m.world).join(", "));
     }
     match (m.safety, m.separation()) {
         (Some(b), Some(sep)) if b.enabled => {
@@ -152,4 +152,63 @@ impl Rates {
 /// Rounds to 9 decimals for display (30° read from the file prints as 30, not 29.999999999999996).
 fn round9(x: f64) -> f64 {
     (x * 1e9).round() / 1e9
+}
+
+/// The `[world]` fields that make a world not ideal, as the mission file names them (the
+/// defaults left out), for people: `mission check` printed the whole struct's Debug form.
+fn perturbations(w: &mission::WorldSpec) -> Vec<String> {
+    let mut out = vec![format!("seed {}", w.seed)];
+    let mut num = |name: &str, v: f64, unit: &str| {
+        if v != 0.0 {
+            out.push(format!("{name} = {v}{unit}"));
+        }
+    };
+    num("gain_spread", w.gain_spread, "");
+    num("speed_limit_spread", w.speed_limit_spread, "");
+    num("velocity_noise", w.velocity_noise, "");
+    num("sensing_noise", w.sensing_noise, " m");
+    num("dead_zone", w.dead_zone, "");
+    num("direction_error_deg", w.direction_error_deg, "°");
+    num("delay_ms", w.delay_ms, " ms");
+    num("jitter_ms", w.jitter_ms, " ms");
+    num("dropout", w.dropout, "");
+    if let Some(v) = w.speed_limit {
+        out.push(format!("speed_limit = {v} m/s"));
+    }
+    if let Some(hz) = w.physics_hz {
+        out.push(format!("physics_hz = {hz}"));
+    }
+    if let Some(ms) = w.watchdog_ms {
+        out.push(format!("watchdog_ms = {ms}"));
+    }
+    if let Some(u) = &w.unicycle {
+        let limit = |x: Option<f64>, unit: &str| x.map_or("unbounded".to_string(), |x| format!("{x} {unit}"));
+        out.push(format!(
+            "unicycles: look-ahead {} m, at most {} and {}",
+            u.lookahead_m,
+            limit(u.max_linear_mps, "m/s"),
+            limit(u.max_angular_rps, "rad/s")
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `mission check` names a perturbed world's settings as the file does, never as a Rust
+    /// struct's Debug dump.
+    #[test]
+    fn a_perturbed_world_is_said_in_the_mission_files_words() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../missions/turtlebots.toml");
+        let mut m = Mission::load(&path).unwrap();
+        m.world.sensing_noise = 0.001;
+        m.world.delay_ms = 20.0;
+        let line = summary(&m).lines().find(|l| l.starts_with("world: perturbed")).map(str::to_string);
+        let line = line.expect("a world line");
+        assert!(!line.contains("WorldSpec") && !line.contains('{'), "{line}");
+        assert!(line.contains("sensing_noise = 0.001 m") && line.contains("delay_ms = 20 ms"), "{line}");
+        assert!(line.contains("unicycles: look-ahead 0.1 m, at most 0.22 m/s and 2.84 rad/s"), "{line}");
+    }
 }
