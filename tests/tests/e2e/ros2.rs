@@ -112,6 +112,22 @@ fn graph(port: u16, domain: u32) -> Value {
     serde_json::from_slice(&out.stdout).expect("ros2_graph.py prints JSON")
 }
 
+/// The records in `out` exported for Foxglove (`mission export --mcap DIR/NAME`), as the
+/// independent reader (`tests/peer/read_mcap.py`, PyPI's `mcap`) reads them back.
+fn exported(dir: &Path, out: &Path, name: &str) -> Value {
+    let mcap = dir.join(name);
+    let export = vec!["export".into(), s(out), "--mcap".into(), s(&mcap)];
+    let (st, said) = run_to_end("export", &bin("mission"), &export, dir, Duration::from_secs(60));
+    assert!(st.success(), "mission export: {said}");
+    let read = std::process::Command::new(python())
+        .arg(workspace().join("tests/peer/read_mcap.py"))
+        .arg(&mcap)
+        .output()
+        .expect("running read_mcap.py");
+    assert!(read.status.success(), "read_mcap.py: {}", String::from_utf8_lossy(&read.stderr));
+    serde_json::from_slice(&read.stdout).expect("read_mcap.py prints JSON")
+}
+
 fn has(list: &Value, pred: impl Fn(&Value) -> bool) -> bool {
     list.as_array().is_some_and(|a| a.iter().any(pred))
 }
@@ -258,17 +274,7 @@ fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
     let left = full + peer[full..].iter().position(|m| !m.contains(&2)).expect("robot 2 never left robot 0's team");
     assert!(peer[left..].iter().any(|m| m.len() == 6), "robot 2 never rejoined: {peer:?}");
     // The recorder's records are any run's: exported for Foxglove, read by PyPI's `mcap`.
-    let mcap = dir.join("real.mcap");
-    let export = vec!["export".into(), s(&out), "--mcap".into(), s(&mcap)];
-    let (st, said) = run_to_end("export", &bin("mission"), &export, &dir, Duration::from_secs(60));
-    assert!(st.success(), "mission export: {said}");
-    let read = std::process::Command::new(python())
-        .arg(workspace().join("tests/peer/read_mcap.py"))
-        .arg(&mcap)
-        .output()
-        .expect("running read_mcap.py");
-    assert!(read.status.success(), "read_mcap.py: {}", String::from_utf8_lossy(&read.stderr));
-    let rec: Value = serde_json::from_slice(&read.stdout).expect("read_mcap.py prints JSON");
+    let rec = exported(&dir, &out, "real.mcap");
     let samples = read_csv(&out.join("metrics.csv")).1.len() as u64;
     assert!(samples > 20, "{samples} samples");
     assert_eq!(rec["counts"]["/robots/poses"].as_u64(), Some(samples), "{}", rec["counts"]);
@@ -443,17 +449,7 @@ fn a_robot_that_never_publishes_is_left_out_and_the_five_reach_their_places() {
         assert_eq!(none, r[1] == 5.0, "row {r:?}");
     }
     // The Foxglove export (read by PyPI's `mcap`) draws five robots, nowhere a sixth.
-    let mcap = dir.join("run.mcap");
-    let export = vec!["export".into(), s(&out), "--mcap".into(), s(&mcap)];
-    let (st, said) = run_to_end("export", &bin("mission"), &export, &dir, Duration::from_secs(60));
-    assert!(st.success(), "mission export: {said}");
-    let read = std::process::Command::new(python())
-        .arg(workspace().join("tests/peer/read_mcap.py"))
-        .arg(&mcap)
-        .output()
-        .expect("running read_mcap.py");
-    assert!(read.status.success(), "read_mcap.py: {}", String::from_utf8_lossy(&read.stderr));
-    let rec: Value = serde_json::from_slice(&read.stdout).expect("read_mcap.py prints JSON");
+    let rec = exported(&dir, &out, "run.mcap");
     let poses = &rec["last"]["/robots/poses"]["poses"];
     assert_eq!(poses.as_array().map(Vec::len), Some(5), "{poses}");
     // By the fleet's own integration: the five are at their places of the full target, robot 5
