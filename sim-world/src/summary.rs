@@ -161,7 +161,7 @@ pub enum Security {
 }
 
 impl Security {
-    /// A session with the team's credentials (`--tls`) is mutual TLS; one without is open.
+    /// A session with the team's credentials (`--tls DIR`) is mutual TLS; one without is open.
     pub fn of(credentials: bool) -> Security {
         if credentials {
             Security::MutualTls

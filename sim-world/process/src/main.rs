@@ -63,7 +63,8 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
         frame_every_s: Some(sim_world::node::FRAME_EVERY_S),
         faults: args.supervised.then_some(Source::MissionRun),
         observed: args.real_robots,
-        security: Some(Security::of(args.zenoh.credentials.is_some())),
+        // `--tls` given: its credentials are loaded when the session opens (or the process exits 2).
+        security: Some(Security::of(args.zenoh.tls.is_some())),
     };
     let mut node = match &dir.checkpoint {
         Some(ck) => WorldNode::resume(mission.clone(), cfg, ck, now()),
