@@ -28,6 +28,11 @@ impl WorldNode {
     /// that has none ([`WorldNode::unseen`]).
     pub(super) fn shown(&self) -> (Vec<Vec3>, Vec<f64>) {
         let (mut q, mut headings) = (self.world.positions().to_vec(), self.world.headings().to_vec());
+        if !self.cfg.observed {
+            // A world that integrates its robots knows where each one is: nothing to hide,
+            // and no mask to build every tick.
+            return (q, headings);
+        }
         for (i, u) in self.unseen().into_iter().enumerate() {
             if u {
                 q[i] = Vec3::repeat(f64::NAN);
