@@ -18,9 +18,10 @@
 //! - what the port refused, and what the session's access control refused (totals the driver
 //!   reads), reach the node's counters as the increments since they were last given.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::VecDeque;
 
 use mission::keys::{Keys, Token, Topic};
+use mission::tally::Tally;
 use mission::wire::Body;
 
 use crate::node::{AgentNode, Input};
@@ -43,8 +44,7 @@ pub struct Robot {
     sensing_key: String,
     keys: Keys,
     /// The port's refusals, and the access control's, already given to the node.
-    port_dropped: BTreeMap<&'static str, u64>,
-    acl_seen: u64,
+    given: Tally,
     transmits: VecDeque<Transmit>,
 }
 
@@ -63,8 +63,11 @@ impl Robot {
             port,
             sensing_key,
             keys,
-            port_dropped: BTreeMap::new(),
-            acl_seen: acl_denied,
+            given: {
+                let mut t = Tally::default();
+                t.baseline("acl", acl_denied);
+                t
+            },
             transmits: VecDeque::new(),
         }
     }
@@ -133,9 +136,8 @@ impl Robot {
 
     /// The time has come; `acl_denied`: the session's access-control refusals so far.
     pub fn handle_timeout(&mut self, now: f64, acl_denied: u64) {
-        if acl_denied > self.acl_seen {
-            self.node.handle(now, Input::Dropped { reason: "acl", n: acl_denied - self.acl_seen });
-            self.acl_seen = acl_denied;
+        if let Some(n) = self.given.since("acl", acl_denied) {
+            self.node.handle(now, Input::Dropped { reason: "acl", n });
         }
         if let Some(port) = self.port.as_mut() {
             port.handle_timeout(now);
@@ -183,11 +185,9 @@ impl Robot {
         while let Some(body) = port.poll_sensing() {
             self.node.handle(now, Input::Typed { topic: Topic::Sense(id), body });
         }
-        for (&reason, &n) in port.dropped_by_reason() {
-            let seen = self.port_dropped.entry(reason).or_default();
-            if n > *seen {
-                self.node.handle(now, Input::Dropped { reason, n: n - *seen });
-                *seen = n;
+        for (&reason, &total) in port.dropped_by_reason() {
+            if let Some(n) = self.given.since(reason, total) {
+                self.node.handle(now, Input::Dropped { reason, n });
             }
         }
     }

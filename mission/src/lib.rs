@@ -29,6 +29,7 @@ pub mod rng;
 pub mod ros2;
 pub mod safety;
 pub mod spec;
+pub mod tally;
 pub mod unicycle;
 pub mod wire;
 

@@ -15,6 +15,7 @@ use mission::keys::Topic;
 use mission::law::Vec3;
 use mission::ros2::attachment::{self, Sequence};
 use mission::ros2::{self, Endpoint, GraphSide, RobotPose, Ros2Robots};
+use mission::tally::Tally;
 use mission::unicycle::Unicycle;
 use mission::wire::Body;
 use mission::Mission;
@@ -63,7 +64,7 @@ pub struct Fleet {
     seqs: Vec<Sequence>,
     dropped: BTreeMap<&'static str, u64>,
     /// The refusals already given to the world node's counters.
-    given: BTreeMap<&'static str, u64>,
+    given: Tally,
 }
 
 impl Fleet {
@@ -81,7 +82,7 @@ impl Fleet {
             unicycle: mission.world.unicycle,
             robots,
             dropped: BTreeMap::new(),
-            given: BTreeMap::new(),
+            given: Tally::default(),
         })
     }
 
@@ -210,10 +211,8 @@ impl Fleet {
             None => {}
         }
         for (&reason, &n) in &self.dropped {
-            let given = self.given.entry(reason).or_default();
-            if n > *given {
-                node.handle(now, Input::Dropped { reason, n: n - *given });
-                *given = n;
+            if let Some(n) = self.given.since(reason, n) {
+                node.handle(now, Input::Dropped { reason, n });
             }
         }
         true

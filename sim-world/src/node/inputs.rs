@@ -14,10 +14,10 @@ impl WorldNode {
     /// first total is the baseline — refusals before the world's loop (its session's set-up)
     /// are not traffic to the team.
     pub fn handle_acl_total(&mut self, now: f64, total: u64) {
-        match self.acl_seen.replace(total) {
-            Some(seen) if total > seen => self.handle(now, super::Input::Dropped { reason: "acl", n: total - seen }),
-            // A total that went down (it cannot) is a new baseline, never a negative count.
-            _ => {}
+        if !self.acl.knows("acl") {
+            self.acl.baseline("acl", total);
+        } else if let Some(n) = self.acl.since("acl", total) {
+            self.handle(now, super::Input::Dropped { reason: "acl", n });
         }
     }
 

@@ -210,7 +210,7 @@ pub struct WorldNode {
     fresh: Vec<bool>,
     watchdog: f64,
     /// The access control's refusal total last counted ([`WorldNode::handle_acl_total`]).
-    acl_seen: Option<u64>,
+    acl: mission::tally::Tally,
     sent_at: Vec<VecDeque<(u64, f64)>>,
     latency: Vec<f64>,
     stats: WorldStats,
@@ -279,7 +279,7 @@ impl WorldNode {
             seen: vec![None; n],
             fresh: vec![false; n],
             watchdog: watchdog_s(&mission),
-            acl_seen: None,
+            acl: Default::default(),
             sent_at: vec![VecDeque::new(); n],
             latency: Vec::new(),
             stats: WorldStats::default(),
