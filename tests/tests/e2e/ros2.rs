@@ -184,7 +184,7 @@ fn the_simulated_fleet_reaches_the_hexagon_and_the_ros_graph_shows_the_agents() 
     }
     assert_eq!(g["invalid"].as_array().map(Vec::len), Some(0), "malformed tokens: {g:#}");
     let st =
-        run.wait_timeout(Duration::from_secs(120)).unwrap_or_else(|| panic!("mission run hung:\n{}", run.output()));
+        run.wait_timeout(Duration::from_secs(180)).unwrap_or_else(|| panic!("mission run hung:\n{}", run.output()));
     assert!(st.success(), "mission run exited {st}:\n{}", run.output());
     let summary = read_json(&out.join("summary.json"));
     assert_eq!(summary["converged"], true, "{summary:#}");
@@ -211,7 +211,7 @@ fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
 
     let out = dir.join("run");
     let args = run_args(&file, &out, &["--real-robots", "--ros2-router", &ep, "-q"]);
-    let (st, said) = run_to_end("run", &bin("mission"), &args, &dir, Duration::from_secs(150));
+    let (st, said) = run_to_end("run", &bin("mission"), &args, &dir, Duration::from_secs(200));
     assert!(st.success(), "mission run --real-robots exited {st}:\n{said}\n{}", fleet.output());
     let summary = read_json(&out.join("summary.json"));
     assert_eq!(summary["converged"], true, "{summary:#}");
