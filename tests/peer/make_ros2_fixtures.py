@@ -8,7 +8,10 @@ packages, and checks the type hashes they go with:
   equal to eclipse-zenoh's zenoh.ext.z_serialize of (Int64, Int64, bytes), rmw_zenoh's layout;
 - the RIHS01 hashes of Twist, TwistStamped, PoseStamped and Odometry: rosbags' hash_rihs01
   (Jazzy typestore) and zenoh-ros2-sdk's own computation from tests/peer/ros2_msgs must both
-  equal the expected values.
+  equal the expected values;
+- the `ros2msg` schemas a rosbag2 recording carries (`mission export --rosbag2`, issue 34): rosbags'
+  generate_msgdef on the same typestore, one file per type in fixtures/msgdefs/, with each type's
+  RIHS01 hash printed as "ok TYPE: rosbags HASH" for the Rust constants to be compared with.
 
 Each fixture is one line of lowercase hex with no trailing newline.
 Run: python tests/peer/make_ros2_fixtures.py [--check]  (--check: compare, write nothing;
@@ -102,6 +105,26 @@ def check_hashes(ts):
     return bad == 0
 
 
+# The types of a rosbag2 recording, and their schema files.
+BAG_TYPES = [
+    "nav_msgs/msg/Odometry",
+    "geometry_msgs/msg/PoseStamped",
+    "geometry_msgs/msg/PoseArray",
+    "visualization_msgs/msg/MarkerArray",
+    "diagnostic_msgs/msg/DiagnosticArray",
+    "rcl_interfaces/msg/Log",
+]
+
+
+def msgdefs(ts):
+    out = {}
+    for typ in BAG_TYPES:
+        text, _md5 = ts.generate_msgdef(typ, ros_version=2)
+        out[typ.replace("/msg/", "__").replace("/", "__")] = text
+        print(f"ok {typ}: rosbags {ts.hash_rihs01(typ)}")
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="compare with the checked-in files only")
@@ -120,6 +143,16 @@ def main():
         else:
             path.write_text(text)
             print(f"wrote {path.name} ({len(raw)} bytes)")
+    (FIXTURES / "msgdefs").mkdir(exist_ok=True)
+    for name, text in msgdefs(ts).items():
+        path = FIXTURES / "msgdefs" / f"{name}.msg"
+        if args.check:
+            same = path.exists() and path.read_text() == text
+            ok &= same
+            print(f"{'ok ' if same else 'BAD'} msgdefs/{path.name} ({len(text)} bytes)")
+        else:
+            path.write_text(text)
+            print(f"wrote msgdefs/{path.name} ({len(text)} bytes)")
     sys.exit(0 if ok else 1)
 
 

@@ -52,6 +52,9 @@ enum Command {
         /// Also write the run as an MCAP recording for Foxglove (as `mission export`).
         #[arg(long, value_name = "FILE")]
         mcap: Option<PathBuf>,
+        /// Also write the run as a rosbag2 directory for ROS 2's tools (as `mission export`).
+        #[arg(long, value_name = "DIR")]
+        rosbag2: Option<PathBuf>,
     },
     /// Run the team for real: one sim-world and N agent processes over Zenoh on this machine.
     Run(run::RunArgs),
@@ -61,15 +64,20 @@ enum Command {
     /// Watch a team in a web browser: join a running one as a read-only observer (--team), or
     /// replay a records directory (DIR) with a time slider.
     View(view::ViewArgs),
-    /// Write a run's records (of `run` or `simulate`) as an MCAP recording for Foxglove: the
-    /// team and its target in 3D (/robots), the positions (/robots/poses), the errors
-    /// (/metrics) and the events (/events).
+    /// Write a run's records (of `run` or `simulate`) as an MCAP recording for Foxglove (the
+    /// team and its target in 3D on /robots, the positions on /robots/poses, the errors on
+    /// /metrics, the events on /events), as a rosbag2 for `ros2 bag` (each robot's pose, and
+    /// /<team>/markers, target, status and events), or both.
+    #[command(group(clap::ArgGroup::new("format").required(true).multiple(true).args(["mcap", "rosbag2"])))]
     Export {
         /// The records directory (the `--out` of `mission run` or `mission simulate`).
         dir: PathBuf,
-        /// The recording to write (replaced if it exists).
+        /// The Foxglove recording to write (replaced if it exists).
         #[arg(long, value_name = "FILE")]
-        mcap: PathBuf,
+        mcap: Option<PathBuf>,
+        /// The rosbag2 directory to write (replaced if it is an earlier rosbag2).
+        #[arg(long, value_name = "DIR")]
+        rosbag2: Option<PathBuf>,
     },
     /// Send a running team a new target: the world picks the tick from which it and every
     /// agent steer to it, and says which (exit 1 if the team does not answer).
@@ -159,23 +167,27 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Run(args) => {
             let m = load(&args.file)?;
-            let (out, mcap) = (args.out.clone(), args.mcap.clone());
+            let (out, mcap, rosbag2) = (args.out.clone(), args.mcap.clone(), args.rosbag2.clone());
             let code = run::run(args, m)?;
-            if let Some(f) = mcap {
-                export::after_run(&out, &f)?;
-            }
+            export::after_run(&out, mcap.as_deref(), rosbag2.as_deref())?;
             Ok(code)
         }
         Command::Campaign(args) => {
             let m = load(&args.file)?;
             campaign::campaign(args, m)
         }
-        Command::Export { dir, mcap } => {
-            let w = export::write_mcap(&dir, &mcap)?;
-            println!("{}: {} samples, {} events", mcap.display(), w.samples, w.events);
+        Command::Export { dir, mcap, rosbag2 } => {
+            if let Some(f) = mcap {
+                let w = export::write_mcap(&dir, &f)?;
+                println!("{}: {} samples, {} events", f.display(), w.samples, w.events);
+            }
+            if let Some(d) = rosbag2 {
+                let w = export::write_rosbag2(&dir, &d)?;
+                println!("{}: {} samples, {} events (rosbag2)", d.display(), w.samples, w.events);
+            }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Simulate { file, out, free_running, mcap } => {
+        Command::Simulate { file, out, free_running, mcap, rosbag2 } => {
             let m = load(&file)?;
             // The mission beside its records, as `mission run`'s world keeps it: `mission
             // export` reads the records with it. Read before written: FILE may be that copy.
@@ -215,9 +227,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 println!("{}", f.line());
             }
             println!("records: {}", out.display());
-            if let Some(f) = mcap {
-                export::after_run(&out, &f)?;
-            }
+            export::after_run(&out, mcap.as_deref(), rosbag2.as_deref())?;
             Ok(if s.success() { ExitCode::SUCCESS } else { ExitCode::from(1) })
         }
     }

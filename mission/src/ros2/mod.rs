@@ -18,9 +18,11 @@ pub mod attachment;
 pub mod graph;
 pub mod keys;
 pub mod msg;
+pub mod team;
 
 pub use attachment::Attachment;
 pub use msg::{CmdType, PoseType, RobotPose, Ros2Error};
+pub use team::RosType;
 
 /// Humble's rmw_zenoh puts this in the key's hash slot instead of a RIHS01 hash.
 pub const TYPE_HASH_NOT_SUPPORTED: &str = "TypeHashNotSupported";

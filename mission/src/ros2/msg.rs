@@ -39,32 +39,32 @@ impl Ros2Error {
 
 // The `.msg` definitions, field for field.
 #[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
-struct Time {
-    sec: i32,
-    nanosec: u32,
+pub(super) struct Time {
+    pub(super) sec: i32,
+    pub(super) nanosec: u32,
 }
 #[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
-struct Header {
-    stamp: Time,
-    frame_id: String,
+pub(super) struct Header {
+    pub(super) stamp: Time,
+    pub(super) frame_id: String,
 }
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
-struct Vector3 {
-    x: f64,
-    y: f64,
-    z: f64,
+pub(super) struct Vector3 {
+    pub(super) x: f64,
+    pub(super) y: f64,
+    pub(super) z: f64,
 }
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
-struct Quaternion {
-    x: f64,
-    y: f64,
-    z: f64,
-    w: f64,
+pub(super) struct Quaternion {
+    pub(super) x: f64,
+    pub(super) y: f64,
+    pub(super) z: f64,
+    pub(super) w: f64,
 }
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
-struct Pose {
-    position: Vector3,
-    orientation: Quaternion,
+pub(super) struct Pose {
+    pub(super) position: Vector3,
+    pub(super) orientation: Quaternion,
 }
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
 struct Twist {
@@ -101,7 +101,7 @@ struct Odometry {
     twist: TwistWithCovariance,
 }
 
-fn encode<T: Serialize>(value: &T) -> Vec<u8> {
+pub(super) fn encode<T: Serialize>(value: &T) -> Vec<u8> {
     let mut out = ENCAPSULATION.to_vec();
     // Our own structs of numbers and short strings: serialising into memory cannot fail.
     out.extend(cdr_encoding::to_vec::<T, byteorder::LittleEndian>(value).expect("CDR of a plain struct"));
@@ -118,7 +118,7 @@ fn decode<T: for<'de> Deserialize<'de>>(ty: &'static str, bytes: &[u8]) -> Resul
     Ok(v)
 }
 
-fn stamp(unix_ns: i64) -> Time {
+pub(super) fn stamp(unix_ns: i64) -> Time {
     Time { sec: unix_ns.div_euclid(1_000_000_000) as i32, nanosec: unix_ns.rem_euclid(1_000_000_000) as u32 }
 }
 
@@ -144,7 +144,7 @@ pub enum CmdType {
 
 impl PoseType {
     pub const ALL: [(PoseType, &'static str); 2] =
-        [(PoseType::Odometry, "nav_msgs/msg/Odometry"), (PoseType::PoseStamped, "geometry_msgs/msg/PoseStamped")];
+        [(PoseType::Odometry, super::team::ODOMETRY.name), (PoseType::PoseStamped, super::team::POSE_STAMPED.name)];
 
     pub fn name(self) -> &'static str {
         PoseType::ALL.iter().find(|(t, _)| *t == self).map(|(_, n)| *n).unwrap_or("")
@@ -168,12 +168,15 @@ impl PoseType {
     pub fn hash(self, h: TypeHash) -> &'static str {
         match (h, self) {
             (TypeHash::NotSupported, _) => super::TYPE_HASH_NOT_SUPPORTED,
-            (TypeHash::Rihs01, PoseType::Odometry) => {
-                "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0"
-            }
-            (TypeHash::Rihs01, PoseType::PoseStamped) => {
-                "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8"
-            }
+            (TypeHash::Rihs01, t) => t.ros_type().rihs01,
+        }
+    }
+
+    /// Its name, hash and `ros2msg` schema.
+    pub fn ros_type(self) -> &'static super::team::RosType {
+        match self {
+            PoseType::Odometry => &super::team::ODOMETRY,
+            PoseType::PoseStamped => &super::team::POSE_STAMPED,
         }
     }
 

@@ -82,6 +82,7 @@ fn serde_is_derived_only_by_the_listed_contracts() {
         "mission/src/goal.rs",
         "mission/src/rng.rs",
         "mission/src/ros2/msg.rs",
+        "mission/src/ros2/team.rs",
         "mission/src/spec/fault.rs",
         "mission/src/spec/object.rs",
         "mission/src/spec/raw.rs",

@@ -210,7 +210,8 @@ fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
     let uni = m.world.unicycle.expect("unicycles");
 
     let out = dir.join("run");
-    let args = run_args(&file, &out, &["--real-robots", "--ros2-router", &ep, "-q"]);
+    let bag = dir.join("bag");
+    let args = run_args(&file, &out, &["--real-robots", "--ros2-router", &ep, "-q", "--rosbag2", &s(&bag)]);
     let (st, said) = run_to_end("run", &bin("mission"), &args, &dir, Duration::from_secs(200));
     assert!(st.success(), "mission run --real-robots exited {st}:\n{said}\n{}", fleet.output());
     let summary = read_json(&out.join("summary.json"));
@@ -278,6 +279,9 @@ fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
     let samples = read_csv(&out.join("metrics.csv")).1.len() as u64;
     assert!(samples > 20, "{samples} samples");
     assert_eq!(rec["counts"]["/robots/poses"].as_u64(), Some(samples), "{}", rec["counts"]);
+    // And `--rosbag2` wrote them for `ros2 bag`, on the Unix clock, read whole by `rosbags`.
+    assert!(said.contains(&format!("rosbag2: {}", bag.display())), "{said}");
+    crate::rosbag2::check_bag(&crate::rosbag2::read_rosbag2(&bag), &out, &m, true);
 }
 
 #[test]
@@ -371,6 +375,12 @@ fn the_type_hashes_and_fixtures_are_the_independent_packages_own() {
             .find(|l| l.starts_with("ok ") && l.contains(&format!(" {ty}:")))
             .unwrap_or_else(|| panic!("no hash line for {ty}:\n{said}"));
         assert!(line.contains(&format!("rosbags {hash}")) && line.contains(&format!("sdk {hash}")), "{line} vs {hash}");
+    }
+    // The types of a rosbag2 recording (issue 34): rosbags' own hash of each, and its schemas
+    // (`msgdefs/`, compared above by --check).
+    for ty in mission::ros2::team::ALL {
+        let want = format!(" {}: rosbags {}", ty.name, ty.rihs01);
+        assert!(said.lines().any(|l| l.starts_with("ok ") && l.contains(&want)), "no {want:?} in:\n{said}");
     }
 }
 
@@ -526,4 +536,35 @@ fn a_run_of_the_simulated_fleet_equals_the_in_process_ros2_path_within_the_ticks
         }
     }
     assert!(compared >= m.n() * (processes / tick) as usize * 9 / 10, "only {compared} samples in common");
+}
+
+/// Issue 34, item 6: a ROS 2 network that is not there is said in one line that names the
+/// endpoint and what to do, with none of Zenoh's words (paths into the crate registry), before
+/// any process is started; exit 1, as the network, not the mission, is wrong.
+#[test]
+fn an_unreachable_ros2_router_is_one_line_that_says_what_to_do() {
+    let dir = test_dir("ros2-unreachable");
+    let (file, _) = shipped(&dir, "turtlebots-lineup", "ros2-unreachable", 40, "");
+    // A port nobody listens on: bound, then let go.
+    let port = ports(1)[0];
+    for (k, (ep, says)) in [
+        (format!("tcp/127.0.0.1:{port}"), format!("no ROS 2 router answers at tcp/127.0.0.1:{port}")),
+        ("tcp/nosuchhost.invalid:7447".to_string(), "does not resolve".to_string()),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let out = dir.join(format!("run{k}"));
+        let args = run_args(&file, &out, &["--real-robots", "--ros2-router", &ep, "-q"]);
+        let (st, said) = run_to_end(&format!("run{k}"), &bin("mission"), &args, &dir, Duration::from_secs(30));
+        assert_eq!(st.code(), Some(1), "{said}");
+        let lines: Vec<&str> = said.lines().filter(|l| !l.trim().is_empty()).collect();
+        assert_eq!(lines.len(), 1, "one line: {said}");
+        assert!(
+            lines[0].contains(&says) && lines[0].contains("rmw_zenohd") && lines[0].contains("--ros2-router"),
+            "{said}"
+        );
+        assert!(!said.contains(".cargo") && !said.contains("zenoh-link"), "no crate paths: {said}");
+        assert!(!out.join("logs").exists(), "nothing was started: {said}");
+    }
 }

@@ -2,12 +2,6 @@
 //! as it is — the team and its target in the 3D panel, the errors in the Plot panel, the events
 //! in the Log panel.
 //!
-//! The recording is made from the records alone (`mission.toml`, `trajectory.csv`,
-//! `metrics.csv` and, where nodes ran, `events.jsonl`), after the run: `mission simulate --mcap`
-//! and `mission run --mcap` call the same [`write_mcap`] as `mission export`, so a recording
-//! never says more or less than the records of its run, and one made later from the same
-//! records carries the same messages.
-//!
 //! Every message is JSON with a `jsonschema` schema named after a Foxglove schema
 //! (`foxglove.SceneUpdate`, `foxglove.PosesInFrame`, `foxglove.Log`): Foxglove picks its panels
 //! by that name. The schemas are written here, field for field as Foxglove documents those
@@ -33,15 +27,15 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
 use std::io::BufWriter;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::Context;
 use mission::event::{Event, EventRecord};
-use mission::exit::BadInput;
-use mission::{Formation, Mission, Target, Vec3};
+use mission::{Formation, Mission, Vec3};
 use serde_json::{json, Value};
-use sim_world::records::read::{EventLine, MetricsReader, Positions, Problem, RecordsDir, RecordsError};
 use sim_world::records::write;
+
+use super::{atomically, bad, records_error, Records, Sample, Sink, Written};
 
 /// The team in 3D: `foxglove.SceneUpdate`.
 pub const ROBOTS: &str = "/robots";
@@ -57,13 +51,6 @@ pub const METRICS_SCHEMA: &str = "deformo.Metrics";
 /// The frame every position is given in.
 const FRAME: &str = "world";
 
-/// What [`write_mcap`] wrote.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Written {
-    pub samples: u64,
-    pub events: u64,
-}
-
 /// Writes the recording of the records in `dir` to `file` (replaced whole: it is written
 /// beside `file` and renamed into place, so a failed export leaves no half recording).
 ///
@@ -71,110 +58,29 @@ pub struct Written {
 /// is a `file` that cannot be created; a failure to write is any other error.
 pub fn write_mcap(dir: &Path, file: &Path) -> anyhow::Result<Written> {
     let records = Records::open(dir).map_err(records_error)?;
-    let mut tmp_name = file.as_os_str().to_owned();
-    tmp_name.push(".tmp");
-    let tmp = PathBuf::from(tmp_name);
-    let out = File::create(&tmp).map_err(|e| bad(format!("cannot create {}: {e}", file.display())))?;
-    let written = match records.write(BufWriter::new(out)) {
-        Ok(w) => w,
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            // A malformed record's message names its file and line already (and is shown
-            // alone, as every bad input is); a failed write is told where.
-            return Err(if e.is::<BadInput>() { e } else { e.context(format!("writing {}", file.display())) });
-        }
-    };
-    std::fs::rename(&tmp, file).with_context(|| format!("renaming {} to {}", tmp.display(), file.display()))?;
-    Ok(written)
+    atomically(file, |tmp| {
+        let out = File::create(tmp).map_err(|e| bad(format!("cannot create {}: {e}", file.display())))?;
+        let mut sink = Mcap::new(BufWriter::new(out), &records.mission, &records.formation)?;
+        let written = records.stream(&mut sink)?;
+        sink.finish()?;
+        Ok(written)
+    })
 }
 
-/// [`write_mcap`] after a `mission run` or `mission simulate`, with its one line of report.
-pub fn after_run(dir: &Path, file: &Path) -> anyhow::Result<()> {
-    let w = write_mcap(dir, file)?;
-    println!("recording: {} ({} samples, {} events)", file.display(), w.samples, w.events);
-    Ok(())
+/// The Foxglove recording being written.
+struct Mcap {
+    w: mcap::Writer<BufWriter<File>>,
+    ch: Channels,
+    /// Each channel's messages are numbered from 1.
+    seq: BTreeMap<u16, u32>,
+    look: Look,
+    safety: Option<mission::safety::Safety>,
+    unicycle: Option<mission::unicycle::Unicycle>,
+    centres: Vec<Vec3>,
 }
 
-fn bad(msg: String) -> anyhow::Error {
-    BadInput(msg).into()
-}
-
-/// A records error as the command reports it: the user's to fix (status 2, the message naming
-/// the file and line) unless reading itself failed.
-pub fn records_error(e: RecordsError) -> anyhow::Error {
-    if e.is_bad_input() {
-        BadInput(e.to_string()).into()
-    } else {
-        e.into()
-    }
-}
-
-/// The records of one run, opened and checked up to what is streamed (the two CSV files are
-/// read a sample at a time: a long run of a large team does not fit in memory as a whole).
-struct Records {
-    mission: Mission,
-    formation: Formation,
-    trajectory: Positions,
-    metrics: MetricsReader,
-    /// Every line of `events.jsonl` (none when the run had no nodes), in file order, with its
-    /// line number and the time it is shown at.
-    events: Vec<(usize, u64, EventRecord)>,
-    /// The goal of each target a retarget added (index → target).
-    retargets: BTreeMap<usize, Target>,
-    /// The world's live sets, in time order (ns).
-    live_sets: Vec<(u64, Vec<u32>)>,
-    /// Contacts beginning (true) and ending, in time order (ns).
-    contacts: Vec<(u64, [u32; 2], bool)>,
-}
-
-impl Records {
-    fn open(dir: &Path) -> Result<Records, RecordsError> {
-        let rd = RecordsDir::open(dir)?;
-        let mission = rd.mission()?;
-        let trajectory = rd.trajectory(&mission)?;
-        let metrics = rd.metrics()?;
-        let events_path = rd.file(write::EVENTS);
-        let events = timed_events(&events_path, rd.events()?.strict()?)?;
-        let mut retargets = BTreeMap::new();
-        let mut live_sets = Vec::new();
-        let mut contacts = Vec::new();
-        for (line, at, e) in &events {
-            match &e.event {
-                Event::Retarget { target, goal, .. } => {
-                    goal.check().map_err(|err| RecordsError::Line {
-                        path: events_path.clone(),
-                        line: *line,
-                        problem: Problem::Event(format!("a retarget to an invalid target: {err}")),
-                    })?;
-                    retargets.insert(*target, goal.spec().target);
-                }
-                Event::LiveSet { live } => live_sets.push((*at, live.clone())),
-                Event::Contact { a, b, .. } => contacts.push((*at, [*a, *b], true)),
-                Event::Parted { a, b, .. } => contacts.push((*at, [*a, *b], false)),
-                _ => {}
-            }
-        }
-        live_sets.sort_by_key(|(at, _)| *at);
-        contacts.sort_by_key(|(at, ..)| *at);
-        let formation = mission.formation();
-        Ok(Records { mission, formation, trajectory, metrics, events, retargets, live_sets, contacts })
-    }
-
-    /// The goal of target `j`: the mission file's `j`-th, else the one a retarget added as `j`
-    /// (its `retarget` event), else the schedule's: the ideal simulator keeps no events, and
-    /// there the `[[retarget]]`s, the only retargets it has, append their targets in order.
-    fn target(&self, j: usize) -> Option<Target> {
-        let scheduled = |k: usize| self.mission.retargets.get(k).map(|r| r.spec.target);
-        self.mission
-            .targets
-            .get(j)
-            .map(|t| t.target)
-            .or_else(|| self.retargets.get(&j).copied())
-            .or_else(|| scheduled(j.checked_sub(self.mission.targets.len())?))
-    }
-
-    /// Streams every sample and event into an MCAP written to `out`.
-    fn write(mut self, out: BufWriter<File>) -> anyhow::Result<Written> {
+impl Mcap {
+    fn new(out: BufWriter<File>, mission: &Mission, formation: &Formation) -> anyhow::Result<Mcap> {
         let options = mcap::WriteOptions::new()
             .compression(None)
             .library(concat!("deformo mission-cli ", env!("CARGO_PKG_VERSION")));
@@ -189,118 +95,59 @@ impl Records {
             metrics: channel(METRICS, METRICS_SCHEMA, schema::metrics())?,
             events: channel(EVENTS, "foxglove.Log", schema::log())?,
         };
-        // Each channel's messages are numbered from 1.
-        let mut seq: BTreeMap<u16, u32> = BTreeMap::new();
-        let mut emit = |w: &mut mcap::Writer<BufWriter<File>>, channel_id: u16, at: u64, msg: &Value| {
-            let slot = seq.entry(channel_id).or_default();
-            *slot = slot.wrapping_add(1);
-            let header = mcap::records::MessageHeader { channel_id, sequence: *slot, log_time: at, publish_time: at };
-            w.write_to_known_channel(&header, &serde_json::to_vec(msg)?).context("writing a message")
-        };
+        Ok(Mcap {
+            w,
+            ch,
+            seq: BTreeMap::new(),
+            look: Look::new(mission, formation),
+            safety: mission.safety,
+            unicycle: mission.world.unicycle,
+            centres: Vec::new(),
+        })
+    }
 
-        let n = self.mission.n();
-        let mut events = std::mem::take(&mut self.events);
-        // Stable: lines at one time keep their file order.
-        events.sort_by_key(|(_, at, _)| *at);
-        let mut events = events.into_iter().peekable();
-        let look = Look::new(&self.mission, &self.formation);
-        let mut q = vec![Vec3::zeros(); n];
-        let mut live = vec![true; n];
-        let mut next_live = 0;
-        let mut ghost: Option<(usize, Vec<Vec3>)> = None;
-        let (mut touching, mut next_contact) = (BTreeSet::new(), 0);
-        let mut centres = Vec::with_capacity(n);
-        let mut samples = 0u64;
-        let mut logged = 0u64;
-        let (traj_path, met_path) =
-            (self.trajectory.table().path().display().to_string(), self.metrics.table().path().display().to_string());
-        while let Some(t) = self.trajectory.next_sample(&mut q).map_err(records_error)? {
-            let m =
-                self.metrics.next_row().map_err(records_error)?.ok_or_else(|| {
-                    bad(format!("{met_path} ends at sample {samples}, {traj_path} goes on (t = {t})"))
-                })?;
-            let line = self.metrics.table().line();
-            if m.t != t {
-                return Err(bad(format!(
-                    "{met_path} line {line}: t = {}, but the sample of {traj_path} there has t = {t}",
-                    m.t
-                )));
-            }
-            let at = nanos(t).ok_or_else(|| {
-                bad(format!("{traj_path} line {}: t = {t} is not a time", self.trajectory.table().line()))
-            })?;
-            let j = m.target;
-            while let Some((_, set)) = self.live_sets.get(next_live).filter(|(from, _)| *from <= at) {
-                live.iter_mut().for_each(|l| *l = false);
-                for &i in set {
-                    if let Some(l) = live.get_mut(i as usize) {
-                        *l = true;
-                    }
-                }
-                next_live += 1;
-            }
-            if ghost.as_ref().is_none_or(|(k, _)| *k != j) {
-                let target = self.target(j).ok_or_else(|| {
-                    bad(format!(
-                        "{met_path} line {line}: target {j} is neither one of the {} targets of mission.toml nor a \
-                         retarget of events.jsonl or of its schedule",
-                        self.mission.targets.len()
-                    ))
-                })?;
-                ghost = Some((j, (0..n).map(|i| self.formation.target_position(&target, i)).collect()));
-            }
-            while let Some((line, at_e, e)) = events.next_if(|(_, at_e, _)| *at_e <= at) {
-                emit(&mut w, ch.events, at_e, &log_message(at_e, line, &e))?;
-                logged += 1;
-            }
-            while let Some(&(_, pair, began)) = self.contacts.get(next_contact).filter(|(from, ..)| *from <= at) {
-                if began {
-                    touching.insert(pair);
-                } else {
-                    touching.remove(&pair);
-                }
-                next_contact += 1;
-            }
-            let ghost_q = ghost.as_ref().map(|(_, g)| g.as_slice()).unwrap_or_default();
-            let mut scene = look.scene(at, j, &q, &live, ghost_q);
-            if let Some(b) = self.mission.safety {
-                mission::safety::centres(
-                    self.mission.world.unicycle.as_ref(),
-                    &q,
-                    self.trajectory.headings(),
-                    &mut centres,
-                );
-                look.bodies(&mut scene, &centres, b.radius_m, b.z_scale, &touching);
-            }
-            emit(&mut w, ch.robots, at, &scene)?;
-            emit(&mut w, ch.poses, at, &poses_message(at, &q))?;
-            let mut metrics = json!({
-                "t": t,
-                "gamma": m.gamma,
-                "e0": m.e0,
-                "etheta": m.e_theta,
-                "es": m.e_s,
-                "target": j,
-                "live": live.iter().filter(|l| **l).count(),
-            });
-            if let Some(g) = m.min_gap {
-                metrics["min_gap"] = json!(g);
-            }
-            emit(&mut w, ch.metrics, at, &metrics)?;
-            samples += 1;
+    fn emit(&mut self, channel_id: u16, at: u64, msg: &Value) -> anyhow::Result<()> {
+        let slot = self.seq.entry(channel_id).or_default();
+        *slot = slot.wrapping_add(1);
+        let header = mcap::records::MessageHeader { channel_id, sequence: *slot, log_time: at, publish_time: at };
+        self.w.write_to_known_channel(&header, &serde_json::to_vec(msg)?).context("writing a message")
+    }
+
+    fn finish(mut self) -> anyhow::Result<()> {
+        self.w.finish().context("finishing the MCAP file")?;
+        let file = self.w.into_inner().into_inner().map_err(|e| e.into_error()).context("flushing the MCAP file")?;
+        file.sync_all().context("syncing the MCAP file")
+    }
+}
+
+impl Sink for Mcap {
+    fn event(&mut self, at: u64, line: usize, e: &EventRecord) -> anyhow::Result<()> {
+        self.emit(self.ch.events, at, &log_message(at, line, e))
+    }
+
+    fn sample(&mut self, s: &Sample) -> anyhow::Result<()> {
+        let at = s.at;
+        let mut scene = self.look.scene(at, s.target, s.q, s.live, s.ghost);
+        if let Some(b) = self.safety {
+            mission::safety::centres(self.unicycle.as_ref(), s.q, s.headings, &mut self.centres);
+            self.look.bodies(&mut scene, &self.centres, b.radius_m, b.z_scale, s.touching);
         }
-        if self.metrics.next_row().map_err(records_error)?.is_some() {
-            let line = self.metrics.table().line();
-            return Err(bad(format!("{met_path} line {line}: more samples than {traj_path} has ({samples})")));
+        self.emit(self.ch.robots, at, &scene)?;
+        self.emit(self.ch.poses, at, &poses_message(at, s.q))?;
+        let m = s.metrics;
+        let mut metrics = json!({
+            "t": s.t,
+            "gamma": m.gamma,
+            "e0": m.e0,
+            "etheta": m.e_theta,
+            "es": m.e_s,
+            "target": s.target,
+            "live": s.live.iter().filter(|l| **l).count(),
+        });
+        if let Some(g) = m.min_gap {
+            metrics["min_gap"] = json!(g);
         }
-        for (line, at_e, e) in events {
-            emit(&mut w, ch.events, at_e, &log_message(at_e, line, &e))?;
-            logged += 1;
-        }
-        w.finish().context("finishing the MCAP file")?;
-        let file = w.into_inner().into_inner().map_err(|e| e.into_error()).context("flushing the MCAP file")?;
-        file.sync_all().context("syncing the MCAP file")?;
-        Ok(Written { samples, events: logged })
+        self.emit(self.ch.metrics, at, &metrics)
     }
 }
 
@@ -309,12 +156,6 @@ struct Channels {
     poses: u16,
     metrics: u16,
     events: u16,
-}
-
-/// Simulated seconds as MCAP nanoseconds; none for a time no recording can hold.
-fn nanos(t: f64) -> Option<u64> {
-    let ns = (t * 1e9).round();
-    (t.is_finite() && (0.0..=u64::MAX as f64 / 2.0).contains(&ns)).then_some(ns as u64)
 }
 
 /// `{sec, nsec}`, Foxglove's time.
@@ -362,38 +203,6 @@ fn log_message(at: u64, line: usize, e: &EventRecord) -> Value {
     })
 }
 
-/// Gives each line of `events.jsonl` (a run without nodes, the ideal simulator's, has none) the
-/// time it is shown at. A line the world wrote has its simulated time; one `mission run` wrote
-/// itself (a fault it applied) has only the wall clock, and is shown at the simulated time of
-/// the latest world line at or before it on that clock (the same host's): never later than
-/// what the world had recorded when it happened.
-fn timed_events(path: &Path, lines: Vec<EventLine>) -> Result<Vec<(usize, u64, EventRecord)>, RecordsError> {
-    let mut out = Vec::new();
-    for EventLine { line, record: e } in lines {
-        let at = match e.t {
-            Some(t) => Some(nanos(t).ok_or_else(|| RecordsError::Line {
-                path: path.to_path_buf(),
-                line,
-                problem: Problem::Event(format!("t = {t} is not a time")),
-            })?),
-            None => None,
-        };
-        out.push((line, at, e));
-    }
-    let mut clock: Vec<(u64, u64)> = out.iter().filter_map(|(_, at, e)| Some((e.unix_ms, (*at)?))).collect();
-    clock.sort_unstable();
-    Ok(out
-        .into_iter()
-        .map(|(line, at, e)| {
-            let at = at.unwrap_or_else(|| {
-                let before = clock.partition_point(|(u, _)| *u <= e.unix_ms);
-                before.checked_sub(1).map_or(0, |i| clock[i].1)
-            });
-            (line, at, e)
-        })
-        .collect())
-}
-
 /// How the team is drawn: sizes from the shape's RMS radius ρ, so a shape of 10 cm and one of
 /// 10 m both look like robots and not like dust or boulders.
 struct Look {
@@ -401,18 +210,7 @@ struct Look {
     size: f64,
 }
 
-/// The robots' colours, one per id (cycled), told apart at a glance; grey for a robot that is
-/// not live.
-const PALETTE: [[f64; 3]; 8] = [
-    [0.12, 0.47, 0.71],
-    [1.0, 0.5, 0.05],
-    [0.17, 0.63, 0.17],
-    [0.84, 0.15, 0.16],
-    [0.58, 0.4, 0.74],
-    [0.55, 0.34, 0.29],
-    [0.89, 0.47, 0.76],
-    [0.09, 0.75, 0.81],
-];
+/// Grey for a robot that is not live (the others in `mission::ros2::team::PALETTE`'s colours).
 const GREY: [f64; 3] = [0.5, 0.5, 0.5];
 /// The ghost's opacity: seen through, not mistaken for the robots.
 const GHOST_ALPHA: f64 = 0.3;
@@ -475,7 +273,7 @@ impl Look {
 
     /// The sample's scene: one entity, replaced at every sample (same id, no lifetime).
     fn scene(&self, at: u64, target: usize, q: &[Vec3], live: &[bool], ghost: &[Vec3]) -> Value {
-        let hue = |i: usize| PALETTE[i % PALETTE.len()];
+        let hue = mission::ros2::team::colour;
         // A robot with no pose (NaN: a recorder's robot that never published, issue 33) is not
         // drawn anywhere.
         let placed = || q.iter().enumerate().filter(|(_, p)| p.x.is_finite());
@@ -741,20 +539,5 @@ mod schema {
                 "min_gap": number("Robots with bodies: the smallest body-to-body gap of the sample (m; < 0: contact)"),
             }),
         )
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn times_become_nanoseconds_and_nonsense_is_refused() {
-        assert_eq!(nanos(0.0), Some(0));
-        assert_eq!(nanos(0.01), Some(10_000_000));
-        assert_eq!(nanos(12.0), Some(12_000_000_000));
-        assert_eq!(nanos(-1.0), None);
-        assert_eq!(nanos(f64::NAN), None);
-        assert_eq!(nanos(f64::INFINITY), None);
     }
 }
