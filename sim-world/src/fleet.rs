@@ -14,6 +14,7 @@ use std::collections::{BTreeMap, HashMap};
 use mission::keys::Topic;
 use mission::law::Vec3;
 use mission::ros2::attachment::{self, Sequence};
+use mission::ros2::team::{TeamErrors, TeamInstant, TeamLook};
 use mission::ros2::{self, Endpoint, GraphSide, RobotPose, Ros2Robots};
 use mission::tally::Tally;
 use mission::unicycle::Unicycle;
@@ -51,6 +52,36 @@ pub enum Outgoing {
     Robot(Option<PoseSample>),
 }
 
+/// A sample of one of the world's team topics (issue 34): the `which`-th of
+/// [`Fleet::team_keys`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct TeamSample {
+    pub which: usize,
+    pub payload: Vec<u8>,
+    pub attachment: [u8; attachment::LEN],
+}
+
+/// The team's topics' rate: RViz2 and Foxglove redraw at their own, and a MarkerArray is a few
+/// kB; a few a second shows a formation move.
+pub const TEAM_HZ: f64 = 5.0;
+
+/// The world's own ROS node, publishing the team's topics: `/<team>/deformo_world`.
+pub const TEAM_NODE: &str = "deformo_world";
+
+/// The team's topics as the world publishes them, from its frames.
+struct TeamTopics {
+    look: TeamLook,
+    keys: [String; 3],
+    seqs: [Sequence; 3],
+    /// The frame time (s) of the last publication.
+    last: Option<f64>,
+    formation: mission::Formation,
+    q: Vec<Vec3>,
+    live: Vec<bool>,
+    target: Vec<Vec3>,
+    touching: Vec<[u32; 2]>,
+}
+
 /// The fleet's side of the world's process.
 pub struct Fleet {
     /// A recorder of real robots (`sim-world --real-robots`) rather than a simulated fleet.
@@ -65,6 +96,7 @@ pub struct Fleet {
     dropped: BTreeMap<&'static str, u64>,
     /// The refusals already given to the world node's counters.
     given: Tally,
+    team: TeamTopics,
 }
 
 impl Fleet {
@@ -83,7 +115,56 @@ impl Fleet {
             robots,
             dropped: BTreeMap::new(),
             given: Tally::default(),
+            team: TeamTopics::new(mission, zid),
         })
+    }
+
+    /// The keys of the team's topics (`/<team>/markers`, `target`, `status`), in
+    /// [`TeamSample::which`]'s order.
+    pub fn team_keys(&self) -> &[String; 3] {
+        &self.team.keys
+    }
+
+    /// The world node's transmit `t` as samples of the team's topics, stamped `unix_ns`: a
+    /// frame (`Body::Frame`) at most [`TEAM_HZ`] times a second of its time; anything else
+    /// gives none. The frame itself stays on the team's keys, for deformo's observers.
+    pub fn team(&mut self, t: &Transmit, unix_ns: i64) -> Vec<TeamSample> {
+        let Body::Frame(f) = &t.body else { return Vec::new() };
+        let tt = &mut self.team;
+        if tt.last.is_some_and(|last| f.t >= last && f.t - last < 1.0 / TEAM_HZ - 1e-9) {
+            return Vec::new();
+        }
+        tt.last = Some(f.t);
+        let n = tt.q.len();
+        for (i, p) in tt.q.iter_mut().enumerate() {
+            *p = f.q.get(i).map_or(Vec3::repeat(f64::NAN), |&w| mission::wire::from_wire(w));
+        }
+        tt.live.iter_mut().for_each(|l| *l = false);
+        for &i in &f.live {
+            if let Some(l) = tt.live.get_mut(i as usize) {
+                *l = true;
+            }
+        }
+        let goal = f.goal.spec().target;
+        tt.target.clear();
+        tt.target.extend((0..n).map(|i| tt.formation.target_position(&goal, i)));
+        tt.touching.clone_from(&f.touching);
+        let [gamma, e0, e_theta, e_s] = f.metrics;
+        let errors = TeamErrors { gamma, e0, e_theta, e_s, target: f.target as usize, min_gap: f.min_gap };
+        let instant = TeamInstant {
+            q: &tt.q,
+            headings: &f.headings,
+            live: &tt.live,
+            target: &tt.target,
+            touching: &tt.touching,
+            errors,
+        };
+        let m = tt.look.messages(unix_ns, &instant);
+        [m.markers, m.target, m.status]
+            .into_iter()
+            .enumerate()
+            .map(|(which, payload)| TeamSample { which, payload, attachment: tt.seqs[which].next(unix_ns) })
+            .collect()
     }
 
     /// The keys the world listens on: a simulated fleet's robots hear their velocity topics, a
@@ -227,10 +308,48 @@ impl Fleet {
     /// its pose and subscribing its velocity (`zid`: the world's session). A recorder has none:
     /// the real robots declare their own.
     pub fn graph_tokens(&self, zid: &str, n: u32) -> Vec<String> {
-        if self.recorder {
-            return Vec::new();
+        let mut tokens: Vec<String> = match self.recorder {
+            true => Vec::new(),
+            false => (0..n).flat_map(|i| self.robots.graph_tokens(zid, i, i, GraphSide::Robot)).collect(),
+        };
+        // And the world's own node, after the robots' (node id 3n), publishing the team's topics.
+        let node = ros2::graph::Node {
+            domain: self.robots.domain_id,
+            zid: zid.into(),
+            nid: 3 * n,
+            namespace: self.team.look.ns.clone(),
+            name: TEAM_NODE.into(),
+        };
+        tokens.push(node.token());
+        for (which, (topic, ty)) in self.team.look.topics().iter().enumerate() {
+            let id = Endpoint::Team { which: which as u32 }.id();
+            let hash = ty.hash(self.robots.type_hash);
+            tokens.push(node.endpoint(ros2::graph::Endpoint::Publisher, id, topic, &ty.dds(), hash));
         }
-        (0..n).flat_map(|i| self.robots.graph_tokens(zid, i, i, GraphSide::Robot)).collect()
+        tokens
+    }
+}
+
+impl TeamTopics {
+    fn new(mission: &Mission, zid: &str) -> TeamTopics {
+        let look = TeamLook::new(mission);
+        let robots = mission.robots.clone().unwrap_or_default();
+        let keys = look
+            .topics()
+            .map(|(topic, ty)| ros2::keys::topic_key(robots.domain_id, &topic, &ty.dds(), ty.hash(robots.type_hash)));
+        let seqs = [0, 1, 2].map(|which| Sequence::new(ros2::gid(zid, Endpoint::Team { which })));
+        let n = mission.n();
+        TeamTopics {
+            look,
+            keys,
+            seqs,
+            last: None,
+            formation: mission.formation(),
+            q: vec![Vec3::zeros(); n],
+            live: vec![false; n],
+            target: Vec::with_capacity(n),
+            touching: Vec::new(),
+        }
     }
 }
 
@@ -313,7 +432,8 @@ mod tests {
         assert!(f.command("0/elsewhere", &twist, |_| Some(0.0)).is_none());
         assert_eq!(f.dropped_by_reason().get("ros2-unsensed"), Some(&1));
         assert_eq!(f.dropped_by_reason().get("ros2-encapsulation"), Some(&1));
-        assert_eq!(f.graph_tokens("ab", 2).len(), 6);
+        // Two robots' nodes with two endpoints each, then the world's with three.
+        assert_eq!(f.graph_tokens("ab", 2).len(), 6 + 4);
     }
 
     #[test]
@@ -322,7 +442,11 @@ mod tests {
         let mut f = Fleet::new(&m, "ab", true).unwrap();
         let r = m.robots.as_ref().unwrap();
         assert_eq!(f.listen_keys(), (0..2).map(|i| r.pose_key(i)).collect::<Vec<_>>());
-        assert!(f.publish_keys().is_empty() && f.graph_tokens("ab", 2).is_empty());
+        // The real robots declare their own nodes: the recorder only its own, for the team's topics.
+        assert!(f.publish_keys().is_empty());
+        let tokens = f.graph_tokens("ab", 2);
+        assert_eq!(tokens.len(), 4, "{tokens:?}");
+        assert!(tokens.iter().all(|k| k.contains("/deformo_world")), "{tokens:?}");
         let pose = RobotPose {
             position: Vec3::new(1.0, 1.0, 0.0),
             yaw: std::f64::consts::FRAC_PI_2,
@@ -337,5 +461,51 @@ mod tests {
         assert!(f.observe(&r.pose_key(0), b"bad").is_none());
         assert!(f.observe("0/other", &bytes).is_none());
         assert_eq!(f.dropped_by_reason().values().sum::<u64>(), 1);
+    }
+
+    /// The world's frames (20 a second) become the team's three topics five times a second,
+    /// each with its own publisher's attachment numbered from 1; other transmits none.
+    #[test]
+    fn frames_become_the_team_topics_at_their_rate() {
+        let m = mission();
+        let mut f = Fleet::new(&m, "ab", true).unwrap();
+        let r = m.robots.as_ref().unwrap();
+        let keys = f.team_keys().clone();
+        assert!(
+            keys[0].starts_with(&format!("{}/", r.domain_id))
+                && keys[0].contains("/markers/visualization_msgs::msg::dds_::MarkerArray_/RIHS01_"),
+            "{keys:?}"
+        );
+        assert!(keys[2].contains("/status/diagnostic_msgs::msg::dds_::DiagnosticArray_/"), "{keys:?}");
+        let frame = |t: f64| Transmit {
+            topic: Topic::Frame,
+            body: Body::Frame(Box::new(mission::wire::Frame {
+                epoch: 1,
+                tick: (t * 20.0).round() as u64,
+                t,
+                target: 0,
+                goal: WireTarget::from(&m.targets[0]),
+                live: vec![0],
+                stopped: vec![],
+                inside: false,
+                q: vec![[0.0, 0.0, 0.0], [f64::NAN; 3]],
+                metrics: [0.5, 0.1, 0.2, 0.0],
+                headings: vec![0.0, 0.0],
+                min_gap: None,
+                touching: vec![],
+            })),
+        };
+        let mut published = Vec::new();
+        for k in 0..40 {
+            published.extend(f.team(&frame(k as f64 * 0.05), 1_000 + k));
+        }
+        assert_eq!(published.len(), 3 * 10, "2 s of frames at 5 Hz");
+        for (j, s) in published.iter().enumerate() {
+            assert_eq!(s.which, j % 3);
+            let a = mission::ros2::Attachment::decode(&s.attachment).unwrap();
+            assert_eq!(a.sequence, (j / 3) as i64 + 1);
+        }
+        let sensing = Transmit { topic: Topic::Sense(0), body: sensed(0, 1, [0.0; 3]) };
+        assert!(f.team(&sensing, 0).is_empty());
     }
 }

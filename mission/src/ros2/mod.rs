@@ -102,6 +102,9 @@ pub enum Endpoint {
     /// The dead man's switch: the zeros agent `by` puts on robot `robot`'s velocity topic (no
     /// declared endpoint, so no graph token; ids past every node's).
     Switch { by: u32, robot: u32 },
+    /// The world's `which`-th team topic (`team::TeamLook::topics`, issue 34), on its own node
+    /// (ids past every robot node's, apart from the switch's).
+    Team { which: u32 },
 }
 
 impl Endpoint {
@@ -111,6 +114,7 @@ impl Endpoint {
             Endpoint::Pose { k } => 3 * k + 1,
             Endpoint::Velocity { k } => 3 * k + 2,
             Endpoint::Switch { by, robot } => 0x8000_0000 | (by << 16) | robot,
+            Endpoint::Team { which } => 0x4000_0000 | which,
         }
     }
 }

@@ -29,6 +29,22 @@ pub struct RosType {
     pub msgdef: &'static str,
 }
 
+impl RosType {
+    /// What goes in the hash slot of its keys and tokens for a distro's `h`.
+    pub fn hash(&self, h: super::TypeHash) -> &'static str {
+        match h {
+            super::TypeHash::Rihs01 => self.rihs01,
+            super::TypeHash::NotSupported => super::TYPE_HASH_NOT_SUPPORTED,
+        }
+    }
+
+    /// The DDS type name in rmw_zenoh's keys and tokens: `pkg::msg::dds_::Type_`.
+    pub fn dds(&self) -> String {
+        let (pkg, ty) = self.name.split_once("/msg/").unwrap_or(("", self.name));
+        format!("{pkg}::msg::dds_::{ty}_")
+    }
+}
+
 pub const ODOMETRY: RosType = RosType {
     name: "nav_msgs/msg/Odometry",
     rihs01: "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0",
@@ -313,6 +329,104 @@ pub fn markers(unix_ns: i64, scene: &Scene) -> Vec<u8> {
         }
     }
     encode(&MarkerArray { markers: out })
+}
+
+/// The team's three topics at one instant, encoded ([`TeamLook::messages`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TeamMessages {
+    pub markers: Vec<u8>,
+    pub target: Vec<u8>,
+    pub status: Vec<u8>,
+}
+
+/// What the team's topics say at one instant.
+#[derive(Clone, Copy, Debug)]
+pub struct TeamInstant<'a> {
+    /// The controlled points (NaN: a robot with no pose).
+    pub q: &'a [Vec3],
+    /// Unicycles' headings (empty for holonomic robots).
+    pub headings: &'a [f64],
+    pub live: &'a [bool],
+    /// The active target's positions.
+    pub target: &'a [Vec3],
+    /// The pairs in contact.
+    pub touching: &'a [[u32; 2]],
+    pub errors: TeamErrors,
+}
+
+/// How one mission's team is shown on its topics: the one builder of [`TeamMessages`], for the
+/// rosbag2 export and the world's live topics alike.
+#[derive(Clone, Debug)]
+pub struct TeamLook {
+    /// The team's ROS namespace ([`team_namespace`]).
+    pub ns: String,
+    unicycle: Option<crate::unicycle::Unicycle>,
+    safety: Option<crate::safety::Safety>,
+    three_d: bool,
+    centres: Vec<Vec3>,
+    touching: Vec<bool>,
+    states: Vec<RobotState>,
+}
+
+impl TeamLook {
+    pub fn new(m: &crate::Mission) -> TeamLook {
+        let n = m.n();
+        TeamLook {
+            ns: team_namespace(&m.name),
+            unicycle: m.world.unicycle,
+            safety: m.safety,
+            three_d: m.dim == crate::law::Dim::D3,
+            centres: Vec::with_capacity(n),
+            touching: vec![false; n],
+            states: vec![RobotState::Live; n],
+        }
+    }
+
+    /// The team's topics' names: markers, target, status.
+    pub fn topics(&self) -> [(String, RosType); 3] {
+        let ns = &self.ns;
+        [
+            (format!("{ns}/markers"), MARKER_ARRAY),
+            (format!("{ns}/target"), POSE_ARRAY),
+            (format!("{ns}/status"), DIAGNOSTIC_ARRAY),
+        ]
+    }
+
+    /// The bodies' centres of the last [`TeamLook::messages`] (a unicycle's axle).
+    pub fn centres(&self) -> &[Vec3] {
+        &self.centres
+    }
+
+    /// The three messages of `s`, stamped `unix_ns`.
+    pub fn messages(&mut self, unix_ns: i64, s: &TeamInstant) -> TeamMessages {
+        crate::safety::centres(self.unicycle.as_ref(), s.q, s.headings, &mut self.centres);
+        let n = s.q.len();
+        self.touching.resize(n, false);
+        self.states.resize(n, RobotState::Live);
+        for i in 0..n {
+            let live = s.live.get(i).copied().unwrap_or(false);
+            self.states[i] = match (s.q[i].iter().all(|v| v.is_finite()), live) {
+                (false, _) => RobotState::NoPose,
+                (true, true) => RobotState::Live,
+                (true, false) => RobotState::NotLive,
+            };
+            self.touching[i] = s.touching.iter().any(|p| p.contains(&(i as u32)));
+        }
+        let bodies = self.safety.map(|b| Bodies {
+            centres: &self.centres,
+            radius_m: b.radius_m,
+            margin_m: b.margin_m,
+            z_scale: b.z_scale,
+            touching: &self.touching,
+            three_d: self.three_d,
+        });
+        let scene = Scene { q: s.q, live: s.live, target: s.target, bodies };
+        TeamMessages {
+            markers: markers(unix_ns, &scene),
+            target: pose_array(unix_ns, s.target),
+            status: diagnostics(unix_ns, &self.ns, &self.states, &s.errors),
+        }
+    }
 }
 
 /// `points` as a PoseArray (identity orientations: the formation's points are points).

@@ -14,6 +14,8 @@ use zenoh::qos::Priority;
 pub struct FleetLink {
     fleet: Fleet,
     pubs: Vec<Publisher<'static>>,
+    /// The team's topics (`Fleet::team_keys`).
+    team_pubs: Vec<Publisher<'static>>,
     /// Held for their liveliness; dropping them undeclares them.
     _declared: Vec<Box<dyn std::any::Any + Send>>,
 }
@@ -43,15 +45,27 @@ impl FleetLink {
         for key in fleet.publish_keys() {
             pubs.push(control_publisher(session, key.clone(), Priority::RealTime).await?);
         }
+        // For RViz2 and Foxglove, below the control loop's priority, as deformo's own frames.
+        let mut team_pubs = Vec::new();
+        for key in fleet.team_keys() {
+            team_pubs.push(control_publisher(session, key.clone(), Priority::DataLow).await?);
+        }
         for token in fleet.graph_tokens(&zid, mission.n() as u32) {
             declared.push(Box::new(session.liveliness().declare_token(token).await?));
         }
-        Ok(Some(FleetLink { fleet, pubs, _declared: declared }))
+        Ok(Some(FleetLink { fleet, pubs, team_pubs, _declared: declared }))
     }
 
-    /// Publishes `t` if it is the fleet's (`Fleet::outgoing`); returns whether it was.
+    /// Publishes `t` if it is the fleet's (`Fleet::outgoing`); returns whether it was. A frame
+    /// also becomes the team's topics now and then (`Fleet::team`), and stays the team's.
     pub async fn publish(&mut self, node: &WorldNode, t: &Transmit) -> bool {
-        let Outgoing::Robot(sample) = self.fleet.outgoing(node, t, mission_net::unix_ns()) else { return false };
+        let unix_ns = mission_net::unix_ns();
+        for s in self.fleet.team(t, unix_ns) {
+            if let Err(e) = self.team_pubs[s.which].put(s.payload).attachment(s.attachment.to_vec()).await {
+                tracing::warn!(topic = s.which, error = %e, "publishing a team topic failed");
+            }
+        }
+        let Outgoing::Robot(sample) = self.fleet.outgoing(node, t, unix_ns) else { return false };
         if let Some(p) = sample {
             if let Err(e) = self.pubs[p.robot as usize].put(p.payload).attachment(p.attachment.to_vec()).await {
                 tracing::warn!(robot = p.robot, error = %e, "publishing a pose failed");

@@ -183,6 +183,7 @@ fn the_simulated_fleet_reaches_the_hexagon_and_the_ros_graph_shows_the_agents() 
         );
     }
     assert_eq!(g["invalid"].as_array().map(Vec::len), Some(0), "malformed tokens: {g:#}");
+    team_topics(&g, &m, base, domain);
     let st =
         run.wait_timeout(Duration::from_secs(180)).unwrap_or_else(|| panic!("mission run hung:\n{}", run.output()));
     assert!(st.success(), "mission run exited {st}:\n{}", run.output());
@@ -197,6 +198,72 @@ fn the_simulated_fleet_reaches_the_hexagon_and_the_ros_graph_shows_the_agents() 
     assert!(c["received"].as_u64().unwrap() * 10 >= c["sent"].as_u64().unwrap() * 9, "{c}");
     let reasons = &summary["messages"]["dropped_by_reason"];
     assert!(reasons.get("ros2-cdr").is_none() && reasons.get("ros2-encapsulation").is_none(), "{reasons}");
+}
+
+/// Issue 34, item 2: the world publishes the team on ROS 2 topics, as RViz2 and Foxglove read
+/// them: zenoh-ros2-sdk subscribes each by its own keys and hashes and decodes it with its own
+/// types, `rosbags` decodes the same bytes, every sample carries rmw_zenoh's attachment numbered
+/// from 1, at 5 Hz; the graph (`g`, read by the sdk's parser) lists their publisher.
+fn team_topics(g: &Value, m: &Mission, port: u16, domain: u32) {
+    let ns = mission::ros2::team::team_namespace(&m.name);
+    let node = format!("{ns}/deformo_world");
+    assert!(has(&g["nodes"], |n| n["namespace"] == ns.as_str() && n["name"] == "deformo_world"), "no {node}: {g:#}");
+    for (topic, ty) in [
+        ("markers", mission::ros2::team::MARKER_ARRAY),
+        ("target", mission::ros2::team::POSE_ARRAY),
+        ("status", mission::ros2::team::DIAGNOSTIC_ARRAY),
+    ] {
+        let full = format!("{ns}/{topic}");
+        assert!(
+            has(&g["publishers"], |p| p["node"] == node.as_str()
+                && p["topic"] == full.as_str()
+                && p["type"] == ty.name
+                && p["hash"] == ty.rihs01),
+            "no publisher of {full}: {g:#}"
+        );
+    }
+    let secs = 3.0;
+    let out = std::process::Command::new(python())
+        .arg(workspace().join("tests/peer/ros2_team_listener.py"))
+        .args(["--router", &format!("tcp/127.0.0.1:{port}"), "--domain", &domain.to_string()])
+        .args(["--team-ns", &ns, "--duration-s", &secs.to_string()])
+        .output()
+        .expect("running ros2_team_listener.py");
+    assert!(out.status.success(), "ros2_team_listener.py: {}", String::from_utf8_lossy(&out.stderr));
+    let heard: Value = serde_json::from_slice(&out.stdout).expect("the listener prints JSON");
+    for topic in ["markers", "target", "status"] {
+        let h = &heard[topic];
+        let raw = h["raw"].as_u64().unwrap();
+        // 5 Hz over the listening window (the sdk's session takes a moment to subscribe).
+        assert!((8..=17).contains(&raw), "{topic}: {raw} samples in {secs} s: {h}");
+        assert!(h["sdk"].as_u64().unwrap() + 1 >= raw, "the sdk decoded fewer: {h}");
+        for k in ["attachment_ok", "seq_ok", "rosbags_ok"] {
+            assert_eq!(h[k], true, "{topic}: {k}: {h}");
+        }
+        let times: Vec<f64> = h["times"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        let gaps: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).collect();
+        let mean = gaps.iter().sum::<f64>() / gaps.len() as f64;
+        assert!((0.15..0.3).contains(&mean), "{topic}: one every {mean} s, not 0.2");
+    }
+    let markers = &heard["markers"]["last"];
+    for ns in ["robots", "team", "target", "labels", "bodies", "separation"] {
+        assert!(markers.get(ns).is_some(), "no {ns} markers: {markers}");
+    }
+    assert_eq!(markers["bodies"], m.n(), "a body per robot: {markers}");
+    let goal = &m.targets[0].target;
+    let f = m.formation();
+    let target = heard["target"]["last"].as_array().expect("the target's points");
+    assert_eq!(target.len(), m.n());
+    for (i, p) in target.iter().enumerate() {
+        let want = f.target_position(goal, i);
+        let d = (0..2).map(|k| (p[k].as_f64().unwrap() - want[k]).abs()).fold(0.0, f64::max);
+        assert!(d < 1e-9, "target point {i}: {p} vs {want:?}");
+    }
+    let status = heard["status"]["last"].as_object().expect("the status");
+    assert_eq!(status.len(), m.n() + 1, "a status per robot and the team's: {status:?}");
+    let team = &status[&format!("{ns}/team")];
+    assert!(team[2]["gamma"].as_str().unwrap().parse::<f64>().is_ok_and(|g| g.is_finite()), "{team}");
+    assert_eq!(status[&format!("{ns}/robot0")][1], "live", "{status:?}");
 }
 
 #[test]

@@ -25,9 +25,9 @@ use std::path::Path;
 
 use anyhow::Context;
 use mission::event::{Event, EventRecord};
-use mission::ros2::team::{self, Bodies, RobotState, RosType, Scene, TeamErrors};
+use mission::ros2::team::{self, RosType, TeamErrors, TeamInstant, TeamLook};
 use mission::ros2::{PoseType, RobotPose, BASE_FRAME};
-use mission::{Mission, Vec3};
+use mission::Mission;
 
 use super::{atomically, bad, records_error, Records, Sample, Sink, Written};
 
@@ -83,16 +83,13 @@ struct Bag {
     status: usize,
     events: usize,
     pose_type: PoseType,
-    ns: String,
+    look: TeamLook,
     origin_ns: i64,
     first: Option<i64>,
     last: i64,
     /// When the team's topics were last written (ns of simulated time).
     team_at: Option<u64>,
-    mission: Mission,
-    centres: Vec<Vec3>,
-    touching: Vec<bool>,
-    states: Vec<RobotState>,
+    touching: Vec<[u32; 2]>,
 }
 
 impl Bag {
@@ -121,7 +118,8 @@ impl Bag {
             topics.push(Topic { name, ty, channel, count: 0 });
             Ok(topics.len() - 1)
         };
-        let ns = team::team_namespace(&mission.name);
+        let look = TeamLook::new(mission);
+        let ns = look.ns.clone();
         let pose_type = mission.robots.as_ref().map_or(PoseType::PoseStamped, |r| r.pose_type);
         let mut poses = Vec::new();
         for i in 0..mission.n() as u32 {
@@ -131,11 +129,9 @@ impl Bag {
             };
             poses.push(topic(&mut w, name, *pose_type.ros_type())?);
         }
-        let markers = topic(&mut w, format!("{ns}/markers"), team::MARKER_ARRAY)?;
-        let target = topic(&mut w, format!("{ns}/target"), team::POSE_ARRAY)?;
-        let status = topic(&mut w, format!("{ns}/status"), team::DIAGNOSTIC_ARRAY)?;
+        let [markers, target, status] = look.topics().map(|(name, ty)| topic(&mut w, name, ty));
+        let (markers, target, status) = (markers?, target?, status?);
         let events = topic(&mut w, format!("{ns}/events"), team::LOG)?;
-        let n = mission.n();
         Ok(Bag {
             w,
             topics,
@@ -145,15 +141,12 @@ impl Bag {
             status,
             events,
             pose_type,
-            ns,
+            look,
             origin_ns,
             first: None,
             last: 0,
             team_at: None,
-            mission: mission.clone(),
-            centres: Vec::with_capacity(n),
-            touching: vec![false; n],
-            states: vec![RobotState::Live; n],
+            touching: Vec::new(),
         })
     }
 
@@ -225,21 +218,32 @@ impl Sink for Bag {
 
     fn sample(&mut self, s: &Sample) -> anyhow::Result<()> {
         let unix = self.origin_ns.saturating_add(s.at as i64);
-        let n = s.q.len();
-        mission::safety::centres(self.mission.world.unicycle.as_ref(), s.q, s.headings, &mut self.centres);
-        for i in 0..n {
-            let known = s.q[i].iter().all(|v| v.is_finite());
-            self.states[i] = match (known, s.live[i]) {
-                (false, _) => RobotState::NoPose,
-                (true, true) => RobotState::Live,
-                (true, false) => RobotState::NotLive,
-            };
-            self.touching[i] = s.touching.iter().any(|p| p.contains(&(i as u32)));
-            if !known {
+        let m = s.metrics;
+        let errors = TeamErrors {
+            gamma: m.gamma,
+            e0: m.e0,
+            e_theta: m.e_theta,
+            e_s: m.e_s,
+            target: s.target,
+            min_gap: m.min_gap,
+        };
+        self.touching.clear();
+        self.touching.extend(s.touching.iter().copied());
+        let instant = TeamInstant {
+            q: s.q,
+            headings: s.headings,
+            live: s.live,
+            target: s.ghost,
+            touching: &self.touching,
+            errors,
+        };
+        let msgs = self.look.messages(unix, &instant);
+        for i in 0..s.q.len() {
+            if !s.q[i].iter().all(|v| v.is_finite()) {
                 continue;
             }
             let pose = RobotPose {
-                position: self.centres[i],
+                position: self.look.centres()[i],
                 yaw: s.headings.get(i).copied().unwrap_or(0.0),
                 stamp_ns: unix,
                 linear: 0.0,
@@ -253,28 +257,8 @@ impl Sink for Bag {
             return Ok(());
         }
         self.team_at = Some(s.at);
-        let bodies = self.mission.safety.map(|b| Bodies {
-            centres: &self.centres,
-            radius_m: b.radius_m,
-            margin_m: b.margin_m,
-            z_scale: b.z_scale,
-            touching: &self.touching,
-            three_d: self.mission.dim == mission::Dim::D3,
-        });
-        let scene = Scene { q: s.q, live: s.live, target: s.ghost, bodies };
-        let markers = team::markers(unix, &scene);
-        self.put(self.markers, s.at, &markers)?;
-        self.put(self.target, s.at, &team::pose_array(unix, s.ghost))?;
-        let m = s.metrics;
-        let errors = TeamErrors {
-            gamma: m.gamma,
-            e0: m.e0,
-            e_theta: m.e_theta,
-            e_s: m.e_s,
-            target: s.target,
-            min_gap: m.min_gap,
-        };
-        let status = team::diagnostics(unix, &self.ns, &self.states, &errors);
-        self.put(self.status, s.at, &status).map(drop)
+        self.put(self.markers, s.at, &msgs.markers)?;
+        self.put(self.target, s.at, &msgs.target)?;
+        self.put(self.status, s.at, &msgs.status).map(drop)
     }
 }

@@ -1,0 +1,3 @@
+# visualization_msgs/msg/MeshFile, as rosbags 0.11.9's Jazzy typestore defines it (generate_msgdef)
+string filename
+uint8[] data
