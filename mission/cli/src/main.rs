@@ -16,6 +16,7 @@ mod campaign;
 mod check;
 mod experiment;
 mod export;
+mod preflight;
 mod procstat;
 mod progress;
 mod run;

@@ -138,29 +138,6 @@ fn parse_router(s: &str) -> Result<String, String> {
     }
 }
 
-/// Whether the ROS 2 network's router at `ep` (`tcp/HOST:PORT`, [`parse_router`]) takes a TCP
-/// connection, before any process is started: otherwise every process would fail with Zenoh's
-/// own words (paths into the crate registry) and nothing that says what to do. A network that
-/// is not there is exit 1, not bad input.
-fn reach_router(ep: &str) -> anyhow::Result<()> {
-    use std::net::{TcpStream, ToSocketAddrs};
-    let addr = ep.split_once('/').map_or(ep, |(_, a)| a);
-    let hint = "start rmw_zenohd there (`ros2 run rmw_zenoh_cpp rmw_zenohd`), or give its address with --ros2-router";
-    let addrs: Vec<_> = match addr.to_socket_addrs() {
-        Ok(a) => a.collect(),
-        Err(e) => bail!("the ROS 2 router's host in {ep} does not resolve ({e}): check the name, or {hint}"),
-    };
-    let mut last = None;
-    for a in &addrs {
-        match TcpStream::connect_timeout(a, Duration::from_secs(3)) {
-            Ok(_) => return Ok(()),
-            Err(e) => last = Some(e),
-        }
-    }
-    let why = last.map_or_else(|| "no address".to_string(), |e| e.to_string());
-    bail!("no ROS 2 router answers at {ep} ({why}): {hint}")
-}
-
 /// How `mission run` links its processes (see [`RunArgs::topology`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Topology {
@@ -414,7 +391,8 @@ async fn run_async(mut args: RunArgs, mission: Mission) -> anyhow::Result<ExitCo
         return Err(BadInput(format!("{}: {}", args.file.display(), sim_world::node::WorldError::LockstepLink)).into());
     }
     if args.real_robots {
-        reach_router(&args.ros2_router)?;
+        crate::preflight::reach_router(&args.ros2_router)?;
+        crate::preflight::check_graph(&args.ros2_router, &mission).await?;
     }
     let dir = bin_dir(&args)?;
     let logs = args.out.join("logs");

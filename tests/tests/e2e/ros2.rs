@@ -635,3 +635,56 @@ fn an_unreachable_ros2_router_is_one_line_that_says_what_to_do() {
         assert!(!out.join("logs").exists(), "nothing was started: {said}");
     }
 }
+
+/// Issue 34, item 6: a mission that does not match the robots on the network is said before
+/// anything starts, in one line naming the topic and what to change: a Humble-hashed mission
+/// against Jazzy robots, a pose type the robots do not publish (exit 2: the mission is wrong),
+/// a namespace or a domain with no robot at all (exit 1: the network has none).
+#[test]
+fn a_mission_that_does_not_match_the_robots_on_the_network_says_what_to_change() {
+    let dir = test_dir("ros2-mismatch");
+    let domain = 41;
+    let (_router, ep) = router(&dir);
+    let (_, m) = shipped(&dir, "turtlebots", "ros2-mismatch", domain, "");
+    let (_fleet, _) = fleet(&dir, "fleet", &m, &ep, domain, &[]);
+    let d = format!("domain_id = {domain}");
+    /// A case: its name, the mission's line replaced and by what, the exit status, what it says.
+    type Case<'a> = (&'a str, &'a str, String, Option<i32>, &'a [&'a str]);
+    let cases: [Case; 4] = [
+        ("humble", &d, format!("{d}\ntype_hash = \"humble\""), Some(2), &["/robot0/odom", "type_hash = \"rihs01\""]),
+        (
+            "posestamped",
+            "pose_type = \"nav_msgs/msg/Odometry\"",
+            "pose_type = \"geometry_msgs/msg/PoseStamped\"".into(),
+            Some(2),
+            &["/robot0/odom is nav_msgs/msg/Odometry", "pose_type"],
+        ),
+        (
+            "namespace",
+            "namespace = \"/robot{i}\"",
+            "namespace = \"/bot{i}\"".into(),
+            Some(1),
+            &["no robot", "/bot0/odom", "ROS_DOMAIN_ID=41"],
+        ),
+        ("domain", &d, "domain_id = 43".into(), Some(1), &["no robot", "ROS_DOMAIN_ID=43"]),
+    ];
+    for (name, from, to, code, says) in cases {
+        let text = std::fs::read_to_string(workspace().join("missions/turtlebots.toml")).unwrap();
+        let text =
+            text.replace("name = \"turtlebots\"", &format!("name = \"{}\"", team(name))).replace("domain_id = 0", &d);
+        assert!(text.contains(from), "{name}: the shipped mission has no {from:?}");
+        let file = dir.join(format!("{name}.toml"));
+        std::fs::write(&file, text.replace(from, &to)).unwrap();
+        let out = dir.join(name);
+        let args = run_args(&file, &out, &["--real-robots", "--ros2-router", &ep, "-q"]);
+        let (st, said) = run_to_end(name, &bin("mission"), &args, &dir, Duration::from_secs(30));
+        assert_eq!(st.code(), code, "{name}: {said}");
+        let lines: Vec<&str> = said.lines().filter(|l| !l.trim().is_empty()).collect();
+        assert_eq!(lines.len(), 1, "{name}: one line: {said}");
+        for s in says {
+            assert!(lines[0].contains(s), "{name}: {s:?} not in {said}");
+        }
+        assert!(!said.contains(".cargo") && !said.contains("zenoh-"), "{name}: no crate paths: {said}");
+        assert!(!out.join("logs").exists(), "{name}: nothing was started");
+    }
+}
