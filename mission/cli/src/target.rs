@@ -97,6 +97,16 @@ pub fn main(mut args: TargetArgs) -> anyhow::Result<ExitCode> {
             Err(e @ mission_net::FetchError::Mission(_)) => return Err(anyhow::Error::from(e)),
             Err(e) => anyhow::bail!("team {team} does not answer: {e}"),
         };
+        if mission.robots.is_some() {
+            // Their agents steer by the mission file's one target (its validation takes no
+            // [[retarget]] for them): a world that switched would judge the robots against a
+            // target they never heard of.
+            return Err(BadInput(format!(
+                "team {team} drives ROS 2 robots ([robots] kind = \"ros2\"), whose agents steer to the mission \
+                 file's one target: they cannot be retargeted live yet (issue 34)"
+            ))
+            .into());
+        }
         if mission.dim != dim {
             return Err(BadInput(format!(
                 "--centroid: {} coordinates, but team {team}'s mission is {}D",

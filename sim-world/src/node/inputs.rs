@@ -60,6 +60,10 @@ impl WorldNode {
                     self.drop_msg("target-not-planar");
                 } else if self.phase == Phase::Done {
                     self.drop_msg("target-after-end");
+                } else if self.mission.robots.is_some() {
+                    // ROS 2 robots' agents steer by the mission file's one target: switching
+                    // here would judge them against a target they never heard of.
+                    self.drop_msg("target-ros2-robots");
                 } else if let Some(a) =
                     self.announced.iter().find(|a| matches!(a, Body::Retargeted { nonce: n, .. } if *n == nonce))
                 {

@@ -178,6 +178,25 @@ mod retarget {
         std::iter::from_fn(|| w.poll_transmit()).collect()
     }
 
+    /// ROS 2 robots' agents steer by the mission file's one target (issue 34): a world that
+    /// switched would judge them against a target they never heard of, so it refuses.
+    #[test]
+    fn a_world_of_ros2_robots_refuses_a_retarget_and_counts_it() {
+        let text = "name = \"t\"\n[shape]\npoints = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]\n[[target]]\n\
+                    centroid = [2.0, 0.0]\n[control]\nlaw = \"decoupled\"\nrate_hz = 100.0\n[robots]\nkind = \"ros2\"\n[safety]\nenabled = false\n";
+        let m = Mission::parse("t.toml", text).unwrap();
+        let cfg = WorldConfig { wait_agents_s: 0.0, ..WorldConfig::process(false, true, 0) };
+        let mut w = WorldNode::new(m, cfg, 0.0).unwrap();
+        w.handle(0.0, Input::Liveliness { key: "deformo/t/alive/0/z", up: true });
+        drain(&mut w);
+        let payload = wire::encode("t", &Body::Retarget { nonce: 7, goal: goal(3.0, 0.0) });
+        w.handle(0.001, Input::Message { key: "deformo/t/target", payload: &payload });
+        w.handle_timeout(0.0101);
+        assert!(drain(&mut w).iter().all(|t| t.topic != Topic::TargetNow), "no announcement");
+        assert_eq!(w.progress().reached_at.len(), 1, "still the one target");
+        assert_eq!(w.stats().dropped_by_reason.get("target-ros2-robots"), Some(&1));
+    }
+
     #[test]
     fn an_operator_request_takes_effect_at_the_next_tick_for_everyone_once() {
         let mut w = world();

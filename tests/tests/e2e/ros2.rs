@@ -184,6 +184,14 @@ fn the_simulated_fleet_reaches_the_hexagon_and_the_ros_graph_shows_the_agents() 
     }
     assert_eq!(g["invalid"].as_array().map(Vec::len), Some(0), "malformed tokens: {g:#}");
     team_topics(&g, &m, base, domain);
+    // Its agents steer by the mission file's one target: `mission target` says so (exit 2)
+    // rather than switch a world that would judge them against a target they never heard of.
+    let ep = format!("tcp/127.0.0.1:{base}");
+    let ask = ["target", "--team", &m.name, "--no-multicast-scouting", "-e", &ep, "--centroid", "1,1"];
+    let ask: Vec<String> = ask.iter().map(|a| a.to_string()).collect();
+    let (st, said) = run_to_end("target", &bin("mission"), &ask, &dir, Duration::from_secs(30));
+    assert_eq!(st.code(), Some(2), "{said}");
+    assert!(said.contains("cannot be retargeted live") && !said.contains("panicked"), "{said}");
     let st =
         run.wait_timeout(Duration::from_secs(180)).unwrap_or_else(|| panic!("mission run hung:\n{}", run.output()));
     assert!(st.success(), "mission run exited {st}:\n{}", run.output());
