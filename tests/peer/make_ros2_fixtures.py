@@ -133,26 +133,18 @@ def main():
     files["attachment"] = attachment()
     ok = check_hashes(ts)
     FIXTURES.mkdir(parents=True, exist_ok=True)
-    for name, raw in files.items():
-        path = FIXTURES / f"{name}.hex"
-        text = raw.hex()
-        if args.check:
-            same = path.exists() and path.read_text() == text
-            ok &= same
-            print(f"{'ok ' if same else 'BAD'} {path.name} ({len(raw)} bytes)")
-        else:
-            path.write_text(text)
-            print(f"wrote {path.name} ({len(raw)} bytes)")
     (FIXTURES / "msgdefs").mkdir(exist_ok=True)
-    for name, text in msgdefs(ts).items():
-        path = FIXTURES / "msgdefs" / f"{name}.msg"
+    wanted = [(f"{name}.hex", raw.hex(), len(raw)) for name, raw in files.items()]
+    wanted += [(f"msgdefs/{name}.msg", text, len(text)) for name, text in msgdefs(ts).items()]
+    for rel, text, size in wanted:
+        path = FIXTURES / rel
         if args.check:
             same = path.exists() and path.read_text() == text
             ok &= same
-            print(f"{'ok ' if same else 'BAD'} msgdefs/{path.name} ({len(text)} bytes)")
+            print(f"{'ok ' if same else 'BAD'} {rel} ({size} bytes)")
         else:
             path.write_text(text)
-            print(f"wrote msgdefs/{path.name} ({len(text)} bytes)")
+            print(f"wrote {rel} ({size} bytes)")
     sys.exit(0 if ok else 1)
 
 
