@@ -431,6 +431,21 @@ impl Snapshot<'_> {
     }
 }
 
+/// A sample's errors as the records and the team's ROS 2 status give them: γ (5), ‖e_0‖, e_θ
+/// and e_s (eq. 14), against the active target, whose index it names, and the bodies' smallest
+/// gap of the tick (robots with bodies, `[safety]`, only).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SampleErrors {
+    pub gamma: f64,
+    pub e0: f64,
+    pub e_theta: f64,
+    pub e_s: f64,
+    /// The active target's index.
+    pub target: usize,
+    /// The smallest body-to-body gap (m).
+    pub min_gap: Option<f64>,
+}
+
 /// The error variables of eq. (14) plus s_h and θ_h, as recorded per sample.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Metrics {

@@ -12,9 +12,10 @@
 use std::collections::{BTreeMap, HashMap};
 
 use mission::keys::Topic;
+use mission::law::SampleErrors;
 use mission::law::Vec3;
 use mission::ros2::attachment::{self, Sequence};
-use mission::ros2::team::{TeamErrors, TeamInstant, TeamLook};
+use mission::ros2::team::{TeamInstant, TeamLook};
 use mission::ros2::{self, Endpoint, GraphSide, RobotPose, Ros2Robots};
 use mission::tally::Tally;
 use mission::unicycle::Unicycle;
@@ -150,7 +151,7 @@ impl Fleet {
         tt.target.extend((0..n).map(|i| tt.formation.target_position(&goal, i)));
         tt.touching.clone_from(&f.touching);
         let [gamma, e0, e_theta, e_s] = f.metrics;
-        let errors = TeamErrors { gamma, e0, e_theta, e_s, target: f.target as usize, min_gap: f.min_gap };
+        let errors = SampleErrors { gamma, e0, e_theta, e_s, target: f.target as usize, min_gap: f.min_gap };
         let instant = TeamInstant {
             q: &tt.q,
             headings: &f.headings,

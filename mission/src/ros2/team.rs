@@ -15,7 +15,7 @@
 use serde::Serialize;
 
 use super::msg::{encode, stamp, Header, Pose, Quaternion, Time, Vector3};
-use crate::law::Vec3;
+use crate::law::{SampleErrors, Vec3};
 
 /// A ROS 2 message type as a recording names it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -30,6 +30,10 @@ pub struct RosType {
 }
 
 impl RosType {
+    const fn of(name: &'static str, rihs01: &'static str, msgdef: &'static str) -> RosType {
+        RosType { name, rihs01, msgdef }
+    }
+
     /// What goes in the hash slot of its keys and tokens for a distro's `h`.
     pub fn hash(&self, h: super::TypeHash) -> &'static str {
         match h {
@@ -45,36 +49,36 @@ impl RosType {
     }
 }
 
-pub const ODOMETRY: RosType = RosType {
-    name: "nav_msgs/msg/Odometry",
-    rihs01: "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0",
-    msgdef: include_str!("fixtures/msgdefs/nav_msgs__Odometry.msg"),
-};
-pub const POSE_STAMPED: RosType = RosType {
-    name: "geometry_msgs/msg/PoseStamped",
-    rihs01: "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
-    msgdef: include_str!("fixtures/msgdefs/geometry_msgs__PoseStamped.msg"),
-};
-pub const POSE_ARRAY: RosType = RosType {
-    name: "geometry_msgs/msg/PoseArray",
-    rihs01: "RIHS01_af0cc36d190e104d546d168d6b39df04fa4b4ccecf59cb4c9ed328d3d5004aa0",
-    msgdef: include_str!("fixtures/msgdefs/geometry_msgs__PoseArray.msg"),
-};
-pub const MARKER_ARRAY: RosType = RosType {
-    name: "visualization_msgs/msg/MarkerArray",
-    rihs01: "RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf",
-    msgdef: include_str!("fixtures/msgdefs/visualization_msgs__MarkerArray.msg"),
-};
-pub const DIAGNOSTIC_ARRAY: RosType = RosType {
-    name: "diagnostic_msgs/msg/DiagnosticArray",
-    rihs01: "RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e",
-    msgdef: include_str!("fixtures/msgdefs/diagnostic_msgs__DiagnosticArray.msg"),
-};
-pub const LOG: RosType = RosType {
-    name: "rcl_interfaces/msg/Log",
-    rihs01: "RIHS01_e28ce254ca8abc06abf92773b74602cdbf116ed34fbaf294fb9f81da9f318eac",
-    msgdef: include_str!("fixtures/msgdefs/rcl_interfaces__Log.msg"),
-};
+pub const ODOMETRY: RosType = RosType::of(
+    "nav_msgs/msg/Odometry",
+    "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0",
+    include_str!("fixtures/msgdefs/nav_msgs__Odometry.msg"),
+);
+pub const POSE_STAMPED: RosType = RosType::of(
+    "geometry_msgs/msg/PoseStamped",
+    "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
+    include_str!("fixtures/msgdefs/geometry_msgs__PoseStamped.msg"),
+);
+pub const POSE_ARRAY: RosType = RosType::of(
+    "geometry_msgs/msg/PoseArray",
+    "RIHS01_af0cc36d190e104d546d168d6b39df04fa4b4ccecf59cb4c9ed328d3d5004aa0",
+    include_str!("fixtures/msgdefs/geometry_msgs__PoseArray.msg"),
+);
+pub const MARKER_ARRAY: RosType = RosType::of(
+    "visualization_msgs/msg/MarkerArray",
+    "RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf",
+    include_str!("fixtures/msgdefs/visualization_msgs__MarkerArray.msg"),
+);
+pub const DIAGNOSTIC_ARRAY: RosType = RosType::of(
+    "diagnostic_msgs/msg/DiagnosticArray",
+    "RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e",
+    include_str!("fixtures/msgdefs/diagnostic_msgs__DiagnosticArray.msg"),
+);
+pub const LOG: RosType = RosType::of(
+    "rcl_interfaces/msg/Log",
+    "RIHS01_e28ce254ca8abc06abf92773b74602cdbf116ed34fbaf294fb9f81da9f318eac",
+    include_str!("fixtures/msgdefs/rcl_interfaces__Log.msg"),
+);
 
 /// Every type a recording may carry.
 pub const ALL: [RosType; 6] = [ODOMETRY, POSE_STAMPED, POSE_ARRAY, MARKER_ARRAY, DIAGNOSTIC_ARRAY, LOG];
@@ -351,7 +355,7 @@ pub struct TeamInstant<'a> {
     pub target: &'a [Vec3],
     /// The pairs in contact.
     pub touching: &'a [[u32; 2]],
-    pub errors: TeamErrors,
+    pub errors: SampleErrors,
 }
 
 /// How one mission's team is shown on its topics: the one builder of [`TeamMessages`], for the
@@ -443,20 +447,9 @@ pub enum RobotState {
     NoPose,
 }
 
-/// The team's errors for [`diagnostics`] (eqs. 10, 21–23) and its active target.
-#[derive(Clone, Copy, Debug)]
-pub struct TeamErrors {
-    pub gamma: f64,
-    pub e0: f64,
-    pub e_theta: f64,
-    pub e_s: f64,
-    pub target: usize,
-    pub min_gap: Option<f64>,
-}
-
 /// The team's status as a DiagnosticArray: `<ns>/robot<i>` per robot (OK live, WARN not live,
 /// STALE with no pose), then `<ns>/team` with the errors as key-value pairs.
-pub fn diagnostics(unix_ns: i64, ns: &str, robots: &[RobotState], e: &TeamErrors) -> Vec<u8> {
+pub fn diagnostics(unix_ns: i64, ns: &str, robots: &[RobotState], e: &SampleErrors) -> Vec<u8> {
     let header = Header { stamp: stamp(unix_ns), frame_id: TEAM_FRAME.into() };
     let mut status: Vec<DiagnosticStatus> = robots
         .iter()

@@ -353,20 +353,19 @@ impl Positions {
     }
 }
 
-/// One row of `metrics.csv`: the sample's errors against its active target.
+/// One row of `metrics.csv`: the sample's time and its errors against its active target (read
+/// through as `row.gamma`, `row.target`, …).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MetricsRow {
     pub t: f64,
-    /// γ (5).
-    pub gamma: f64,
-    /// ‖e_0‖.
-    pub e0: f64,
-    pub e_theta: f64,
-    pub e_s: f64,
-    /// The active target's index.
-    pub target: usize,
-    /// The tick's smallest body-to-body gap (m), for robots with bodies (`[safety]`).
-    pub min_gap: Option<f64>,
+    pub errors: mission::law::SampleErrors,
+}
+
+impl std::ops::Deref for MetricsRow {
+    type Target = mission::law::SampleErrors;
+    fn deref(&self) -> &Self::Target {
+        &self.errors
+    }
 }
 
 /// `metrics.csv`, a row per sample.
@@ -398,7 +397,8 @@ impl MetricsReader {
         };
         let target =
             index(target).ok_or_else(|| self.table.bad(Problem::NotAnIndex { what: "target", value: target }))?;
-        Ok(Some(MetricsRow { t, gamma, e0, e_theta, e_s, target, min_gap }))
+        let errors = mission::law::SampleErrors { gamma, e0, e_theta, e_s, target, min_gap };
+        Ok(Some(MetricsRow { t, errors }))
     }
 
     /// Every row.

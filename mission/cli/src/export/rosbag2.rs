@@ -25,7 +25,7 @@ use std::path::Path;
 
 use anyhow::Context;
 use mission::event::{Event, EventRecord};
-use mission::ros2::team::{self, RosType, TeamErrors, TeamInstant, TeamLook};
+use mission::ros2::team::{self, RosType, TeamInstant, TeamLook};
 use mission::ros2::{PoseType, RobotPose, BASE_FRAME};
 use mission::Mission;
 
@@ -218,15 +218,7 @@ impl Sink for Bag {
 
     fn sample(&mut self, s: &Sample) -> anyhow::Result<()> {
         let unix = self.origin_ns.saturating_add(s.at as i64);
-        let m = s.metrics;
-        let errors = TeamErrors {
-            gamma: m.gamma,
-            e0: m.e0,
-            e_theta: m.e_theta,
-            e_s: m.e_s,
-            target: s.target,
-            min_gap: m.min_gap,
-        };
+        let errors = s.metrics.errors;
         self.touching.clear();
         self.touching.extend(s.touching.iter().copied());
         let instant = TeamInstant {
