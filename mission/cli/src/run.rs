@@ -150,6 +150,9 @@ struct Proc {
     name: String,
     child: Child,
     log: PathBuf,
+    /// Where this process's lines begin in `log` (a log is appended to across restarts and
+    /// runs into the same directory): what an error shows of it starts there.
+    log_from: u64,
 }
 
 impl Proc {
@@ -245,11 +248,12 @@ impl Launcher {
         cmd.args(["--status", "--supervised", "--exit-with-parent"]);
         let log = self.logs.join(if resume.is_some() { "world-resumed.log" } else { "world.log" });
         let file = std::fs::OpenOptions::new().create(true).append(true).open(&log).context("opening the world log")?;
+        let log_from = file.metadata().map_or(0, |m| m.len());
         cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(file).kill_on_drop(true);
         let mut child = cmd.spawn().with_context(|| format!("starting {}", self.world_bin.display()))?;
         let stdout = child.stdout.take().context("world stdout")?;
         let stdin = child.stdin.take().context("world stdin")?;
-        Ok((Proc { name: "sim-world".into(), child, log }, BufReader::new(stdout).lines(), stdin))
+        Ok((Proc { name: "sim-world".into(), child, log, log_from }, BufReader::new(stdout).lines(), stdin))
     }
 
     fn agent(&mut self, i: usize) -> anyhow::Result<Proc> {
@@ -261,6 +265,7 @@ impl Launcher {
             .append(true)
             .open(&log)
             .with_context(|| format!("opening {}", log.display()))?;
+        let log_from = file.metadata().map_or(0, |m| m.len());
         let mut cmd = Command::new(&self.agent_bin);
         let id = if self.auto_ids { "auto".to_string() } else { i.to_string() };
         cmd.args(["--team", &self.team, "--id", &id]);
@@ -273,7 +278,7 @@ impl Launcher {
             .kill_on_drop(true)
             .spawn()
             .with_context(|| format!("starting {}", self.agent_bin.display()))?;
-        Ok(Proc { name: format!("agent {i}"), child, log })
+        Ok(Proc { name: format!("agent {i}"), child, log, log_from })
     }
 }
 
@@ -315,8 +320,8 @@ impl Launcher {
             .with_context(|| format!("starting {}", bin.display()))?;
         let mut lines = BufReader::new(child.stdout.take().context("router stdout")?).lines();
         match tokio::time::timeout(Duration::from_secs(10), lines.next_line()).await {
-            Ok(Ok(Some(l))) if l == "ready" => Ok(Proc { name: "deformo-router".into(), child, log }),
-            _ => bail!("the router did not start; see {}:\n{}", log.display(), tail(&log, 10)),
+            Ok(Ok(Some(l))) if l == "ready" => Ok(Proc { name: "deformo-router".into(), child, log, log_from: 0 }),
+            _ => bail!("the router did not start; see {}:\n{}", log.display(), tail(&log, 0, 10)),
         }
     }
 }
@@ -498,7 +503,7 @@ async fn run_async(mut args: RunArgs, mission: Mission) -> anyhow::Result<ExitCo
                     "the world made no progress for {:.0} s while waiting for {what}; its log {}:\n{}",
                     stall.as_secs_f64(),
                     world.log.display(),
-                    tail(&world.log, 8)
+                    tail(&world.log, world.log_from, 8)
                 ));
                 world.signal(Signal::SIGTERM);
             }
@@ -601,13 +606,18 @@ async fn run_async(mut args: RunArgs, mission: Mission) -> anyhow::Result<ExitCo
             "the world ended ({world_status}) without writing {}; see {}:\n{}",
             summary_path.display(),
             world.log.display(),
-            tail(&world.log, 15)
+            tail(&world.log, world.log_from, 15)
         );
     };
     for a in &mut live_agents {
         if let Ok(Some(st)) = a.child.try_wait() {
             if !st.success() && st.code().is_some() {
-                eprintln!("warning: {} exited with {st}; see {}:\n{}", a.name, a.log.display(), tail(&a.log, 5));
+                eprintln!(
+                    "warning: {} exited with {st}; see {}:\n{}",
+                    a.name,
+                    a.log.display(),
+                    tail(&a.log, a.log_from, 5)
+                );
             }
         }
     }
@@ -723,8 +733,31 @@ fn print_summary(s: &Summary, out: &Path) {
     println!("  records: {}", out.display());
 }
 
-fn tail(path: &Path, lines: usize) -> String {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
+/// The last `lines` lines of `path` from byte `from` on (a process's own part of its log).
+fn tail(path: &Path, from: u64, lines: usize) -> String {
+    let bytes = std::fs::read(path).unwrap_or_default();
+    let text = String::from_utf8_lossy(bytes.get(from as usize..).unwrap_or_default());
     let v: Vec<&str> = text.lines().collect();
     v[v.len().saturating_sub(lines)..].join("\n")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An error shows a process's own lines, not an earlier run's into the same directory.
+    #[test]
+    fn a_tail_starts_where_the_process_began_its_log() {
+        let dir = std::env::temp_dir().join(format!("deformo-tail-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let log = dir.join("world.log");
+        std::fs::write(&log, "an earlier run\nits error\n").unwrap();
+        let from = std::fs::metadata(&log).unwrap().len();
+        let mut f = std::fs::OpenOptions::new().append(true).open(&log).unwrap();
+        f.write_all(b"this run\nits error\n").unwrap();
+        assert_eq!(tail(&log, from, 15), "this run\nits error");
+        assert_eq!(tail(&log, 0, 3), "its error\nthis run\nits error");
+        assert_eq!(tail(&dir.join("none.log"), 5, 3), "");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
