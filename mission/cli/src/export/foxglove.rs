@@ -58,7 +58,7 @@ const FRAME: &str = "world";
 /// is a `file` that cannot be created; a failure to write is any other error.
 pub fn write_mcap(dir: &Path, file: &Path) -> anyhow::Result<Written> {
     let records = Records::open(dir).map_err(records_error)?;
-    atomically(file, |tmp| {
+    atomically(file, false, |tmp| {
         let out = File::create(tmp).map_err(|e| bad(format!("cannot create {}: {e}", file.display())))?;
         let mut sink = Mcap::new(BufWriter::new(out), &records.mission, &records.formation)?;
         let written = records.stream(&mut sink)?;

@@ -13,7 +13,6 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
-use anyhow::Context;
 use mission::event::{Event, EventRecord, Source};
 use mission::exit::BadInput;
 use mission::{Formation, Mission, Target, Vec3};
@@ -261,7 +260,10 @@ impl Records {
 
 /// Writes into a new sibling of `path` (`<path>.tmp`) with `write`, then renames it into place,
 /// so a failed export leaves no half recording and the old one stays until the new is whole.
-fn atomically<T>(path: &Path, write: impl FnOnce(&Path) -> anyhow::Result<T>) -> anyhow::Result<T> {
+/// `replace_dir`: `path` may be a directory the caller has checked is an earlier recording of
+/// the same kind (a rosbag2), removed once the new one is whole; otherwise a directory at
+/// `path` is never touched, and the rename fails on it.
+fn atomically<T>(path: &Path, replace_dir: bool, write: impl FnOnce(&Path) -> anyhow::Result<T>) -> anyhow::Result<T> {
     let mut tmp_name = path.as_os_str().to_owned();
     tmp_name.push(".tmp");
     let tmp = std::path::PathBuf::from(tmp_name);
@@ -271,10 +273,17 @@ fn atomically<T>(path: &Path, write: impl FnOnce(&Path) -> anyhow::Result<T>) ->
     remove(&tmp);
     match write(&tmp) {
         Ok(v) => {
-            if path.is_dir() {
+            if replace_dir && path.is_dir() {
                 remove(path);
             }
-            std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+            if let Err(e) = std::fs::rename(&tmp, path) {
+                remove(&tmp);
+                return Err(anyhow::Error::from(e).context(format!(
+                    "renaming {} to {}",
+                    tmp.display(),
+                    path.display()
+                )));
+            }
             Ok(v)
         }
         Err(e) => {
@@ -325,6 +334,23 @@ fn nanos(t: f64) -> Option<u64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A recording named like an existing directory never removes it (unless it is a bag the
+    /// caller checked), and leaves no temporary behind.
+    #[test]
+    fn a_directory_in_the_way_is_never_removed_unless_it_is_a_checked_bag() {
+        let dir = std::env::temp_dir().join(format!("deformo-atomically-{}", std::process::id()));
+        let target = dir.join("mine");
+        std::fs::create_dir_all(&target).unwrap();
+        std::fs::write(target.join("notes.txt"), "keep").unwrap();
+        let r = atomically(&target, false, |tmp| Ok(std::fs::write(tmp, "recording")?));
+        assert!(r.is_err(), "a file cannot replace a directory");
+        assert_eq!(std::fs::read_to_string(target.join("notes.txt")).unwrap(), "keep");
+        assert!(!dir.join("mine.tmp").exists());
+        let r = atomically(&target, true, |tmp| Ok(std::fs::create_dir(tmp)?));
+        assert!(r.is_ok() && target.is_dir() && !target.join("notes.txt").exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn times_become_nanoseconds_and_nonsense_is_refused() {

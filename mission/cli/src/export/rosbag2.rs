@@ -47,7 +47,7 @@ pub fn write_rosbag2(dir: &Path, out: &Path) -> anyhow::Result<Written> {
         .ok_or_else(|| bad(format!("{}: a rosbag2 needs a directory name", out.display())))?
         .to_string();
     let records = Records::open(dir).map_err(records_error)?;
-    atomically(out, |tmp| {
+    atomically(out, true, |tmp| {
         std::fs::create_dir(tmp).map_err(|e| bad(format!("cannot create {}: {e}", out.display())))?;
         let file_name = format!("{name}_0.mcap");
         let file = File::create(tmp.join(&file_name)).context("creating the MCAP file")?;
