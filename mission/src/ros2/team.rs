@@ -396,11 +396,6 @@ impl TeamLook {
         ]
     }
 
-    /// The bodies' centres of the last [`TeamLook::messages`] (a unicycle's axle).
-    pub fn centres(&self) -> &[Vec3] {
-        &self.centres
-    }
-
     /// The three messages of `s`, stamped `unix_ns`.
     pub fn messages(&mut self, unix_ns: i64, s: &TeamInstant) -> TeamMessages {
         crate::safety::centres(self.unicycle.as_ref(), s.q, s.headings, &mut self.centres);

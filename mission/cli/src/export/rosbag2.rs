@@ -90,6 +90,9 @@ struct Bag {
     /// When the team's topics were last written (ns of simulated time).
     team_at: Option<u64>,
     touching: Vec<[u32; 2]>,
+    unicycle: Option<mission::unicycle::Unicycle>,
+    /// The bodies' centres of the sample (a unicycle's axle: its pose's origin).
+    centres: Vec<mission::Vec3>,
 }
 
 impl Bag {
@@ -147,6 +150,8 @@ impl Bag {
             last: 0,
             team_at: None,
             touching: Vec::new(),
+            unicycle: mission.world.unicycle,
+            centres: Vec::new(),
         })
     }
 
@@ -218,24 +223,13 @@ impl Sink for Bag {
 
     fn sample(&mut self, s: &Sample) -> anyhow::Result<()> {
         let unix = self.origin_ns.saturating_add(s.at as i64);
-        let errors = s.metrics.errors;
-        self.touching.clear();
-        self.touching.extend(s.touching.iter().copied());
-        let instant = TeamInstant {
-            q: s.q,
-            headings: s.headings,
-            live: s.live,
-            target: s.ghost,
-            touching: &self.touching,
-            errors,
-        };
-        let msgs = self.look.messages(unix, &instant);
+        mission::safety::centres(self.unicycle.as_ref(), s.q, s.headings, &mut self.centres);
         for i in 0..s.q.len() {
             if !s.q[i].iter().all(|v| v.is_finite()) {
                 continue;
             }
             let pose = RobotPose {
-                position: self.look.centres()[i],
+                position: self.centres[i],
                 yaw: s.headings.get(i).copied().unwrap_or(0.0),
                 stamp_ns: unix,
                 linear: 0.0,
@@ -244,11 +238,23 @@ impl Sink for Bag {
             let bytes = self.pose_type.encode(&pose, unix, team::TEAM_FRAME, BASE_FRAME);
             self.put(self.poses[i], s.at, &bytes)?;
         }
+        // The team's topics only at their rate: encoded only then.
         let period = 1_000_000_000 / TEAM_HZ;
         if self.team_at.is_some_and(|last| s.at / period == last / period) {
             return Ok(());
         }
         self.team_at = Some(s.at);
+        self.touching.clear();
+        self.touching.extend(s.touching.iter().copied());
+        let instant = TeamInstant {
+            q: s.q,
+            headings: s.headings,
+            live: s.live,
+            target: s.ghost,
+            touching: &self.touching,
+            errors: s.metrics.errors,
+        };
+        let msgs = self.look.messages(unix, &instant);
         self.put(self.markers, s.at, &msgs.markers)?;
         self.put(self.target, s.at, &msgs.target)?;
         self.put(self.status, s.at, &msgs.status).map(drop)
