@@ -294,6 +294,13 @@ fn export_of_a_directory_without_records_or_with_a_torn_one_is_bad_input_naming_
     assert_eq!(code, Some(2), "{said}");
     assert!(said.contains("nowhere"), "names the directory: {said}");
 
+    // A recording's name that is a directory is refused, the directory left as it was.
+    std::fs::write(empty.join("keep.txt"), "keep").unwrap();
+    let (code, said) = mission(&dir, "export-dir", &["export", s(&empty), "--mcap", s(&empty)]);
+    assert_eq!(code, Some(2), "{said}");
+    assert!(said.contains("is a directory") && said.contains(s(&empty)), "{said}");
+    assert_eq!(std::fs::read_to_string(empty.join("keep.txt")).unwrap(), "keep");
+
     // Records whose trajectory lost its last row (a run cut short mid-sample).
     let out = dir.join("run");
     let file = workspace().join("missions/hexagon.toml");

@@ -57,6 +57,9 @@ const FRAME: &str = "world";
 /// Errors: a missing or malformed record is a [`BadInput`] naming the file and the line; so
 /// is a `file` that cannot be created; a failure to write is any other error.
 pub fn write_mcap(dir: &Path, file: &Path) -> anyhow::Result<Written> {
+    if file.is_dir() {
+        return Err(bad(format!("{} is a directory: --mcap takes the recording's file name", file.display())));
+    }
     let records = Records::open(dir).map_err(records_error)?;
     atomically(file, false, |tmp| {
         let out = File::create(tmp).map_err(|e| bad(format!("cannot create {}: {e}", file.display())))?;
