@@ -209,6 +209,13 @@ impl AgentNode {
         self.flush(now);
     }
 
+    /// An event the node's owner observed (a ROS 2 robot's port: a switch of target), sent as
+    /// the core's own are.
+    pub fn report(&mut self, now: f64, event: mission::event::Event) {
+        self.out.push(CoreOutput::Event(event));
+        self.flush(now);
+    }
+
     /// The counters' last report, for a clean stop.
     pub fn shutdown(&mut self) -> Transmit {
         self.stats()

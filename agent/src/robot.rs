@@ -20,6 +20,7 @@
 
 use std::collections::VecDeque;
 
+use mission::event::Event;
 use mission::keys::{Keys, Token, Topic};
 use mission::tally::Tally;
 use mission::wire::Body;
@@ -42,6 +43,8 @@ pub struct Robot {
     port: Option<RobotPort>,
     /// Where our robot is sensed: its ROS 2 pose topic, or the world's `sense/<i>`.
     sensing_key: String,
+    /// A ROS 2 team's goal topic (`[robots] goal_topic`), whose goals go to the port.
+    goal_key: Option<String>,
     keys: Keys,
     /// The port's refusals, and the access control's, already given to the node.
     given: Tally,
@@ -54,14 +57,15 @@ impl Robot {
     pub fn new(node: AgentNode, port: Option<RobotPort>, acl_denied: u64) -> Robot {
         let (m, id) = (node.core().mission(), node.id());
         let keys = Keys::new(&m.name);
-        let sensing_key = match (&m.robots, &port) {
-            (Some(r), Some(_)) => r.pose_key(id),
-            _ => keys.sense(id),
+        let (sensing_key, goal_key) = match (&m.robots, &port) {
+            (Some(r), Some(_)) => (r.pose_key(id), Some(r.goal_key(&m.name))),
+            _ => (keys.sense(id), None),
         };
         Robot {
             node,
             port,
             sensing_key,
+            goal_key,
             keys,
             given: {
                 let mut t = Tally::default();
@@ -76,6 +80,16 @@ impl Robot {
     /// or the world's `sense/<i>`.
     pub fn sensing_key(&self) -> &str {
         &self.sensing_key
+    }
+
+    /// Every key a driver subscribes to for this robot beyond the team's poses and tokens: the
+    /// sensing key, and for a ROS 2 robot the world's switches (`goal`) and the goal topic.
+    pub fn listen_keys(&self) -> Vec<String> {
+        let mut keys = vec![self.sensing_key.clone()];
+        if let Some(g) = &self.goal_key {
+            keys.extend([self.keys.goal(), g.clone()]);
+        }
+        keys
     }
 
     pub fn id(&self) -> u32 {
@@ -93,6 +107,35 @@ impl Robot {
 
     /// One input for the node, received at `now`.
     pub fn handle(&mut self, now: f64, input: Input<'_>) {
+        // A ROS 2 robot's switches of target are its port's (the node steers by the sensing).
+        if let Some(port) = self.port.as_mut() {
+            let switch = match &input {
+                Input::Message { key, payload } if self.keys.parse_topic(key) == Some(Topic::Goal) => {
+                    let m = self.node.core().mission();
+                    match mission::wire::decode_for_key(payload, &m.name, m.n(), None) {
+                        Ok(body) => Some(body),
+                        Err(e) => {
+                            self.node.handle(now, Input::Dropped { reason: e.reason(), n: 1 });
+                            return;
+                        }
+                    }
+                }
+                Input::Typed { topic: Topic::Goal, body } => Some(body.clone()),
+                _ => None,
+            };
+            match switch {
+                Some(Body::Switch { tick, nonce, by, goal }) => {
+                    port.handle_switch(now, mission::switch::Switch { tick, nonce, by, goal });
+                    self.feed(now);
+                    return;
+                }
+                Some(_) => {
+                    self.node.handle(now, Input::Dropped { reason: "wrong-body-for-key", n: 1 });
+                    return;
+                }
+                None => {}
+            }
+        }
         let peer = match (&input, &self.port) {
             (Input::Liveliness { key, .. }, Some(_)) => match self.keys.parse_token(key) {
                 Some(Token::Robot { id, .. }) => Some(id),
@@ -120,6 +163,12 @@ impl Robot {
     pub fn handle_sample(&mut self, now: f64, key: &str, payload: &[u8]) {
         if self.port.is_some() && key == self.sensing_key {
             self.handle_pose(now, payload);
+        } else if self.goal_key.as_deref() == Some(key) {
+            if let Some(port) = self.port.as_mut() {
+                port.handle_goal_pose(now, payload);
+            }
+            self.feed(now);
+            self.flush(now);
         } else {
             self.handle(now, Input::Message { key, payload });
         }
@@ -183,6 +232,11 @@ impl Robot {
         let Some(port) = self.port.as_mut() else { return };
         let id = self.node.id();
         while let Some(body) = port.poll_sensing() {
+            // The switch first: its event comes before what the new target makes happen.
+            while let Some((s, at_tick)) = port.poll_switched() {
+                let event = Event::GoalSwitch { tick: s.tick, at_tick, nonce: s.nonce, by: s.by, goal: s.goal };
+                self.node.report(now, event);
+            }
             self.node.handle(now, Input::Typed { topic: Topic::Sense(id), body });
         }
         for (&reason, &total) in port.dropped_by_reason() {

@@ -33,6 +33,7 @@ use std::sync::Arc;
 use mission::law::Vec3;
 use mission::ros2::attachment::{self, Sequence};
 use mission::ros2::{self, Endpoint, RobotPose, Ros2Robots};
+use mission::switch::{self, GoalBook, GoalTopic, Switch};
 use mission::unicycle::Unicycle;
 use mission::wire::{Body, WireTarget};
 use mission::Mission;
@@ -62,7 +63,12 @@ pub struct RobotPort {
     id: u32,
     robots: Ros2Robots,
     unicycle: Option<Unicycle>,
-    goal: WireTarget,
+    /// The active target, and the switches to come (issue 34: `mission::switch`).
+    goals: GoalBook,
+    goal_topic: GoalTopic,
+    /// The switches taken, and the sensing tick each was taken at, for the node's events.
+    switched: VecDeque<(Switch, u64)>,
+    planar: bool,
     rate_hz: f64,
     stale_after: f64,
     /// Node time 0 on the Unix clock (ns).
@@ -113,9 +119,12 @@ impl RobotPort {
         let n = mission.n();
         let mut port = RobotPort {
             id,
+            goal_topic: GoalTopic::new(&robots.goal_frame),
             robots,
             unicycle: mission.world.unicycle,
-            goal: WireTarget::from(&mission.targets[0]),
+            goals: GoalBook::new(WireTarget::from(&mission.targets[0])),
+            switched: VecDeque::new(),
+            planar: mission.dim == mission::Dim::D2,
             rate_hz: mission.rate_hz,
             stale_after,
             unix_origin_ns,
@@ -148,7 +157,7 @@ impl RobotPort {
     /// The Unix-grid tick at node time `now` (a millionth of a period early, so that a timer
     /// set for a tick's time by [`RobotPort::tick_time`] is in it despite rounding).
     fn tick_at(&self, now: f64) -> u64 {
-        (self.unix_ns(now) as f64 * 1e-9 * self.rate_hz + 1e-6).floor().max(0.0) as u64
+        switch::tick_at(self.unix_ns(now), self.rate_hz)
     }
 
     /// Node time of tick `k`.
@@ -193,6 +202,8 @@ impl RobotPort {
         *used = true;
         let p = *p;
         self.sensed_tick = Some(k);
+        let (goal, taken) = self.goals.at(k);
+        self.switched.extend(taken.map(|s| (s, k)));
         self.sensing.push_back(Body::Sensed {
             id: self.id,
             epoch: CLOCK_EPOCH,
@@ -200,12 +211,40 @@ impl RobotPort {
             t: k as f64 / self.rate_hz,
             pos: [p.x, p.y, p.z],
             target: 0,
-            goal: self.goal,
+            goal,
             lockstep: false,
             members: Vec::new(),
             held: self.last_held,
             silent: Vec::new(),
         });
+    }
+
+    /// The world's announcement of a switch (`Body::Switch` on the team's `goal`), at `now`:
+    /// kept for its tick if it outranks every switch known; refused and counted if it is too
+    /// far ahead.
+    pub fn handle_switch(&mut self, now: f64, s: Switch) {
+        if let Err(reason) = self.goals.offer(s, self.tick_at(now), self.rate_hz) {
+            *self.dropped.entry(reason).or_default() += 1;
+        }
+    }
+
+    /// A sample of the goal topic (a `PoseStamped`, RViz2's "2D Goal Pose"), at `now`: the
+    /// switch every receiver makes of its stamp, refused and counted by reason.
+    pub fn handle_goal_pose(&mut self, now: f64, payload: &[u8]) {
+        let (now_ns, rate) = (self.unix_ns(now), self.rate_hz);
+        let taken = ros2::PoseType::decode_goal(payload).map_err(|e| e.reason()).and_then(|(pose, frame)| {
+            self.goal_topic.take(&pose, &frame, &self.goals.latest_goal(), self.planar, now_ns, rate)
+        });
+        match taken {
+            Ok(s) => self.handle_switch(now, s),
+            Err(reason) => *self.dropped.entry(reason).or_default() += 1,
+        }
+    }
+
+    /// A switch taken at a sensing (once each), with that sensing's tick, for the node's
+    /// `goal-switch` event.
+    pub fn poll_switched(&mut self) -> Option<(Switch, u64)> {
+        self.switched.pop_front()
     }
 
     /// The loop without a world (issue 33): which of our commands the robot held when it

@@ -32,6 +32,11 @@ pub enum Event {
     WorldUp {},
     /// The agent saw the world's liveliness token vanish.
     WorldDown {},
+    /// The agent of a ROS 2 robot switched to `goal`, announced for grid tick `tick`, at its
+    /// sensing of grid tick `at_tick` (issue 34: `mission::switch`; later than `tick` when the
+    /// announcement came late); `nonce` and `by` name the switch, so the agents' events of one
+    /// switch can be told from another's.
+    GoalSwitch { tick: u64, at_tick: u64, nonce: u64, by: RetargetBy, goal: WireTarget },
 
     // ---- observed by the world
     /// The world process started (fresh or resumed).
@@ -103,6 +108,7 @@ impl Event {
                 | Event::HoldDegenerateSubShape { .. }
                 | Event::WorldUp {}
                 | Event::WorldDown {}
+                | Event::GoalSwitch { .. }
         )
     }
 
@@ -129,6 +135,9 @@ pub enum RetargetBy {
     Schedule,
     /// `mission target` (the operator).
     Operator,
+    /// A `geometry_msgs/msg/PoseStamped` on a ROS 2 team's goal topic (RViz2's "2D Goal
+    /// Pose", issue 34).
+    GoalTopic,
 }
 
 /// Who observed an event.

@@ -14,6 +14,7 @@
 //! | `deformo/<team>/claim/<i>/<zid>` | liveliness | session zid is claiming id i (settling) |
 //! | `deformo/<team>/target`     | operator → world | `Retarget`: switch to this target |
 //! | `deformo/<team>/target/now` | world → anyone  | `Retargeted`: target j is active from tick k |
+//! | `deformo/<team>/goal`       | world → ROS 2 robots' agents | `Switch`: this target from grid tick k (`mission::switch`) |
 //! | `deformo/<team>/frame`      | world → observers | `Frame`: a sample of the run, a few per second (`mission view`) |
 //! | `deformo/<team>/log`        | world → observers | `Log`: a line of `events.jsonl` |
 //! | `deformo/<team>/where/<zid>` | agent → peers | where session zid listens: its locators, one per line (re-dialling after a cut) |
@@ -51,6 +52,10 @@ impl Keys {
     /// Where the world announces the target it switched to, and from which tick.
     pub fn target_now(&self) -> String {
         self.k("target/now")
+    }
+    /// Where the world announces a ROS 2 team's switches of target (`mission::switch`).
+    pub fn goal(&self) -> String {
+        self.k("goal")
     }
     /// The world's samples for observers.
     pub fn frame(&self) -> String {
@@ -146,6 +151,7 @@ impl Keys {
             Topic::Stats(i) => self.stats(i),
             Topic::Target => self.target(),
             Topic::TargetNow => self.target_now(),
+            Topic::Goal => self.goal(),
             Topic::Frame => self.frame(),
             Topic::Log => self.log(),
         }
@@ -157,6 +163,7 @@ impl Keys {
         match rest {
             "target" => return Some(Topic::Target),
             "target/now" => return Some(Topic::TargetNow),
+            "goal" => return Some(Topic::Goal),
             "frame" => return Some(Topic::Frame),
             "log" => return Some(Topic::Log),
             _ => {}
@@ -272,6 +279,8 @@ pub enum Topic {
     Target,
     /// World → anyone.
     TargetNow,
+    /// World → the agents of ROS 2 robots.
+    Goal,
     /// World → observers.
     Frame,
     /// World → observers.
@@ -283,7 +292,7 @@ impl Topic {
     pub fn id(self) -> Option<u32> {
         match self {
             Topic::Sense(i) | Topic::Pose(i) | Topic::Cmd(i) | Topic::Event(i) | Topic::Stats(i) => Some(i),
-            Topic::Target | Topic::TargetNow | Topic::Frame | Topic::Log => None,
+            Topic::Target | Topic::TargetNow | Topic::Goal | Topic::Frame | Topic::Log => None,
         }
     }
 }

@@ -9,14 +9,15 @@
 //! - [`link`]: the emulated network (delay, jitter, loss) and [`rng`]: the seeded generator;
 //! - [`exit`]: the exit statuses every binary uses;
 //! - [`ros2`]: ROS 2 robots over rmw_zenoh (keys, CDR, attachment, graph tokens);
-//! - [`safety`]: the robots' bodies and the distributed safety filter (issue 31).
+//! - [`safety`]: the robots' bodies and the distributed safety filter (issue 31);
+//! - [`switch`]: live retargeting of ROS 2 robots' agents, at one tick of the Unix clock's grid (issue 34).
 //!
 //! This crate knows nothing of Zenoh, tokio, the command line or the wall clock; the one file
 //! it reads is a mission file ([`Mission::load`]).
 //!
 //! Its modules import only modules before them in this order (no cycle): `law`, `rng`, `keys`, `unicycle`, `ros2`, `safety`;
 //! `spec`; `exit`, `link`, `goal` (the target's wire form, private: `wire` re-exports it);
-//! `event`; `wire`; `node`.
+//! `event`; `wire`; `switch`; `node`.
 
 pub mod event;
 pub mod exit;
@@ -29,6 +30,7 @@ pub mod rng;
 pub mod ros2;
 pub mod safety;
 pub mod spec;
+pub mod switch;
 pub mod tally;
 pub mod unicycle;
 pub mod wire;

@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::event::{Event, EventRecord};
+use crate::event::{Event, EventRecord, RetargetBy};
 pub use crate::goal::{from_wire, to_wire, WireTarget};
 use crate::law::Vec3;
 use crate::spec::limits;
@@ -106,6 +106,10 @@ pub enum Body {
         #[serde(with = "record_as_json")]
         record: EventRecord,
     },
+    /// World → the agents of ROS 2 robots, on `goal` (issue 34, `mission::switch`): `goal` is
+    /// the active target from tick `tick` of the Unix clock's grid; announced ahead of it and
+    /// re-announced for the rest of the run. `nonce` and `by` name the switch.
+    Switch { tick: u64, nonce: u64, by: RetargetBy, goal: WireTarget },
 }
 
 /// A [`Body::Frame`]'s content (bincode encodes it exactly as the variant's fields).
@@ -360,6 +364,9 @@ fn validate(body: &Body, n: usize) -> Result<(), WireError> {
                     return Err(WireError::NotFinite);
                 }
             }
+            if let Event::GoalSwitch { goal, .. } = event {
+                goal.check()?;
+            }
             if !event.ids().all(|i| (i as usize) < n) {
                 return Err(WireError::Implausible("event names a robot outside the mission"));
             }
@@ -402,6 +409,7 @@ fn validate(body: &Body, n: usize) -> Result<(), WireError> {
             }
             Ok(())
         }
+        Body::Switch { goal, .. } => goal.check(),
     }
 }
 
@@ -413,9 +421,12 @@ pub fn body_id(body: &Body) -> Option<u32> {
         | Body::Command { id, .. }
         | Body::Event { id, .. }
         | Body::Stats { id, .. } => Some(*id),
-        Body::Mission { .. } | Body::Retarget { .. } | Body::Retargeted { .. } | Body::Frame(_) | Body::Log { .. } => {
-            None
-        }
+        Body::Mission { .. }
+        | Body::Retarget { .. }
+        | Body::Retargeted { .. }
+        | Body::Frame(_)
+        | Body::Log { .. }
+        | Body::Switch { .. } => None,
     }
 }
 

@@ -79,7 +79,7 @@ fn assert_trustworthy(b: &Body) {
         }
         Body::Event { id, .. } | Body::Stats { id, .. } => assert!((*id as usize) < N),
         Body::Mission { .. } | Body::Log { .. } => {}
-        Body::Retarget { goal, .. } | Body::Retargeted { goal, .. } => goal_ok(goal),
+        Body::Retarget { goal, .. } | Body::Retargeted { goal, .. } | Body::Switch { goal, .. } => goal_ok(goal),
         Body::Frame(f) => {
             let wire::Frame { goal, q, live, stopped, metrics, headings, min_gap, touching, .. } = &**f;
             goal_ok(goal);

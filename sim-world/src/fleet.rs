@@ -16,7 +16,7 @@ use mission::law::SampleErrors;
 use mission::law::Vec3;
 use mission::ros2::attachment::{self, Sequence};
 use mission::ros2::team::{TeamInstant, TeamLook};
-use mission::ros2::{self, Endpoint, GraphSide, RobotPose, Ros2Robots};
+use mission::ros2::{self, Endpoint, GraphSide, PoseType, RobotPose, Ros2Robots};
 use mission::tally::Tally;
 use mission::unicycle::Unicycle;
 use mission::wire::Body;
@@ -41,6 +41,8 @@ pub enum FleetInput {
     /// A real robot's pose sample, as the recorder's observation (`WorldNode::observe`): the
     /// robot, its controlled point, its heading.
     Observed(u32, Vec3, f64),
+    /// A goal on the team's goal topic (issue 34), and its frame (`WorldNode::goal_pose`).
+    Goal(RobotPose, String),
 }
 
 /// Where one of the world node's transmits goes, at the fleet's edge.
@@ -91,6 +93,8 @@ pub struct Fleet {
     unicycle: Option<Unicycle>,
     pose_keys: Vec<String>,
     cmd_keys: HashMap<String, u32>,
+    /// The team's goal topic (`[robots] goal_topic`), which both kinds of fleet hear.
+    goal_key: String,
     /// The (epoch, tick) of the latest sensing of each robot.
     sensed: Vec<Option<(u64, u64)>>,
     seqs: Vec<Sequence>,
@@ -110,6 +114,7 @@ impl Fleet {
             recorder,
             pose_keys: (0..n).map(|i| robots.pose_key(i)).collect(),
             cmd_keys: (0..n).map(|i| (robots.cmd_key(i), i)).collect(),
+            goal_key: robots.goal_key(&mission.name),
             sensed: vec![None; n as usize],
             seqs: (0..n).map(|k| Sequence::new(ros2::gid(zid, Endpoint::Pose { k }))).collect(),
             unicycle: mission.world.unicycle,
@@ -169,20 +174,23 @@ impl Fleet {
     }
 
     /// The keys the world listens on: a simulated fleet's robots hear their velocity topics, a
-    /// recorder the real robots' pose topics.
+    /// recorder the real robots' pose topics; both the team's goal topic.
     pub fn listen_keys(&self) -> Vec<String> {
-        match self.recorder {
+        let mut keys: Vec<String> = match self.recorder {
             true => self.pose_keys.clone(),
             false => self.cmd_keys.keys().cloned().collect(),
-        }
+        };
+        keys.push(self.goal_key.clone());
+        keys
     }
 
     /// Whether `key` is one of [`Fleet::listen_keys`].
     pub fn hears(&self, key: &str) -> bool {
-        match self.recorder {
-            true => self.pose_keys.iter().any(|k| k == key),
-            false => self.cmd_keys.contains_key(key),
-        }
+        key == self.goal_key
+            || match self.recorder {
+                true => self.pose_keys.iter().any(|k| k == key),
+                false => self.cmd_keys.contains_key(key),
+            }
     }
 
     /// The keys the world publishes robots' poses on (none for a recorder).
@@ -197,6 +205,15 @@ impl Fleet {
     /// A sample on `key`, if it is one of [`Fleet::listen_keys`] (`None` otherwise, or if it is
     /// refused: counted by reason), as what the node is given; `heading(i)` is robot i's heading.
     pub fn handle(&mut self, key: &str, payload: &[u8], heading: impl Fn(u32) -> Option<f64>) -> Option<FleetInput> {
+        if key == self.goal_key {
+            return match PoseType::decode_goal(payload) {
+                Ok((pose, frame)) => Some(FleetInput::Goal(pose, frame)),
+                Err(e) => {
+                    *self.dropped.entry(e.reason()).or_default() += 1;
+                    None
+                }
+            };
+        }
         if self.recorder {
             self.observe(key, payload).map(|(i, p, th)| FleetInput::Observed(i, p, th))
         } else {
@@ -290,6 +307,7 @@ impl Fleet {
         match self.handle(key, payload, |i| world.headings().get(i as usize).copied()) {
             Some(FleetInput::Command(topic, body)) => node.handle(now, Input::Typed { topic, body }),
             Some(FleetInput::Observed(i, p, heading)) => node.observe(now, i, p, heading),
+            Some(FleetInput::Goal(pose, frame)) => node.goal_pose(now, &pose, &frame),
             None => {}
         }
         for (&reason, &n) in &self.dropped {
@@ -442,7 +460,10 @@ mod tests {
         let m = mission();
         let mut f = Fleet::new(&m, "ab", true).unwrap();
         let r = m.robots.as_ref().unwrap();
-        assert_eq!(f.listen_keys(), (0..2).map(|i| r.pose_key(i)).collect::<Vec<_>>());
+        // The robots' poses, and the team's goal topic (issue 34).
+        let mut keys: Vec<String> = (0..2).map(|i| r.pose_key(i)).collect();
+        keys.push(r.goal_key(&m.name));
+        assert_eq!(f.listen_keys(), keys);
         // The real robots declare their own nodes: the recorder only its own, for the team's topics.
         assert!(f.publish_keys().is_empty());
         let tokens = f.graph_tokens("ab", 2);

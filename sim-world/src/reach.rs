@@ -169,8 +169,8 @@ pub struct Reach {
     progress: Progress,
     tolerance: Tolerance,
     size: f64,
-    /// An operator's retarget, applied at the next sample.
-    requested: Option<(u64, TargetSpec)>,
+    /// An operator's retarget (or a ROS 2 team's goal), applied at the next sample.
+    requested: Option<(u64, TargetSpec, RetargetBy)>,
 }
 
 impl Reach {
@@ -202,15 +202,16 @@ impl Reach {
         self.target(self.progress.active).expect("the active target is in the list")
     }
 
-    /// An operator asks for `goal` (request `nonce`): it becomes active at the next sample, so
-    /// that every robot's sensing of that tick carries it. A later request before then wins.
-    pub fn request(&mut self, nonce: u64, goal: TargetSpec) {
-        self.requested = Some((nonce, goal));
+    /// An operator (`by`) asks for `goal` (request `nonce`): it becomes active at the next
+    /// sample, so that every robot's sensing of that tick carries it. A later request before
+    /// then wins.
+    pub fn request(&mut self, nonce: u64, goal: TargetSpec, by: RetargetBy) {
+        self.requested = Some((nonce, goal, by));
     }
 
     /// The nonce of the request waiting for the next sample, if one is.
     pub fn requested(&self) -> Option<u64> {
-        self.requested.map(|(n, _)| n)
+        self.requested.map(|(n, ..)| n)
     }
 
     pub fn progress(&self) -> &Progress {
@@ -262,8 +263,8 @@ impl Reach {
                 (RetargetBy::Schedule, 0, r.spec)
             }
             _ => {
-                let (nonce, goal) = self.requested.take()?;
-                (RetargetBy::Operator, nonce, goal)
+                let (nonce, goal, by) = self.requested.take()?;
+                (by, nonce, goal)
             }
         };
         let index = p.retarget(WireTarget::from(&goal));

@@ -103,6 +103,8 @@ enum Inbound {
     Typed(Topic, Body),
     /// A sample of its robot's pose topic.
     Pose(Vec<u8>),
+    /// A sample of the team's goal topic (issue 34).
+    Goal(Vec<u8>),
 }
 
 /// A message in flight on the in-process network.
@@ -115,6 +117,8 @@ enum Msg {
     RosPose(u32, Vec<u8>),
     /// A sample of robot i's ROS 2 velocity topic (CDR), for the fleet.
     RosCmd(u32, Vec<u8>),
+    /// A sample of the team's ROS 2 goal topic (CDR), for agent i (`Some`) or the fleet.
+    RosGoal(Option<u32>, Vec<u8>),
 }
 
 /// The world and its agents on one virtual clock.
@@ -131,6 +135,8 @@ pub struct Team {
     generation: Vec<u32>,
     /// silent[i]: robot i's odometry is never published ([`Team::with_silent_odometry`]).
     silent: Vec<bool>,
+    /// How many of the world's next switch announcements each agent loses (a test's lossy link).
+    lose: Vec<usize>,
     cfg: AgentConfig,
     now: f64,
     timers: BinaryHeap<Reverse<Timer>>,
@@ -209,6 +215,7 @@ impl Team {
             agents: (0..n).map(|_| Slot::Dead).collect(),
             generation: vec![0; n],
             silent: (0..n as u32).map(|i| silent.contains(&i)).collect(),
+            lose: vec![0; n],
             cfg: AgentConfig::for_mission(mission),
             now: 0.0,
             timers: BinaryHeap::new(),
@@ -285,6 +292,30 @@ impl Team {
     /// memory). ROS 2's topics are not authenticated; what the port can refuse, it refuses.
     pub fn forge_pose(&mut self, robot: u32, payload: Vec<u8>) {
         self.send(Msg::RosPose(robot, payload));
+        self.settle();
+    }
+
+    /// Someone publishes `payload` on a ROS 2 team's goal topic (RViz2's "2D Goal Pose", issue
+    /// 34): every agent and the world hear it, each through the network (the test bus's delay).
+    pub fn publish_goal(&mut self, payload: Vec<u8>) {
+        for j in 0..self.agents.len() as u32 {
+            self.send(Msg::RosGoal(Some(j), payload.clone()));
+        }
+        self.send(Msg::RosGoal(None, payload));
+        self.settle();
+    }
+
+    /// Agent `i` loses the world's next `n` switch announcements (`Body::Switch`), as a lossy
+    /// link would: what `mission::switch`'s re-announcements bound.
+    pub fn lose_switches(&mut self, i: u32, n: usize) {
+        if let Some(l) = self.lose.get_mut(i as usize) {
+            *l = n;
+        }
+    }
+
+    /// An operator's `mission target` (request `nonce`): the world hears it now.
+    pub fn retarget(&mut self, nonce: u64, goal: mission::wire::WireTarget) {
+        self.send(Msg::ToWorld(Topic::Target, Body::Retarget { nonce, goal }));
         self.settle();
     }
 
@@ -413,7 +444,14 @@ impl Team {
                     Msg::ToAgent(i, topic, body) => self.deliver(i, Inbound::Typed(topic, body)),
                     Msg::Broadcast(from, body) => poses.push((Topic::Pose(from), body)),
                     Msg::RosPose(i, payload) => self.deliver(i, Inbound::Pose(payload)),
-                    Msg::RosCmd(..) if self.down => {}
+                    Msg::RosGoal(Some(i), payload) => self.deliver(i, Inbound::Goal(payload)),
+                    Msg::RosCmd(..) | Msg::RosGoal(None, _) if self.down => {}
+                    Msg::RosGoal(None, payload) => {
+                        if let (Some(fleet), Some(robots)) = (self.fleet.as_mut(), self.mission.robots.as_ref()) {
+                            fleet.arrival(&mut self.world, &robots.goal_key(&self.mission.name), &payload, now);
+                            self.after_world();
+                        }
+                    }
                     Msg::RosCmd(j, payload) => {
                         if let (Some(fleet), Some(robots)) = (self.fleet.as_mut(), self.mission.robots.as_ref()) {
                             fleet.arrival(&mut self.world, &robots.cmd_key(j), &payload, now);
@@ -449,6 +487,10 @@ impl Team {
                 match m {
                     Inbound::Typed(topic, body) => a.handle(self.now, Input::Typed { topic, body }),
                     Inbound::Pose(payload) => a.handle_pose(self.now, &payload),
+                    Inbound::Goal(payload) => {
+                        let key = self.mission.robots.as_ref().map(|r| r.goal_key(&self.mission.name));
+                        a.handle_sample(self.now, &key.unwrap_or_default(), &payload)
+                    }
                 }
                 self.after_agent(i);
             }
@@ -461,6 +503,16 @@ impl Team {
     fn after_world(&mut self) {
         let unix_ns = UNIX_ORIGIN_MS as i64 * 1_000_000 + (self.now * 1e9) as i64;
         while let Some(t) = self.world.poll_transmit() {
+            if t.topic == Topic::Goal {
+                // A ROS 2 team's switch of target, for every agent (but those set to lose it).
+                for j in 0..self.agents.len() as u32 {
+                    match &mut self.lose[j as usize] {
+                        0 => self.send(Msg::ToAgent(j, Topic::Goal, t.body.clone())),
+                        lost => *lost -= 1,
+                    }
+                }
+                continue;
+            }
             let Topic::Sense(i) = t.topic else { continue };
             match self.fleet.as_mut().map(|f| f.outgoing(&self.world, &t, unix_ns)) {
                 None | Some(Outgoing::Team) => self.send(Msg::ToAgent(i, t.topic, t.body)),

@@ -120,13 +120,13 @@ impl Robot {
 
 /// Declares the robot's publishers and subscribers on `session`.
 pub async fn declare(session: &zenoh::Session, keys: &Keys, robot: &Arc<Mutex<Robot>>) -> zenoh::Result<Subs> {
-    let (n, id, sensing, ros) = {
+    let (n, id, listen, ros) = {
         let r = lock(robot);
         let m = r.machine.node().core().mission();
-        (m.n() as u32, r.machine.id(), r.machine.sensing_key().to_string(), m.robots.clone())
+        (m.n() as u32, r.machine.id(), r.machine.listen_keys(), m.robots.clone())
     };
     let peers = (0..n).filter(|&j| j != id).map(|j| keys.pose(j));
-    let incoming = declare_incoming(session, peers.chain([sensing.clone()])).await?;
+    let incoming = declare_incoming(session, peers.chain(listen.iter().cloned())).await?;
     let ros_cmd = match &ros {
         Some(r) => Some(control_publisher(session, r.cmd_key(id), Priority::RealTime).await?),
         None => None,
@@ -157,8 +157,12 @@ pub async fn declare(session: &zenoh::Session, keys: &Keys, robot: &Arc<Mutex<Ro
             lock(&robot).with(|m, now| m.handle_sample(now, s.key_expr().as_str(), &bytes));
         }
     };
-    // Our robot's sensing: the world's `sense/<i>`, or a ROS 2 robot's pose topic.
-    let sense = session.declare_subscriber(sensing).callback(on_message(robot.clone())).await?;
+    // Our robot's sensing (the world's `sense/<i>`, or a ROS 2 robot's pose topic) and a ROS 2
+    // team's switches and goals.
+    let mut subs: Subs = Vec::new();
+    for key in listen {
+        subs.push(Box::new(session.declare_subscriber(key).callback(on_message(robot.clone())).await?));
+    }
     let poses = session
         .declare_subscriber(keys.poses())
         .allowed_origin(Locality::Remote)
@@ -174,7 +178,7 @@ pub async fn declare(session: &zenoh::Session, keys: &Keys, robot: &Arc<Mutex<Ro
             lock(&r).with(|m, now| m.handle(now, Input::Liveliness { key: s.key_expr().as_str(), up }))
         })
         .await?;
-    let mut subs: Subs = vec![Box::new(sense), Box::new(poses), Box::new(alive), Box::new(incoming)];
+    subs.extend([Box::new(poses) as Box<dyn std::any::Any + Send>, Box::new(alive), Box::new(incoming)]);
     if let Some(r) = &ros {
         // The agent's node in the robot's namespace, the session's only node.
         for token in r.graph_tokens(&session.zid().to_string(), 0, id, mission::ros2::GraphSide::Agent) {

@@ -6,6 +6,8 @@
 //! world on `target`, repeated until the world answers on `target/now` with the tick from which
 //! the new target is active — the world decides it, and carries the target in every robot's
 //! sensing of that tick and after, so that the world and every agent switch at that one tick.
+//! A ROS 2 team's agents hear no sensing: the world announces the switch to them ahead of its
+//! tick on the Unix clock's grid (`mission::switch`), and answers when it takes it.
 
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -97,16 +99,6 @@ pub fn main(mut args: TargetArgs) -> anyhow::Result<ExitCode> {
             Err(e @ mission_net::FetchError::Mission(_)) => return Err(anyhow::Error::from(e)),
             Err(e) => anyhow::bail!("team {team} does not answer: {e}"),
         };
-        if mission.robots.is_some() {
-            // Their agents steer by the mission file's one target (its validation takes no
-            // [[retarget]] for them): a world that switched would judge the robots against a
-            // target they never heard of.
-            return Err(BadInput(format!(
-                "team {team} drives ROS 2 robots ([robots] kind = \"ros2\"), whose agents steer to the mission \
-                 file's one target: they cannot be retargeted live yet (issue 34)"
-            ))
-            .into());
-        }
         if mission.dim != dim {
             return Err(BadInput(format!(
                 "--centroid: {} coordinates, but team {team}'s mission is {}D",

@@ -244,6 +244,7 @@ fn describe(e: &Event, id: Option<u32>) -> Option<(&'static str, String)> {
             let by = match by {
                 RetargetBy::Schedule => "schedule",
                 RetargetBy::Operator => "operator",
+                RetargetBy::GoalTopic => "goal topic",
             };
             let c = goal.centroid;
             (

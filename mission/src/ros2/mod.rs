@@ -71,6 +71,12 @@ pub struct Ros2Robots {
     /// `diff_drive_controller`'s `cmd_vel_timeout`). The agents' dead man's switch is what then
     /// stops a robot whose agent died.
     pub keep_last_command: bool,
+    /// Where goals come from (issue 34, `mission::switch`): a fully qualified topic of
+    /// `geometry_msgs/msg/PoseStamped` (RViz2's "2D Goal Pose" publishes on `/goal_pose`);
+    /// `None`: the team's own, `/<team>/goal_pose` ([`Ros2Robots::goal_topic_of`]).
+    pub goal_topic: Option<String>,
+    /// The frame a goal must be given in; others are refused and counted (`goal-frame`).
+    pub goal_frame: String,
 }
 
 impl Default for Ros2Robots {
@@ -84,6 +90,8 @@ impl Default for Ros2Robots {
             cmd_type: CmdType::Twist,
             type_hash: TypeHash::Rihs01,
             keep_last_command: false,
+            goal_topic: None,
+            goal_frame: team::TEAM_FRAME.into(),
         }
     }
 }
@@ -183,6 +191,17 @@ impl Ros2Robots {
             self.pose_type.dds(),
             self.pose_type.hash(self.type_hash),
         )
+    }
+
+    /// The goal topic of team `team`: `[robots] goal_topic`, or `/<team>/goal_pose`.
+    pub fn goal_topic_of(&self, team: &str) -> String {
+        self.goal_topic.clone().unwrap_or_else(|| format!("{}/goal_pose", team::team_namespace(team)))
+    }
+
+    /// The Zenoh key of team `team`'s goals.
+    pub fn goal_key(&self, team: &str) -> String {
+        let t = PoseType::PoseStamped;
+        keys::topic_key(self.domain_id, &self.goal_topic_of(team), t.dds(), t.hash(self.type_hash))
     }
 
     /// The Zenoh key of robot `i`'s velocity commands.

@@ -195,6 +195,13 @@ impl PoseType {
         RobotPose::from_msg(&header, &pose)
     }
 
+    /// A goal (issue 34): a `geometry_msgs/msg/PoseStamped`'s pose and the frame it is given
+    /// in (`mission::switch::GoalTopic` checks the frame).
+    pub fn decode_goal(bytes: &[u8]) -> Result<(RobotPose, String), Ros2Error> {
+        let p: PoseStamped = decode(PoseType::PoseStamped.name(), bytes)?;
+        Ok((RobotPose::from_msg(&p.header, &p.pose)?, p.header.frame_id))
+    }
+
     /// A sample of this type saying `pose`, stamped `unix_ns`, in frame `frame_id` (Odometry:
     /// of the child frame `child_frame_id`).
     pub fn encode(self, pose: &RobotPose, unix_ns: i64, frame_id: &str, child_frame_id: &str) -> Vec<u8> {

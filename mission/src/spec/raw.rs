@@ -147,6 +147,8 @@ pub(super) struct RawRobots {
     pub(super) cmd_type: Option<String>,
     pub(super) type_hash: Option<String>,
     pub(super) keep_last_command: Option<bool>,
+    pub(super) goal_topic: Option<String>,
+    pub(super) goal_frame: Option<String>,
 }
 
 pub(super) fn raw_robots(r: &Ros2Robots) -> RawRobots {
@@ -160,6 +162,8 @@ pub(super) fn raw_robots(r: &Ros2Robots) -> RawRobots {
         cmd_type: Some(r.cmd_type.name().into()),
         type_hash: Some(r.type_hash.name().into()),
         keep_last_command: Some(r.keep_last_command),
+        goal_topic: r.goal_topic.clone(),
+        goal_frame: Some(r.goal_frame.clone()),
     }
 }
 

@@ -190,17 +190,14 @@ pub(super) fn validate(file: &str, raw: RawMission) -> Result<Mission, SpecError
 
     let robots = raw.robots.as_ref().map(|r| validate_robots(&cx, r)).transpose()?.flatten();
     if robots.is_some() {
-        // The agents of ROS 2 robots hear no world: they steer to the mission's own target.
+        // The agents of ROS 2 robots hear no world's sensing: they steer to the mission's own
+        // target, and switch only when the world announces it (`mission::switch`: retargets
+        // are announced ahead of their tick, a target reached is not).
         if targets.len() != 1 {
             return Err(cx.err(
                 "target",
-                format!("[robots] kind = \"ros2\" needs exactly one [[target]] (got {}): no world tells the agents of the next", targets.len()),
+                format!("[robots] kind = \"ros2\" needs exactly one [[target]] (got {}): a target reached is not announced to its agents; move it with [[retarget]] at a time instead", targets.len()),
             ));
-        }
-        if !retargets.is_empty() {
-            return Err(
-                cx.err("retarget", "[robots] kind = \"ros2\" takes no [[retarget]]: no world tells the agents of it")
-            );
         }
     }
 
@@ -434,6 +431,8 @@ fn validate_robots(cx: &Ctx<'_>, r: &RawRobots) -> Result<Option<Ros2Robots>, Sp
                 ("cmd_type", r.cmd_type.is_some()),
                 ("type_hash", r.type_hash.is_some()),
                 ("keep_last_command", r.keep_last_command.is_some()),
+                ("goal_topic", r.goal_topic.is_some()),
+                ("goal_frame", r.goal_frame.is_some()),
             ];
             match set.iter().find(|(_, s)| *s) {
                 Some((name, _)) => Err(cx.err(format!("robots.{name}"), "applies to kind = \"ros2\" only")),
@@ -482,6 +481,18 @@ fn validate_robots(cx: &Ctx<'_>, r: &RawRobots) -> Result<Option<Ros2Robots>, Sp
                 })?,
             };
             let keep_last_command = r.keep_last_command.unwrap_or(d.keep_last_command);
+            // A goal topic is fully qualified (RViz2's `/goal_pose`); one of the robots' own
+            // topics would be read as goals.
+            if let Some(t) = &r.goal_topic {
+                ros2::check_name(t, true).map_err(|m| cx.err("robots.goal_topic", m))?;
+            }
+            let goal_frame = r.goal_frame.clone().unwrap_or(d.goal_frame);
+            if goal_frame.is_empty() || goal_frame.chars().any(|c| c.is_whitespace() || c.is_control()) {
+                return Err(cx.err(
+                    "robots.goal_frame",
+                    format!("must be a frame id such as \"world\" or \"map\", got {goal_frame:?}"),
+                ));
+            }
             Ok(Some(Ros2Robots {
                 domain_id,
                 namespace,
@@ -491,6 +502,8 @@ fn validate_robots(cx: &Ctx<'_>, r: &RawRobots) -> Result<Option<Ros2Robots>, Sp
                 cmd_type,
                 type_hash,
                 keep_last_command,
+                goal_topic: r.goal_topic.clone(),
+                goal_frame,
             }))
         }
         other => Err(cx.err("robots.kind", format!("unknown kind {other:?}; expected sim or ros2"))),

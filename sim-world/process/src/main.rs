@@ -115,6 +115,9 @@ async fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     for topic in [Topic::Frame, Topic::Log, Topic::TargetNow] {
         side.insert(topic, control_publisher(&session, keys.topic(topic), Priority::DataLow).await.map_err(z)?);
     }
+    // A ROS 2 team's switches of target steer its robots: above the observers' traffic.
+    let goal = control_publisher(&session, keys.goal(), Priority::InteractiveHigh).await.map_err(z)?;
+    side.insert(Topic::Goal, goal);
     // The token last: it tells the agents the world is up, and they answer at once (the events
     // they kept while it was down among the first), so everything that receives must be
     // declared before it.

@@ -60,10 +60,6 @@ impl WorldNode {
                     self.drop_msg("target-not-planar");
                 } else if self.phase == Phase::Done {
                     self.drop_msg("target-after-end");
-                } else if self.mission.robots.is_some() {
-                    // ROS 2 robots' agents steer by the mission file's one target: switching
-                    // here would judge them against a target they never heard of.
-                    self.drop_msg("target-ros2-robots");
                 } else if let Some(a) =
                     self.announced.iter().find(|a| matches!(a, Body::Retargeted { nonce: n, .. } if *n == nonce))
                 {
@@ -71,9 +67,11 @@ impl WorldNode {
                     // second retarget.
                     let body = a.clone();
                     self.transmits.push_back(Transmit { topic: Topic::TargetNow, body });
+                } else if self.retarget_ros(now, nonce, goal) {
+                    // ROS 2 robots' agents hear of it on `goal`, ahead of its tick.
                 } else if self.reach.requested() != Some(nonce) {
                     tracing::info!(nonce, ?goal, "retarget requested");
-                    self.reach.request(nonce, goal.spec());
+                    self.reach.request(nonce, goal.spec(), mission::event::RetargetBy::Operator);
                 }
             }
             _ => self.drop_msg("wrong-body-for-key"),

@@ -36,6 +36,7 @@ use crate::summary::{FinalErrors, Latency, Mode, Outage, Security, Status, Summa
 use crate::world::{watchdog_s, Mismatch, World};
 
 mod checkpoint;
+mod goals;
 mod inputs;
 mod recorder;
 mod schedule;
@@ -246,6 +247,8 @@ pub struct WorldNode {
     held: Option<Hold>,
     /// The events the fault reports read (kept only with a schedule).
     history: Vec<EventRecord>,
+    /// A ROS 2 team's switches of target (`goals.rs`).
+    goals: Option<goals::Goals>,
 }
 
 /// How many answered retarget requests are remembered.
@@ -305,6 +308,7 @@ impl WorldNode {
             sup,
             held: None,
             history: Vec::new(),
+            goals: goals::Goals::of(&mission),
             cfg,
             mission,
         };
@@ -544,6 +548,7 @@ impl WorldNode {
             }
         }
         let live = self.live();
+        self.goals_tick(now);
         let sample = self.reach.sample(k, self.world.time(), self.world.positions(), &live);
         if let Some(r) = sample.retarget {
             let goal = WireTarget::from(&r.goal);

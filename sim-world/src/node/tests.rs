@@ -178,10 +178,12 @@ mod retarget {
         std::iter::from_fn(|| w.poll_transmit()).collect()
     }
 
-    /// ROS 2 robots' agents steer by the mission file's one target (issue 34): a world that
-    /// switched would judge them against a target they never heard of, so it refuses.
+    /// ROS 2 robots' agents hear no sensing (issue 34): the world announces an operator's
+    /// retarget on `goal` for a tick of the Unix clock's grid `switch::LEAD_S` ahead, again
+    /// every `switch::RESEND_S`, and switches itself (answering the operator) at that tick; a
+    /// repeated request is the same switch.
     #[test]
-    fn a_world_of_ros2_robots_refuses_a_retarget_and_counts_it() {
+    fn a_world_of_ros2_robots_announces_a_retarget_ahead_and_takes_it_at_its_tick() {
         let text = "name = \"t\"\n[shape]\npoints = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]\n[[target]]\n\
                     centroid = [2.0, 0.0]\n[control]\nlaw = \"decoupled\"\nrate_hz = 100.0\n[robots]\nkind = \"ros2\"\n[safety]\nenabled = false\n";
         let m = Mission::parse("t.toml", text).unwrap();
@@ -191,10 +193,33 @@ mod retarget {
         drain(&mut w);
         let payload = wire::encode("t", &Body::Retarget { nonce: 7, goal: goal(3.0, 0.0) });
         w.handle(0.001, Input::Message { key: "deformo/t/target", payload: &payload });
-        w.handle_timeout(0.0101);
-        assert!(drain(&mut w).iter().all(|t| t.topic != Topic::TargetNow), "no announcement");
-        assert_eq!(w.progress().reached_at.len(), 1, "still the one target");
-        assert_eq!(w.stats().dropped_by_reason.get("target-ros2-robots"), Some(&1));
+        let first = drain(&mut w);
+        let switch = |t: &Transmit| match (t.topic, &t.body) {
+            (Topic::Goal, Body::Switch { tick, nonce, by, goal }) => Some((*tick, *nonce, *by, *goal)),
+            _ => None,
+        };
+        let announced: Vec<_> = first.iter().filter_map(switch).collect();
+        // 1 ms into the grid's tick 0, 25 ticks of lead at 100 Hz.
+        assert_eq!(announced, [(25, 7, RetargetBy::Operator, goal(3.0, 0.0))], "{first:?}");
+        w.handle(0.002, Input::Message { key: "deformo/t/target", payload: &payload });
+        assert!(drain(&mut w).iter().all(|t| switch(t).is_none()), "asked again: no second switch");
+        let (mut resent, mut answer) = (0, None);
+        let mut now = 0.0;
+        while now < 0.4 {
+            now += 0.0025;
+            w.handle_timeout(now);
+            for t in drain(&mut w) {
+                resent += switch(&t).is_some() as usize;
+                if let (Topic::TargetNow, Body::Retargeted { nonce: 7, index, tick, .. }) = (t.topic, &t.body) {
+                    answer.get_or_insert((now, *index, *tick));
+                }
+            }
+        }
+        let (at, index, _) = answer.expect("the operator was answered");
+        assert_eq!(index, 1);
+        assert!((0.25..0.27).contains(&at), "taken at {at} s, not at the grid's tick 25");
+        assert!((3..=5).contains(&resent), "{resent} re-announcements in 0.4 s, one every 0.1 s");
+        assert_eq!(w.progress().reached_at.len(), 2, "one retarget, not two");
     }
 
     #[test]

@@ -11,6 +11,7 @@ mod mcap;
 mod resilience;
 mod retarget;
 mod ros2;
+mod ros2_retarget;
 mod rosbag2;
 mod runtime;
 mod scale;

@@ -15,7 +15,7 @@ use mission::event::Event;
 use mission::{FaultKind, Mission, Vec3};
 use serde_json::Value;
 
-fn python() -> &'static Path {
+pub(crate) fn python() -> &'static Path {
     static PY: OnceLock<PathBuf> = OnceLock::new();
     PY.get_or_init(peer_python)
 }
@@ -26,7 +26,7 @@ fn turtlebots(dir: &Path, name: &str, domain: u32, extra_robots: &str) -> (PathB
 }
 
 /// `missions/FILE.toml` (a ROS 2 mission) as this test's own team, on its own ROS domain.
-fn shipped(dir: &Path, file: &str, name: &str, domain: u32, extra_robots: &str) -> (PathBuf, Mission) {
+pub(crate) fn shipped(dir: &Path, file: &str, name: &str, domain: u32, extra_robots: &str) -> (PathBuf, Mission) {
     let path = format!("missions/{file}.toml");
     let text = std::fs::read_to_string(workspace().join(&path)).expect("the shipped mission");
     let text = text
@@ -38,20 +38,24 @@ fn shipped(dir: &Path, file: &str, name: &str, domain: u32, extra_robots: &str) 
     (file, m)
 }
 
-fn s(p: &Path) -> String {
+pub(crate) fn s(p: &Path) -> String {
     p.display().to_string()
 }
 
 /// Whether the look-ahead points `q` are in the mission's target, by the world's own test.
 fn in_target(m: &Mission, q: &[Vec3]) -> bool {
+    in_target_of(m, q, &m.targets[0])
+}
+
+/// Whether the look-ahead points `q` are in target `t`, by the world's own test.
+pub(crate) fn in_target_of(m: &Mission, q: &[Vec3], t: &mission::TargetSpec) -> bool {
     let f = m.formation();
-    let t = &m.targets[0];
     let metrics = f.snapshot(q, &t.target).metrics(q);
     sim_world::reach::within(&metrics, m.n(), sim_world::reach::shape_size(&f), t, &m.reach_tolerance())
 }
 
 /// The ROS 2 network's router: ours (no rmw_zenohd on these machines), and its endpoint.
-fn router(dir: &Path) -> (Proc, String) {
+pub(crate) fn router(dir: &Path) -> (Proc, String) {
     let ep = format!("tcp/127.0.0.1:{}", ports(1)[0]);
     let router_args = vec!["--listen".into(), ep.clone(), "--no-multicast-scouting".into()];
     let router = Proc::spawn("router", &bin("deformo-router"), &router_args, dir.join("router.log"));
@@ -62,7 +66,7 @@ fn router(dir: &Path) -> (Proc, String) {
 /// The independent fleet of mission `m`'s robots on the router at `ep`, started where the
 /// mission says its look-ahead points are (the axles behind them), its bodies measured, with
 /// `extra` arguments; ready. Returns it and its log.
-fn fleet(dir: &Path, name: &str, m: &Mission, ep: &str, domain: u32, extra: &[&str]) -> (Proc, PathBuf) {
+pub(crate) fn fleet(dir: &Path, name: &str, m: &Mission, ep: &str, domain: u32, extra: &[&str]) -> (Proc, PathBuf) {
     let radius = m.safety.expect("the TurtleBots have bodies").radius_m;
     let uni = m.world.unicycle.expect("unicycles");
     let start: Vec<String> = m
@@ -184,14 +188,6 @@ fn the_simulated_fleet_reaches_the_hexagon_and_the_ros_graph_shows_the_agents() 
     }
     assert_eq!(g["invalid"].as_array().map(Vec::len), Some(0), "malformed tokens: {g:#}");
     team_topics(&g, &m, base, domain);
-    // Its agents steer by the mission file's one target: `mission target` says so (exit 2)
-    // rather than switch a world that would judge them against a target they never heard of.
-    let ep = format!("tcp/127.0.0.1:{base}");
-    let ask = ["target", "--team", &m.name, "--no-multicast-scouting", "-e", &ep, "--centroid", "1,1"];
-    let ask: Vec<String> = ask.iter().map(|a| a.to_string()).collect();
-    let (st, said) = run_to_end("target", &bin("mission"), &ask, &dir, Duration::from_secs(30));
-    assert_eq!(st.code(), Some(2), "{said}");
-    assert!(said.contains("cannot be retargeted live") && !said.contains("panicked"), "{said}");
     let st =
         run.wait_timeout(Duration::from_secs(180)).unwrap_or_else(|| panic!("mission run hung:\n{}", run.output()));
     assert!(st.success(), "mission run exited {st}:\n{}", run.output());
