@@ -93,7 +93,8 @@ pub struct Fleet {
     unicycle: Option<Unicycle>,
     pose_keys: Vec<String>,
     cmd_keys: HashMap<String, u32>,
-    /// The team's goal topic (`[robots] goal_topic`), which both kinds of fleet hear.
+    /// The team's goal topic (`[robots] goal_topic`) and its key, which both kinds of fleet hear.
+    goal_topic: String,
     goal_key: String,
     /// The (epoch, tick) of the latest sensing of each robot.
     sensed: Vec<Option<(u64, u64)>>,
@@ -114,6 +115,7 @@ impl Fleet {
             recorder,
             pose_keys: (0..n).map(|i| robots.pose_key(i)).collect(),
             cmd_keys: (0..n).map(|i| (robots.cmd_key(i), i)).collect(),
+            goal_topic: robots.goal_topic_of(&mission.name),
             goal_key: robots.goal_key(&mission.name),
             sensed: vec![None; n as usize],
             seqs: (0..n).map(|k| Sequence::new(ros2::gid(zid, Endpoint::Pose { k }))).collect(),
@@ -345,6 +347,10 @@ impl Fleet {
             let hash = ty.hash(self.robots.type_hash);
             tokens.push(node.endpoint(ros2::graph::Endpoint::Publisher, id, topic, &ty.dds(), hash));
         }
+        // And its subscription of the goal topic, so that `ros2 topic info` shows who hears goals.
+        let (id, goal) = (Endpoint::Team { which: 3 }.id(), PoseType::PoseStamped);
+        let hash = goal.hash(self.robots.type_hash);
+        tokens.push(node.endpoint(ros2::graph::Endpoint::Subscription, id, &self.goal_topic, goal.dds(), hash));
         tokens
     }
 }
@@ -452,7 +458,7 @@ mod tests {
         assert_eq!(f.dropped_by_reason().get("ros2-unsensed"), Some(&1));
         assert_eq!(f.dropped_by_reason().get("ros2-encapsulation"), Some(&1));
         // Two robots' nodes with two endpoints each, then the world's with three.
-        assert_eq!(f.graph_tokens("ab", 2).len(), 6 + 4);
+        assert_eq!(f.graph_tokens("ab", 2).len(), 6 + 5);
     }
 
     #[test]
@@ -467,7 +473,7 @@ mod tests {
         // The real robots declare their own nodes: the recorder only its own, for the team's topics.
         assert!(f.publish_keys().is_empty());
         let tokens = f.graph_tokens("ab", 2);
-        assert_eq!(tokens.len(), 4, "{tokens:?}");
+        assert_eq!(tokens.len(), 5, "{tokens:?}");
         assert!(tokens.iter().all(|k| k.contains("/deformo_world")), "{tokens:?}");
         let pose = RobotPose {
             position: Vec3::new(1.0, 1.0, 0.0),

@@ -107,6 +107,20 @@ pub fn summary(m: &Mission) -> String {
             let _ = writeln!(s, "safety: none (point robots, as in the paper)");
         }
     }
+    if let Some(r) = &m.robots {
+        let _ = writeln!(
+            s,
+            "robots: ROS 2, domain {}: {ns}/{} ({}) in, {ns}/{} ({}) out; goals on {} (geometry_msgs/msg/PoseStamped, frame {:?})",
+            r.domain_id,
+            r.pose_topic,
+            r.pose_type.name(),
+            r.cmd_topic,
+            r.cmd_type.name(),
+            r.goal_topic_of(&m.name),
+            r.goal_frame,
+            ns = r.namespace,
+        );
+    }
     s
 }
 
@@ -210,5 +224,23 @@ mod tests {
         assert!(!line.contains("WorldSpec") && !line.contains('{'), "{line}");
         assert!(line.contains("sensing_noise = 0.001 m") && line.contains("delay_ms = 20 ms"), "{line}");
         assert!(line.contains("unicycles: look-ahead 0.1 m, at most 0.22 m/s and 2.84 rad/s"), "{line}");
+    }
+
+    /// A ROS 2 mission says its robots' topics and where goals come from (issue 34), a
+    /// `goal_topic` set in the file included.
+    #[test]
+    fn a_ros2_mission_names_its_topics_and_its_goal_topic() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../missions/turtlebots.toml");
+        let mut m = Mission::load(&path).unwrap();
+        let line = |m: &Mission| summary(m).lines().find(|l| l.starts_with("robots:")).map(str::to_string);
+        let said = line(&m).expect("a robots line");
+        assert!(said.contains("/robot{i}/odom (nav_msgs/msg/Odometry) in"), "{said}");
+        assert!(said.contains("goals on /turtlebots/goal_pose"), "{said}");
+        if let Some(r) = m.robots.as_mut() {
+            r.goal_topic = Some("/goal_pose".into());
+        }
+        assert!(line(&m).is_some_and(|l| l.contains("goals on /goal_pose (")), "{:?}", line(&m));
+        m.robots = None;
+        assert_eq!(line(&m), None, "the world's own robots have no topics");
     }
 }

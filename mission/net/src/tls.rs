@@ -447,7 +447,7 @@ fn pem_der(bytes: &[u8], path: &Path) -> Result<Vec<u8>, TlsError> {
 /// |------------|-------------------------------------------|-----------------------------------------------|
 /// | every one  | —                                         | subscribers, liveliness subscribers and queries on the team's keys; queries of `mission` |
 /// | `robot-i`  | `pose/i`, `cmd/i`, `event/i`, `stats/i`, `where/*` | tokens `alive/i/*`, `claim/i/*`       |
-/// | `world`    | `sense/*`, `frame`, `log`, `target/now`     | token `alive/world/*`; the `mission` queryable and its replies |
+/// | `world`    | `sense/*`, `frame`, `log`, `target/now`, `goal` | token `alive/world/*`; the `mission` queryable and its replies |
 /// | `operator` | `target` (live retargeting)               | —                                             |
 /// | `observer` | —                                         | —                                             |
 /// | `router`   | anything (it forwards what it checked at its own ingress) | anything                      |
@@ -475,7 +475,7 @@ pub fn acl(team: &TeamInfo) -> serde_json::Value {
         json!({"id": "ask-mission", "messages": ["query"], "flows": ["ingress"], "permission": "allow",
             "key_exprs": [keys.mission()]}),
         json!({"id": "world-put", "messages": ["put"], "flows": ["ingress"], "permission": "allow",
-            "key_exprs": [keys.senses(), keys.frame(), keys.log(), keys.target_now()]}),
+            "key_exprs": [keys.senses(), keys.frame(), keys.log(), keys.target_now(), keys.goal()]}),
         json!({"id": "world-token", "messages": ["liveliness_token"], "flows": ["ingress"], "permission": "allow",
             "key_exprs": [keys.alive_worlds()]}),
         json!({"id": "world-mission", "messages": ["declare_queryable", "reply"], "flows": ["ingress"],
