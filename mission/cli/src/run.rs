@@ -105,6 +105,10 @@ pub struct RunArgs {
     /// URL is printed on stderr (README, "Watching a run").
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::view::DEFAULT_ADDR)]
     pub view: Option<String>,
+    /// Serve the run live to Foxglove at ADDR (default 127.0.0.1:8765) over its WebSocket
+    /// protocol: the channels of the MCAP export (README, "Recordings for Foxglove").
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::view::foxglove::DEFAULT_ADDR)]
+    pub foxglove: Option<String>,
     /// Also write the run as an MCAP recording for Foxglove, from its records once it ended
     /// (as `mission export`).
     #[arg(long, value_name = "FILE")]
@@ -455,10 +459,8 @@ async fn run_async(mut args: RunArgs, mission: Mission) -> anyhow::Result<ExitCo
     };
     // The web view observes through the hub (the `observer` identity in secure mode); its
     // port is bound now, so that a taken one is refused before any process starts.
-    let _view = match &args.view {
-        Some(addr) => Some(crate::view::Live::for_run(addr, &mission, &launch.hub_ep, launch.certs.as_deref())?),
-        None => None,
-    };
+    let (view, foxglove) = (args.view.as_deref(), args.foxglove.as_deref());
+    let _view = crate::view::Live::for_run(view, foxglove, &mission, &launch.hub_ep, launch.certs.as_deref()).await?;
 
     // The router first (everyone connects to it), then the world, so agents find it at once
     // (they would wait for it anyway).

@@ -16,6 +16,7 @@
 //! page reads is built by hand (`serde_json::json!`): it is this module's boundary, as the wire
 //! format is the processes'.
 
+pub mod foxglove;
 mod http;
 mod hub;
 mod live;
@@ -62,6 +63,10 @@ pub struct ViewArgs {
     /// Where to serve the page, HOST:PORT.
     #[arg(long, value_name = "ADDR", default_value = DEFAULT_ADDR)]
     pub addr: String,
+    /// With --team: also serve the team live to Foxglove at ADDR (default 127.0.0.1:8765), over
+    /// its WebSocket protocol, with the channels of the MCAP export.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = foxglove::DEFAULT_ADDR)]
+    pub foxglove: Option<String>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -70,6 +75,13 @@ pub struct ViewArgs {
 pub fn main(args: ViewArgs) -> anyhow::Result<ExitCode> {
     match (&args.dir, &args.team) {
         (Some(dir), _) => {
+            if args.foxglove.is_some() {
+                return Err(BadInput(format!(
+                    "{}: --foxglove serves a running team live: give --team NAME (a records directory goes to Foxglove as `mission export DIR --mcap FILE`)",
+                    dir.display()
+                ))
+                .into());
+            }
             if !args.zenoh.connect.is_empty() || !args.zenoh.listen.is_empty() || args.zenoh.tls.is_some() {
                 return Err(BadInput(format!(
                     "{}: a records directory is replayed from its files; -e/--connect, -l/--listen and --tls are for --team",
@@ -92,14 +104,14 @@ pub fn main(args: ViewArgs) -> anyhow::Result<ExitCode> {
             served.stop();
             Ok(ExitCode::SUCCESS)
         }
-        (None, Some(team)) => watch_team(args.zenoh, team, &args.addr),
+        (None, Some(team)) => watch_team(args.zenoh, team, &args.addr, args.foxglove.as_deref()),
         (None, None) => Err(BadInput("give a records directory DIR or --team NAME".into()).into()),
     }
 }
 
 /// `mission view --team NAME`: an observer session of the running team, the page served
 /// until Ctrl-C.
-fn watch_team(mut zenoh: ZenohArgs, team: &str, addr: &str) -> anyhow::Result<ExitCode> {
+fn watch_team(mut zenoh: ZenohArgs, team: &str, addr: &str, fox: Option<&str>) -> anyhow::Result<ExitCode> {
     mission::spec::validate_team_name(team).map_err(|m| BadInput(format!("--team: {m}")))?;
     if zenoh.connect.is_empty() && zenoh.config.is_none() {
         return Err(BadInput(
@@ -122,6 +134,11 @@ fn watch_team(mut zenoh: ZenohArgs, team: &str, addr: &str) -> anyhow::Result<Ex
     eprintln!("view: {url} — team {team} (read-only observer); Ctrl-C to stop");
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
     let ended = rt.block_on(async {
+        if let Some(fox) = fox {
+            let f = foxglove::Foxglove::start(fox, "--foxglove").await?;
+            eprintln!("foxglove: ws://{fox} — team {team} over Foxglove's WebSocket protocol (port {})", f.port());
+            hub.set_foxglove(f);
+        }
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
         tokio::select! {
             r = live::observe(hub.clone(), zenoh, true) => r,

@@ -7,6 +7,7 @@ mod architecture;
 mod deaf;
 mod faults;
 mod forgery;
+mod foxglove;
 mod mcap;
 mod resilience;
 mod retarget;

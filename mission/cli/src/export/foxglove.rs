@@ -76,10 +76,63 @@ struct Mcap {
     ch: Channels,
     /// Each channel's messages are numbered from 1.
     seq: BTreeMap<u16, u32>,
+    scene: Scene,
+}
+
+/// The channels every Foxglove sink has, in [`Scene::messages`]' order then [`EVENTS`]: topic,
+/// schema name, JSON schema. The recording and the live server (`--foxglove`) both declare
+/// these.
+pub fn channels() -> [(&'static str, &'static str, Value); 4] {
+    [
+        (ROBOTS, "foxglove.SceneUpdate", schema::scene_update()),
+        (POSES, "foxglove.PosesInFrame", schema::poses_in_frame()),
+        (METRICS, METRICS_SCHEMA, schema::metrics()),
+        (EVENTS, "foxglove.Log", schema::log()),
+    ]
+}
+
+/// A sample as the messages of [`ROBOTS`], [`POSES`] and [`METRICS`]: the one builder of the
+/// recording and of the live server.
+pub struct Scene {
     look: Look,
     safety: Option<mission::safety::Safety>,
     unicycle: Option<mission::unicycle::Unicycle>,
     centres: Vec<Vec3>,
+}
+
+impl Scene {
+    pub fn new(mission: &Mission, formation: &Formation) -> Scene {
+        Scene {
+            look: Look::new(mission, formation),
+            safety: mission.safety,
+            unicycle: mission.world.unicycle,
+            centres: Vec::new(),
+        }
+    }
+
+    /// The sample's three messages, in [`channels`]' order.
+    pub fn messages(&mut self, s: &Sample) -> [Value; 3] {
+        let at = s.at;
+        let mut scene = self.look.scene(at, s.target, s.q, s.live, s.ghost);
+        if let Some(b) = self.safety {
+            mission::safety::centres(self.unicycle.as_ref(), s.q, s.headings, &mut self.centres);
+            self.look.bodies(&mut scene, &self.centres, b.radius_m, b.z_scale, s.touching);
+        }
+        let m = s.metrics;
+        let mut metrics = json!({
+            "t": s.t,
+            "gamma": m.gamma,
+            "e0": m.e0,
+            "etheta": m.e_theta,
+            "es": m.e_s,
+            "target": s.target,
+            "live": s.live.iter().filter(|l| **l).count(),
+        });
+        if let Some(g) = m.min_gap {
+            metrics["min_gap"] = json!(g);
+        }
+        [scene, poses_message(at, s.q), metrics]
+    }
 }
 
 impl Mcap {
@@ -88,25 +141,13 @@ impl Mcap {
             .compression(None)
             .library(concat!("deformo mission-cli ", env!("CARGO_PKG_VERSION")));
         let mut w = options.create(out).context("starting the MCAP file")?;
-        let mut channel = |topic: &str, schema: &str, body: Value| -> anyhow::Result<u16> {
+        let mut ids = Vec::new();
+        for (topic, schema, body) in channels() {
             let schema_id = w.add_schema(schema, "jsonschema", &serde_json::to_vec(&body)?)?;
-            Ok(w.add_channel(schema_id, topic, "json", &BTreeMap::new())?)
-        };
-        let ch = Channels {
-            robots: channel(ROBOTS, "foxglove.SceneUpdate", schema::scene_update())?,
-            poses: channel(POSES, "foxglove.PosesInFrame", schema::poses_in_frame())?,
-            metrics: channel(METRICS, METRICS_SCHEMA, schema::metrics())?,
-            events: channel(EVENTS, "foxglove.Log", schema::log())?,
-        };
-        Ok(Mcap {
-            w,
-            ch,
-            seq: BTreeMap::new(),
-            look: Look::new(mission, formation),
-            safety: mission.safety,
-            unicycle: mission.world.unicycle,
-            centres: Vec::new(),
-        })
+            ids.push(w.add_channel(schema_id, topic, "json", &BTreeMap::new())?);
+        }
+        let ch = Channels { robots: ids[0], poses: ids[1], metrics: ids[2], events: ids[3] };
+        Ok(Mcap { w, ch, seq: BTreeMap::new(), scene: Scene::new(mission, formation) })
     }
 
     fn emit(&mut self, channel_id: u16, at: u64, msg: &Value) -> anyhow::Result<()> {
@@ -129,28 +170,10 @@ impl Sink for Mcap {
     }
 
     fn sample(&mut self, s: &Sample) -> anyhow::Result<()> {
-        let at = s.at;
-        let mut scene = self.look.scene(at, s.target, s.q, s.live, s.ghost);
-        if let Some(b) = self.safety {
-            mission::safety::centres(self.unicycle.as_ref(), s.q, s.headings, &mut self.centres);
-            self.look.bodies(&mut scene, &self.centres, b.radius_m, b.z_scale, s.touching);
-        }
-        self.emit(self.ch.robots, at, &scene)?;
-        self.emit(self.ch.poses, at, &poses_message(at, s.q))?;
-        let m = s.metrics;
-        let mut metrics = json!({
-            "t": s.t,
-            "gamma": m.gamma,
-            "e0": m.e0,
-            "etheta": m.e_theta,
-            "es": m.e_s,
-            "target": s.target,
-            "live": s.live.iter().filter(|l| **l).count(),
-        });
-        if let Some(g) = m.min_gap {
-            metrics["min_gap"] = json!(g);
-        }
-        self.emit(self.ch.metrics, at, &metrics)
+        let [scene, poses, metrics] = self.scene.messages(s);
+        self.emit(self.ch.robots, s.at, &scene)?;
+        self.emit(self.ch.poses, s.at, &poses)?;
+        self.emit(self.ch.metrics, s.at, &metrics)
     }
 }
 
@@ -188,7 +211,7 @@ const WARNING: u8 = 3;
 /// One line of `events.jsonl` as a `foxglove.Log`: named after who saw it, the kind and its
 /// detail as the message, `file`/`line` pointing back at the line. Watchdog stops and faults
 /// are warnings, the rest information.
-fn log_message(at: u64, line: usize, e: &EventRecord) -> Value {
+pub fn log_message(at: u64, line: usize, e: &EventRecord) -> Value {
     let level = match e.event {
         Event::WatchdogStop { .. } | Event::Fault { .. } => WARNING,
         _ => INFO,

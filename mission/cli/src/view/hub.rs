@@ -69,6 +69,8 @@ pub struct Hub {
     nonce: String,
     inner: Mutex<Inner>,
     changed: Condvar,
+    /// `--foxglove`: the same frames and events, served to Foxglove.
+    foxglove: Mutex<Option<super::foxglove::Foxglove>>,
 }
 
 impl Hub {
@@ -91,11 +93,17 @@ impl Hub {
                 closed: false,
             }),
             changed: Condvar::new(),
+            foxglove: Mutex::new(None),
         });
         if let Some(m) = mission {
             hub.set_mission(m);
         }
         hub
+    }
+
+    /// Serves what the hub hears to Foxglove too.
+    pub fn set_foxglove(&self, f: super::foxglove::Foxglove) {
+        *self.foxglove.lock().unwrap_or_else(|p| p.into_inner()) = Some(f);
     }
 
     fn lock(&self) -> MutexGuard<'_, Inner> {
@@ -181,6 +189,9 @@ impl Hub {
         let Some((m, f)) = self.lock().mission.clone() else { return };
         match wire::decode_for_key(payload, &self.team, m.n(), None) {
             Ok(Body::Frame(frame)) => {
+                if let Some(fx) = self.foxglove.lock().unwrap_or_else(|p| p.into_inner()).as_mut() {
+                    fx.frame(&m, &f, &frame);
+                }
                 let wire::Frame {
                     epoch,
                     tick,
@@ -257,6 +268,9 @@ impl Hub {
     pub fn event(&self, rec: &EventRecord) {
         let mut g = self.lock();
         let now = g.latest.as_ref().and_then(|f| f["t"].as_f64()).unwrap_or(0.0);
+        if let Some(fx) = self.foxglove.lock().unwrap_or_else(|p| p.into_inner()).as_mut() {
+            fx.event(rec, now);
+        }
         let Some(entry) = timeline_entry(rec, rec.t.unwrap_or(now), rec.t.is_none()) else { return };
         g.timeline.push_back(entry.clone());
         while g.timeline.len() > MAX_TIMELINE {

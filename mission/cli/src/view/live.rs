@@ -95,20 +95,31 @@ pub async fn observe(hub: Arc<Hub>, zenoh: ZenohArgs, fetch: bool) -> anyhow::Re
     Ok(())
 }
 
-/// The view of a `mission run --view`: the server, and the observer on the run's runtime.
+/// The view of a `mission run --view` and its `--foxglove`: the servers, and the observer on
+/// the run's runtime.
 pub struct Live {
     hub: Arc<Hub>,
-    served: http::Served,
+    served: Option<http::Served>,
     task: tokio::task::JoinHandle<()>,
 }
 
 impl Live {
-    /// Serves the view of the run of `mission` at `addr`, observing through `endpoint` (the
-    /// router's, or the world's in a mesh) with the `observer` identity of `certs` (the team's
-    /// certificate directory) in secure mode. A bad `addr` or missing observer certificates
-    /// are refused here, before the run starts anything. Call inside the run's runtime.
-    pub fn for_run(addr: &str, mission: &Mission, endpoint: &str, certs: Option<&Path>) -> anyhow::Result<Live> {
-        let bound = http::bind(addr, "--view")?;
+    /// Serves the view of the run of `mission` at `view` and Foxglove's protocol at `foxglove`
+    /// (none of either: no observer), observing through `endpoint` (the router's, or the
+    /// world's in a mesh) with the `observer` identity of `certs` (the team's certificate
+    /// directory) in secure mode. A bad address or missing observer certificates are refused
+    /// here, before the run starts anything. Call inside the run's runtime.
+    pub async fn for_run(
+        view: Option<&str>,
+        foxglove: Option<&str>,
+        mission: &Mission,
+        endpoint: &str,
+        certs: Option<&Path>,
+    ) -> anyhow::Result<Option<Live>> {
+        if view.is_none() && foxglove.is_none() {
+            return Ok(None);
+        }
+        let bound = view.map(|addr| http::bind(addr, "--view")).transpose()?;
         let mut zenoh = ZenohArgs {
             mode: Some(mission_net::Mode::Client),
             connect: vec![endpoint.to_string()],
@@ -118,9 +129,21 @@ impl Live {
         };
         zenoh.secure(Want::Exactly(Identity::Observer), Some(&mission.name))?;
         zenoh.to_config()?;
-        let url = bound.url.clone();
         let hub = Hub::new(&mission.name, Some(mission.clone()), format!("mission run of {}", mission.name));
-        let served = http::serve(bound, http::Content::Live(hub.clone()))?;
+        if let Some(addr) = foxglove {
+            let f = super::foxglove::Foxglove::start(addr, "--foxglove").await?;
+            eprintln!("foxglove: ws://{addr} (Foxglove's WebSocket protocol, port {})", f.port());
+            hub.set_foxglove(f);
+        }
+        let served = match bound {
+            Some(bound) => {
+                let url = bound.url.clone();
+                let served = http::serve(bound, http::Content::Live(hub.clone()))?;
+                eprintln!("view: {url} (the live web view of this run)");
+                Some(served)
+            }
+            None => None,
+        };
         let h = hub.clone();
         let task = tokio::spawn(async move {
             if let Err(e) = observe(h.clone(), zenoh, false).await {
@@ -128,8 +151,7 @@ impl Live {
                 h.set_session(false, Some(format!("observer stopped: {e:#}")));
             }
         });
-        eprintln!("view: {url} (the live web view of this run)");
-        Ok(Live { hub, served, task })
+        Ok(Some(Live { hub, served, task }))
     }
 }
 
@@ -138,7 +160,9 @@ impl Drop for Live {
         // Every stream says `end`; the observer's session closes with its task, which the
         // run's runtime would cancel anyway when the run returns.
         self.hub.close();
-        self.served.stop();
+        if let Some(s) = self.served.as_mut() {
+            s.stop();
+        }
         self.task.abort();
     }
 }
