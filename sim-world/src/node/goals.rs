@@ -39,6 +39,15 @@ impl Goals {
     }
 }
 
+impl Goals {
+    /// A resumed world (a checkpoint's progress): the schedule's retargets already applied
+    /// are not announced again. Announced anew, an old one would name a tick from now on, and
+    /// so outrank every switch the agents took since.
+    pub(super) fn resume(&mut self, scheduled_done: usize) {
+        self.scheduled = scheduled_done;
+    }
+}
+
 impl WorldNode {
     fn unix_ns(&self, now: f64) -> i64 {
         self.cfg.unix_origin_ms as i64 * 1_000_000 + (now * 1e9) as i64

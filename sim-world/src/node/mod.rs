@@ -325,6 +325,9 @@ impl WorldNode {
         ck.check(&node.mission)?;
         node.world.restore(&ck.world);
         node.reach.restore(ck.progress.clone());
+        if let Some(g) = node.goals.as_mut() {
+            g.resume(ck.progress.scheduled_done);
+        }
         node.net_rng = ck.net_rng.clone();
         node.stats.counters = ck.counters;
         node.stats.dropped_by_reason = ck.dropped_by_reason.clone();

@@ -74,7 +74,7 @@ fn check(got: &Value, out: &Path, n: usize) {
 #[test]
 fn foxglove_receives_the_scene_live_from_a_running_team() {
     let dir = test_dir("foxglove");
-    let m = mission_for("hexagon.toml", &team("fox"), "duration_s = 20.0");
+    let m = mission_for("hexagon.toml", &team("fox"), "duration_s = 12.0");
     let file = write_mission(&dir, &m);
     let out = dir.join("run");
     let base = consecutive_ports(m.n() as u16 + 1);

@@ -38,6 +38,21 @@ pub(crate) fn shipped(dir: &Path, file: &str, name: &str, domain: u32, extra_rob
     (file, m)
 }
 
+/// The look-ahead points of the independent fleet's final line (its `poses`: axle and heading
+/// of each robot, by its own integration).
+pub(crate) fn final_points(fin: &Value, m: &Mission) -> Vec<Vec3> {
+    let l = m.world.unicycle.expect("unicycles").lookahead_m;
+    fin["poses"]
+        .as_array()
+        .expect("poses")
+        .iter()
+        .map(|p| {
+            let (x, y, th) = (p[0].as_f64().unwrap(), p[1].as_f64().unwrap(), p[2].as_f64().unwrap());
+            Vec3::new(x + l * th.cos(), y + l * th.sin(), 0.0)
+        })
+        .collect()
+}
+
 pub(crate) fn s(p: &Path) -> String {
     p.display().to_string()
 }
@@ -288,7 +303,6 @@ fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
     let (_router, ep) = router(&dir);
     // Robot 2's odometry goes silent for 2 s: it must leave the team and come back.
     let (mut fleet, log) = fleet(&dir, "fleet", &m, &ep, domain, &["--silence", "2:2:4"]);
-    let uni = m.world.unicycle.expect("unicycles");
 
     let out = dir.join("run");
     let bag = dir.join("bag");
@@ -311,15 +325,7 @@ fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
     let gap = fin["min_gap"].as_f64().expect("the fleet measured its gaps");
     assert!(gap > 0.0, "the fleet's robots touched: smallest gap {gap} m");
     assert_eq!(summary["contacts"], 0, "{summary:#}");
-    let q: Vec<Vec3> = fin["poses"]
-        .as_array()
-        .expect("poses")
-        .iter()
-        .map(|p| {
-            let (x, y, th) = (p[0].as_f64().unwrap(), p[1].as_f64().unwrap(), p[2].as_f64().unwrap());
-            Vec3::new(x + uni.lookahead_m * th.cos(), y + uni.lookahead_m * th.sin(), 0.0)
-        })
-        .collect();
+    let q = final_points(fin, &m);
     assert!(in_target(&m, &q), "the fleet's own final positions are not in the target: {q:?}");
     // Every command it received had a well-formed attachment, numbered upwards per publisher,
     // and decoded (rosbags) to finite speeds within the TurtleBot's limits.

@@ -13,7 +13,7 @@ use mission::event::{Event, EventRecord, RetargetBy, Source};
 use mission::{Mission, TargetSpec, Vec3};
 use serde_json::Value;
 
-use crate::ros2::{fleet, in_target_of, python, router, shipped};
+use crate::ros2::{final_points, fleet, in_target_of, python, router, shipped};
 
 /// Waits until the recorder's events say target `j` was reached.
 fn reached(out: &std::path::Path, j: usize, within: Duration, run: &Proc) {
@@ -70,7 +70,7 @@ fn a_real_robots_team_is_moved_by_mission_target_by_a_goal_pose_and_by_its_sched
     // The schedule's retarget keeps the run open while the other two are tried, and is the
     // third.
     let text = std::fs::read_to_string(&file).unwrap()
-        + "\n[[retarget]]\nat_s = 40.0\ncentroid = [1.0, 0.3]\nrotation_deg = 0.0\n";
+        + "\n[[retarget]]\nat_s = 32.0\ncentroid = [1.0, 0.3]\nrotation_deg = 0.0\n";
     std::fs::write(&file, text.replace("duration_s = 60.0", "duration_s = 90.0")).unwrap();
     let m = Mission::load(&file).unwrap();
     let (_router, ep) = router(&dir);
@@ -98,7 +98,7 @@ fn a_real_robots_team_is_moved_by_mission_target_by_a_goal_pose_and_by_its_sched
     let topic = m.robots.as_ref().unwrap().goal_topic_of(&m.name);
     let goal = std::process::Command::new(python())
         .arg(workspace().join("tests/peer/ros2_goal.py"))
-        .args(["--router", &ep, "--domain", &domain.to_string(), "--topic", &topic, "--goal=0.8,0.9,-45"])
+        .args(["--router", &ep, "--domain", &domain.to_string(), "--topic", &topic, "--goal=0.9,0.8,0"])
         .output()
         .expect("running ros2_goal.py");
     assert!(goal.status.success(), "ros2_goal.py: {}", String::from_utf8_lossy(&goal.stderr));
@@ -139,22 +139,13 @@ fn a_real_robots_team_is_moved_by_mission_target_by_a_goal_pose_and_by_its_sched
         .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("fleet log line {l:?}: {e}")))
         .collect();
     let schedule_s = switched(&ev, RetargetBy::Schedule)[&0].0 as f64 / m.rate_hz;
-    for (at, t) in [(before_goal, spec(1.3, 0.6, 30.0)), (schedule_s - 0.1, spec(0.8, 0.9, -45.0))] {
+    for (at, t) in [(before_goal, spec(1.3, 0.6, 30.0)), (schedule_s - 0.1, spec(0.9, 0.8, 0.0))] {
         let q = fleet_at(&lines, &m, at);
         assert!(in_target_of(&m, &q, &t), "the fleet's own positions at {at} s are not in {t:?}: {q:?}");
     }
     let fin = lines.iter().rfind(|l| l["kind"] == "final").expect("the fleet's final line");
     assert!(fin["min_gap"].as_f64().is_some_and(|g| g > 0.0), "the fleet's robots touched: {fin}");
-    let l = m.world.unicycle.expect("unicycles").lookahead_m;
-    let q: Vec<Vec3> = fin["poses"]
-        .as_array()
-        .expect("poses")
-        .iter()
-        .map(|p| {
-            let (x, y, th) = (p[0].as_f64().unwrap(), p[1].as_f64().unwrap(), p[2].as_f64().unwrap());
-            Vec3::new(x + l * th.cos(), y + l * th.sin(), 0.0)
-        })
-        .collect();
+    let q = final_points(fin, &m);
     assert!(in_target_of(&m, &q, &spec(1.0, 0.3, 0.0)), "the fleet's final positions are not in the schedule's target");
 }
 
