@@ -43,8 +43,10 @@ pub struct Robot {
     port: Option<RobotPort>,
     /// Where our robot is sensed: its ROS 2 pose topic, or the world's `sense/<i>`.
     sensing_key: String,
-    /// A ROS 2 team's goal topic (`[robots] goal_topic`), whose goals go to the port.
+    /// A ROS 2 team's goal topic (`[robots] goal_topic`), whose goals go to the port, and the
+    /// team's key of the world's switches (`Keys::goal`), compared with every message's key.
     goal_key: Option<String>,
+    switch_key: String,
     keys: Keys,
     /// The port's refusals, and the access control's, already given to the node.
     given: Tally,
@@ -66,6 +68,7 @@ impl Robot {
             port,
             sensing_key,
             goal_key,
+            switch_key: keys.goal(),
             keys,
             given: {
                 let mut t = Tally::default();
@@ -87,7 +90,7 @@ impl Robot {
     pub fn listen_keys(&self) -> Vec<String> {
         let mut keys = vec![self.sensing_key.clone()];
         if let Some(g) = &self.goal_key {
-            keys.extend([self.keys.goal(), g.clone()]);
+            keys.extend([self.switch_key.clone(), g.clone()]);
         }
         keys
     }
@@ -110,7 +113,7 @@ impl Robot {
         // A ROS 2 robot's switches of target are its port's (the node steers by the sensing).
         if let Some(port) = self.port.as_mut() {
             let switch = match &input {
-                Input::Message { key, payload } if self.keys.parse_topic(key) == Some(Topic::Goal) => {
+                Input::Message { key, payload } if *key == self.switch_key => {
                     let m = self.node.core().mission();
                     match mission::wire::decode_for_key(payload, &m.name, m.n(), None) {
                         Ok(body) => Some(body),

@@ -45,9 +45,13 @@ def main():
     T = pub.session_mgr.store.types
     Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
     Pose, Point, Quat = T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
-    # A publisher's first sample may go before the router has its subscribers' interest: wait a
-    # moment after declaring, as a person does before clicking.
-    time.sleep(0.5)
+    # A sample put before the router has the subscribers' interest is lost: wait until Zenoh
+    # says the key has a subscriber (the agents' and the recorder's), with a deadline.
+    deadline = time.monotonic() + 10.0
+    while not pub.pub.matching_status.matching:
+        if time.monotonic() > deadline:
+            raise SystemExit(f"nobody subscribes {pub.keyexpr} within 10 s")
+        time.sleep(0.05)
     for k in range(args.repeat):
         if k:
             time.sleep(args.every_s)

@@ -6,7 +6,7 @@
 //! `[[retarget]]`. Each time every agent switches at one tick of the Unix clock's grid (their
 //! events), and the fleet's own positions, by its own integration, reach the new target.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use deformo_tests::*;
 use mission::event::{Event, EventRecord, RetargetBy, Source};
@@ -17,17 +17,9 @@ use crate::ros2::{final_points, fleet, in_target_of, python, router, shipped};
 
 /// Waits until the recorder's events say target `j` was reached.
 fn reached(out: &std::path::Path, j: usize, within: Duration, run: &Proc) {
-    let deadline = Instant::now() + within;
-    loop {
-        let found = events(out)
-            .into_iter()
-            .find(|e| e.source == Source::World && e.event == Event::TargetReached { target: j });
-        if found.is_some() {
-            return;
-        }
-        assert!(Instant::now() < deadline, "target {j} not reached within {within:?}:\n{}", run.output());
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    let done =
+        || events(out).iter().any(|e| e.source == Source::World && e.event == Event::TargetReached { target: j });
+    assert!(wait_until(within, done), "target {j} not reached within {within:?}:\n{}", run.output());
 }
 
 /// The agents' switch events of one switch (by `by`): agent → (announced tick, tick switched at).
