@@ -95,6 +95,16 @@ impl Robot {
         keys
     }
 
+    /// The ROS graph's tokens of a ROS 2 robot's agent in session `zid` (none for a robot of
+    /// the world's): its node, its two topics and the goal topic it hears.
+    pub fn graph_tokens(&self, zid: &str) -> Vec<String> {
+        let (m, id) = (self.node.core().mission(), self.node.id());
+        let Some(r) = m.robots.as_ref().filter(|_| self.port.is_some()) else { return Vec::new() };
+        let mut tokens = r.graph_tokens(zid, 0, id, mission::ros2::GraphSide::Agent);
+        tokens.push(r.goal_token(zid, 0, &r.namespace_of(id), mission::ros2::AGENT_NODE, &m.name));
+        tokens
+    }
+
     pub fn id(&self) -> u32 {
         self.node.id()
     }
@@ -377,6 +387,23 @@ mod tests {
         assert!(to(1) >= 3, "a zero every period for robot 1: {out:?}");
         assert_eq!(to(2), 0, "robot 2 was never seen live");
         assert_eq!(r.port().unwrap().zeros_switch, to(1) as u64);
+    }
+
+    /// A ROS 2 robot's agent declares its node, its two topics and the team's goal topic on the
+    /// ROS graph (issue 34); a robot of the world's declares nothing there.
+    #[test]
+    fn a_ros2_robots_agent_is_on_the_graph_with_the_goal_topic() {
+        let m = mission();
+        let t = robot(&m, 2, 0).graph_tokens("cd");
+        assert_eq!(t.len(), 4, "{t:?}");
+        let goal = mission::ros2::keys::mangle(&m.robots.as_ref().unwrap().goal_topic_of(&m.name));
+        assert!(t[3].contains("/MS/") && t[3].contains(&goal) && t[3].contains("%robot2/deformo_agent"), "{}", t[3]);
+        let sim = Arc::new(
+            Mission::parse("t", &crate::ros2::tests::mission_text(false).replace("kind = \"ros2\"", "kind = \"sim\""))
+                .unwrap(),
+        );
+        let node = AgentNode::new(sim.clone(), 1, AgentConfig::for_mission(&sim), 0.0, 0);
+        assert!(Robot::new(node, None, 0).graph_tokens("cd").is_empty());
     }
 
     /// What the port refuses, and what the session's access control refused (a total the

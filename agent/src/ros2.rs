@@ -220,10 +220,14 @@ impl RobotPort {
     }
 
     /// The world's announcement of a switch (`Body::Switch` on the team's `goal`), at `now`:
-    /// kept for its tick if it outranks every switch known; refused and counted if it is too
-    /// far ahead.
+    /// kept for its tick if it outranks every switch known (or mends one of the same rank:
+    /// `GoalBook::offer`); refused and counted if it is too far ahead.
     pub fn handle_switch(&mut self, now: f64, s: Switch) {
-        if let Err(reason) = self.goals.offer(s, self.tick_at(now), self.rate_hz) {
+        self.offer(now, s, true);
+    }
+
+    fn offer(&mut self, now: f64, s: Switch, announced: bool) {
+        if let Err(reason) = self.goals.offer(s, self.tick_at(now), self.rate_hz, announced) {
             *self.dropped.entry(reason).or_default() += 1;
         }
     }
@@ -236,7 +240,7 @@ impl RobotPort {
             self.goal_topic.take(&pose, &frame, &self.goals.latest_goal(), self.planar, now_ns, rate)
         });
         match taken {
-            Ok(s) => self.handle_switch(now, s),
+            Ok(s) => self.offer(now, s, false),
             Err(reason) => *self.dropped.entry(reason).or_default() += 1,
         }
     }

@@ -83,11 +83,17 @@ impl GoalBook {
     /// A switch heard at grid tick `now_tick` (rate `rate_hz`): kept if it outranks every
     /// switch known (`Ok(true)`), ignored if it does not (`Ok(false)`: old, or heard before),
     /// refused if its tick is too far ahead (`Err`, the reason to count).
-    pub fn offer(&mut self, s: Switch, now_tick: u64, rate_hz: f64) -> Result<bool, &'static str> {
+    ///
+    /// `announced`: the world's announcement, which also replaces a switch of the same rank
+    /// with another target. A goal keeps the scale of the latest target its receiver knew
+    /// ([`GoalTopic::take`]); an agent that heard a goal before an earlier retarget's
+    /// announcement made it with an older scale, and the world's re-announcement mends that.
+    pub fn offer(&mut self, s: Switch, now_tick: u64, rate_hz: f64, announced: bool) -> Result<bool, &'static str> {
         if s.tick > now_tick + (MAX_AHEAD_S * rate_hz).ceil() as u64 {
             return Err("switch-ahead");
         }
-        if self.latest().is_some_and(|l| l.rank() >= s.rank()) {
+        let mends = |l: &Switch| announced && l.rank() == s.rank() && l.goal != s.goal;
+        if self.latest().is_some_and(|l| l.rank() >= s.rank() && !mends(&l)) {
             return Ok(false);
         }
         self.pending = Some(s);
@@ -198,7 +204,7 @@ mod tests {
         for order in [[0, 1, 2, 3], [3, 2, 1, 0], [1, 3, 0, 2], [2, 0, 3, 1]] {
             let mut b = GoalBook::new(target(0.0));
             for i in order {
-                b.offer(all[i], 80, 100.0).unwrap();
+                b.offer(all[i], 80, 100.0, true).unwrap();
             }
             assert_eq!(b.at(119), (target(0.0), None), "nothing before its tick");
             let (g, taken) = b.at(120);
@@ -214,15 +220,31 @@ mod tests {
     #[test]
     fn late_old_repeated_and_far_switches() {
         let mut b = GoalBook::new(target(0.0));
-        assert_eq!(b.offer(switch(100, 1, 1.0), 150, 100.0), Ok(true));
+        assert_eq!(b.offer(switch(100, 1, 1.0), 150, 100.0, true), Ok(true));
         assert_eq!(b.at(150).1.map(|s| s.tick), Some(100), "late: at once");
-        assert_eq!(b.offer(switch(100, 1, 1.0), 151, 100.0), Ok(false), "the re-announcement");
-        assert_eq!(b.offer(switch(99, 7, 5.0), 151, 100.0), Ok(false), "an older one");
+        assert_eq!(b.offer(switch(100, 1, 1.0), 151, 100.0, true), Ok(false), "the re-announcement");
+        assert_eq!(b.offer(switch(99, 7, 5.0), 151, 100.0, true), Ok(false), "an older one");
         assert_eq!(b.at(152), (target(1.0), None));
-        assert_eq!(b.offer(switch(152 + 201, 1, 6.0), 152, 100.0), Err("switch-ahead"));
-        assert_eq!(b.offer(switch(152 + 200, 1, 6.0), 152, 100.0), Ok(true));
+        assert_eq!(b.offer(switch(152 + 201, 1, 6.0), 152, 100.0, true), Err("switch-ahead"));
+        assert_eq!(b.offer(switch(152 + 200, 1, 6.0), 152, 100.0, true), Ok(true));
         assert_eq!(b.latest_goal(), target(6.0));
         assert_eq!(b.active(), target(1.0));
+    }
+
+    /// A receiver's own switch of a goal (made with an older scale) is replaced by the world's
+    /// announcement of the same rank, and only by that: its own second copy changes nothing.
+    #[test]
+    fn the_worlds_announcement_mends_a_goal_made_with_an_older_target() {
+        let mut b = GoalBook::new(target(0.0));
+        let mine = switch(100, 5, 1.0);
+        let worlds = Switch { goal: WireTarget { scale: 2.0, ..mine.goal }, ..mine };
+        assert_eq!(b.offer(mine, 90, 100.0, false), Ok(true));
+        assert_eq!(b.at(100).1, Some(mine));
+        assert_eq!(b.offer(worlds, 101, 100.0, false), Ok(false), "not announced: not a mend");
+        assert_eq!(b.offer(mine, 101, 100.0, true), Ok(false), "the same switch again");
+        assert_eq!(b.offer(worlds, 101, 100.0, true), Ok(true));
+        assert_eq!(b.at(101), (worlds.goal, Some(worlds)), "taken at the next sensing");
+        assert_eq!(b.offer(worlds, 102, 100.0, true), Ok(false));
     }
 
     fn goal(x: f64, yaw: f64, stamp_ns: i64) -> RobotPose {

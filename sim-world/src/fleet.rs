@@ -93,8 +93,9 @@ pub struct Fleet {
     unicycle: Option<Unicycle>,
     pose_keys: Vec<String>,
     cmd_keys: HashMap<String, u32>,
-    /// The team's goal topic (`[robots] goal_topic`) and its key, which both kinds of fleet hear.
-    goal_topic: String,
+    /// The team's name, and its goal topic's key (`[robots] goal_topic`), which both kinds of
+    /// fleet hear.
+    team_name: String,
     goal_key: String,
     /// The (epoch, tick) of the latest sensing of each robot.
     sensed: Vec<Option<(u64, u64)>>,
@@ -115,7 +116,7 @@ impl Fleet {
             recorder,
             pose_keys: (0..n).map(|i| robots.pose_key(i)).collect(),
             cmd_keys: (0..n).map(|i| (robots.cmd_key(i), i)).collect(),
-            goal_topic: robots.goal_topic_of(&mission.name),
+            team_name: mission.name.clone(),
             goal_key: robots.goal_key(&mission.name),
             sensed: vec![None; n as usize],
             seqs: (0..n).map(|k| Sequence::new(ros2::gid(zid, Endpoint::Pose { k }))).collect(),
@@ -348,9 +349,7 @@ impl Fleet {
             tokens.push(node.endpoint(ros2::graph::Endpoint::Publisher, id, topic, &ty.dds(), hash));
         }
         // And its subscription of the goal topic, so that `ros2 topic info` shows who hears goals.
-        let (id, goal) = (Endpoint::Team { which: 3 }.id(), PoseType::PoseStamped);
-        let hash = goal.hash(self.robots.type_hash);
-        tokens.push(node.endpoint(ros2::graph::Endpoint::Subscription, id, &self.goal_topic, goal.dds(), hash));
+        tokens.push(self.robots.goal_token(zid, n, &self.team.look.ns, TEAM_NODE, &self.team_name));
         tokens
     }
 }

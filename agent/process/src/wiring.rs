@@ -179,11 +179,10 @@ pub async fn declare(session: &zenoh::Session, keys: &Keys, robot: &Arc<Mutex<Ro
         })
         .await?;
     subs.extend([Box::new(poses) as Box<dyn std::any::Any + Send>, Box::new(alive), Box::new(incoming)]);
-    if let Some(r) = &ros {
-        // The agent's node in the robot's namespace, the session's only node.
-        for token in r.graph_tokens(&session.zid().to_string(), 0, id, mission::ros2::GraphSide::Agent) {
-            subs.push(Box::new(session.liveliness().declare_token(token).await?));
-        }
+    // A ROS 2 robot's agent: its node in the robot's namespace, the session's only node.
+    let tokens = lock(robot).machine.graph_tokens(&session.zid().to_string());
+    for token in tokens {
+        subs.push(Box::new(session.liveliness().declare_token(token).await?));
     }
     Ok(subs)
 }

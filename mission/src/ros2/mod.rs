@@ -113,6 +113,9 @@ pub enum Endpoint {
     /// The world's `which`-th team topic (`team::TeamLook::topics`, issue 34), on its own node
     /// (ids past every robot node's, apart from the switch's).
     Team { which: u32 },
+    /// The goal topic's subscription (issue 34) of the session's `k`-th node (an agent's, or
+    /// the world's own).
+    Goal { k: u32 },
 }
 
 impl Endpoint {
@@ -123,6 +126,7 @@ impl Endpoint {
             Endpoint::Velocity { k } => 3 * k + 2,
             Endpoint::Switch { by, robot } => 0x8000_0000 | (by << 16) | robot,
             Endpoint::Team { which } => 0x4000_0000 | which,
+            Endpoint::Goal { k } => 0x2000_0000 | k,
         }
     }
 }
@@ -131,6 +135,9 @@ impl Endpoint {
 pub fn gid(zid: &str, e: Endpoint) -> [u8; 16] {
     attachment::gid(zid, e.id())
 }
+
+/// The ROS node name of each robot's agent, in the robot's namespace.
+pub const AGENT_NODE: &str = "deformo_agent";
 
 /// Which side of a robot's two topics a ROS node is on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -149,7 +156,7 @@ impl Ros2Robots {
         use graph::Endpoint::{Publisher, Subscription};
         let (name, pose, cmd) = match side {
             GraphSide::Robot => ("sim_robot", Publisher, Subscription),
-            GraphSide::Agent => ("deformo_agent", Subscription, Publisher),
+            GraphSide::Agent => (AGENT_NODE, Subscription, Publisher),
         };
         let nid = 3 * k;
         let (pose_id, cmd_id) = (Endpoint::Pose { k }.id(), Endpoint::Velocity { k }.id());
@@ -166,6 +173,21 @@ impl Ros2Robots {
             node.endpoint(pose, pose_id, &self.pose_topic_of(id), pt.dds(), pt.hash(self.type_hash)),
             node.endpoint(cmd, cmd_id, &self.cmd_topic_of(id), ct.dds(), ct.hash(self.type_hash)),
         ]
+    }
+
+    /// The token of the `k`-th node of session `zid` (robot `id`'s agent, named `node`, or the
+    /// world's own node in namespace `ns`) subscribing team `team`'s goal topic (issue 34), so
+    /// that `ros2 topic info` lists who hears goals.
+    pub fn goal_token(&self, zid: &str, k: u32, ns: &str, node: &str, team: &str) -> String {
+        let n = graph::Node {
+            domain: self.domain_id,
+            zid: zid.into(),
+            nid: 3 * k,
+            namespace: ns.into(),
+            name: node.into(),
+        };
+        let (id, t) = (Endpoint::Goal { k }.id(), PoseType::PoseStamped);
+        n.endpoint(graph::Endpoint::Subscription, id, &self.goal_topic_of(team), t.dds(), t.hash(self.type_hash))
     }
 
     /// Robot `i`'s namespace, `/robot3`.

@@ -57,7 +57,8 @@ impl WorldNode {
     fn announce(&mut self, now: f64, s: Switch) {
         let (k, rate) = (switch::tick_at(self.unix_ns(now), self.mission.rate_hz), self.mission.rate_hz);
         let Some(g) = self.goals.as_mut() else { return };
-        match g.book.offer(s, k, rate) {
+        // The world's own book is the one every announcement comes from: nothing to mend.
+        match g.book.offer(s, k, rate, false) {
             Ok(true) => {
                 tracing::info!(tick = s.tick, nonce = s.nonce, by = ?s.by, goal = ?s.goal, "switch announced");
                 g.next_resend = now;

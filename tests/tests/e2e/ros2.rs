@@ -241,16 +241,19 @@ fn team_topics(g: &Value, m: &Mission, port: u16, domain: u32) {
             "no publisher of {full}: {g:#}"
         );
     }
-    // It hears the team's goal topic (issue 34), as `ros2 topic info` would show.
+    // It and every agent hear the team's goal topic (issue 34), as `ros2 topic info` would show.
     let goal = m.robots.as_ref().unwrap().goal_topic_of(&m.name);
     let pose = mission::ros2::PoseType::PoseStamped;
-    assert!(
-        has(&g["subscriptions"], |p| p["node"] == node.as_str()
-            && p["topic"] == goal.as_str()
-            && p["type"] == pose.name()
-            && p["hash"] == pose.hash(Default::default())),
-        "no subscription of {goal}: {g:#}"
-    );
+    let agents = (0..m.n()).map(|i| format!("/robot{i}/deformo_agent"));
+    for who in std::iter::once(node.clone()).chain(agents) {
+        assert!(
+            has(&g["subscriptions"], |p| p["node"] == who.as_str()
+                && p["topic"] == goal.as_str()
+                && p["type"] == pose.name()
+                && p["hash"] == pose.hash(Default::default())),
+            "{who} subscribes no {goal}: {g:#}"
+        );
+    }
     let secs = 3.0;
     let out = std::process::Command::new(python())
         .arg(workspace().join("tests/peer/ros2_team_listener.py"))
