@@ -37,9 +37,7 @@ impl Goals {
             scheduled: 0,
         })
     }
-}
 
-impl Goals {
     /// A resumed world (a checkpoint's progress): the schedule's retargets already applied
     /// are not announced again. Announced anew, an old one would name a tick from now on, and
     /// so outrank every switch the agents took since.
