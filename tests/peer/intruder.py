@@ -11,6 +11,12 @@
                     holder and claim tokens, and a queryable serving a mission
   --role observer   holds the observer's certificate: listens to the team and tries to move
                     robot --victim as above
+  --role ros2-robot holds a robot's certificate on a ROS 2 team's router (issue 34) and, for
+                    --seconds at 20 Hz, puts a well-formed geometry_msgs/Twist (CDR, with
+                    rmw_zenoh's attachment) of angular.z = --mark on each --cmd-key: its own
+                    robot's (allowed) and another's (refused by the router)
+
+--listen (default: the team's keys, deformo/<team>/**) is what the outsider listens to.
 
 It prints one JSON object on its last line: whether the session opened, how many samples it
 received, how many forgeries of each kind it sent.
@@ -18,6 +24,7 @@ received, how many forgeries of each kind it sent.
 import argparse
 import json
 import os
+import struct
 import sys
 import threading
 import time
@@ -32,6 +39,7 @@ os.environ.setdefault(
 )
 import zenoh  # noqa: E402
 from forger import WIRE_VERSION, Reader, command, mission_reply, pose, retarget  # noqa: E402
+import ros2_common  # noqa: E402
 
 
 def config(args):
@@ -59,7 +67,10 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--connect", required=True)
     ap.add_argument("--team", required=True)
-    ap.add_argument("--role", choices=["outsider", "robot", "observer"], required=True)
+    ap.add_argument("--role", choices=["outsider", "robot", "observer", "ros2-robot"], required=True)
+    ap.add_argument("--listen", help="the key the outsider listens to (default: the team's keys)")
+    ap.add_argument("--cmd-key", action="append", default=[], help="a robot's cmd_vel key (ros2-robot)")
+    ap.add_argument("--mark", type=float, default=0.0123, help="angular.z of the forged twists (ros2-robot)")
     ap.add_argument("--mode", choices=["client", "peer"], default="client")
     ap.add_argument("--ca")
     ap.add_argument("--cert")
@@ -95,8 +106,25 @@ def main():
             out["sensed"] += 1
             seen["epoch"], seen["tick"] = epoch, max(tick, seen["tick"])
 
-    subs = [s.declare_subscriber(k("**"), on_any)]
-    subs.append(s.liveliness().declare_subscriber(k("**"), on_any, history=True))
+    listen = args.listen or k("**")
+    subs = [s.declare_subscriber(listen, on_any)]
+    subs.append(s.liveliness().declare_subscriber(listen, on_any, history=True))
+    if args.role == "ros2-robot":
+        # A Twist in CDR (little-endian encapsulation, six doubles, no padding), and rmw_zenoh's
+        # attachment with a GID of our own, numbered upwards, so that a robot would apply it.
+        twist = b"\x00\x01\x00\x00" + struct.pack("<6d", 0.0, 0.0, 0.0, 0.0, 0.0, args.mark)
+        gid = bytes(range(16))
+        end = time.time() + args.seconds
+        seq = 0
+        while time.time() < end:
+            seq += 1
+            att = ros2_common.zenoh_ext_attachment(seq, time.time_ns(), gid)
+            for key in args.cmd_key:
+                s.put(key, twist, attachment=att)
+                out["sent"][key] = out["sent"].get(key, 0) + 1
+            time.sleep(0.05)
+        print(json.dumps(out))
+        return
     if args.role == "outsider":
         time.sleep(args.seconds)
         print(json.dumps(out))

@@ -8,6 +8,8 @@ project's Rust code.
 - the rmw_zenoh attachment (33 bytes in the zenoh-ext serializer's layout): parse and build;
 - router endpoints `tcp/HOST:PORT` split into the sdk's (router_ip, router_port).
 """
+import json
+import os
 import pathlib
 import struct
 
@@ -55,14 +57,30 @@ def sdk_type_hash(msg_type):
 
 def split_endpoint(endpoint):
     """`tcp/127.0.0.1:7447` -> ("127.0.0.1", 7447): the sdk takes only an IP and a port, and
-    builds `tcp/<ip>:<port>` itself."""
+    builds `tcp/<ip>:<port>` itself (a `tls/` endpoint goes in through `secure_override`)."""
     proto, sep, addr = endpoint.partition("/")
-    if not sep or proto != "tcp":
-        raise ValueError(f"expected tcp/HOST:PORT, got {endpoint!r}")
+    if not sep or proto not in ("tcp", "tls"):
+        raise ValueError(f"expected tcp/HOST:PORT or tls/HOST:PORT, got {endpoint!r}")
     host, sep, port = addr.rpartition(":")
     if not sep or not host or not port.isdigit():
         raise ValueError(f"expected tcp/HOST:PORT, got {endpoint!r}")
     return host.strip("[]"), int(port)
+
+
+def secure_override(endpoint, identity_dir):
+    """rmw_zenoh's (and the sdk's) `ZENOH_CONFIG_OVERRIDE` for a session that reaches
+    `endpoint` (tls/HOST:PORT) with mutual TLS, as the identity whose ca.pem, cert.pem and
+    key.pem are in `identity_dir` (one of `mission certs`' directories)."""
+    f = lambda name: json.dumps(os.path.join(os.path.abspath(identity_dir), name))
+    tls = "transport/link/tls"
+    return ";".join([
+        f"connect/endpoints={json.dumps([endpoint])}",
+        f"{tls}/root_ca_certificate={f('ca.pem')}",
+        f"{tls}/connect_certificate={f('cert.pem')}",
+        f"{tls}/connect_private_key={f('key.pem')}",
+        f"{tls}/enable_mtls=true",
+        f"{tls}/verify_name_on_connect=false",
+    ])
 
 
 def parse_attachment(raw):

@@ -31,6 +31,7 @@ its measurement (as a robot behind a slow radio, whose clock is synced).
 """
 import collections
 import argparse
+import os
 import json
 import math
 import signal
@@ -107,7 +108,8 @@ class Robot:
 
 def main():
     ap = argparse.ArgumentParser(description="independent fake fleet of ROS 2 diff-drive robots")
-    ap.add_argument("--router", required=True, help="tcp/HOST:PORT of the Zenoh router")
+    ap.add_argument("--router", required=True, help="tcp/HOST:PORT (or tls/ with --tls) of the Zenoh router")
+    ap.add_argument("--tls", metavar="DIR", help="mutual TLS as the identity in DIR (ca.pem cert.pem key.pem)")
     ap.add_argument("--domain", type=int, default=0)
     ap.add_argument("--namespace", default="/robot{i}", help="pattern; {i} is the robot id")
     ap.add_argument("--start", required=True, type=parse_starts, help="x,y,theta;x,y,theta;...")
@@ -139,6 +141,11 @@ def main():
     from zenoh_ros2_sdk import ROS2Publisher, ROS2Subscriber, ZenohSession
 
     router_ip, router_port = ros2_common.split_endpoint(args.router)
+    if args.router.startswith("tls/") != (args.tls is not None):
+        ap.error("a tls/ router needs --tls DIR, and --tls a tls/ router")
+    if args.tls:
+        # Before the sdk's session exists: it reads the override when it opens (rmw_zenoh's way).
+        os.environ["ZENOH_CONFIG_OVERRIDE"] = ros2_common.secure_override(args.router, args.tls)
     log = Log(args.log)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

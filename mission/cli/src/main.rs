@@ -88,14 +88,18 @@ enum Command {
     /// Reproduce an experiment of the paper's Sec. VI: figures (SVG) and numbers (JSON).
     Experiment(experiment::Args),
     /// Make a team's certificates: a CA and one certificate per identity (world, robot-0 …
-    /// robot-(N−1), operator, observer, router), for `--tls` (README, "Security").
+    /// robot-(N−1), operator, observer, router, fleet), for `--tls` (README, "Security").
     Certs {
         /// The team (the mission's `name`): written into every certificate.
-        #[arg(long)]
-        team: String,
+        #[arg(long, required_unless_present = "mission", conflicts_with = "mission")]
+        team: Option<String>,
         /// How many robots the team has certificates for.
-        #[arg(long)]
-        robots: u32,
+        #[arg(long, required_unless_present = "mission", conflicts_with = "mission")]
+        robots: Option<u32>,
+        /// The team and its robots from this mission; for a ROS 2 mission also write
+        /// OUT/rmw_zenohd.json5, the robots' router's configuration in secure mode (docs/ROS2.md).
+        #[arg(long, value_name = "FILE")]
+        mission: Option<PathBuf>,
         /// Directory to write: ca/ (keep ca.key off the robots), one directory per identity.
         #[arg(long)]
         out: PathBuf,
@@ -151,7 +155,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Experiment(args) => experiment::main(args),
         Command::View(args) => view::main(args),
         Command::Target(args) => target::main(args),
-        Command::Certs { team, robots, out, days, force } => {
+        Command::Certs { team, robots, mission, out, days, force } => {
+            let m = mission.as_deref().map(load).transpose()?;
+            let (team, robots) = match &m {
+                Some(m) => (m.name.clone(), m.n() as u32),
+                None => (team.expect("clap requires it"), robots.expect("clap requires it")),
+            };
             let (info, _) = mission_net::tls::make_team(&team, robots, &out, days, force)?;
             let ids = info.identities();
             println!("team {team}: a CA and {} identities, valid {days} days, in {}", ids.len(), out.display());
@@ -160,6 +169,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 println!("  {}/{id}/", out.display());
             }
             println!("give each process its own directory, e.g. agent --id 0 --tls {}/robot-0 (ca.pem cert.pem key.pem team.json)", out.display());
+            if let Some(ros2) = m.as_ref().and_then(mission_net::ros2_acl::Ros2Acl::of) {
+                let path = out.join("rmw_zenohd.json5");
+                let text = mission_net::ros2_acl::router_config(&info, &ros2, &out.join("router"), "tls/0.0.0.0:7447");
+                std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+                println!(
+                    "  {}: the robots' rmw_zenohd in secure mode (ZENOH_ROUTER_CONFIG_URI; docs/ROS2.md)",
+                    path.display()
+                );
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench(args) => {

@@ -39,15 +39,19 @@ pub fn reach_router(ep: &str) -> anyhow::Result<()> {
 const GRAPH_TIMEOUT: Duration = Duration::from_secs(3);
 
 /// Reads the ROS graph's endpoint tokens on `ep`'s router (a client session, as `ros2 topic
-/// list` would) and checks the mission's robots' topics against them (`graph::check`).
-pub async fn check_graph(ep: &str, mission: &Mission) -> anyhow::Result<()> {
+/// list` would; in secure mode as the team's `world`, from the team's certificates in `tls`)
+/// and checks the mission's robots' topics against them (`graph::check`).
+pub async fn check_graph(ep: &str, mission: &Mission, tls: Option<&std::path::Path>) -> anyhow::Result<()> {
     let Some(robots) = &mission.robots else { return Ok(()) };
-    let zenoh = mission_net::ZenohArgs {
+    let mut zenoh = mission_net::ZenohArgs {
         mode: Some(mission_net::Mode::Client),
         connect: vec![ep.to_string()],
         no_multicast_scouting: true,
+        tls: tls.map(std::path::Path::to_path_buf),
         ..Default::default()
     };
+    let world = mission_net::tls::Want::Exactly(mission_net::tls::Identity::World);
+    zenoh.secure(world, Some(&mission.name))?;
     let session = zenoh.open().await?;
     let selector = format!("{}/{}/**", graph::PREFIX, robots.domain_id);
     let replies = session.liveliness().get(selector).timeout(GRAPH_TIMEOUT).await;

@@ -124,7 +124,8 @@ pub struct RunArgs {
     #[arg(long)]
     pub real_robots: bool,
     /// With --real-robots: the Zenoh router of the ROS 2 network (rmw_zenoh's `rmw_zenohd`,
-    /// by default on tcp/127.0.0.1:7447), as `tcp/HOST:PORT`.
+    /// by default on tcp/127.0.0.1:7447), as `tcp/HOST:PORT`, or `tls/HOST:PORT` with --tls
+    /// (secure mode: docs/ROS2.md).
     #[arg(long, value_name = "ENDPOINT", default_value = "tcp/127.0.0.1:7447", requires = "real_robots", value_parser = parse_router)]
     pub ros2_router: String,
 }
@@ -392,16 +393,34 @@ async fn run_async(mut args: RunArgs, mission: Mission) -> anyhow::Result<ExitCo
     if let Some(why) = mission.runner_refusal(args.lockstep, args.real_robots) {
         return Err(BadInput(format!("{file}: {why}")).into());
     }
-    if args.real_robots && (args.secure || args.tls.is_some() || args.topology == Topology::Mesh) {
-        let why = "--real-robots joins the robots' own router, in the open: --secure, --tls and --topology mesh do not apply (README, \"Driving real ROS 2 robots\")";
+    if args.real_robots && args.topology == Topology::Mesh {
+        let why = "--real-robots joins the robots' own router: --topology mesh does not apply (README, \"Driving real ROS 2 robots\")";
         return Err(BadInput(why.into()).into());
+    }
+    if args.real_robots && args.secure {
+        let why = "--real-robots --secure: throw-away certificates cannot be the robots' router's; make the team's with \
+                   `mission certs --mission FILE --out DIR`, start rmw_zenohd with DIR/rmw_zenohd.json5 and give --tls DIR \
+                   (docs/ROS2.md, \"Secure mode\")";
+        return Err(BadInput(why.into()).into());
+    }
+    if args.real_robots && args.tls.is_some() != args.ros2_router.starts_with("tls/") {
+        let why = match args.tls.is_some() {
+            true => format!(
+                "--tls with --ros2-router {}: a secure team reaches its router over tls/HOST:PORT",
+                args.ros2_router
+            ),
+            false => {
+                format!("--ros2-router {}: a tls/ router needs the team's certificates (--tls DIR)", args.ros2_router)
+            }
+        };
+        return Err(BadInput(why).into());
     }
     if args.lockstep && !mission.world.is_link_ideal() {
         return Err(BadInput(format!("{}: {}", args.file.display(), sim_world::node::WorldError::LockstepLink)).into());
     }
     if args.real_robots {
         crate::preflight::reach_router(&args.ros2_router)?;
-        crate::preflight::check_graph(&args.ros2_router, &mission).await?;
+        crate::preflight::check_graph(&args.ros2_router, &mission, args.tls.as_deref()).await?;
     }
     let dir = bin_dir(&args)?;
     let logs = args.out.join("logs");

@@ -22,6 +22,7 @@ use zenoh::config::EndPoint;
 
 pub mod linger;
 pub mod redial;
+pub mod ros2_acl;
 pub mod subnet;
 pub mod tls;
 

@@ -2,7 +2,7 @@
 //! Zenoh's access control generated from the team (issue 12).
 //!
 //! A team has one certificate authority and one certificate per *identity* — `world`,
-//! `robot-0` … `robot-(N−1)`, `operator`, `observer`, `router` — the identity in the
+//! `robot-0` … `robot-(N−1)`, `operator`, `observer`, `router`, `fleet` — the identity in the
 //! certificate's common name and the team in its organisation. `mission certs` writes them:
 //!
 //! ```text
@@ -43,6 +43,9 @@ pub enum Identity {
     Observer,
     /// A host's `deformo-router`: forwards what it has checked.
     Router,
+    /// The ROS 2 robots' own side when one process is every robot's base (a simulator, a lab's
+    /// bridge): publishes their poses, hears their velocity commands (`ros2_acl`).
+    Fleet,
 }
 
 impl fmt::Display for Identity {
@@ -53,6 +56,7 @@ impl fmt::Display for Identity {
             Identity::Operator => f.write_str("operator"),
             Identity::Observer => f.write_str("observer"),
             Identity::Router => f.write_str("router"),
+            Identity::Fleet => f.write_str("fleet"),
         }
     }
 }
@@ -65,10 +69,13 @@ impl FromStr for Identity {
             "operator" => Identity::Operator,
             "observer" => Identity::Observer,
             "router" => Identity::Router,
+            "fleet" => Identity::Fleet,
             _ => match s.strip_prefix("robot-").map(str::parse::<u32>) {
                 Some(Ok(i)) if s == format!("robot-{i}") => Identity::Robot(i),
                 _ => {
-                    return Err(format!("{s:?} is not a team identity (world, robot-<i>, operator, observer, router)"))
+                    return Err(format!(
+                        "{s:?} is not a team identity (world, robot-<i>, operator, observer, router, fleet)"
+                    ))
                 }
             },
         })
@@ -88,7 +95,7 @@ impl TeamInfo {
     pub fn identities(&self) -> Vec<Identity> {
         let mut ids = vec![Identity::World];
         ids.extend((0..self.robots).map(Identity::Robot));
-        ids.extend([Identity::Operator, Identity::Observer, Identity::Router]);
+        ids.extend([Identity::Operator, Identity::Observer, Identity::Router, Identity::Fleet]);
         ids
     }
 }
@@ -295,6 +302,9 @@ pub struct Credentials {
     pub identity: Identity,
     pub team: TeamInfo,
     pub dir: PathBuf,
+    /// A router standing in for the robots' `rmw_zenohd` also confines each identity to its
+    /// own ROS 2 topics ([`crate::ros2_acl`]; `deformo-router --mission`).
+    pub ros2: Option<crate::ros2_acl::Ros2Acl>,
 }
 
 impl Credentials {
@@ -411,7 +421,7 @@ impl Credentials {
                 validity.not_after
             )));
         }
-        Ok(Credentials { identity, team: info, dir })
+        Ok(Credentials { identity, team: info, dir, ros2: None })
     }
 
     /// Puts mutual TLS and the team's access rules into a Zenoh configuration.
@@ -430,7 +440,7 @@ impl Credentials {
         // what the other end may do is decided by its identity (the rules below).
         set(c, &format!("{tls}/verify_name_on_connect"), "false".into())?;
         set(c, &format!("{tls}/close_link_on_expiration"), "true".into())?;
-        set(c, "access_control", acl(&self.team).to_string())
+        set(c, "access_control", acl(&self.team, self.ros2.as_ref()).to_string())
     }
 }
 
@@ -451,10 +461,13 @@ fn pem_der(bytes: &[u8], path: &Path) -> Result<Vec<u8>, TlsError> {
 /// | `operator` | `target` (live retargeting)               | —                                             |
 /// | `observer` | —                                         | —                                             |
 /// | `router`   | anything (it forwards what it checked at its own ingress) | anything                      |
+/// | `fleet`    | — (on the team's keys)                    | —                                             |
 ///
+/// With `ros2` (a ROS 2 mission's router), each identity also gets its rules on the robots'
+/// topics ([`crate::ros2_acl`]).
 /// What a process sends (egress) is not restricted: only the team's certificates can open a
 /// link, and every receiver applies these rules itself.
-pub fn acl(team: &TeamInfo) -> serde_json::Value {
+pub fn acl(team: &TeamInfo, ros2: Option<&crate::ros2_acl::Ros2Acl>) -> serde_json::Value {
     use serde_json::json;
     let keys = Keys::new(&team.team);
     let all = [
@@ -468,8 +481,11 @@ pub fn acl(team: &TeamInfo) -> serde_json::Value {
         "liveliness_query",
         "declare_liveliness_subscriber",
     ];
+    // `**` matches no verbatim chunk (`@…`): the ROS graph's `@ros2_lv` is named on its own
+    // (a ROS 2 team's processes declare graph tokens and read the graph through the router).
+    let everything = ["**".to_string(), format!("{}/**", mission::ros2::graph::PREFIX)];
     let mut rules = vec![
-        json!({"id": "egress", "messages": all, "flows": ["egress"], "permission": "allow", "key_exprs": ["**"]}),
+        json!({"id": "egress", "messages": all, "flows": ["egress"], "permission": "allow", "key_exprs": everything}),
         json!({"id": "listen", "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
             "flows": ["ingress"], "permission": "allow", "key_exprs": [keys.all()]}),
         json!({"id": "ask-mission", "messages": ["query"], "flows": ["ingress"], "permission": "allow",
@@ -482,22 +498,27 @@ pub fn acl(team: &TeamInfo) -> serde_json::Value {
             "permission": "allow", "key_exprs": [keys.mission()]}),
         json!({"id": "operator-put", "messages": ["put"], "flows": ["ingress"], "permission": "allow",
             "key_exprs": [keys.target()]}),
-        json!({"id": "router-all", "messages": all, "flows": ["ingress"], "permission": "allow", "key_exprs": ["**"]}),
+        json!({"id": "router-all", "messages": all, "flows": ["ingress"], "permission": "allow", "key_exprs": everything}),
     ];
     // One subject per identity, none overlapping: each link then matches exactly one subject,
     // which the refusal counter relies on (see `AclCounter`).
     let common = ["egress", "listen", "ask-mission"];
     let mut subjects = Vec::new();
     let mut policies = Vec::new();
+    if let Some(r) = ros2 {
+        rules.extend(r.rules());
+    }
     let mut policy = |id: Identity, own: Vec<String>| {
         subjects.push(json!({"id": format!("cn-{id}"), "cert_common_names": [id.to_string()]}));
-        let rules: Vec<String> = common.iter().map(|r| r.to_string()).chain(own).collect();
+        let ros: Vec<String> = ros2.map(|r| r.rules_of(id)).unwrap_or_default();
+        let rules: Vec<String> = common.iter().map(|r| r.to_string()).chain(own).chain(ros).collect();
         policies.push(json!({"id": id.to_string(), "rules": rules, "subjects": [format!("cn-{id}")]}));
     };
     policy(Identity::World, vec!["world-put".into(), "world-token".into(), "world-mission".into()]);
     policy(Identity::Operator, vec!["operator-put".into()]);
     policy(Identity::Observer, vec![]);
     policy(Identity::Router, vec!["router-all".into()]);
+    policy(Identity::Fleet, vec![]);
     for i in 0..team.robots {
         rules.push(json!({"id": format!("robot-{i}-put"), "messages": ["put"], "flows": ["ingress"],
             "permission": "allow",
@@ -637,7 +658,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("deformo-certs-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let (info, _) = make_team("t1", 3, &dir, 30, false).unwrap();
-        assert_eq!(info.identities().len(), 1 + 3 + 3);
+        assert_eq!(info.identities().len(), 1 + 3 + 4);
         for id in info.identities() {
             assert!(dir.join(id.to_string()).join("cert.pem").exists(), "{id}");
         }
@@ -691,7 +712,7 @@ mod tests {
     #[test]
     fn the_rules_name_every_robot_and_zenoh_accepts_them() {
         let info = TeamInfo { team: "hex".into(), robots: 6 };
-        let acl = acl(&info);
+        let acl = acl(&info, None);
         let text = acl.to_string();
         for i in 0..6 {
             assert!(text.contains(&format!("\"deformo/hex/pose/{i}\"")));

@@ -13,6 +13,7 @@ mod resilience;
 mod retarget;
 mod ros2;
 mod ros2_retarget;
+mod ros2_secure;
 mod rosbag2;
 mod runtime;
 mod scale;

@@ -120,6 +120,15 @@ pub(crate) fn fleet(dir: &Path, name: &str, m: &Mission, ep: &str, domain: u32, 
     (fleet, log)
 }
 
+/// The independent fleet's log (`--log`): one JSON object a line.
+pub(crate) fn fleet_log(log: &Path) -> Vec<Value> {
+    std::fs::read_to_string(log)
+        .expect("the fleet's log")
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("fleet log line {l:?}: {e}")))
+        .collect()
+}
+
 /// The ROS graph the independent reader sees through the router at `port`.
 fn graph(port: u16, domain: u32) -> Value {
     let out = std::process::Command::new(python())
@@ -317,11 +326,7 @@ fn an_independent_python_fleet_reaches_the_hexagon_driven_as_real_robots() {
     fleet.signal("TERM");
     assert!(fleet.wait_timeout(Duration::from_secs(10)).is_some_and(|s| s.success()), "{}", fleet.output());
 
-    let lines: Vec<Value> = std::fs::read_to_string(&log)
-        .expect("the fleet's log")
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("fleet log line {l:?}: {e}")))
-        .collect();
+    let lines = fleet_log(&log);
     // The fleet's own final positions, as look-ahead points, are in the target.
     let fin = lines.iter().rfind(|l| l["kind"] == "final").expect("the fleet's final line");
     // No two bodies touched, by the fleet's own integration and by the recorder's measure.
@@ -554,11 +559,7 @@ fn a_robot_that_never_publishes_is_left_out_and_the_five_reach_their_places() {
     assert_eq!(poses.as_array().map(Vec::len), Some(5), "{poses}");
     // By the fleet's own integration: the five are at their places of the full target, robot 5
     // never moved, and no two bodies touched (robot 5's included).
-    let lines: Vec<Value> = std::fs::read_to_string(&log)
-        .expect("the fleet's log")
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("fleet log line {l:?}: {e}")))
-        .collect();
+    let lines = fleet_log(&log);
     assert!(!lines.iter().any(|l| l["kind"] == "pose" && l["robot"] == 5), "robot 5 published a pose");
     let fin = lines.iter().rfind(|l| l["kind"] == "final").expect("the fleet's final line");
     assert!(fin["min_gap"].as_f64().expect("the fleet measured its gaps") > 0.0, "{fin}");

@@ -13,7 +13,7 @@ use mission::event::{Event, EventRecord, RetargetBy, Source};
 use mission::{Mission, TargetSpec, Vec3};
 use serde_json::Value;
 
-use crate::ros2::{final_points, fleet, in_target_of, python, router, shipped};
+use crate::ros2::{final_points, fleet, fleet_log, in_target_of, python, router, shipped};
 
 /// Waits until the recorder's events say target `j` was reached.
 fn reached(out: &std::path::Path, j: usize, within: Duration, run: &Proc) {
@@ -129,11 +129,7 @@ fn a_real_robots_team_is_moved_by_mission_target_by_a_goal_pose_and_by_its_sched
     assert_eq!(world, [(RetargetBy::Operator, 1), (RetargetBy::GoalTopic, 2), (RetargetBy::Schedule, 3)]);
 
     // And the fleet's own positions were in each new target when the recorder said so.
-    let lines: Vec<Value> = std::fs::read_to_string(&log)
-        .expect("the fleet's log")
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("fleet log line {l:?}: {e}")))
-        .collect();
+    let lines = fleet_log(&log);
     let schedule_s = switched(&ev, RetargetBy::Schedule)[&0].0 as f64 / m.rate_hz;
     for (at, t) in [(before_goal, spec(1.3, 0.6, 30.0)), (schedule_s - 0.1, spec(0.9, 0.8, 0.0))] {
         let q = fleet_at(&lines, &m, at);

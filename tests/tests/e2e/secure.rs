@@ -13,16 +13,16 @@ use deformo_tests::*;
 use mission_net::tls::{make_team, unix_now, write_identity, Authority, Identity};
 
 /// What the intruder reported.
-struct Verdict {
-    opened: bool,
-    received: u64,
+pub(crate) struct Verdict {
+    pub(crate) opened: bool,
+    pub(crate) received: u64,
     sensed: u64,
-    sent: BTreeMap<String, u64>,
-    said: String,
+    pub(crate) sent: BTreeMap<String, u64>,
+    pub(crate) said: String,
 }
 
 /// Runs the intruder with `args` to its end.
-fn intruder(python: &Path, dir: &Path, name: &str, args: &[String]) -> Verdict {
+pub(crate) fn intruder(python: &Path, dir: &Path, name: &str, args: &[String]) -> Verdict {
     let mut a = vec![workspace().join("tests/peer/intruder.py").display().to_string()];
     a.extend(args.iter().cloned());
     let mut p = Proc::spawn(name, python, &a, dir.join(format!("{name}.log")));
@@ -46,7 +46,7 @@ fn intruder(python: &Path, dir: &Path, name: &str, args: &[String]) -> Verdict {
 
 /// The intruder's arguments: connect to `ep` in `team` as `role`, with `certs` (a directory
 /// with ca.pem, cert.pem, key.pem; any of them may be absent).
-fn role_args(ep: &str, team: &str, role: &str, certs: Option<&Path>, extra: &[&str]) -> Vec<String> {
+pub(crate) fn role_args(ep: &str, team: &str, role: &str, certs: Option<&Path>, extra: &[&str]) -> Vec<String> {
     let mut a: Vec<String> = ["--connect", ep, "--team", team, "--role", role].iter().map(|s| s.to_string()).collect();
     if let Some(d) = certs {
         for (flag, file) in [("--ca", "ca.pem"), ("--cert", "cert.pem"), ("--key", "key.pem")] {

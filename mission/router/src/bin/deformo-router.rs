@@ -6,7 +6,9 @@
 //! hosts connect to each other with `--connect`.
 //!
 //! It carries no team logic and no state of its own: it can be restarted and the clients
-//! reconnect to it. Exit status: 0 on SIGTERM / Ctrl-C / parent gone, 2 bad input, 1 otherwise.
+//! reconnect to it. With `--tls` and `--mission` of a ROS 2 mission it stands in for the
+//! robots' `rmw_zenohd` in secure mode: each identity is also confined to its own ROS 2 topics
+//! (`mission_net::ros2_acl`; docs/ROS2.md has the matching `rmw_zenohd` configuration). Exit status: 0 on SIGTERM / Ctrl-C / parent gone, 2 bad input, 1 otherwise.
 
 use std::process::ExitCode;
 
@@ -29,6 +31,10 @@ struct Args {
     /// Exit when the process that started this one exits (used by `mission run`).
     #[arg(long)]
     exit_with_parent: bool,
+    /// With --tls: a ROS 2 mission (`[robots] kind = "ros2"`) whose topics the team's access
+    /// rules also cover, each identity confined to its own (the stand-in for `rmw_zenohd`).
+    #[arg(long, value_name = "FILE", requires = "tls")]
+    mission: Option<std::path::PathBuf>,
     #[command(flatten)]
     zenoh: ZenohArgs,
 }
@@ -57,7 +63,18 @@ fn main() -> ExitCode {
     }
     args.zenoh.mode = Some(Mode::Router);
     process::run_on_zenoh(async move {
+        let ros2 = match &args.mission {
+            Some(file) => {
+                let m = mission::Mission::load(file)?;
+                let why = format!("--mission {}: it drives no ROS 2 robots ([robots] kind = \"ros2\")", file.display());
+                Some(mission_net::ros2_acl::Ros2Acl::of(&m).ok_or(process::BadInput(why))?)
+            }
+            None => None,
+        };
         args.zenoh.secure(Want::Exactly(Identity::Router), None)?;
+        if let Some(c) = args.zenoh.credentials.as_mut() {
+            c.ros2 = ros2;
+        }
         let session = args.zenoh.open().await?;
         tracing::info!(zid = %session.zid(), listen = ?args.zenoh.listen, "router up");
         // One line on stdout once the router listens: whoever started it may connect now.
