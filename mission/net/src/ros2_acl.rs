@@ -51,11 +51,6 @@ impl Ros2Acl {
         })
     }
 
-    /// How many robots the rules name.
-    pub fn robots(&self) -> usize {
-        self.robots.len()
-    }
-
     /// Graph tokens of the nodes in namespace `ns` (mangled): `@ros2_lv/<domain>/<zid>/<nid>/
     /// <eid>/<kind>/<enclave>/<ns>/…`.
     fn tokens_in(&self, ns: &str) -> String {
