@@ -465,6 +465,7 @@ fn pem_der(bytes: &[u8], path: &Path) -> Result<Vec<u8>, TlsError> {
 ///
 /// With `ros2` (a ROS 2 mission's router), each identity also gets its rules on the robots'
 /// topics ([`crate::ros2_acl`]).
+///
 /// What a process sends (egress) is not restricted: only the team's certificates can open a
 /// link, and every receiver applies these rules itself.
 pub fn acl(team: &TeamInfo, ros2: Option<&crate::ros2_acl::Ros2Acl>) -> serde_json::Value {
