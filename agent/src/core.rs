@@ -17,10 +17,13 @@ use std::sync::Arc;
 
 use mission::event::Event;
 use mission::law::{Formation, KrickSums, Target, Vec3};
-use mission::safety::{Filter, FilterConfig, Neighbour};
+use mission::safety::{Filter, FilterConfig};
 use mission::{Dim, Mission, Predict};
 
+use crate::peers::{Entry, FullTeam, LayerId, Peers, Pose, PoseBatch};
 use crate::predict::Predictor;
+
+mod guard;
 
 /// What happened.
 #[derive(Clone, Debug, PartialEq)]
@@ -90,21 +93,6 @@ impl AgentConfig {
     }
 }
 
-#[derive(Clone, Copy, Debug)]
-struct Entry {
-    epoch: u64,
-    /// `None`: kept from an earlier epoch of the world (its position is still the peer's
-    /// latest, its tick compares with nothing, so any pose of the current epoch replaces it).
-    tick: Option<u64>,
-    pos: Vec3,
-    /// The peer's command when it broadcast, and how many ticks ahead of `tick` its position
-    /// was predicted (for the prediction).
-    vel: Vec3,
-    ahead: u32,
-    /// When we received it (driver time, s).
-    at: f64,
-}
-
 #[derive(Clone, Debug)]
 struct Own {
     epoch: u64,
@@ -128,6 +116,11 @@ enum Hold {
 /// the TurtleBots' 20 Hz.
 pub const PLACE_WAIT_STALES: f64 = 4.0;
 
+thread_local! {
+    /// The sub-team's positions of a command ([`AgentCore::command`]'s scratch).
+    static SCRATCH: std::cell::Cell<Vec<Vec3>> = const { std::cell::Cell::new(Vec::new()) };
+}
+
 /// One robot's controller state.
 pub struct AgentCore {
     /// Shared, not copied: a simulator holds a thousand agents of one mission.
@@ -140,9 +133,11 @@ pub struct AgentCore {
     /// token_at[j]: when peer j's token last came (node time): a peer with a token and no
     /// pose is waited for [`PLACE_WAIT_STALES`] × `stale_after` from then, no longer.
     token_at: Vec<f64>,
-    table: Vec<Option<Entry>>,
+    /// Each peer's latest pose, and when it arrived.
+    peers: Peers,
     /// early[j]: peer j's latest pose of an epoch not ours (yet): the world resumed and j
     /// heard it first, or a forgery. Taken into the table if our next epoch is that one.
+    /// Allocated at the first such pose.
     early: Vec<Option<Entry>>,
     /// How many ticks ahead of our own sensing a peer's pose may be: peers hear the world's
     /// tick before us by at most the sensing link's spread (lockstep: one tick). A later tick
@@ -152,11 +147,8 @@ pub struct AgentCore {
     refused: std::collections::BTreeMap<&'static str, u64>,
     own: Option<Own>,
     members: Vec<u32>,
-    /// heard[j]: when peer j's latest pose arrived (−∞ before any): the table's times, kept
-    /// apart so that the membership scan every tick reads 8 bytes a peer, not the whole table.
-    heard: Vec<f64>,
-    /// Scratch: the sub-team's positions of the last command.
-    q: Vec<Vec3>,
+    /// Where we are in `members` (none: not a member).
+    me_at: Option<usize>,
     /// The near members' law commands by robot id, for giving way (a buffer kept across ticks).
     wants: Vec<Vec3>,
     /// is_member[j]: j is in `members` (a pose is checked in O(1): a 1 000-robot team
@@ -165,12 +157,17 @@ pub struct AgentCore {
     /// Free-running: a peer with a token and a fresh pose is not a member yet; the next
     /// control tick takes it in (see [`AgentCore::join_waiting`]).
     join_waiting: bool,
-    formation: Option<Formation>,
+    formation: Option<Arc<Formation>>,
+    /// The whole team's formation, shared with the agents that share this.
+    full_team: Arc<FullTeam>,
     lockstep: bool,
     /// Lockstep: the tick we sensed and still owe a command for.
     pending: Option<u64>,
     /// Lockstep: how many members (other than us) have no pose of the pending tick yet.
     missing: usize,
+    /// The newest tick of the peers' poses of our epoch we hold (`None`: none): a sensing of a
+    /// later tick knows that no peer has sent its pose of it yet without asking each.
+    newest: Option<u64>,
     /// Lockstep: the members the world says will send no pose this tick (hung).
     silent: Vec<u32>,
     hold: Hold,
@@ -227,21 +224,22 @@ impl AgentCore {
             cfg,
             has_token: vec![false; n],
             token_at: vec![f64::NEG_INFINITY; n],
-            table: vec![None; n],
-            early: vec![None; n],
+            peers: Peers::new(n),
+            early: Vec::new(),
             pose_slack,
             refused: Default::default(),
             own: None,
             members: Vec::new(),
-            heard: vec![f64::NEG_INFINITY; n],
-            q: Vec::with_capacity(n),
+            me_at: None,
             wants: Vec::new(),
             is_member: vec![false; n],
             join_waiting: false,
             formation: None,
+            full_team: Arc::default(),
             lockstep: false,
             pending: None,
             missing: 0,
+            newest: None,
             silent: Vec::new(),
             hold: Hold::NoSensing,
             affine_dropped: false,
@@ -252,6 +250,12 @@ impl AgentCore {
             safety,
             safety_stats: SafetyStats::default(),
         }
+    }
+
+    /// Shares the whole team's formation with every core given the same `full` (the in-process
+    /// team's agents).
+    pub fn share_full_team(&mut self, full: Arc<FullTeam>) {
+        self.full_team = full;
     }
 
     /// What the safety filter has done so far (zeros without `[safety]`).
@@ -303,18 +307,24 @@ impl AgentCore {
     /// early for this one are taken in if their ticks are plausible.
     fn new_epoch(&mut self, epoch: u64, tick: u64) {
         self.predictor.reset();
+        self.newest = None;
         let slack = self.pose_slack;
         let mut refused = 0;
-        for (j, (slot, early)) in self.table.iter_mut().zip(self.early.iter_mut()).enumerate() {
-            if let Some(e) = slot.as_mut().filter(|e| e.epoch != epoch) {
+        self.peers.update_all(|e| {
+            let old = e.epoch != epoch;
+            if old {
                 e.epoch = epoch;
                 e.tick = None;
             }
+            old
+        });
+        for (j, early) in self.early.iter_mut().enumerate() {
             if let Some(e) = early.take() {
                 match e.tick {
                     Some(t) if e.epoch == epoch && t <= tick + slack => {
-                        *slot = Some(e);
-                        self.heard[j] = self.heard[j].max(e.at);
+                        let heard = self.peers.heard(j).max(e.at);
+                        self.peers.set_heard(j, e, heard);
+                        self.newest = self.newest.max(Some(t));
                     }
                     _ => refused += 1,
                 }
@@ -359,16 +369,19 @@ impl AgentCore {
                 if lockstep {
                     // Lockstep: the peers need our tick-k pose before anyone can command.
                     out.push(CoreOutput::Pose { epoch, tick, pos, vel: self.last_vel, ahead: 0 });
-                    let members: Vec<u32> = members.into_iter().filter(|&m| (m as usize) < self.table.len()).collect();
+                    let members: Vec<u32> = members.into_iter().filter(|&m| (m as usize) < self.peers.len()).collect();
                     self.set_members(now, members, out);
                     self.pending = Some(tick);
                     // A silent member (hung) sends no pose of this tick: its last one stands in.
-                    self.missing = self
-                        .members
-                        .iter()
-                        .filter(|&&j| j != self.id && !silent.contains(&j))
-                        .filter(|&&j| self.table[j as usize].is_none_or(|e| e.tick != Some(tick)))
-                        .count();
+                    let others = self.members.iter().filter(|&&j| j != self.id && !silent.contains(&j));
+                    self.missing = if self.newest.is_none_or(|t| t < tick) && silent.is_empty() {
+                        // No pose of this tick has come yet: every other member's is missing.
+                        self.members.len() - self.me_at.is_some() as usize
+                    } else if self.newest.is_none_or(|t| t < tick) {
+                        others.count()
+                    } else {
+                        others.filter(|&&j| self.peers.tick(j as usize) != Some(Some(tick))).count()
+                    };
                     self.silent = silent;
                     self.try_lockstep(out);
                 } else {
@@ -380,60 +393,15 @@ impl AgentCore {
                 }
             }
             CoreInput::Pose { id, epoch, tick, pos, vel, ahead } => {
-                if id == self.id || id as usize >= self.table.len() {
-                    return;
-                }
-                let entry = Entry { epoch, tick: Some(tick), pos, vel, ahead, at: now };
-                let Some(own_tick) = self.own.as_ref().filter(|o| o.epoch == epoch).map(|o| o.tick) else {
-                    // Before our first sensing, or of an epoch not ours: set aside until we
-                    // know (see `new_epoch`).
-                    if self.early[id as usize].replace(entry).is_some_and(|e| e.epoch != epoch) {
-                        self.refuse("epoch");
-                    }
-                    return;
-                };
-                if tick > own_tick.saturating_add(self.pose_slack) {
-                    // A tick the world cannot have sensed yet: a forgery that would otherwise
-                    // make every real pose of this peer look old.
-                    self.refuse("future-tick");
-                    return;
-                }
-                let slot = &mut self.table[id as usize];
-                let old = slot.and_then(|e| e.tick);
-                if old.is_none_or(|o| tick >= o) {
-                    *slot = Some(entry);
-                    self.heard[id as usize] = now;
-                    if self.early[id as usize].take().is_some() {
-                        // Set aside from another epoch, now overtaken by this one's.
-                        self.refuse("epoch");
-                    }
-                    let counted = self.is_member[id as usize] && !self.silent.contains(&id);
-                    if let (Some(k), true) = (self.pending, counted) {
-                        // Keep the count of members still missing tick k's pose.
-                        match (old == Some(k), tick == k) {
-                            (false, true) => self.missing -= 1,
-                            (true, false) => self.missing += 1,
-                            _ => {}
-                        }
-                    }
-                }
-                // Free-running, a peer that (re)appears is taken in at the next control tick,
-                // not on its first pose: one membership change per tick, not one per peer
-                // (a robot joining a 1 000-robot team would otherwise see 999 changes).
-                if self.lockstep {
-                    self.try_lockstep(out);
-                } else if self.has_token[id as usize] && !self.is_member[id as usize] && self.heard[id as usize] == now
-                {
-                    self.join_waiting = true;
-                }
+                self.pose(now, id, epoch, tick, || Pose { epoch, tick, pos, vel, ahead }, None, out)
             }
             CoreInput::PeerUp(id) => {
-                if id != self.id && (id as usize) < self.table.len() {
+                if id != self.id && (id as usize) < self.peers.len() {
                     if !std::mem::replace(&mut self.has_token[id as usize], true) {
                         self.token_at[id as usize] = now;
                     }
                     // Only a peer with a fresh position can change the membership.
-                    let fresh = self.table[id as usize].is_some_and(|e| now - e.at <= self.cfg.stale_after);
+                    let fresh = self.peers.get(id as usize).is_some_and(|e| now - e.at <= self.cfg.stale_after);
                     if !self.lockstep && fresh {
                         self.refresh_members(now, out);
                     }
@@ -463,6 +431,143 @@ impl AgentCore {
         }
     }
 
+    /// The poses of `batch`, all received at `now`, one after the other, as [`CoreInput::Pose`]
+    /// each would be (a pose of our own is skipped). The table points at the batch's rows
+    /// instead of copying them ([`crate::peers`]): what the in-process team hands every agent.
+    pub fn handle_poses(&mut self, now: f64, batch: &Arc<PoseBatch>, out: &mut Vec<CoreOutput>) {
+        let layer = self.peers.open(batch, now);
+        let ids = batch.ids();
+        let mut from = 0;
+        if self.take_whole(batch, layer, out) {
+            return;
+        }
+        // A lockstep team's every tick: poses of our epoch, none set aside, nobody silent. The
+        // same steps as `pose`'s, with what cannot change between two poses read once.
+        let lean = self.lockstep && self.early.is_empty() && self.silent.is_empty();
+        if let Some((own_epoch, own_tick)) = self.own.as_ref().filter(|_| lean).map(|o| (o.epoch, o.tick)) {
+            let (me, n, plausible) = (self.id, self.peers.len(), own_tick.saturating_add(self.pose_slack));
+            while let Some(&id) = ids.get(from) {
+                let j = id as usize;
+                let (epoch, tick) = batch.stamp(j);
+                if id != me && (j >= n || epoch != own_epoch || tick > plausible) {
+                    break; // `pose` says what to do with it, and with the rest
+                }
+                from += 1;
+                if id == me {
+                    continue;
+                }
+                let old = self.peers.tick(j).flatten();
+                if old.is_none_or(|o| tick >= o) {
+                    self.peers.take(j, layer);
+                    self.newest = self.newest.max(Some(tick));
+                    if let (Some(k), true) = (self.pending, self.is_member[j]) {
+                        match (old == Some(k), tick == k) {
+                            (false, true) => self.missing -= 1,
+                            (true, false) => self.missing += 1,
+                            _ => {}
+                        }
+                    }
+                }
+                if self.pending.is_some() && self.missing == 0 {
+                    self.try_lockstep(out);
+                }
+            }
+        }
+        // A pose is taken in on its epoch and tick alone; the rest is read where it is.
+        for &id in &ids[from..] {
+            let (epoch, tick) = batch.stamp(id as usize);
+            self.pose(now, id, epoch, tick, || batch.pose(id as usize), Some(layer), out);
+        }
+    }
+
+    /// A lockstep tick's batch of every robot's pose of the tick we owe a command for, newer
+    /// than every pose we hold: each is taken, every member's is then in, and our command goes
+    /// — as pose after pose would have it, with the poses after the last member's taken before
+    /// the command, not after: the command reads only the members' (without a safety filter,
+    /// which reads every robot's). False, and nothing done, for any other batch.
+    fn take_whole(&mut self, batch: &PoseBatch, layer: LayerId, out: &mut Vec<CoreOutput>) -> bool {
+        let Some((epoch, tick)) = batch.whole() else { return false };
+        let Some(own) = self.own.as_ref() else { return false };
+        let ours = own.epoch == epoch && tick <= own.tick.saturating_add(self.pose_slack);
+        let fresh = self.newest.is_none_or(|t| t < tick);
+        let lean = self.lockstep && self.early.is_empty() && self.silent.is_empty() && self.safety.is_none();
+        if !(ours && fresh && lean && self.pending == Some(tick)) {
+            return false;
+        }
+        self.peers.take_all(layer, self.id as usize);
+        self.newest = Some(tick);
+        // No member had this tick's pose (all were older): now every one has.
+        self.missing = 0;
+        self.try_lockstep(out);
+        true
+    }
+
+    /// Peer `id`'s pose of tick `tick` of `epoch` (`pose` gives the whole of it), received at
+    /// `now`: into its own slot, or (`layer`) as its row of a shared batch.
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn pose(
+        &mut self,
+        now: f64,
+        id: u32,
+        epoch: u64,
+        tick: u64,
+        pose: impl Fn() -> Pose,
+        layer: Option<LayerId>,
+        out: &mut Vec<CoreOutput>,
+    ) {
+        if id == self.id || id as usize >= self.peers.len() {
+            return;
+        }
+        let Some(own_tick) = self.own.as_ref().filter(|o| o.epoch == epoch).map(|o| o.tick) else {
+            // Before our first sensing, or of an epoch not ours: set aside until we
+            // know (see `new_epoch`).
+            if self.early.is_empty() {
+                self.early = vec![None; self.peers.len()];
+            }
+            if self.early[id as usize].replace(Entry::of(&pose(), now)).is_some_and(|e| e.epoch != epoch) {
+                self.refuse("epoch");
+            }
+            return;
+        };
+        if tick > own_tick.saturating_add(self.pose_slack) {
+            // A tick the world cannot have sensed yet: a forgery that would otherwise
+            // make every real pose of this peer look old.
+            self.refuse("future-tick");
+            return;
+        }
+        let j = id as usize;
+        let old = self.peers.tick(j).flatten();
+        if old.is_none_or(|o| tick >= o) {
+            match layer {
+                Some(l) => self.peers.take(j, l),
+                None => self.peers.set(j, Entry::of(&pose(), now)),
+            }
+            self.newest = self.newest.max(Some(tick));
+            if !self.early.is_empty() && self.early[j].take().is_some() {
+                // Set aside from another epoch, now overtaken by this one's.
+                self.refuse("epoch");
+            }
+            let counted = self.is_member[j] && (self.silent.is_empty() || !self.silent.contains(&id));
+            if let (Some(k), true) = (self.pending, counted) {
+                // Keep the count of members still missing tick k's pose.
+                match (old == Some(k), tick == k) {
+                    (false, true) => self.missing -= 1,
+                    (true, false) => self.missing += 1,
+                    _ => {}
+                }
+            }
+        }
+        // Free-running, a peer that (re)appears is taken in at the next control tick,
+        // not on its first pose: one membership change per tick, not one per peer
+        // (a robot joining a 1 000-robot team would otherwise see 999 changes).
+        if self.lockstep {
+            self.try_lockstep(out);
+        } else if self.has_token[j] && !self.is_member[j] && self.peers.heard(j) == now {
+            self.join_waiting = true;
+        }
+    }
+
     /// Free-running membership: ourselves plus every peer with a token and a fresh position.
     fn refresh_members(&mut self, now: f64, out: &mut Vec<CoreOutput>) {
         self.join_waiting = false;
@@ -474,12 +579,12 @@ impl AgentCore {
         }
         let stale = self.cfg.stale_after;
         let me = self.id as usize;
-        let live = |j: &usize| *j == me || (self.has_token[*j] && now - self.heard[*j] <= stale);
+        let live = |j: &usize| *j == me || (self.has_token[*j] && now - self.peers.heard(*j) <= stale);
         // Every tick, every agent, over every peer: compare in place, allocate only on a change.
-        if (0..self.table.len()).filter(live).eq(self.members.iter().map(|&j| j as usize)) {
+        if (0..self.peers.len()).filter(live).eq(self.members.iter().map(|&j| j as usize)) {
             return;
         }
-        let m: Vec<u32> = (0..self.table.len()).filter(live).map(|j| j as u32).collect();
+        let m: Vec<u32> = (0..self.peers.len()).filter(live).map(|j| j as u32).collect();
         self.set_members(now, m, out);
     }
 
@@ -499,10 +604,10 @@ impl AgentCore {
             self.is_member[j as usize] = true;
         }
         self.members = members;
+        self.me_at = self.members.iter().position(|&j| j == self.id);
         // C_b⁺ and c_s of the sub-team are recomputed here, on a membership change only.
         let ids: Vec<usize> = self.members.iter().map(|&j| j as usize).collect();
-        self.formation =
-            if ids.len() >= 2 { Formation::sub_team(self.mission.dim, &self.mission.shape, &ids).ok() } else { None };
+        self.formation = if ids.len() >= 2 { self.full_team.formation(&self.mission, &ids) } else { None };
         if let Some(f) = &self.formation {
             let wants_affine = self.mission.controller.gains.alpha_g > 0.0;
             if wants_affine && !f.has_affine() && !self.affine_dropped {
@@ -539,7 +644,7 @@ impl AgentCore {
             Predict::Full => (me_then, (acting - tick).min(u32::MAX as u64) as u32),
             _ => (own.pos, 0),
         };
-        if self.members.len() < 2 || !self.members.contains(&self.id) {
+        if self.members.len() < 2 || self.me_at.is_none() {
             self.set_hold(Hold::TooFewLive, out);
             self.send(epoch, tick, Vec3::zeros(), out);
             return broadcast;
@@ -549,166 +654,82 @@ impl AgentCore {
             self.send(epoch, tick, Vec3::zeros(), out);
             return broadcast;
         }
-        // The sub-team's positions, in a buffer kept across ticks: as they arrived, or
-        // predicted to the tick our command acts (none: exactly as they arrived).
-        let mut q = std::mem::take(&mut self.q);
+        // The sub-team's positions, in the thread's buffer (one for all the agents a thread
+        // of the in-process team steps: it stays in cache): as they arrived, or predicted to
+        // the tick our command acts (none: exactly as they arrived).
+        let mut q = SCRATCH.take();
         q.clear();
         let full = self.predictor.mode() == Predict::Full;
         let p = &self.predictor;
-        q.extend(self.members.iter().map(|&j| {
-            if j == self.id {
-                if full {
-                    own.pos
+        let me = self.me_at.expect("self is a member");
+        // The whole team's poses of one batch, ours among them as we are now: the law reads
+        // the batch's positions where they are (a lockstep team's every tick, no copy).
+        let same = |a: Vec3, b: Vec3| a.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits());
+        let shared = (p.mode() == Predict::None)
+            .then(|| self.peers.whole_batch(&self.members))
+            .flatten()
+            .filter(|b| same(b.positions()[me], me_then));
+        if shared.is_some() {
+            // Read where they are, below.
+        } else if p.mode() == Predict::None {
+            // Without prediction a peer's position is as it arrived (none yet: ours).
+            self.peers.positions(&self.members, own.pos, &mut q);
+            q[me] = me_then;
+        } else {
+            q.extend(self.members.iter().map(|&j| {
+                if j == self.id {
+                    if full {
+                        own.pos
+                    } else {
+                        me_then
+                    }
                 } else {
-                    me_then
+                    match self.peers.get(j as usize) {
+                        Some(Entry { pos, .. }) if full => pos,
+                        Some(Entry { tick: Some(k), pos, vel, ahead, .. }) => {
+                            p.peer(k + ahead as u64, pos, vel, acting)
+                        }
+                        Some(e) => e.pos,
+                        None => own.pos,
+                    }
                 }
-            } else {
-                match self.table[j as usize] {
-                    Some(Entry { pos, .. }) if full => pos,
-                    Some(Entry { tick: Some(k), pos, vel, ahead, .. }) => p.peer(k + ahead as u64, pos, vel, acting),
-                    Some(e) => e.pos,
-                    None => own.pos,
-                }
-            }
-        }));
+            }));
+        }
         let f = self.formation.as_ref().expect("checked above");
-        let me = self.members.iter().position(|&j| j == self.id).expect("self is a member");
         let target = own.goal;
         let ctl = &self.mission.controller;
         if full {
             // Every member rolled forward to `acting` with the law as the model (see `predict`).
-            let table = &self.table;
+            let peers = &self.peers;
             self.known.clear();
-            self.known.extend(self.members.iter().map(|&j| match table[j as usize] {
+            self.known.extend(self.members.iter().map(|&j| match peers.get(j as usize) {
                 Some(Entry { tick: Some(k), vel, ahead, .. }) if j != self.id => (k + ahead as u64, vel),
                 _ => (acting, Vec3::zeros()),
             }));
             self.predictor.rollout(f, ctl, &target, tick, acting, me, &mut self.known, &mut q);
         }
-        let s = f.snapshot(&q, &target);
-        let ks = ctl.needs_krick_sums().then(|| KrickSums::new(f, &s, &q));
-        let vel = ctl.command(&s, ks.as_ref(), me, q[me]);
+        let q_all: &[Vec3] = shared.as_deref().map_or(&q, PoseBatch::positions);
+        let s = f.snapshot(q_all, &target);
+        let ks = ctl.needs_krick_sums().then(|| KrickSums::new(f, &s, q_all));
+        let vel = ctl.command(&s, ks.as_ref(), me, q_all[me]);
         // Where the near mates want to go, from the same snapshot: the filter gives way to them
         // (`mission::safety`, giving way; beyond its band, a few separations, nobody does).
         let mut wants = std::mem::take(&mut self.wants);
         wants.clear();
         if let Some(reach) = self.safety.as_ref().and_then(|f| f.gives_way().then(|| f.give_way_reach())) {
-            wants.resize(self.table.len(), Vec3::zeros());
+            wants.resize(self.peers.len(), Vec3::zeros());
             for (m, &j) in self.members.iter().enumerate() {
-                if m != me && (q[m] - q[me]).norm() < reach {
-                    wants[j as usize] = ctl.command(&s, ks.as_ref(), m, q[m]);
+                if m != me && (q_all[m] - q_all[me]).norm() < reach {
+                    wants[j as usize] = ctl.command(&s, ks.as_ref(), m, q_all[m]);
                 }
             }
         }
         let vel = self.guard(tick, vel, &wants);
         self.wants = wants;
-        self.q = q;
+        SCRATCH.set(q);
         self.set_hold(Hold::None, out);
         self.send(epoch, tick, vel, out);
         broadcast
-    }
-
-    /// The safety filter on the law's command `nominal` for our sensing of `tick` (issue 31,
-    /// `mission::safety`). The members keep clear of each other by halves; every other robot we
-    /// have heard of is an obstacle at its last position, grown by how far it can go before its
-    /// watchdog stops it. The filter works on what we know, not on a prediction (a filter on a
-    /// guess guards the guess): our sensed position and each peer's last pose, each separation
-    /// grown by how far both robots can move in the time that view is old — the peer's pose's
-    /// age and our loop delay (the longest of the last measured), in the world's ticks — at the
-    /// world's speed bound (`Mission::max_speed`; without one, at the speeds they last
-    /// commanded, an estimate).
-    fn guard(&mut self, tick: u64, nominal: Vec3, wants: &[Vec3]) -> Vec3 {
-        let Some(filter) = self.safety.as_mut() else { return nominal };
-        let Some(own) = self.own.as_ref() else { return nominal };
-        let m = &*self.mission;
-        let dt = m.dt();
-        if !self.lockstep && m.robots.is_none() && !self.predictor.has_measured() {
-            // Free-running, how old our view is when our command acts is known only once the
-            // world's sensing has said which of our commands it held (a loop): until then, a
-            // robot that moved could not bound how far it is from where it thinks. It waits one
-            // loop, still (a still robot is always safe while every gap is ≥ 0). A ROS 2 robot's
-            // port measures the loop from its odometry's stamps, which a robot may not give (a
-            // stamp of 0): it does not wait, and until measured its loop delay is taken as
-            // nothing but the pose's age.
-            self.safety_stats.waiting += 1;
-            return Vec3::zeros();
-        }
-        // A peer whose token says it is there but whose pose has not reached us: we know it is
-        // somewhere, not where. Still until it is placed — but not for ever: a peer whose robot
-        // never reports (its odometry never started, issue 33) would hold the team still for
-        // good. Its first pose normally follows its token within a period or two; after
-        // PLACE_WAIT_STALES × stale_after without one, the team goes on without it, a robot
-        // nobody can see being one nobody can keep clear of (README, "Safety").
-        let (now, wait) = (own.at, PLACE_WAIT_STALES * self.cfg.stale_after);
-        let unplaced = |j: usize| {
-            j as u32 != self.id && self.has_token[j] && self.table[j].is_none() && now - self.token_at[j] <= wait
-        };
-        if !self.lockstep && (0..self.table.len()).any(unplaced) {
-            self.safety_stats.waiting += 1;
-            return Vec3::zeros();
-        }
-        // How long one command can act: a tick in lockstep; free-running, until the world's
-        // watchdog stops the robot. A ROS 2 robot's own timeout is not ours to know (a TurtleBot
-        // 3 keeps its last command): until our dead man's switch stops it, at the latest.
-        let switch_s = self.cfg.stale_after + dt;
-        let stop_s = match m.watchdog_s() {
-            Some(w) if m.robots.is_some() => w.max(switch_s),
-            Some(w) => w,
-            None => switch_s,
-        };
-        // In lockstep every tick's command replaces the last: one period. Free-running over
-        // links that may lose a command (`[world] dropout`), until the watchdog stops the robot.
-        // Otherwise two periods: a command one tick late (a scheduling stall, jitter) is
-        // covered, and every further one only uses up the margin — a shorter hold lets pairs
-        // close in as fast as in lockstep, where a watchdog-long one held lined-up unicycles
-        // back so long that they never formed (turtlebots-lineup, free-running).
-        let hold_s = if self.lockstep {
-            dt
-        } else if m.world.dropout > 0.0 {
-            stop_s.max(dt)
-        } else {
-            (2.0 * dt).min(stop_s.max(dt))
-        };
-        let limit = m.max_speed();
-        let lag = (self.predictor.longest_loop_ticks() - 1) as f64 * dt;
-        let own_speed = limit.unwrap_or(self.last_vel.norm().max(nominal.norm()));
-        let is_member = &self.is_member;
-        let neighbours = self.table.iter().enumerate().filter(|(j, _)| *j as u32 != self.id).filter_map(|(j, e)| {
-            let e = e.as_ref()?;
-            let speed = limit.unwrap_or(e.vel.norm());
-            // A pose predicted `ahead` ticks (`predict = "full"`) is the sensed position plus the
-            // commands still on their way: within `ahead` ticks of travel of the sensed one.
-            let age = (e.tick.map_or(0, |k| tick.saturating_sub(k)) + e.ahead as u64) as f64 * dt;
-            Some(if is_member[j] {
-                Neighbour {
-                    pos: e.pos,
-                    grow: speed * (age + lag) + own_speed * lag,
-                    cooperative: true,
-                    speed,
-                    wants: wants.get(j).copied().unwrap_or_else(Vec3::zeros),
-                }
-            } else {
-                Neighbour {
-                    pos: e.pos,
-                    grow: speed * (stop_s + age + lag) + own_speed * lag,
-                    cooperative: false,
-                    speed,
-                    wants: Vec3::zeros(),
-                }
-            })
-        });
-        let r = filter.command(own.pos, nominal, hold_s, neighbours);
-        let st = &mut self.safety_stats;
-        st.active += r.active as u64;
-        st.resolving += r.resolving as u64;
-        st.inside += r.inside as u64;
-        // What we send is what the robot will do: scaled to the speed it executes unsaturated
-        // (a scaling keeps every half-plane, each b being ≥ 0), so that our pose's command, and
-        // the positions predicted from our commands (`predict = "full"`), are the robot's own.
-        match m.max_command() {
-            Some(l) if r.u.norm() > l => r.u * (l / r.u.norm()),
-            _ => r.u,
-        }
     }
 
     /// Our command of `tick`, remembered for the prediction and for our next pose.

@@ -6,6 +6,8 @@
 //! - [`node`]: [`AgentNode`], the whole protocol around it (decoding, emulated link, timers,
 //!   counters, events kept while the world is down), run by the `agent` binary's driver and by
 //!   the simulator's in-process network alike;
+//! - [`peers`]: what an agent holds of its peers' poses, and the batches of one instant the
+//!   in-process team shares among its agents (issue 35);
 //! - [`predict`]: the positions the law is given, predicted over the loop's delay (issue 23);
 //! - [`ros2`]: [`ros2::RobotPort`], a ROS 2 robot's topics as the node's sensing and commands,
 //!   and the dead man's switch (issue 22);
@@ -16,6 +18,7 @@
 
 pub mod core;
 pub mod node;
+pub mod peers;
 pub mod predict;
 pub mod robot;
 pub mod ros2;

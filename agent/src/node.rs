@@ -26,6 +26,7 @@ use mission::wire::{self, Body, Counters};
 use mission::Mission;
 
 use crate::core::{AgentConfig, AgentCore, CoreInput, CoreOutput};
+use crate::peers::{FullTeam, PoseBatch};
 
 /// Events kept while the world is down (a few per second at most: membership and holds). Less
 /// than the burst the world accepts from one agent (500), so that a backlog is not cut by the
@@ -187,6 +188,31 @@ impl AgentNode {
         self.flush(now);
     }
 
+    /// Feeds the poses one instant's broadcasts brought, `batch` after batch, as
+    /// [`AgentNode::handle_typed`] would. Through a link that emulates nothing the core points
+    /// at the shared rows ([`AgentCore::handle_poses`]); through one that delays or loses,
+    /// each pose takes its own draw, in order, as it would alone.
+    pub fn handle_batches(&mut self, now: f64, batches: &[Arc<PoseBatch>]) {
+        for batch in batches {
+            if self.link.is_ideal() {
+                self.counters.received += (batch.len() - batch.has(self.id) as usize) as u64;
+                self.core.handle_poses(now, batch, &mut self.out);
+            } else {
+                let me = self.id;
+                for (id, p) in batch.iter().filter(|&(id, _)| id != me) {
+                    self.counters.received += 1;
+                    self.pose(now, id, p.epoch, p.tick, p.pos, p.vel, p.ahead);
+                }
+            }
+        }
+        self.flush(now);
+    }
+
+    /// Shares the whole team's formation with the other agents given the same `full`.
+    pub fn share_full_team(&mut self, full: Arc<FullTeam>) {
+        self.core.share_full_team(full);
+    }
+
     /// The time has come (see [`AgentNode::poll_timeout`]).
     pub fn handle_timeout(&mut self, now: f64) {
         if self.deferred_pose.as_ref().is_some_and(|(at, _)| now >= *at) {
@@ -287,23 +313,27 @@ impl AgentNode {
                 }
             }
             (Topic::Pose(_), &Body::Pose { id, epoch, tick, pos, vel, ahead }) if id != self.id => {
-                let (pos, vel) = (wire::from_wire(pos), wire::from_wire(vel));
-                // The team link's emulated delay and loss, applied on reception.
-                match self.link.draw_s(&mut self.net_rng) {
-                    None => self.drop_msg("emulated-loss"),
-                    Some(d) if d > 0.0 => {
-                        self.counters.delayed += 1;
-                        self.delayed.push(now + d, (id, epoch, tick, pos, vel, ahead));
-                    }
-                    Some(_) => {
-                        let pose = CoreInput::Pose { id, epoch, tick, pos, vel, ahead };
-                        self.core.handle(now, pose, &mut self.out)
-                    }
-                }
+                self.pose(now, id, epoch, tick, wire::from_wire(pos), wire::from_wire(vel), ahead)
             }
             // Our own id on the pose key: nobody else may speak for us (we never hear our own).
             (Topic::Pose(_), Body::Pose { .. }) => self.drop_msg("own-id"),
             _ => self.drop_msg("wrong-body-for-key"),
+        }
+    }
+
+    /// A peer's pose, through the team link's emulated delay and loss (applied on reception).
+    #[allow(clippy::too_many_arguments)]
+    fn pose(&mut self, now: f64, id: u32, epoch: u64, tick: u64, pos: Vec3, vel: Vec3, ahead: u32) {
+        match self.link.draw_s(&mut self.net_rng) {
+            None => self.drop_msg("emulated-loss"),
+            Some(d) if d > 0.0 => {
+                self.counters.delayed += 1;
+                self.delayed.push(now + d, (id, epoch, tick, pos, vel, ahead));
+            }
+            Some(_) => {
+                let pose = CoreInput::Pose { id, epoch, tick, pos, vel, ahead };
+                self.core.handle(now, pose, &mut self.out)
+            }
         }
     }
 

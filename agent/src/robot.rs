@@ -171,6 +171,12 @@ impl Robot {
         self.flush(now);
     }
 
+    /// The poses of one instant's broadcasts ([`AgentNode::handle_batches`]).
+    pub fn handle_batches(&mut self, now: f64, batches: &[std::sync::Arc<crate::peers::PoseBatch>]) {
+        self.node.handle_batches(now, batches);
+        self.flush(now);
+    }
+
     /// A sample received on `key` at `now`: on a ROS 2 robot's pose topic, for its port
     /// ([`Robot::handle_pose`]); anything else for the node ([`Input::Message`]).
     pub fn handle_sample(&mut self, now: f64, key: &str, payload: &[u8]) {

@@ -21,6 +21,7 @@ pub mod faults;
 pub mod fleet;
 pub mod node;
 pub mod object;
+mod par;
 pub mod physics;
 pub mod reach;
 pub mod records;
@@ -31,4 +32,4 @@ pub mod team;
 pub mod world;
 
 pub use reach::Sample;
-pub use sim::{simulate, simulate_as, SimulateError, Simulation};
+pub use sim::{simulate, simulate_as, simulate_profiled, Breakdown, SimOptions, SimulateError, Simulation};

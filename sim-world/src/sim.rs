@@ -21,7 +21,7 @@ use mission::Mission;
 use crate::node::Output;
 use crate::object::{ElasticObject, ObjectDeformation};
 use crate::reach::{Progress, Reach, Sample};
-use crate::records::write::{Format, ObjectSample, Record, Records};
+use crate::records::write::{Format, ObjectSample, Record, Records, Writer};
 use crate::summary::{FinalErrors, Mode, Summary};
 use crate::team::{Team, TeamError};
 use crate::world::World;
@@ -198,25 +198,100 @@ impl Simulation {
 /// Runs a mission for its whole duration, writing the records (and, for the team of nodes,
 /// `events.jsonl`) into `out` when given. No clock is given: `wall_time_s` is 0.
 pub fn simulate(mission: &Mission, out: Option<&Path>) -> Result<Summary, SimulateError> {
-    simulate_as(mission, out, false, &|| 0.0)
+    simulate_as(mission, out, &SimOptions::default(), &|| 0.0)
 }
 
-/// [`simulate`], forcing the team of nodes to run free-running (as `mission run` does by
-/// default) when `free_running`, even with perfect links or an ideal world; `wall_clock`
-/// (seconds, any origin) measures `wall_time_s`.
+/// How [`simulate_as`] runs a mission. None of it changes what is simulated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SimOptions {
+    /// Run the team of nodes free-running (as `mission run` does by default), even with
+    /// perfect links or an ideal world.
+    pub free_running: bool,
+    /// Threads stepping the team's agents (1: the caller's alone; the records are the same).
+    pub threads: usize,
+    /// Write the positions of every `every`-th tick only (and of the last), for big teams;
+    /// the metrics keep every tick.
+    pub every: u64,
+}
+
+impl Default for SimOptions {
+    fn default() -> SimOptions {
+        SimOptions { free_running: false, threads: 1, every: 1 }
+    }
+}
+
+/// [`simulate`] as `opts` say; `wall_clock` (seconds, any origin) measures `wall_time_s`.
 pub fn simulate_as(
     mission: &Mission,
     out: Option<&Path>,
-    free_running: bool,
+    opts: &SimOptions,
     wall_clock: &dyn Fn() -> f64,
 ) -> Result<Summary, SimulateError> {
+    run(mission, out, opts, wall_clock, None).map(|(summary, _)| summary)
+}
+
+/// Where a simulation's wall time went (`mission bench --simulate`, issue 35): inside the
+/// agents' and the world's nodes, writing the records, and the rest — the team's bus. The
+/// closed form has no nodes: its stepping is all `world_s`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Breakdown {
+    pub total_s: f64,
+    pub agents_s: f64,
+    pub world_s: f64,
+    pub records_s: f64,
+}
+
+impl Breakdown {
+    /// What is neither the nodes nor the records: the bus's routing, batching and timers.
+    pub fn bus_s(&self) -> f64 {
+        (self.total_s - self.agents_s - self.world_s - self.records_s).max(0.0)
+    }
+}
+
+/// [`simulate_as`], measuring by `clock` where the time goes (each measured span costs two
+/// readings of it: a little of the total is the measuring).
+pub fn simulate_profiled(
+    mission: &Mission,
+    out: Option<&Path>,
+    opts: &SimOptions,
+    clock: fn() -> f64,
+) -> Result<(Summary, Breakdown), SimulateError> {
+    run(mission, out, opts, &clock, Some(clock)).map(|(summary, b)| (summary, b.unwrap_or_default()))
+}
+
+fn run(
+    mission: &Mission,
+    out: Option<&Path>,
+    opts: &SimOptions,
+    wall_clock: &dyn Fn() -> f64,
+    profile: Option<fn() -> f64>,
+) -> Result<(Summary, Option<Breakdown>), SimulateError> {
     let started = wall_clock();
-    let mut sim = if free_running { Simulation::team(mission, false)? } else { Simulation::new(mission)? };
+    let mut sim = if opts.free_running { Simulation::team(mission, false)? } else { Simulation::new(mission)? };
+    if let Some(team) = sim.team_mut() {
+        team.set_threads(opts.threads);
+        if let Some(clock) = profile {
+            team.profile(clock);
+        }
+    }
+    // Time spent writing records, when profiling.
+    let mut records_s = 0.0;
+    let mark = || profile.map(|c| c());
+    let mut book = |from: Option<f64>| {
+        if let (Some(c), Some(from)) = (profile, from) {
+            records_s += c() - from;
+        }
+    };
+    let (every, last) = (opts.every.max(1), mission.steps());
+    let thin = |k: u64| !k.is_multiple_of(every) && k < last;
     let io = |source| SimulateError::Io { dir: out.map(Path::to_path_buf).unwrap_or_default(), source };
+    // The rows are formatted on a thread of their own, but when profiling, where their cost
+    // is measured on the stepping thread.
     let mut records = match out {
-        Some(d) => Some(
-            Records::create(d, Format::of(mission), mission.object.is_some(), sim.mode() != Mode::Ideal).map_err(io)?,
-        ),
+        Some(d) => {
+            let r = Records::create(d, Format::of(mission), mission.object.is_some(), sim.mode() != Mode::Ideal);
+            Some(Writer::new(r.map_err(io)?, profile.is_none()).map_err(io)?)
+        }
         None => None,
     };
     let mode = sim.mode();
@@ -232,7 +307,10 @@ pub fn simulate_as(
                     let min_gap = sim.take_contacts();
                     let w = sim.world();
                     let (q, headings) = (w.positions().to_vec(), w.headings().to_vec());
-                    r.write(&Record { sample: sample.clone(), q, headings, min_gap, object }).map_err(io)?;
+                    let rec = Box::new(Record { sample: sample.clone(), q, headings, min_gap, object });
+                    let t0 = mark();
+                    r.write(rec, thin(k)).map_err(io)?;
+                    book(t0);
                 } else {
                     sim.take_contacts();
                 }
@@ -276,12 +354,16 @@ pub fn simulate_as(
                     match o {
                         Output::Record(r) => {
                             if let Some(w) = records.as_mut() {
-                                w.write(&r).map_err(io)?;
+                                let (t0, thin) = (mark(), thin(r.sample.k));
+                                w.write(r, thin).map_err(io)?;
+                                book(t0);
                             }
                         }
                         Output::Event(e) => {
                             if let Some(w) = records.as_mut() {
-                                w.event(&e).map_err(io)?;
+                                let t0 = mark();
+                                w.event(e).map_err(io)?;
+                                book(t0);
                             }
                         }
                         Output::Done(s) => done = Some(*s),
@@ -297,11 +379,22 @@ pub fn simulate_as(
             done.expect("the world ends every run with its summary")
         }
     };
+    // The rows all written before the clock is read: they are part of the run.
+    let t0 = mark();
+    let records = records.map(Writer::close).transpose().map_err(io)?;
     summary.wall_time_s = wall_clock() - started;
-    if let Some(r) = records.as_mut() {
+    if let Some(mut r) = records {
         r.finish(&summary).map_err(io)?;
     }
-    Ok(summary)
+    book(t0);
+    let breakdown = profile.map(|clock| {
+        let total_s = clock() - started;
+        match sim.team_mut().and_then(|t| t.spent()) {
+            Some(spent) => Breakdown { total_s, agents_s: spent.agents_s, world_s: spent.world_s, records_s },
+            None => Breakdown { total_s, agents_s: 0.0, world_s: total_s - records_s, records_s },
+        }
+    });
+    Ok((summary, breakdown))
 }
 
 /// Why [`simulate`] failed.

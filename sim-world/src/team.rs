@@ -26,8 +26,10 @@
 
 use std::cmp::{Ordering, Reverse};
 use std::collections::{BinaryHeap, VecDeque};
+use std::sync::Arc;
 
 use agent::node::AgentNode;
+use agent::peers::{FullTeam, Pose, PoseBatch};
 use agent::robot::{self, Robot};
 use agent::ros2::RobotPort;
 use agent::AgentConfig;
@@ -35,7 +37,7 @@ use mission::event::{EventRecord, Source};
 use mission::keys::{Keys, Topic};
 use mission::link::DelayQueue;
 use mission::rng::Rng;
-use mission::wire::Body;
+use mission::wire::{self, Body};
 use mission::{FaultAction, FaultSpec, Mission};
 
 use mission::node::{Input, Transmit};
@@ -44,6 +46,9 @@ use crate::faults::{self, Due, Stamp};
 use crate::fleet::{Fleet, Outgoing};
 use crate::node::{Checkpoint, Output, WorldConfig, WorldError, WorldNode};
 use crate::object::ElasticObject;
+use crate::par;
+
+mod apply;
 
 /// The Unix time the virtual clock starts at in event stamps (0: stamps are virtual ms).
 const UNIX_ORIGIN_MS: u64 = 0;
@@ -103,6 +108,8 @@ enum Inbound {
     Typed(Topic, Body),
     /// A sample of its robot's pose topic.
     Pose(Vec<u8>),
+    /// Its peers' poses of an instant.
+    Batches(Vec<Arc<PoseBatch>>),
     /// A sample of the team's goal topic (issue 34).
     Goal(Vec<u8>),
 }
@@ -144,6 +151,8 @@ pub struct Team {
     scheduled_world: f64,
     scheduled: Vec<f64>,
     fifo: VecDeque<Msg>,
+    /// An empty buffer for [`Team::settle`]'s next round.
+    spare: VecDeque<Msg>,
     /// A network that is not perfect (tests): each message takes latency ± jitter (s).
     bus: Option<(f64, f64, Rng)>,
     in_flight: DelayQueue<Msg>,
@@ -163,6 +172,59 @@ pub struct Team {
     /// crash loses (as the process's records are cut back to it on resume).
     since_checkpoint: Option<Vec<Output>>,
     outputs: VecDeque<Output>,
+    /// The whole team's formation, shared by its agents.
+    full_team: Arc<FullTeam>,
+    /// How many threads step the agents ([`crate::par`]).
+    threads: usize,
+    /// A benchmark's clock and what it measured ([`Team::profile`]).
+    profile: Option<(fn() -> f64, Spent)>,
+}
+
+/// Where a team's time went ([`Team::profile`]): inside the agents' nodes (their law among
+/// it), inside the world's; the rest of a step is the bus's (routing, batching, timers).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Spent {
+    pub agents_s: f64,
+    pub world_s: f64,
+}
+
+/// Which part of [`Spent`] a measured span goes to.
+#[derive(Clone, Copy)]
+enum Part {
+    Agents,
+    World,
+}
+
+/// One instant's broadcasts as shared batches: in the order sent, a new batch whenever a robot
+/// broadcast twice.
+fn batches(n: usize, poses: impl Iterator<Item = (u32, Body)>) -> Vec<Arc<PoseBatch>> {
+    let mut out = Vec::new();
+    let mut batch = PoseBatch::new(n);
+    for (from, body) in poses {
+        let Body::Pose { epoch, tick, pos, vel, ahead, .. } = body else { continue };
+        let pose = Pose { epoch, tick, pos: wire::from_wire(pos), vel: wire::from_wire(vel), ahead };
+        if !batch.push(from, pose) {
+            out.push(Arc::new(std::mem::replace(&mut batch, PoseBatch::new(n))));
+            batch.push(from, pose);
+        }
+    }
+    out.push(Arc::new(batch));
+    out
+}
+
+/// Message `m` for the agent in `slot`, at `now` (`goal_key`: a ROS 2 team's goal topic): taken
+/// in by a running agent, kept for a stopped one.
+fn take_in(slot: &mut Slot, now: f64, goal_key: Option<&str>, m: Inbound) {
+    match slot {
+        Slot::Running(a) => match m {
+            Inbound::Typed(topic, body) => a.handle(now, Input::Typed { topic, body }),
+            Inbound::Pose(payload) => a.handle_pose(now, &payload),
+            Inbound::Batches(b) => a.handle_batches(now, &b),
+            Inbound::Goal(payload) => a.handle_sample(now, goal_key.unwrap_or_default(), &payload),
+        },
+        Slot::Stopped(_, inbox) => inbox.push(m),
+        Slot::Dead => {}
+    }
 }
 
 impl Team {
@@ -222,6 +284,7 @@ impl Team {
             scheduled_world: f64::INFINITY,
             scheduled: vec![f64::INFINITY; n],
             fifo: VecDeque::new(),
+            spare: VecDeque::new(),
             bus,
             in_flight: DelayQueue::default(),
             world_cfg: cfg,
@@ -235,6 +298,9 @@ impl Team {
             outputs: VecDeque::new(),
             shared: std::sync::Arc::new(mission.clone()),
             mission: mission.clone(),
+            full_team: Arc::default(),
+            threads: 1,
+            profile: None,
         };
         // The world's token first, then every agent's: all up before the world's first tick.
         for i in 0..n as u32 {
@@ -268,6 +334,39 @@ impl Team {
     /// The virtual time (s).
     pub fn now(&self) -> f64 {
         self.now
+    }
+
+    /// Steps the agents on `threads` threads (1: on the caller's alone). The records do not
+    /// depend on it: each agent's step is its own, and their outputs are taken in id order.
+    pub fn set_threads(&mut self, threads: usize) {
+        self.threads = threads.max(1);
+    }
+
+    /// Measures, by `clock` (seconds, any origin), the time spent inside the nodes from now
+    /// on (`mission bench --simulate`'s breakdown; each span costs two readings of it).
+    pub fn profile(&mut self, clock: fn() -> f64) {
+        self.profile = Some((clock, Spent::default()));
+    }
+
+    /// What [`Team::profile`] measured so far.
+    pub fn spent(&self) -> Option<Spent> {
+        self.profile.map(|p| p.1)
+    }
+
+    /// The profiler's reading now, if profiling.
+    fn mark(&self) -> Option<f64> {
+        self.profile.map(|(clock, _)| clock())
+    }
+
+    /// Books the time since `from` ([`Team::mark`]) to `part`.
+    fn book(&mut self, from: Option<f64>, part: Part) {
+        if let (Some((clock, spent)), Some(from)) = (self.profile.as_mut(), from) {
+            let dt = clock() - from;
+            match part {
+                Part::Agents => spent.agents_s += dt,
+                Part::World => spent.world_s += dt,
+            }
+        }
     }
 
     pub fn world(&self) -> &WorldNode {
@@ -395,13 +494,17 @@ impl Team {
                 match t.node {
                     Node::World => {
                         self.scheduled_world = f64::INFINITY;
+                        let t0 = self.mark();
                         self.world.handle_timeout(self.now);
+                        self.book(t0, Part::World);
                         self.after_world();
                     }
                     Node::Agent(i) => {
                         self.scheduled[i as usize] = f64::INFINITY;
+                        let t0 = self.mark();
                         if let Slot::Running(a) = &mut self.agents[i as usize] {
                             a.handle_timeout(self.now, 0);
+                            self.book(t0, Part::Agents);
                             self.after_agent(i);
                         }
                     }
@@ -430,19 +533,40 @@ impl Team {
     /// delivers a million a tick).
     fn settle(&mut self) {
         let now = self.now;
-        let mut poses: Vec<(Topic, Body)> = Vec::new();
+        let mut poses: Vec<(u32, Body)> = Vec::new();
         while !self.fifo.is_empty() {
-            let round: Vec<Msg> = self.fifo.drain(..).collect();
-            for m in round {
+            // The round's messages, in a buffer kept from the last round (no allocation a round).
+            let mut taken = std::mem::replace(&mut self.fifo, std::mem::take(&mut self.spare));
+            let mut round = taken.drain(..).peekable();
+            while let Some(m) = round.next() {
                 match m {
+                    // A run of deliveries to distinct agents (an instant's sensing): each agent
+                    // takes its own in parallel.
+                    Msg::ToAgent(i, topic, body) if self.threads > 1 => {
+                        let mut run = Vec::new();
+                        run.resize_with(self.agents.len(), || None);
+                        let mut order = vec![i];
+                        run[i as usize] = Some(Inbound::Typed(topic, body));
+                        while let Some(Msg::ToAgent(j, ..)) = round.peek() {
+                            if run[*j as usize].is_some() {
+                                break;
+                            }
+                            let Some(Msg::ToAgent(j, topic, body)) = round.next() else { unreachable!("peeked") };
+                            run[j as usize] = Some(Inbound::Typed(topic, body));
+                            order.push(j);
+                        }
+                        self.deliver_all(run, &order);
+                    }
                     // A crashed world receives nothing.
                     Msg::ToWorld(..) if self.down => {}
                     Msg::ToWorld(topic, body) => {
+                        let t0 = self.mark();
                         self.world.handle(now, Input::Typed { topic, body });
+                        self.book(t0, Part::World);
                         self.after_world();
                     }
                     Msg::ToAgent(i, topic, body) => self.deliver(i, Inbound::Typed(topic, body)),
-                    Msg::Broadcast(from, body) => poses.push((Topic::Pose(from), body)),
+                    Msg::Broadcast(from, body) => poses.push((from, body)),
                     Msg::RosPose(i, payload) => self.deliver(i, Inbound::Pose(payload)),
                     Msg::RosGoal(Some(i), payload) => self.deliver(i, Inbound::Goal(payload)),
                     Msg::RosCmd(..) | Msg::RosGoal(None, _) if self.down => {}
@@ -460,42 +584,49 @@ impl Team {
                     }
                 }
             }
+            drop(round);
+            self.spare = taken;
             if !poses.is_empty() {
+                let batches = batches(self.agents.len(), poses.drain(..));
+                // Each agent takes the instant's poses on its own (its state, its link's draws):
+                // in parallel, then what they send is routed in id order, as one at a time would.
+                let mut none = vec![(); self.agents.len()];
+                let t0 = self.mark();
+                par::zip(self.threads, &mut self.agents, &mut none, |slot, _| match slot {
+                    Slot::Running(a) => a.handle_batches(now, &batches),
+                    Slot::Stopped(_, inbox) => inbox.push(Inbound::Batches(batches.clone())),
+                    Slot::Dead => {}
+                });
+                self.book(t0, Part::Agents);
                 for j in 0..self.agents.len() as u32 {
-                    match &mut self.agents[j as usize] {
-                        Slot::Running(a) => {
-                            a.handle_typed(now, &poses);
-                            self.after_agent(j);
-                        }
-                        Slot::Stopped(_, inbox) => inbox.extend(
-                            poses
-                                .iter()
-                                .filter(|(t, _)| *t != Topic::Pose(j))
-                                .map(|(t, b)| Inbound::Typed(*t, b.clone())),
-                        ),
-                        Slot::Dead => {}
-                    }
+                    self.after_agent(j);
                 }
-                poses.clear();
             }
         }
     }
 
     fn deliver(&mut self, i: u32, m: Inbound) {
-        match &mut self.agents[i as usize] {
-            Slot::Running(a) => {
-                match m {
-                    Inbound::Typed(topic, body) => a.handle(self.now, Input::Typed { topic, body }),
-                    Inbound::Pose(payload) => a.handle_pose(self.now, &payload),
-                    Inbound::Goal(payload) => {
-                        let key = self.mission.robots.as_ref().map(|r| r.goal_key(&self.mission.name));
-                        a.handle_sample(self.now, &key.unwrap_or_default(), &payload)
-                    }
-                }
-                self.after_agent(i);
+        let key = self.mission.robots.as_ref().map(|r| r.goal_key(&self.mission.name));
+        let t0 = self.mark();
+        take_in(&mut self.agents[i as usize], self.now, key.as_deref(), m);
+        self.book(t0, Part::Agents);
+        self.after_agent(i);
+    }
+
+    /// Delivers `run[j]` to each agent j (at most one message each) on the team's threads, then
+    /// routes what they sent in `order`, as one delivery after the other would.
+    fn deliver_all(&mut self, mut run: Vec<Option<Inbound>>, order: &[u32]) {
+        let key = self.mission.robots.as_ref().map(|r| r.goal_key(&self.mission.name));
+        let (now, key) = (self.now, key.as_deref());
+        let t0 = self.mark();
+        par::zip(self.threads, &mut self.agents, &mut run, |slot, m| {
+            if let Some(m) = m.take() {
+                take_in(slot, now, key, m);
             }
-            Slot::Stopped(_, inbox) => inbox.push(m),
-            Slot::Dead => {}
+        });
+        self.book(t0, Part::Agents);
+        for &i in order {
+            self.after_agent(i);
         }
     }
 
@@ -552,20 +683,19 @@ impl Team {
 
     /// Routes agent `i`'s transmits and re-arms its timer.
     fn after_agent(&mut self, i: u32) {
-        let Slot::Running(a) = &mut self.agents[i as usize] else { return };
-        let mut sent = Vec::new();
-        while let Some(t) = a.poll_transmit() {
-            sent.push(match t {
+        // One transmit at a time, straight onto the network (no buffer: this runs for every
+        // agent at every instant).
+        loop {
+            let Slot::Running(a) = &mut self.agents[i as usize] else { return };
+            let Some(t) = a.poll_transmit() else { break };
+            self.send(match t {
                 robot::Transmit::Team(Transmit { topic: Topic::Pose(_), body }) => Msg::Broadcast(i, body),
                 robot::Transmit::Team(Transmit { topic, body }) => Msg::ToWorld(topic, body),
                 robot::Transmit::Ros(r) => Msg::RosCmd(r.robot, r.payload),
             });
         }
-        let timeout = a.poll_timeout();
-        for m in sent {
-            self.send(m);
-        }
-        if let Some(at) = timeout {
+        let Slot::Running(a) = &self.agents[i as usize] else { return };
+        if let Some(at) = a.poll_timeout() {
             if at < self.scheduled[i as usize] {
                 self.scheduled[i as usize] = at;
                 self.timers.push(Reverse(Timer { at, node: Node::Agent(i) }));
@@ -602,7 +732,8 @@ impl Team {
     /// Starts robot `i`'s agent: it sees every token alive (history), everyone sees its token.
     fn start_agent(&mut self, i: u32) {
         self.generation[i as usize] += 1;
-        let node = AgentNode::new(self.shared.clone(), i, self.cfg, self.now, UNIX_ORIGIN_MS);
+        let mut node = AgentNode::new(self.shared.clone(), i, self.cfg, self.now, UNIX_ORIGIN_MS);
+        node.share_full_team(self.full_team.clone());
         let port = RobotPort::new(
             &self.shared,
             i,
@@ -636,81 +767,6 @@ impl Team {
         self.tell_agents(&key, up, Some(i));
     }
 
-    /// Applies the faults the world handed out, in order, each after what the last caused.
-    fn apply_dues(&mut self) {
-        while let Some(d) = self.dues.pop_front() {
-            self.apply(d);
-            self.settle();
-        }
-    }
-
-    fn stamp(&self, index: usize, t: f64) -> Stamp {
-        Stamp { index, t, unix_ms: UNIX_ORIGIN_MS + (self.now * 1000.0).round() as u64 }
-    }
-
-    /// A fault the world handed out: applied, then reported to it.
-    fn apply(&mut self, d: Due) {
-        let stamp = self.stamp(d.index, d.t);
-        self.stamps.push(stamp);
-        if d.fault.action == FaultAction::KillWorld {
-            self.crash(&d);
-            return;
-        }
-        self.act(d.fault.action);
-        if !self.down {
-            self.world.fault_applied(self.now, stamp);
-            self.after_world();
-        }
-    }
-
-    /// A fault of an outage, due on the virtual clock.
-    fn apply_planned(&mut self, index: usize, f: FaultSpec, t: f64) {
-        self.stamps.push(self.stamp(index, t));
-        if f.action == FaultAction::ResumeWorld {
-            self.resume();
-        } else {
-            self.act(f.action);
-        }
-    }
-
-    /// The world process dies: its node is dropped (the records since its checkpoint with it),
-    /// every agent sees its token vanish, and the outage's faults are put on the clock.
-    fn crash(&mut self, d: &Due) {
-        self.down = true;
-        self.history = self.world.history().to_vec();
-        if let Some(b) = self.since_checkpoint.as_mut() {
-            b.clear();
-        }
-        self.scheduled_world = f64::INFINITY;
-        self.plan = d.outage.iter().map(|&(after, j, f)| (self.now + after, j, f, d.t)).collect();
-        self.world_token(false);
-    }
-
-    /// The world process starts again from its last checkpoint (afresh without one), given back
-    /// what it kept for the reports and told of every fault applied, then sees the tokens alive.
-    fn resume(&mut self) {
-        let built = match &self.checkpoint {
-            Some(ck) => WorldNode::resume(self.mission.clone(), self.world_cfg.clone(), ck, self.now),
-            None => WorldNode::new(self.mission.clone(), self.world_cfg.clone(), self.now),
-        };
-        let mut w = built.expect("the world resumes from its own checkpoint of the same mission");
-        w.adopt_history(&self.history);
-        let up: Vec<u32> =
-            (0..self.agents.len() as u32).filter(|&j| !matches!(self.agents[j as usize], Slot::Dead)).collect();
-        w.expect_agents(up.len());
-        self.world = w;
-        self.down = false;
-        for s in self.stamps.clone() {
-            self.world.fault_applied(self.now, s);
-        }
-        for j in up {
-            let key = self.keys.alive(j, &self.zid(j));
-            self.world.handle(self.now, Input::Liveliness { key: &key, up: true });
-        }
-        self.after_world();
-        self.world_token(true);
-    }
-
     /// The world's token appeared or vanished, for every agent.
     fn world_token(&mut self, up: bool) {
         let key = self.keys.alive_world("sim-world");
@@ -721,56 +777,23 @@ impl Team {
     /// it when it thaws; what it does with it is sent then (its transmits wait in its queue
     /// until `cont`).
     fn tell_agents(&mut self, key: &str, up: bool, except: Option<u32>) {
-        for j in 0..self.agents.len() as u32 {
-            if Some(j) == except {
-                continue;
+        // Each agent on its own (a thousand agents hear every token of a thousand at the start),
+        // then what they send is routed in id order.
+        let now = self.now;
+        let mut told: Vec<bool> = (0..self.agents.len() as u32).map(|j| Some(j) != except).collect();
+        par::zip(self.threads, &mut self.agents, &mut told, |slot, told| {
+            if !*told {
+                return;
             }
-            match &mut self.agents[j as usize] {
-                Slot::Running(a) => {
-                    a.handle(self.now, Input::Liveliness { key, up });
-                    self.after_agent(j);
-                }
-                Slot::Stopped(a, _) => a.handle(self.now, Input::Liveliness { key, up }),
+            match slot {
+                Slot::Running(a) | Slot::Stopped(a, _) => a.handle(now, Input::Liveliness { key, up }),
                 Slot::Dead => {}
             }
-        }
-    }
-
-    /// What a fault does to an agent's process.
-    fn act(&mut self, action: FaultAction) {
-        match action {
-            FaultAction::Kill(i) => {
-                if !matches!(self.agents[i as usize], Slot::Dead) {
-                    self.agents[i as usize] = Slot::Dead;
-                    self.scheduled[i as usize] = f64::INFINITY;
-                    self.token(i, false);
-                }
+        });
+        for j in 0..self.agents.len() as u32 {
+            if Some(j) != except {
+                self.after_agent(j);
             }
-            FaultAction::Restart(i) => {
-                if matches!(self.agents[i as usize], Slot::Dead) {
-                    self.start_agent(i);
-                }
-            }
-            FaultAction::Stop(i) => {
-                if let Slot::Running(a) = std::mem::replace(&mut self.agents[i as usize], Slot::Dead) {
-                    self.agents[i as usize] = Slot::Stopped(a, Vec::new());
-                    self.scheduled[i as usize] = f64::INFINITY;
-                }
-            }
-            FaultAction::Cont(i) => {
-                if let Slot::Stopped(a, inbox) = std::mem::replace(&mut self.agents[i as usize], Slot::Dead) {
-                    self.agents[i as usize] = Slot::Running(a);
-                    for m in inbox {
-                        self.deliver(i, m);
-                    }
-                    if let Slot::Running(a) = &mut self.agents[i as usize] {
-                        a.handle_timeout(self.now, 0);
-                    }
-                    self.after_agent(i);
-                }
-            }
-            // A crash is handled whole by `crash`, a resume only ever comes in its outage.
-            FaultAction::KillWorld | FaultAction::ResumeWorld => {}
         }
     }
 }

@@ -239,7 +239,9 @@ fn simulate_writes_events_and_fault_reports_for_a_fault_schedule() {
 fn free_running_simulate_times_a_hang_as_the_processes_do() {
     let mut m = mission("hexagon.toml", 8.0);
     m.faults = faults(&["stop:4@3s", "cont:4@5s"]);
-    let s = sim_world::simulate_as(&m, None, true, &|| 0.0).unwrap();
+    let s =
+        sim_world::simulate_as(&m, None, &sim_world::SimOptions { free_running: true, ..Default::default() }, &|| 0.0)
+            .unwrap();
     assert_eq!(s.mode, sim_world::summary::Mode::FreeRunning);
     let stop = &s.faults[0];
     // The peers' stale timeout (250 ms) and the world's watchdog (100 ms), as measured on

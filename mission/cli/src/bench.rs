@@ -14,7 +14,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use mission::{Dim, Gains, Law, Mission, MissionBuilder, SpecError, TargetKeys, Vec3};
+use mission::{Dim, Gains, Law, Mission, MissionBuilder, SpecError, TargetKeys, Vec3, WorldSpec};
 use serde_json::json;
 use sim_world::summary::Summary;
 
@@ -27,12 +27,12 @@ pub struct BenchArgs {
     /// Directory for the runs and `bench.json`.
     #[arg(long)]
     pub out: PathBuf,
-    /// Team sizes to run.
-    #[arg(long, value_delimiter = ',', default_values_t = [6usize, 20])]
-    pub sizes: Vec<usize>,
-    /// Seconds each team runs.
-    #[arg(long, default_value_t = 15.0)]
-    pub seconds: f64,
+    /// Team sizes to run (default 6,20; with --simulate 100,1000,3000).
+    #[arg(long, value_delimiter = ',')]
+    pub sizes: Option<Vec<usize>>,
+    /// Seconds each team runs (default 15; with --simulate 10).
+    #[arg(long)]
+    pub seconds: Option<f64>,
     /// Control rate of the teams (Hz).
     #[arg(long, default_value_t = 100.0)]
     pub rate_hz: f64,
@@ -63,9 +63,23 @@ pub struct BenchArgs {
     /// rmw_zenoh's keys, the agents on their own clock), alternated, `--rounds` pairs.
     #[arg(long, conflicts_with = "secure")]
     pub ros2: bool,
-    /// With --secure or --ros2: how many pairs per team size.
+    /// With --secure or --ros2: how many pairs per team size; with --simulate: how many rounds
+    /// of every way of running a size (the table gives the median).
     #[arg(long, default_value_t = 2)]
     pub rounds: usize,
+    /// Instead: how `mission simulate` scales with the team (issue 35) — a ring of each size,
+    /// as the closed form and as the nodes with each `--threads` count, as separate processes:
+    /// wall time, ticks per second, peak memory, the scaling exponent, and where a tick's
+    /// time goes at 1 000 robots.
+    #[arg(long, conflicts_with_all = ["secure", "ros2", "faults", "strace"])]
+    pub simulate: bool,
+    /// With --simulate: the thread counts to run the nodes with.
+    #[arg(long, value_delimiter = ',', default_values_t = [1usize, 2])]
+    pub threads: Vec<usize>,
+    /// With --simulate: also run the nodes with this older `mission` binary, alternated with
+    /// this one (the "before" of a change; its records must be the same byte for byte).
+    #[arg(long, value_name = "BINARY", requires = "simulate")]
+    pub baseline: Option<PathBuf>,
     /// Profiling mode: count every system call of one agent (agent 0) with `strace -c -f`
     /// over the middle of each run (strace slows it: the latencies of that run are not a
     /// measurement).
@@ -78,8 +92,9 @@ fn exe_dir() -> anyhow::Result<PathBuf> {
     Ok(exe.parent().map(Path::to_path_buf).unwrap_or_default())
 }
 
-/// A ring of `n` robots at 100 Hz, started off its shape, long enough to be measured.
-fn ring_mission(name: &str, n: usize, seconds: f64, rate_hz: f64) -> Result<Mission, SpecError> {
+/// A ring of `n` robots at `rate_hz`, started off its shape, in `world` (its duration long
+/// enough to be measured).
+pub(crate) fn ring_mission(name: &str, n: usize, world: WorldSpec, rate_hz: f64) -> Result<Mission, SpecError> {
     let ring = |r: f64, phase: f64| -> Vec<Vec3> {
         (0..n)
             .map(|i| {
@@ -94,7 +109,7 @@ fn ring_mission(name: &str, n: usize, seconds: f64, rate_hz: f64) -> Result<Miss
         .target(TargetKeys::new(Vec3::new(3.0, 1.0, 0.0), 40.0, 1.2))
         .gains(Gains { alpha_g: 2.0, ..Gains::default() })
         .rate_hz(rate_hz)
-        .duration_s(seconds)
+        .world(world)
         .build()
 }
 
@@ -204,13 +219,24 @@ fn fault_bench(dir: &Path, file: &Path, args: &BenchArgs) -> anyhow::Result<()> 
 /// The ring of `n` robots a team size runs: on the team's keys, or (`ros2`) as a simulated ROS
 /// 2 fleet of point robots, as on the team's keys: the loop is compared, not the safety filter.
 fn bench_mission(name: &str, n: usize, seconds: f64, rate_hz: f64, ros2: bool) -> Result<Mission, SpecError> {
-    let mut mission = ring_mission(name, n, seconds, rate_hz)?;
+    let mut mission = ring_mission(name, n, WorldSpec { duration_s: seconds, ..WorldSpec::default() }, rate_hz)?;
     if ros2 {
         mission.robots = Some(mission::ros2::Ros2Robots::default());
         // A ROS 2 mission must say whether its robots have bodies (issue 31): these do not.
         mission.safety_off = true;
     }
     Ok(mission)
+}
+
+/// Team sizes and a duration that can run: a bad one is the user's to fix (exit 2).
+fn check_sizes(sizes: &[usize], seconds: f64) -> anyhow::Result<()> {
+    if sizes.is_empty() || sizes.iter().any(|&n| n < 3) {
+        return Err(crate::BadInput("--sizes: give team sizes of 3 robots or more".into()).into());
+    }
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err(crate::BadInput(format!("--seconds {seconds}: give a positive duration")).into());
+    }
+    Ok(())
 }
 
 /// The typed `summary.json` of a run directory (its one reader, `sim_world::records::read`).
@@ -220,6 +246,15 @@ fn read_summary(dir: &Path) -> anyhow::Result<Summary> {
 
 /// Runs the benchmark and prints its table.
 pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
+    if args.simulate {
+        let sizes = args.sizes.clone().unwrap_or_else(|| vec![100, 1000, 3000]);
+        let seconds = args.seconds.unwrap_or(10.0);
+        check_sizes(&sizes, seconds)?;
+        return crate::bench_sim::bench_simulate(&args, &sizes, seconds);
+    }
+    let sizes = args.sizes.clone().unwrap_or_else(|| vec![6, 20]);
+    let seconds = args.seconds.unwrap_or(15.0);
+    check_sizes(&sizes, seconds)?;
     let dir = exe_dir()?;
     if let Some(file) = &args.faults {
         std::fs::create_dir_all(&args.out)?;
@@ -235,7 +270,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         _ => vec![(false, false)],
     };
     let runs: Vec<(usize, usize, (bool, bool))> =
-        args.sizes.iter().flat_map(|&n| modes.iter().enumerate().map(move |(k, &m)| (n, k, m))).collect();
+        sizes.iter().flat_map(|&n| modes.iter().enumerate().map(move |(k, &m)| (n, k, m))).collect();
     // Two raw round trips, then the teams.
     let progress = Progress::new(2 + runs.len(), Plain::Lines);
     progress.start(&format!("raw zenoh round trip ({} pings)…", args.pings));
@@ -249,7 +284,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         let file = args.out.join(format!("{name}{}.toml", if ros2 { "-ros2" } else { "" }));
         // A bad team size or duration is the user's to fix.
         let mission =
-            bench_mission(&name, n, args.seconds, args.rate_hz, ros2).map_err(|e| crate::BadInput(e.to_string()))?;
+            bench_mission(&name, n, seconds, args.rate_hz, ros2).map_err(|e| crate::BadInput(e.to_string()))?;
         std::fs::write(&file, mission.to_toml()).with_context(|| format!("writing {}", file.display()))?;
         let tag = match (args.secure, args.ros2) {
             (true, _) => format!("n{n}-{}-{k}", if secure { "secure" } else { "open" }),
@@ -260,7 +295,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         progress.start(&format!(
             "team of {n} agents at {} Hz for {} s ({}{})…",
             args.rate_hz,
-            args.seconds,
+            seconds,
             topology_name(args.topology),
             if secure {
                 ", secure"
@@ -295,9 +330,9 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             let now = sample_team(&name, run_pid);
             // Profiling: once the team steps (past its startup, a third of the way in), one
             // agent's system calls for a third of the run.
-            if args.strace && straced.is_none() && started.elapsed().as_secs_f64() > args.seconds / 3.0 {
+            if args.strace && straced.is_none() && started.elapsed().as_secs_f64() > seconds / 3.0 {
                 if let Some(a) = now.iter().find(|p| p.role == "agent") {
-                    let secs = args.seconds / 3.0;
+                    let secs = seconds / 3.0;
                     let file = args.out.join(format!("strace-{tag}.txt"));
                     straced = Some(strace_counts(a.pid, secs, &file).map(|c| (c, secs)));
                 }
@@ -313,7 +348,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
                 run_dir.display()
             ));
         }
-        let window = |from: f64| end.checked_sub(Duration::from_secs_f64(from * args.seconds));
+        let window = |from: f64| end.checked_sub(Duration::from_secs_f64(from * seconds));
         let a = window(0.8).and_then(|t| samples.iter().find(|(at, _)| *at >= t));
         let b = window(0.2).and_then(|t| samples.iter().rev().find(|(at, _)| *at <= t));
         let procs = b.map(|(_, v)| v.clone()).unwrap_or_default();

@@ -12,6 +12,7 @@ use clap::{Parser, Subcommand};
 use mission::Mission;
 
 mod bench;
+mod bench_sim;
 mod campaign;
 mod check;
 mod experiment;
@@ -50,6 +51,14 @@ enum Command {
         /// as `mission run --lockstep`, where a stopped agent stalls the whole team).
         #[arg(long)]
         free_running: bool,
+        /// Threads stepping the team's agents (default: the machine's cores). The records are
+        /// the same with any number.
+        #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..=1024))]
+        threads: Option<u16>,
+        /// Write the positions of every K-th tick only (and of the last), for big teams; the
+        /// metrics keep every tick.
+        #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+        every: u64,
         /// Also write the run as an MCAP recording for Foxglove (as `mission export`).
         #[arg(long, value_name = "FILE")]
         mcap: Option<PathBuf>,
@@ -206,7 +215,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Simulate { file, out, free_running, mcap, rosbag2 } => {
+        Command::Simulate { file, out, free_running, threads, every, mcap, rosbag2 } => {
             let m = load(&file)?;
             // The mission beside its records, as `mission run`'s world keeps it: `mission
             // export` reads the records with it. Read before written: FILE may be that copy.
@@ -218,7 +227,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let _ = std::fs::remove_file(out.join(sim_world::records::write::EVENTS));
             let started = std::time::Instant::now();
             let wall = move || started.elapsed().as_secs_f64();
-            let s = match sim_world::simulate_as(&m, Some(&out), free_running, &wall) {
+            let cores = std::thread::available_parallelism().map_or(1, usize::from);
+            let threads = threads.map_or(cores, usize::from);
+            let opts = sim_world::SimOptions { free_running, threads, every };
+            let s = match sim_world::simulate_as(&m, Some(&out), &opts, &wall) {
                 Err(sim_world::SimulateError::Mission(e)) => {
                     return Err(BadInput(format!("{}: {e}", file.display())).into())
                 }

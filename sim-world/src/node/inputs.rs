@@ -81,6 +81,7 @@ impl WorldNode {
     pub(super) fn token(&mut self, now: f64, id: u32, up: bool) {
         let changed = if up { self.alive.insert(id) } else { self.alive.remove(&id) };
         if changed {
+            self.gen += 1;
             self.event(now, Some(id), if up { Event::AgentUp {} } else { Event::AgentDown {} });
         }
     }

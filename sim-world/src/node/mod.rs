@@ -32,10 +32,11 @@ use mission::{FaultError, Mission};
 use crate::faults::{self, Due, Supervisor};
 use crate::reach::{Progress, Reach, Sample};
 use crate::records::write::{ObjectSample, Record, RecordLengths};
-use crate::summary::{FinalErrors, Latency, Mode, Outage, Security, Status, Summary, WorldStats};
+use crate::summary::{Outage, Security, Status, Summary, WorldStats};
 use crate::world::{watchdog_s, Mismatch, World};
 
 mod checkpoint;
+mod finish;
 mod goals;
 mod inputs;
 mod recorder;
@@ -181,6 +182,15 @@ enum Phase {
     Done,
 }
 
+/// How far [`WorldNode::lockstep_ready`] got: for the (tick, gen) `at`, the members before
+/// index `from` have their command, and whether one of them is awake.
+#[derive(Default)]
+struct ReadyScan {
+    at: Option<(u64, u64)>,
+    from: usize,
+    awake: bool,
+}
+
 /// The networked world.
 pub struct WorldNode {
     mission: Mission,
@@ -222,6 +232,14 @@ pub struct WorldNode {
     wait_for: usize,
     /// Lockstep: the members tick k's sensing was sent with.
     members: Vec<u32>,
+    /// Bumped whenever what the lockstep team is made of may change (tokens, faults, the
+    /// members): with the tick, what the memos of every command's two questions are for.
+    gen: u64,
+    /// The (tick, gen) the team was last checked against `members` at.
+    team_checked: Option<(u64, u64)>,
+    /// [`WorldNode::lockstep_ready`]'s scan so far. A thousand commands a tick
+    /// each asking over a thousand members was a tenth of a 1 000-robot run (issue 35).
+    ready_scan: std::sync::Mutex<ReadyScan>,
     /// Tick k's sensed positions: measured once, whoever asks again gets the same.
     sensed: Vec<Vec3>,
     /// When tick k's sensing was last sent.
@@ -291,6 +309,9 @@ impl WorldNode {
             phase: Phase::Waiting { deadline: now + cfg.wait_agents_s },
             wait_for: n,
             members: Vec::new(),
+            gen: 0,
+            team_checked: None,
+            ready_scan: std::sync::Mutex::default(),
             sensed: Vec::new(),
             sent: now,
             prev_live: Vec::new(),
@@ -449,7 +470,7 @@ impl WorldNode {
         let due = [self.delayed_sense.next_due(), self.delayed_cmds.next_due()];
         let phase = match self.phase {
             Phase::Waiting { deadline } => Some(deadline.min(self.next_log)),
-            Phase::Stepping { .. } if self.cfg.lockstep && self.lockstep_ready() && self.cfg.paced => {
+            Phase::Stepping { .. } if self.cfg.lockstep && self.cfg.paced && self.lockstep_ready() => {
                 Some(self.tick_time(self.k() + 1))
             }
             Phase::Stepping { .. } if self.cfg.lockstep => Some(self.next_log.min(self.sent + LOCKSTEP_RESEND_S)),
@@ -494,12 +515,21 @@ impl WorldNode {
             }
             let due = now >= self.tick_time(self.k() + 1);
             if self.cfg.lockstep {
-                let team = self.team();
-                if team != self.members {
+                // Unchanged since the last check at this (tick, gen): the team is the same.
+                let key = (self.k(), self.gen);
+                let changed = self.team_checked != Some(key) && {
+                    self.team_checked = Some(key);
+                    let team = self.team();
+                    team != self.members && {
+                        self.members = team;
+                        self.gen += 1;
+                        true
+                    }
+                };
+                if changed {
                     // A robot came or went while we waited: ask again with the new team.
-                    self.members = team;
                     self.sensing(now);
-                } else if !self.lockstep_ready() && now >= self.sent + LOCKSTEP_RESEND_S {
+                } else if now >= self.sent + LOCKSTEP_RESEND_S && !self.lockstep_ready() {
                     self.sensing(now);
                 }
                 if !self.lockstep_ready() || (self.cfg.paced && !due) {
@@ -617,6 +647,7 @@ impl WorldNode {
             return;
         }
         self.members = if self.cfg.lockstep { self.team() } else { live };
+        self.gen += 1;
         if self.cfg.observed {
             return;
         }
@@ -724,51 +755,6 @@ impl WorldNode {
             outages: self.outages.clone(),
             faults: self.sup.as_ref().map(|s| s.stamps().to_vec()).unwrap_or_default(),
         }
-    }
-
-    fn finish(&mut self, now: f64, interrupted: bool) {
-        let last = match self.last_sample.clone() {
-            Some(s) => s,
-            None => {
-                let live = self.live();
-                self.reach.sample(self.k(), self.world.time(), self.world.positions(), &live)
-            }
-        };
-        if self.cfg.status_every_s.is_some() {
-            self.outputs.push_back(Output::Status(Status::of(&last, self.mission.n(), self.never_observed())));
-        }
-        let converged = self.reach.progress().done();
-        let summary = Summary {
-            mission: self.mission.name.clone(),
-            law: self.mission.controller.law.name().into(),
-            n: self.mission.n(),
-            dim: self.mission.dim.n(),
-            mode: if self.cfg.lockstep { Mode::Lockstep } else { Mode::FreeRunning },
-            converged,
-            interrupted,
-            targets: self.reach.progress().outcomes(),
-            final_errors: FinalErrors::from(&last.metrics),
-            final_live: last.live.clone(),
-            no_pose: self.never_observed(),
-            steps: last.k,
-            dt: self.mission.dt(),
-            sim_time_s: last.t,
-            wall_time_s: now - self.created,
-            startup_s: self.stepping_at.map(|t| t - self.created),
-            messages: self.stats.clone(),
-            outages: self.outages.clone(),
-            loop_latency_ms: Some(Latency::of(&self.latency)),
-            faults: self.sup.as_ref().map(|s| s.reports(&self.history, self.report_clock())).unwrap_or_default(),
-            faults_not_applied: self.sup.as_ref().map(Supervisor::not_applied).unwrap_or_default(),
-            security: self.cfg.security,
-            min_gap_m: self.world.contacts().map(|c| c.min_gap()),
-            contacts: self.world.contacts().map(|c| c.count()),
-        };
-        self.transmits.retain(|t| matches!(t.topic, Topic::Frame | Topic::Log | Topic::TargetNow));
-        self.delayed_sense.clear();
-        self.event(now, None, Event::WorldEnd { converged, interrupted });
-        self.outputs.push_back(Output::Done(Box::new(summary)));
-        self.phase = Phase::Done;
     }
 
     fn unix_ms(&self, now: f64) -> u64 {

@@ -6,7 +6,7 @@
 use mission::event::EventRecord;
 use mission::FaultAction;
 
-use super::{Output, WorldNode};
+use super::{Output, ReadyScan, WorldNode};
 use crate::faults::{self, Stamp};
 
 /// A fault the lockstep world waits for, before tick k begins.
@@ -21,6 +21,7 @@ impl WorldNode {
     /// goes on once the fault has taken effect on the team (a killed robot's token gone, a
     /// restarted one's back). A repeated report is ignored.
     pub fn fault_applied(&mut self, now: f64, stamp: Stamp) {
+        self.gen += 1;
         if let Some(rec) = self.sup.as_mut().and_then(|s| s.applied(stamp.index, stamp.t, stamp.unix_ms)) {
             rec.event.log(rec.source, rec.id);
             self.record(rec);
@@ -49,6 +50,7 @@ impl WorldNode {
     /// A resumed world takes in what its earlier incarnations recorded (`events.jsonl`): the
     /// events for the fault reports, and the faults already applied.
     pub fn adopt_history(&mut self, events: &[EventRecord]) {
+        self.gen += 1;
         let Some(s) = self.sup.as_mut().filter(|s| !s.is_empty()) else { return };
         s.adopt(events);
         let mut old: Vec<EventRecord> = events.iter().filter(|e| faults::is_reported(e)).cloned().collect();
@@ -59,6 +61,7 @@ impl WorldNode {
     /// Hands out the faults due before tick k begins; in lockstep the tick waits for the first
     /// (true: held).
     pub(super) fn fault_gate(&mut self, now: f64) -> bool {
+        self.gen += 1;
         let t = self.world.time();
         let Some(sup) = self.sup.as_mut() else { return false };
         while let Some(d) = sup.poll_due(t, now) {
@@ -86,9 +89,27 @@ impl WorldNode {
     /// Lockstep: whether every member's command for tick k is in (a hung robot's never
     /// comes: the world does not wait for it, issue 32).
     pub(super) fn lockstep_ready(&self) -> bool {
-        let k = self.k();
-        let mut awake = self.members.iter().filter(|&&i| self.hung_since(i).is_none()).peekable();
-        awake.peek().is_some() && awake.all(|&i| self.cmds[i as usize].is_some_and(|c| c.tick == k))
+        // Within a tick and a gen, commands only come: the scan goes on from where it stopped.
+        let (k, key) = (self.k(), (self.k(), self.gen));
+        // A mutex, not a cell, so that the node stays `Sync` (drivers hold it across awaits);
+        // it is never contended.
+        let mut scan = self.ready_scan.lock().unwrap_or_else(|e| e.into_inner());
+        let (mut from, mut awake) = match *scan {
+            ReadyScan { at: Some(at), from, awake } if at == key => (from, awake),
+            _ => (0, false),
+        };
+        while let Some(&i) = self.members.get(from) {
+            if self.hung_since(i).is_none() {
+                if self.cmds[i as usize].is_none_or(|c| c.tick != k) {
+                    *scan = ReadyScan { at: Some(key), from, awake };
+                    return false;
+                }
+                awake = true;
+            }
+            from += 1;
+        }
+        *scan = ReadyScan { at: Some(key), from, awake };
+        awake
     }
 
     /// The team the world's sensing names. Free-running: the live robots (the agents make

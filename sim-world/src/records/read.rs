@@ -701,7 +701,13 @@ mod tests {
         let dir = temp("sim");
         let m = mission("hexagon.toml").with_world_toml("duration_s = 0.5").unwrap();
         std::fs::write(dir.join(write::MISSION), m.to_toml()).unwrap();
-        let summary = crate::simulate_as(&m, Some(&dir), true, &|| 0.0).unwrap();
+        let summary = crate::simulate_as(
+            &m,
+            Some(&dir),
+            &crate::SimOptions { free_running: true, ..Default::default() },
+            &|| 0.0,
+        )
+        .unwrap();
         let rd = RecordsDir::open(&dir).unwrap();
         assert_eq!(rd.mission().unwrap().to_toml(), m.to_toml());
         assert_eq!(rd.summary().unwrap(), summary);

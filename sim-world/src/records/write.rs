@@ -359,6 +359,11 @@ impl Records {
         self.rec.metrics(t, &r.sample.metrics, r.sample.target, r.min_gap)
     }
 
+    /// Appends a tick's metrics only (its positions thinned out, `mission simulate --every`).
+    pub fn write_metrics(&mut self, r: &Record) -> io::Result<()> {
+        self.rec.metrics(r.sample.t, &r.sample.metrics, r.sample.target, r.min_gap)
+    }
+
     /// Appends one event line. One write of the whole line (O_APPEND): a crash never leaves
     /// half an event, and other writers (`mission run`'s fault lines) never interleave within
     /// a line.
@@ -385,5 +390,113 @@ impl Records {
             o.flush()?;
         }
         write_json_atomic(&self.dir.join(SUMMARY), s)
+    }
+}
+
+/// [`Records`] written as a run goes, on the caller's thread or (`background`) on one of their
+/// own (issue 35: formatting a 1 000-robot team's rows at full precision is a tenth of its
+/// tick, which the stepping thread need not wait for). The rows go through a bounded channel
+/// in order, so the files are the same bytes either way; the thread's first error stops it
+/// and is returned by the next call or by [`Writer::close`].
+pub struct Writer {
+    inline: Option<Records>,
+    /// Jobs not yet sent: they go [`CHUNK`] at a time, as one wake-up of the thread each.
+    pending: Vec<Job>,
+    tx: Option<std::sync::mpsc::SyncSender<Vec<Job>>>,
+    thread: Option<std::thread::JoinHandle<io::Result<Records>>>,
+}
+
+/// What the stepping thread hands the records' thread.
+enum Job {
+    /// A sample's rows, or (`true`) its metrics only.
+    Row(Box<Record>, bool),
+    Event(EventRecord),
+}
+
+/// Jobs a chunk for the records' thread: a wake-up a sample cost as much as its formatting
+/// at 100 robots.
+const CHUNK: usize = 16;
+
+/// Chunks in flight to the records' thread, at most: a bound on the memory they hold.
+const IN_FLIGHT: usize = 8;
+
+impl Writer {
+    pub fn new(records: Records, background: bool) -> io::Result<Writer> {
+        if !background {
+            return Ok(Writer { inline: Some(records), pending: Vec::new(), tx: None, thread: None });
+        }
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<Job>>(IN_FLIGHT);
+        let thread = std::thread::Builder::new().name("records".into()).spawn(move || {
+            let mut records = records;
+            for job in rx.into_iter().flatten() {
+                match job {
+                    Job::Row(r, true) => records.write_metrics(&r)?,
+                    Job::Row(r, false) => records.write(&r)?,
+                    Job::Event(e) => records.event(&e)?,
+                }
+            }
+            Ok(records)
+        })?;
+        Ok(Writer { inline: None, pending: Vec::with_capacity(CHUNK), tx: Some(tx), thread: Some(thread) })
+    }
+
+    /// Appends a sample's rows, or (`metrics_only`) its metrics row alone.
+    pub fn write(&mut self, r: Box<Record>, metrics_only: bool) -> io::Result<()> {
+        self.send(Job::Row(r, metrics_only))
+    }
+
+    /// Appends one event line.
+    pub fn event(&mut self, e: EventRecord) -> io::Result<()> {
+        self.send(Job::Event(e))
+    }
+
+    fn send(&mut self, job: Job) -> io::Result<()> {
+        if let Some(r) = self.inline.as_mut() {
+            return match job {
+                Job::Row(rec, true) => r.write_metrics(&rec),
+                Job::Row(rec, false) => r.write(&rec),
+                Job::Event(e) => r.event(&e),
+            };
+        }
+        self.pending.push(job);
+        if self.pending.len() < CHUNK {
+            return Ok(());
+        }
+        let chunk = std::mem::replace(&mut self.pending, Vec::with_capacity(CHUNK));
+        if self.tx.as_ref().is_some_and(|tx| tx.send(chunk).is_ok()) {
+            return Ok(());
+        }
+        // The thread stopped: at an error, which is the answer.
+        self.join().map(drop)
+    }
+
+    /// Waits for the records' thread to write everything sent: the records, or its error.
+    fn join(&mut self) -> io::Result<Records> {
+        if let Some(r) = self.inline.take() {
+            return Ok(r);
+        }
+        // The last chunk (if the thread stopped at an error, its answer comes below).
+        if let Some(tx) = self.tx.take() {
+            let _ = tx.send(std::mem::take(&mut self.pending));
+        }
+        match self.thread.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(io::Error::other("the records' thread panicked")),
+            None => Err(io::Error::other("the records were already finished")),
+        }
+    }
+
+    /// Waits for every row sent to be written: the records, to [`Records::finish`].
+    pub fn close(mut self) -> io::Result<Records> {
+        self.join()
+    }
+}
+
+impl Drop for Writer {
+    /// A run that failed still waits for its rows to be written: no thread outlives it.
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            let _ = self.join();
+        }
     }
 }

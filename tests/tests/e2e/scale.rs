@@ -128,3 +128,57 @@ fn a_fifty_robot_team_converges_with_every_command_accounted_for() {
     let startup = s["startup_s"].as_f64().expect("startup_s");
     assert!(startup < 30.0, "the world started stepping only when its wait for the team ran out: {startup} s");
 }
+
+/// `mission bench --simulate` (issue 35) on tiny rings: every way of running a size — the closed
+/// form, the nodes on one thread and on two, and a "baseline" binary (this one again) — as
+/// processes of their own, measured; every nodes run of a size wrote the same records; the
+/// breakdown's parts are there. Bad input is exit 2, naming it.
+#[test]
+fn bench_simulate_measures_every_way_and_compares_their_records() {
+    let dir = test_dir("bench-simulate");
+    let out = dir.join("out");
+    let mission = bin("mission");
+    let args: Vec<String> = ["bench", "--simulate", "--sizes", "3,8", "--seconds", "0.3", "--rounds", "1"]
+        .iter()
+        .map(|s| s.to_string())
+        .chain(["--threads".into(), "1,2".into(), "--out".into(), out.display().to_string()])
+        .chain(["--baseline".into(), mission.display().to_string()])
+        .collect();
+    let (st, said) = deformo_tests::run_to_end("bench-simulate", &mission, &args, &dir, Duration::from_secs(120));
+    assert!(st.success(), "{said}");
+    assert!(said.contains("the 3 nodes runs' records (trajectory, metrics, events) are identical"), "{said}");
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("bench-simulate.json")).expect("bench-simulate.json")).unwrap();
+    let runs = json["runs"].as_array().expect("runs");
+    assert_eq!(runs.len(), 2 * 4, "two sizes, four ways each: {json}");
+    for r in runs {
+        assert!(r["wall_median_s"].as_f64().is_some_and(|w| w > 0.0), "{r}");
+        // A process of its own: at least the binary's own pages.
+        assert!(r["peak_mb"].as_f64().is_some_and(|m| m > 1.0), "{r}");
+    }
+    assert_eq!(json["records_identical"], serde_json::json!({"3": true, "8": true}));
+    let b = &json["breakdown"];
+    assert_eq!(b["n"], 8);
+    let part = |k: &str| b[k].as_f64().unwrap_or(-1.0);
+    assert!(part("agents_s") > 0.0 && part("world_s") > 0.0 && part("law_s") > 0.0, "{b}");
+    assert!(part("agents_s") + part("world_s") + part("records_s") <= part("total_s") * 1.0001, "{b}");
+    // Each nodes run wrote its records where the table says.
+    assert!(out.join("n8-t2-0/trajectory.csv").is_file() && out.join("n8-baseline-0/trajectory.csv").is_file());
+
+    for (bad, names) in [
+        (&["--threads", "0"][..], "--threads"),
+        (&["--sizes", "2"][..], "--sizes"),
+        (&["--baseline", "/no/such/mission"][..], "/no/such/mission"),
+        (&["--seconds=-1"][..], "--seconds"),
+    ] {
+        let args: Vec<String> = ["bench", "--simulate", "--out", &out.display().to_string()]
+            .iter()
+            .chain(bad)
+            .map(|s| s.to_string())
+            .collect();
+        let (st, said) =
+            deformo_tests::run_to_end("bench-simulate-bad", &mission, &args, &dir, Duration::from_secs(30));
+        assert_eq!(st.code(), Some(2), "{bad:?}: {said}");
+        assert!(said.contains(names), "{bad:?}: {said}");
+    }
+}
