@@ -42,7 +42,7 @@ fn warm(m: &Mission) -> (AgentCore, Vec<CoreOutput>, CoreInput) {
         pos: Vec3::new(1.1, 0.1, 0.0),
         goal,
         lockstep: false,
-        members: Vec::new(),
+        members: Default::default(),
         held: tick.checked_sub(41),
         silent: Vec::new(),
     };

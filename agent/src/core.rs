@@ -39,7 +39,7 @@ pub enum CoreInput {
         pos: Vec3,
         goal: Target,
         lockstep: bool,
-        members: Vec<u32>,
+        members: Arc<[u32]>,
         held: Option<u64>,
         silent: Vec<u32>,
     },
@@ -168,6 +168,9 @@ pub struct AgentCore {
     /// The newest tick of the peers' poses of our epoch we hold (`None`: none): a sensing of a
     /// later tick knows that no peer has sent its pose of it yet without asking each.
     newest: Option<u64>,
+    /// The world's list `members` was last set from ([`CoreInput::Sensed`]'s; `None` once set
+    /// otherwise).
+    members_src: Option<Arc<[u32]>>,
     /// Lockstep: the members the world says will send no pose this tick (hung).
     silent: Vec<u32>,
     hold: Hold,
@@ -240,6 +243,7 @@ impl AgentCore {
             pending: None,
             missing: 0,
             newest: None,
+            members_src: None,
             silent: Vec::new(),
             hold: Hold::NoSensing,
             affine_dropped: false,
@@ -360,7 +364,11 @@ impl AgentCore {
                 self.lockstep = lockstep;
                 self.own = Some(Own { epoch, tick, pos, goal, at: now });
                 self.predictor.sensed(tick, held);
-                if lockstep && !members.contains(&self.id) {
+                // The list our members were last set from, shared by the world's sensings of a
+                // tick and kept while the team stays the same: nothing to scan (issue 35).
+                let same = self.members_src.as_ref().is_some_and(|a| Arc::ptr_eq(a, &members));
+                let counted = if same { self.me_at.is_some() } else { members.contains(&self.id) };
+                if lockstep && !counted {
                     // The world does not count us in this tick's team yet (a robot whose
                     // token it has not seen): nothing to compute, no membership to report —
                     // our first tick is the one whose member list includes us.
@@ -369,8 +377,11 @@ impl AgentCore {
                 if lockstep {
                     // Lockstep: the peers need our tick-k pose before anyone can command.
                     out.push(CoreOutput::Pose { epoch, tick, pos, vel: self.last_vel, ahead: 0 });
-                    let members: Vec<u32> = members.into_iter().filter(|&m| (m as usize) < self.peers.len()).collect();
-                    self.set_members(now, members, out);
+                    if !same {
+                        let list = members.iter().copied().filter(|&m| (m as usize) < self.peers.len()).collect();
+                        self.set_members(now, list, out);
+                        self.members_src = Some(members);
+                    }
                     self.pending = Some(tick);
                     // A silent member (hung) sends no pose of this tick: its last one stands in.
                     let others = self.members.iter().filter(|&&j| j != self.id && !silent.contains(&j));
@@ -592,6 +603,7 @@ impl AgentCore {
         if members == self.members {
             return;
         }
+        self.members_src = None;
         let old: BTreeSet<u32> = self.members.iter().copied().collect();
         let new: BTreeSet<u32> = members.iter().copied().collect();
         let joined: Vec<u32> = new.difference(&old).copied().collect();

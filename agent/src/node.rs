@@ -416,7 +416,7 @@ mod tests {
             target: 0,
             goal: GOAL,
             lockstep: false,
-            members: vec![],
+            members: Default::default(),
             held: None,
             silent: Vec::new(),
         }
@@ -498,7 +498,7 @@ mod tests {
             target: 0,
             goal: GOAL,
             lockstep: true,
-            members: vec![0, 1],
+            members: vec![0, 1].into(),
             held: None,
             silent: Vec::new(),
         };
@@ -521,7 +521,7 @@ mod tests {
             target: 0,
             goal: GOAL,
             lockstep: true,
-            members: vec![0, 1],
+            members: vec![0, 1].into(),
             held: None,
             silent: Vec::new(),
         };
@@ -634,7 +634,7 @@ mod tests {
                 target: 0,
                 goal: GOAL,
                 lockstep: false,
-                members: vec![],
+                members: Default::default(),
                 held: None,
                 silent: Vec::new(),
             },

@@ -420,7 +420,7 @@ mod tests {
             pos: Vec3::new(1.0, 0.0, 0.0),
             goal,
             lockstep: false,
-            members: Vec::new(),
+            members: Default::default(),
             held: tick.checked_sub(5),
             silent: Vec::new(),
         };

@@ -213,7 +213,7 @@ impl RobotPort {
             target: 0,
             goal,
             lockstep: false,
-            members: Vec::new(),
+            members: Default::default(),
             held: self.last_held,
             silent: Vec::new(),
         });

@@ -45,6 +45,8 @@ fn pos(rng: &mut Rng) -> Vec3 {
 fn run(rng: &mut Rng, lockstep: bool) -> Vec<(f64, Step)> {
     let (mut t, mut tick, mut epoch) = (0.0, 0u64, 1u64);
     let mut steps = Vec::new();
+    // The world's list, kept while its team stays the same (as the world node keeps it).
+    let mut last: Option<Arc<[u32]>> = None;
     for j in 1..N as u32 {
         steps.push((t, Step::Input(CoreInput::PeerUp(j))));
     }
@@ -56,7 +58,11 @@ fn run(rng: &mut Rng, lockstep: bool) -> Vec<(f64, Step)> {
         if rng.chance(0.9) {
             tick += 1;
         }
-        let members: Vec<u32> = (0..N as u32).filter(|&j| j == 0 || rng.chance(0.9)).collect();
+        let members: Arc<[u32]> = match last.take() {
+            Some(l) if rng.chance(0.7) => l,
+            _ => (0..N as u32).filter(|&j| j == 0 || rng.chance(0.9)).collect(),
+        };
+        last = Some(members.clone());
         let silent: Vec<u32> = members.iter().copied().filter(|&j| j != 0 && lockstep && rng.chance(0.05)).collect();
         let goal = Target::new(Vec3::new(0.5, 0.0, 0.0), 0.0, Vec3::z(), 1.0);
         let sensed = CoreInput::Sensed {
@@ -121,18 +127,28 @@ fn batches(poses: &[(u32, Pose)]) -> Vec<Arc<PoseBatch>> {
 
 #[test]
 fn poses_taken_as_shared_batches_are_poses_taken_one_by_one() {
-    let mut whole_batches = 0;
+    let (mut whole_batches, mut shared_lists) = (0, 0);
     for seed in 0..120u64 {
         let (lockstep, safety) = (seed % 2 == 0, seed % 3 == 0);
         let m = Arc::new(mission(safety));
         let cfg = AgentConfig::for_mission(&m);
         let (mut one, mut batched) = (AgentCore::new(m.clone(), 0, cfg), AgentCore::new(m.clone(), 0, cfg));
         let mut rng = Rng::new(seed);
+        let mut prev: Option<Arc<[u32]>> = None;
         for (k, (t, step)) in run(&mut rng, lockstep).into_iter().enumerate() {
             let (mut a, mut b): (Vec<CoreOutput>, Vec<CoreOutput>) = (Vec::new(), Vec::new());
             match step {
                 Step::Input(i) => {
-                    one.handle(t, i.clone(), &mut a);
+                    // The one-by-one core gets a fresh copy of every member list; the batched
+                    // one the world's shared list, as sent again (its shortcut: nothing to scan).
+                    let mut fresh = i.clone();
+                    if let (CoreInput::Sensed { members, .. }, CoreInput::Sensed { members: m, .. }) = (&mut fresh, &i)
+                    {
+                        *members = m.to_vec().into();
+                        shared_lists += prev.as_ref().is_some_and(|p| Arc::ptr_eq(p, m)) as usize;
+                        prev = Some(m.clone());
+                    }
+                    one.handle(t, fresh, &mut a);
                     batched.handle(t, i, &mut b);
                 }
                 Step::Poses(poses) => {
@@ -153,4 +169,6 @@ fn poses_taken_as_shared_batches_are_poses_taken_one_by_one() {
     }
     // The whole-batch path (every robot's pose of one tick) was taken, not only the general one.
     assert!(whole_batches > 100, "only {whole_batches} whole batches");
+    // And the world's list sent again, which the batched core does not scan again.
+    assert!(shared_lists > 1000, "only {shared_lists} member lists sent again");
 }

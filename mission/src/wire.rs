@@ -8,6 +8,7 @@
 //! and that every number is finite, and the receiver drops (and counts) what fails.
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
@@ -18,6 +19,21 @@ use crate::spec::limits;
 
 /// The protocol version this build speaks. Bump it on any change of [`Envelope`] or [`Body`].
 pub const WIRE_VERSION: u16 = 6;
+
+/// A shared list of ids as serde sees a `Vec<u32>`: the same bytes on the wire.
+mod shared_ids {
+    use std::sync::Arc;
+
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(ids: &Arc<[u32]>, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(ids.iter())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Arc<[u32]>, D::Error> {
+        Vec::<u32>::deserialize(d).map(Arc::from)
+    }
+}
 
 /// Commands faster than this (m/s) are implausible and dropped: the missions' speed bound,
 /// [`limits::MAX_SPEED`] (which says how it was chosen).
@@ -60,7 +76,10 @@ pub enum Body {
         target: u32,
         goal: WireTarget,
         lockstep: bool,
-        members: Vec<u32>,
+        /// Shared, not copied: one list for the N sensings of a tick (the world's, and each
+        /// agent's as long as it is the same; issue 35). On the wire, a sequence as before.
+        #[serde(with = "shared_ids")]
+        members: Arc<[u32]>,
         held: Option<u64>,
         silent: Vec<u32>,
     },
@@ -334,7 +353,7 @@ fn validate(body: &Body, n: usize) -> Result<(), WireError> {
             if silent.iter().any(|s| !members.contains(s)) {
                 return Err(WireError::Implausible("a silent robot that is no member"));
             }
-            for m in members {
+            for m in members.iter() {
                 check_id(*m, n)?;
             }
             if members.windows(2).any(|w| w[0] >= w[1]) {
@@ -460,7 +479,7 @@ mod tests {
             target: 1,
             goal: WireTarget { centroid: [1.0, 2.0, 0.0], theta: 0.5, axis: [0.0, 0.0, 1.0], scale: 2.0, hold_s: 0.0 },
             lockstep: true,
-            members: vec![0, 1, 3],
+            members: vec![0, 1, 3].into(),
             held: None,
             silent: vec![3],
         };

@@ -19,7 +19,7 @@ fn valid_bodies() -> Vec<Body> {
             target: 0,
             goal: GOAL,
             lockstep: true,
-            members: vec![0, 2, 5],
+            members: vec![0, 2, 5].into(),
             held: Some(3),
             silent: vec![5],
         },
@@ -130,7 +130,7 @@ proptest! {
     /// command's is.
     #[test]
     fn version_5_fields_round_trip_and_a_pose_velocity_is_checked(held in proptest::option::of(any::<u64>()), fast in 1001f64..1e9, bad in prop_oneof![Just(f64::NAN), Just(f64::INFINITY)]) {
-        let b = Body::Sensed { id: 1, epoch: 2, tick: 3, t: 0.03, pos: [0.0; 3], target: 0, goal: GOAL, lockstep: false, members: vec![], held, silent: vec![] };
+        let b = Body::Sensed { id: 1, epoch: 2, tick: 3, t: 0.03, pos: [0.0; 3], target: 0, goal: GOAL, lockstep: false, members: Default::default(), held, silent: vec![] };
         prop_assert_eq!(wire::decode(&wire::encode(TEAM, &b), TEAM, N), Ok(b));
         let p = |vel| wire::encode(TEAM, &Body::Pose { id: 1, epoch: 1, tick: 0, pos: [0.0; 3], vel, ahead: 0 });
         prop_assert!(matches!(wire::decode(&p([fast, 0.0, 0.0]), TEAM, N), Err(WireError::Implausible(_))));

@@ -416,7 +416,7 @@ mod tests {
             target: 0,
             goal: WireTarget::from(&m.targets[0]),
             lockstep: false,
-            members: vec![],
+            members: Default::default(),
             held: None,
             silent: Vec::new(),
         }

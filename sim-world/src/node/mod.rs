@@ -18,6 +18,7 @@
 //! the watchdog, live-set and formation events, checkpoint timing, outages and the summary.
 
 use std::collections::{BTreeSet, VecDeque};
+use std::sync::Arc;
 
 use mission::event::RetargetBy;
 use mission::event::{Event, EventRecord, Source};
@@ -242,6 +243,8 @@ pub struct WorldNode {
     ready_scan: std::sync::Mutex<ReadyScan>,
     /// Tick k's sensed positions: measured once, whoever asks again gets the same.
     sensed: Vec<Vec3>,
+    /// The member list of the last sensing.
+    sensed_members: Option<Arc<[u32]>>,
     /// When tick k's sensing was last sent.
     sent: f64,
     prev_live: Vec<u32>,
@@ -313,6 +316,7 @@ impl WorldNode {
             team_checked: None,
             ready_scan: std::sync::Mutex::default(),
             sensed: Vec::new(),
+            sensed_members: None,
             sent: now,
             prev_live: Vec::new(),
             prev_inside: false,
@@ -660,7 +664,13 @@ impl WorldNode {
     fn sensing(&mut self, now: f64) {
         let n = self.mission.n();
         let k = self.k();
-        let members = self.team();
+        // One list for the N sensings, the last one's while the team is the same (issue 35).
+        let team = self.team();
+        let members = match self.sensed_members.take() {
+            Some(last) if *last == *team => last,
+            _ => Arc::from(team),
+        };
+        self.sensed_members = Some(members.clone());
         let silent: Vec<u32> = members.iter().copied().filter(|&i| self.hung_since(i).is_some()).collect();
         let mut sent = 0;
         self.sent = now;

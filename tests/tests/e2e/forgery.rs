@@ -125,7 +125,7 @@ fn the_forgers_encoders_speak_this_builds_wire() {
         target: 0,
         goal,
         lockstep: false,
-        members,
+        members: members.into(),
         held,
         silent: vec![],
     };

@@ -399,7 +399,7 @@ mod hostile {
                                 hold_s: 0.0,
                             },
                             lockstep: false,
-                            members: vec![],
+                            members: Default::default(),
                             held: None,
                             silent: vec![],
                         },
