@@ -32,4 +32,6 @@ pub mod team;
 pub mod world;
 
 pub use reach::Sample;
-pub use sim::{simulate, simulate_as, simulate_profiled, Breakdown, SimOptions, SimulateError, Simulation};
+pub use sim::{
+    simulate, simulate_as, simulate_profiled, simulate_watched, Breakdown, SimOptions, SimulateError, Simulation,
+};

@@ -227,7 +227,19 @@ pub fn simulate_as(
     opts: &SimOptions,
     wall_clock: &dyn Fn() -> f64,
 ) -> Result<Summary, SimulateError> {
-    run(mission, out, opts, wall_clock, None).map(|(summary, _)| summary)
+    simulate_watched(mission, out, opts, wall_clock, &mut |_| {})
+}
+
+/// [`simulate_as`], telling `on_sample` the tick of every sample as it is recorded (a long
+/// run's progress: `mission simulate`'s bar).
+pub fn simulate_watched(
+    mission: &Mission,
+    out: Option<&Path>,
+    opts: &SimOptions,
+    wall_clock: &dyn Fn() -> f64,
+    on_sample: &mut dyn FnMut(u64),
+) -> Result<Summary, SimulateError> {
+    run(mission, out, opts, wall_clock, None, on_sample).map(|(summary, _)| summary)
 }
 
 /// Where a simulation's wall time went (`mission bench --simulate`, issue 35): inside the
@@ -256,7 +268,7 @@ pub fn simulate_profiled(
     opts: &SimOptions,
     clock: fn() -> f64,
 ) -> Result<(Summary, Breakdown), SimulateError> {
-    run(mission, out, opts, &clock, Some(clock)).map(|(summary, b)| (summary, b.unwrap_or_default()))
+    run(mission, out, opts, &clock, Some(clock), &mut |_| {}).map(|(summary, b)| (summary, b.unwrap_or_default()))
 }
 
 fn run(
@@ -265,6 +277,7 @@ fn run(
     opts: &SimOptions,
     wall_clock: &dyn Fn() -> f64,
     profile: Option<fn() -> f64>,
+    on_sample: &mut dyn FnMut(u64),
 ) -> Result<(Summary, Option<Breakdown>), SimulateError> {
     let started = wall_clock();
     let mut sim = if opts.free_running { Simulation::team(mission, false)? } else { Simulation::new(mission)? };
@@ -301,6 +314,7 @@ fn run(
             let mut last = None;
             for k in 0..=steps {
                 let sample = sim.observe();
+                on_sample(k);
                 if let Some(r) = records.as_mut() {
                     let object =
                         sim.object().map(|o| ObjectSample { x: o.positions().to_vec(), deformation: o.deformation() });
@@ -353,6 +367,7 @@ fn run(
                 while let Some(o) = team.poll_output() {
                     match o {
                         Output::Record(r) => {
+                            on_sample(r.sample.k);
                             if let Some(w) = records.as_mut() {
                                 let (t0, thin) = (mark(), thin(r.sample.k));
                                 w.write(r, thin).map_err(io)?;

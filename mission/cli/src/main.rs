@@ -230,7 +230,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let cores = std::thread::available_parallelism().map_or(1, usize::from);
             let threads = threads.map_or(cores, usize::from);
             let opts = sim_world::SimOptions { free_running, threads, every };
-            let s = match sim_world::simulate_as(&m, Some(&out), &opts, &wall) {
+            // A bar of the simulated ticks on a terminal (a 3 000-robot run is a minute long).
+            let progress = progress::Progress::new(m.steps() as usize + 1, progress::Plain::Nothing);
+            progress.start(&format!("{} robots, {} s simulated", m.n(), m.world.duration_s));
+            let simulated = sim_world::simulate_watched(&m, Some(&out), &opts, &wall, &mut |k| progress.set(k + 1));
+            progress.clear();
+            let s = match simulated {
                 Err(sim_world::SimulateError::Mission(e)) => {
                     return Err(BadInput(format!("{}: {e}", file.display())).into())
                 }

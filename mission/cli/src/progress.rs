@@ -1,4 +1,5 @@
-//! Progress of the long commands, `mission experiment` and `mission bench`: a bar on a
+//! Progress of the long commands, `mission experiment`, `mission bench` and `mission simulate`
+//! (its ticks; nothing printed off a terminal): a bar on a
 //! terminal, and where there is none (a pipe, a log file, CI) the plain lines these commands
 //! always printed, so that what scripts and logs read does not change.
 
@@ -53,6 +54,20 @@ impl Progress {
     pub fn done(&self) {
         if let Some(b) = &self.bar {
             b.inc(1);
+        }
+    }
+
+    /// Robot time: the bar at `pos` of its steps (`mission simulate`'s ticks).
+    pub fn set(&self, pos: u64) {
+        if let Some(b) = &self.bar {
+            b.set_position(pos);
+        }
+    }
+
+    /// The bar taken off the terminal (what follows is the command's own output).
+    pub fn clear(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
         }
     }
 
