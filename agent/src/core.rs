@@ -171,6 +171,8 @@ pub struct AgentCore {
     /// The world's list `members` was last set from ([`CoreInput::Sensed`]'s; `None` once set
     /// otherwise).
     members_src: Option<Arc<[u32]>>,
+    /// The members are the whole team, in id order (known when they change, not asked a tick).
+    everyone: bool,
     /// Lockstep: the members the world says will send no pose this tick (hung).
     silent: Vec<u32>,
     hold: Hold,
@@ -244,6 +246,7 @@ impl AgentCore {
             missing: 0,
             newest: None,
             members_src: None,
+            everyone: false,
             silent: Vec::new(),
             hold: Hold::NoSensing,
             affine_dropped: false,
@@ -617,6 +620,7 @@ impl AgentCore {
         }
         self.members = members;
         self.me_at = self.members.iter().position(|&j| j == self.id);
+        self.everyone = self.peers.is_everyone(&self.members);
         // C_b⁺ and c_s of the sub-team are recomputed here, on a membership change only.
         let ids: Vec<usize> = self.members.iter().map(|&j| j as usize).collect();
         self.formation = if ids.len() >= 2 { self.full_team.formation(&self.mission, &ids) } else { None };
@@ -678,14 +682,14 @@ impl AgentCore {
         // the batch's positions where they are (a lockstep team's every tick, no copy).
         let same = |a: Vec3, b: Vec3| a.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits());
         let shared = (p.mode() == Predict::None)
-            .then(|| self.peers.whole_batch(&self.members))
+            .then(|| self.peers.whole_batch(self.everyone))
             .flatten()
             .filter(|b| same(b.positions()[me], me_then));
         if shared.is_some() {
             // Read where they are, below.
         } else if p.mode() == Predict::None {
             // Without prediction a peer's position is as it arrived (none yet: ours).
-            self.peers.positions(&self.members, own.pos, &mut q);
+            self.peers.positions(&self.members, self.everyone, own.pos, &mut q);
             q[me] = me_then;
         } else {
             q.extend(self.members.iter().map(|&j| {

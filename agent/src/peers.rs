@@ -221,17 +221,24 @@ impl Peers {
         }
     }
 
-    /// The batch every one of `ids` (the whole team, in id order) has its latest pose from, but
-    /// for us: [`PoseBatch::positions`] are then their positions, ours that batch's.
-    pub fn whole_batch(&self, ids: &[u32]) -> Option<Arc<PoseBatch>> {
+    /// Whether `ids` is the whole team in id order (what [`Peers::whole_batch`] and
+    /// [`Peers::positions`] are told: the caller knows it from when its list last changed).
+    pub fn is_everyone(&self, ids: &[u32]) -> bool {
+        ids.len() == self.n && ids.iter().enumerate().all(|(k, &j)| k == j as usize)
+    }
+
+    /// The batch every robot (`everyone`: the members are the whole team, in id order) has its
+    /// latest pose from, but for us: [`PoseBatch::positions`] are then their positions, ours
+    /// that batch's.
+    pub fn whole_batch(&self, everyone: bool) -> Option<Arc<PoseBatch>> {
         let l = self.whole?;
-        let everyone = ids.len() == self.n && ids.iter().enumerate().all(|(k, &j)| k == j as usize);
         everyone.then(|| self.layers[l.0 as usize - 1].as_ref().expect("a peer points at a held layer").batch.clone())
     }
 
-    /// Appends the latest position of each of `ids` to `q` (`none` for a peer without one).
-    pub fn positions(&self, ids: &[u32], none: Vec3, q: &mut Vec<Vec3>) {
-        let everyone = ids.len() == self.n && ids.iter().enumerate().all(|(k, &j)| k == j as usize);
+    /// Appends the latest position of each of `ids` to `q` (`none` for a peer without one;
+    /// `everyone`: `ids` is the whole team in id order, [`Peers::is_everyone`]).
+    pub fn positions(&self, ids: &[u32], everyone: bool, none: Vec3, q: &mut Vec<Vec3>) {
+        debug_assert_eq!(everyone, self.is_everyone(ids));
         if let Some(l) = self.whole.filter(|_| everyone) {
             // The whole team from one batch: its positions as they are (ours, not in it: `none`).
             let batch = &self.layers[l.0 as usize - 1].as_ref().expect("a peer points at a held layer").batch;
@@ -329,9 +336,15 @@ impl Peers {
     /// Lets go of the batches no peer points at (one pass over the peers, every few batches).
     fn collect(&mut self) {
         let mut used = vec![false; self.layers.len()];
-        for &s in &self.src {
-            if s != 0 {
-                used[s as usize - 1] = true;
+        match self.whole {
+            // Every peer points at that one (what changes a peer's source forgets `whole`).
+            Some(l) => used[l.0 as usize - 1] = true,
+            None => {
+                for &s in &self.src {
+                    if s != 0 {
+                        used[s as usize - 1] = true;
+                    }
+                }
             }
         }
         for (k, (slot, used)) in self.layers.iter_mut().zip(used).enumerate() {
