@@ -26,7 +26,7 @@ use mission::wire::{self, Body, Counters};
 use mission::Mission;
 
 use crate::core::{AgentConfig, AgentCore, CoreInput, CoreOutput};
-use crate::peers::{FullTeam, PoseBatch};
+use crate::peers::{FullTeam, Pose, PoseBatch};
 
 /// Events kept while the world is down (a few per second at most: membership and holds). Less
 /// than the burst the world accepts from one agent (500), so that a backlog is not cut by the
@@ -201,7 +201,7 @@ impl AgentNode {
                 let me = self.id;
                 for (id, p) in batch.iter().filter(|&(id, _)| id != me) {
                     self.counters.received += 1;
-                    self.pose(now, id, p.epoch, p.tick, p.pos, p.vel, p.ahead);
+                    self.pose(now, id, p);
                 }
             }
         }
@@ -313,7 +313,8 @@ impl AgentNode {
                 }
             }
             (Topic::Pose(_), &Body::Pose { id, epoch, tick, pos, vel, ahead }) if id != self.id => {
-                self.pose(now, id, epoch, tick, wire::from_wire(pos), wire::from_wire(vel), ahead)
+                let (pos, vel) = (wire::from_wire(pos), wire::from_wire(vel));
+                self.pose(now, id, Pose { epoch, tick, pos, vel, ahead })
             }
             // Our own id on the pose key: nobody else may speak for us (we never hear our own).
             (Topic::Pose(_), Body::Pose { .. }) => self.drop_msg("own-id"),
@@ -322,8 +323,7 @@ impl AgentNode {
     }
 
     /// A peer's pose, through the team link's emulated delay and loss (applied on reception).
-    #[allow(clippy::too_many_arguments)]
-    fn pose(&mut self, now: f64, id: u32, epoch: u64, tick: u64, pos: Vec3, vel: Vec3, ahead: u32) {
+    fn pose(&mut self, now: f64, id: u32, Pose { epoch, tick, pos, vel, ahead }: Pose) {
         match self.link.draw_s(&mut self.net_rng) {
             None => self.drop_msg("emulated-loss"),
             Some(d) if d > 0.0 => {

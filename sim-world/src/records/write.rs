@@ -413,6 +413,17 @@ enum Job {
     Event(EventRecord),
 }
 
+impl Job {
+    /// The job done on `records`, wherever they are written.
+    fn apply(self, records: &mut Records) -> io::Result<()> {
+        match self {
+            Job::Row(r, true) => records.write_metrics(&r),
+            Job::Row(r, false) => records.write(&r),
+            Job::Event(e) => records.event(&e),
+        }
+    }
+}
+
 /// Jobs a chunk for the records' thread: a wake-up a sample cost as much as its formatting
 /// at 100 robots.
 const CHUNK: usize = 16;
@@ -429,11 +440,7 @@ impl Writer {
         let thread = std::thread::Builder::new().name("records".into()).spawn(move || {
             let mut records = records;
             for job in rx.into_iter().flatten() {
-                match job {
-                    Job::Row(r, true) => records.write_metrics(&r)?,
-                    Job::Row(r, false) => records.write(&r)?,
-                    Job::Event(e) => records.event(&e)?,
-                }
+                job.apply(&mut records)?;
             }
             Ok(records)
         })?;
@@ -452,11 +459,7 @@ impl Writer {
 
     fn send(&mut self, job: Job) -> io::Result<()> {
         if let Some(r) = self.inline.as_mut() {
-            return match job {
-                Job::Row(rec, true) => r.write_metrics(&rec),
-                Job::Row(rec, false) => r.write(&rec),
-                Job::Event(e) => r.event(&e),
-            };
+            return job.apply(r);
         }
         self.pending.push(job);
         if self.pending.len() < CHUNK {
