@@ -218,7 +218,6 @@ impl AgentCore {
                 separation: mission.separation().expect("a filter has bodies"),
                 gain_bound: 1.0 + mission.world.gain_spread,
                 dt: mission.dt(),
-                give_way: mission.world.unicycle.is_none(),
             })
         });
         // The filter grows its separation by the loop delay: measure it.

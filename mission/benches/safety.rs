@@ -47,7 +47,7 @@ fn neighbours(n: usize, sep: f64) -> Vec<Neighbour> {
 fn bench(c: &mut Criterion) {
     let s = Safety::with_radius(0.2);
     let sep = s.separation(None);
-    let cfg = FilterConfig { dim: Dim::D2, safety: s, separation: sep, gain_bound: 1.0, dt: 0.01, give_way: true };
+    let cfg = FilterConfig { dim: Dim::D2, safety: s, separation: sep, gain_bound: 1.0, dt: 0.01 };
     let mut g = c.benchmark_group("safety-filter");
     for n in SIZES {
         let ns = neighbours(n, sep);

@@ -159,7 +159,10 @@ fn mission(
         .shape(&ring(kind, n))
         .start(&s.q)
         .target(TargetKeys::new(Vec3::zeros(), 0.0, 1.0))
-        .gains(Gains { alpha_h: 1.0, alpha_g: 10.0, ..Gains::default() })
+        // The scale held as firmly as the shape (α_s = α_G): with α_s = 1 the held-back robots
+        // shrink the team's fitted scale (e_s near −0.9), the ring at that scale cannot hold the
+        // separation, and the team swirls instead of arriving (EXPERIMENTS.md §9).
+        .gains(Gains { alpha_h: 1.0, alpha_g: 10.0, alpha_s: 10.0, ..Gains::default() })
         .rate_hz(rate_hz)
         .tolerance(Tolerance { shape: 0.02, centroid: 0.02, ..Tolerance::default() })
         .world(world)
@@ -224,6 +227,8 @@ pub struct Cell {
     pub reached: f64,
     /// Median, over the runs that reached it with the filter on and off, of time on / time off.
     pub median_time_ratio: Option<f64>,
+    /// Every such run's time on / time off (filter on only).
+    pub time_ratios: Vec<f64>,
     /// Every run's smallest gap (the histogram's data).
     pub gaps: Vec<f64>,
 }
@@ -237,7 +242,11 @@ fn median(mut x: Vec<f64>) -> Option<f64> {
 }
 
 fn cell(kind: Kind, n: usize, condition: Condition, filter: bool, runs: &[Run], off: &[Run]) -> Cell {
-    let ratios = runs.iter().zip(off).filter_map(|(a, b)| Some(a.reached_s? / b.reached_s?.max(1e-9))).collect();
+    let ratios: Vec<f64> = if filter {
+        runs.iter().zip(off).filter_map(|(a, b)| Some(a.reached_s? / b.reached_s?.max(1e-9))).collect()
+    } else {
+        Vec::new()
+    };
     Cell {
         kind,
         n,
@@ -248,7 +257,8 @@ fn cell(kind: Kind, n: usize, condition: Condition, filter: bool, runs: &[Run], 
         contacts: runs.iter().map(|r| r.contacts).sum(),
         min_gap_m: runs.iter().map(|r| r.min_gap_m).fold(f64::INFINITY, f64::min),
         reached: runs.iter().filter(|r| r.reached_s.is_some()).count() as f64 / runs.len().max(1) as f64,
-        median_time_ratio: if filter { median(ratios) } else { None },
+        median_time_ratio: median(ratios.clone()),
+        time_ratios: ratios,
         gaps: runs.iter().map(|r| r.min_gap_m).collect(),
     }
 }
@@ -260,7 +270,8 @@ pub struct Results {
 
 impl Results {
     pub fn summary(&self) -> Vec<String> {
-        self.cells
+        let mut lines: Vec<String> = self
+            .cells
             .iter()
             .map(|c| {
                 format!(
@@ -277,7 +288,25 @@ impl Results {
                     c.median_time_ratio.map(|r| format!(", median time ×{r:.2} of off")).unwrap_or_default()
                 )
             })
-            .collect()
+            .collect();
+        // The measure: every ideal start of every kind and size together.
+        let ideal =
+            |filter: bool| self.cells.iter().filter(move |c| c.condition == Condition::Ideal && c.filter == filter);
+        let runs: usize = ideal(true).map(|c| c.runs).sum();
+        let reached: f64 = ideal(true).map(|c| c.reached * c.runs as f64).sum();
+        let ratio = median(ideal(true).flat_map(|c| c.time_ratios.iter().copied()).collect());
+        lines.push(format!(
+            "all ideal starts: filter off {} of {} with contact (min gap {:.4} m); on {} contacts (min gap {:.4} m), reached {:.0} of {runs} ({:.1} %), median time ×{} of off",
+            ideal(false).map(|c| c.runs_with_contact).sum::<usize>(),
+            ideal(false).map(|c| c.runs).sum::<usize>(),
+            ideal(false).map(|c| c.min_gap_m).fold(f64::INFINITY, f64::min),
+            ideal(true).map(|c| c.contacts).sum::<u64>(),
+            ideal(true).map(|c| c.min_gap_m).fold(f64::INFINITY, f64::min),
+            reached.round(),
+            100.0 * reached / runs.max(1) as f64,
+            ratio.map_or("–".to_string(), |r| format!("{r:.2}")),
+        ));
+        lines
     }
 }
 

@@ -39,9 +39,11 @@
 //!
 //! **Deadlock.** A filter like this one can stop robots facing each other short of their goals
 //! (Grover, Liu, Sycara). When the filter has held a robot to little of its nominal progress for
-//! a while, far from its goal, the robot follows the right-hand rule for a while: its nominal
-//! command is turned clockwise (about z), the same way for every robot, so a pair facing each
-//! other slides past on the same side.
+//! a second, far from its goal, the robot follows the right-hand rule until its way is clear:
+//! its nominal command is turned clockwise (about z), the same way for every robot, so a pair
+//! facing each other slides past on the same side. Every robot also gives way to a near mate
+//! whose law command pushes into it ([`Filter::give_way`]): turning alone only slides a robot
+//! along a wall of robots that have arrived; the wall has to open.
 //!
 //! The QP ([`project`]) has 2 or 3 variables and one half-plane per neighbour that can bind. It is
 //! solved exactly by enumerating active sets of at most d constraints (the optimum is the
@@ -95,9 +97,13 @@ impl Safety {
     /// 2 cm: a few sigmas of a lab's motion-capture or odometry noise, and the unicycle's Euler
     /// step at 200 Hz (a few mm), without making packed teams much harder.
     pub const DEFAULT_MARGIN_M: f64 = 0.02;
-    /// κ = ½: a pair may close half its remaining gap while one command acts, so it slows
-    /// geometrically into the boundary rather than braking at the last tick.
-    pub const DEFAULT_GAIN: f64 = 0.5;
+    /// κ = 1: a pair may close all of its remaining gap while one command acts. The barrier is
+    /// still kept at every physics step of the hold (the bound of the module's doc is linear
+    /// and monotone in t), and the margin covers what is not exact (noise, a unicycle's Euler
+    /// step). κ = ½, which slows a pair geometrically into the boundary, was measured on the
+    /// packed starts (EXPERIMENTS.md §9) to cost TurtleBot teams 1.6× their unfiltered time,
+    /// against 1.3× at κ = 1.
+    pub const DEFAULT_GAIN: f64 = 1.0;
 
     /// Bodies of `radius_m` with every other setting at its default (what a `[safety]` table
     /// with only `radius_m` gives): the filter on, the default margin and gain, every peer in
@@ -274,19 +280,20 @@ pub struct FilterConfig {
     pub gain_bound: f64,
     /// The control period (s).
     pub dt: f64,
-    /// Whether this team gives way to its mates (with the right-hand rule). Holonomic teams
-    /// do; unicycles do not: a sidestep of the look-ahead point is a sharp turn of the body,
-    /// and measured on the packed starts (EXPERIMENTS.md §9) giving way cost six-TurtleBot
-    /// teams 8 % of their arrivals for a gain only at N = 12.
-    pub give_way: bool,
 }
 
-/// The deadlock detector's timing: held back for `DETECT_S`, far from the goal (nominal speed
-/// above `FAR_MPS`), the robot turns right for `RESOLVE_S`, its nominal turned by `TURN_RAD`.
-const DETECT_S: f64 = 0.5;
-const RESOLVE_S: f64 = 1.5;
+/// The deadlock detector's timing. Held back for `DETECT_S`, far from the goal (nominal speed
+/// above `FAR_MPS`), the robot follows the right-hand rule, its nominal turned clockwise by
+/// `TURN_RAD`, until its way is clear (its plain command, sidestep included, meets every
+/// half-plane), for at most `RESOLVE_MAX_S`. Measured on the packed starts (EXPERIMENTS.md §9),
+/// a fixed quarter turn for 1.5 s after half a second carried robots far off their course and
+/// set packed teams swirling (TurtleBots at N = 20 arrived in 7 % of the starts); a turn of
+/// 0.8 rad that ends as soon as the way is clear, after a second of being held, lets them pass.
+/// Larger turns, or turns grown until a way opens, swirled more.
+const DETECT_S: f64 = 1.0;
+const RESOLVE_MAX_S: f64 = 4.0;
 const FAR_MPS: f64 = 0.2;
-const TURN_RAD: f64 = std::f64::consts::FRAC_PI_2;
+const TURN_RAD: f64 = 0.8;
 /// "Little progress": the filtered command moves the robot along its nominal less than this
 /// share of the nominal's own progress.
 const STUCK_SHARE: f64 = 0.2;
@@ -300,13 +307,20 @@ pub struct Filter {
     stuck: u32,
     resolving: u32,
     detect: u32,
-    resolve: u32,
+    resolve_max: u32,
 }
 
 impl Filter {
     pub fn new(cfg: FilterConfig) -> Filter {
         let ticks = |s: f64| ((s / cfg.dt).ceil() as u32).max(1);
-        Filter { cfg, cs: Vec::new(), stuck: 0, resolving: 0, detect: ticks(DETECT_S), resolve: ticks(RESOLVE_S) }
+        Filter {
+            cfg,
+            cs: Vec::new(),
+            stuck: 0,
+            resolving: 0,
+            detect: ticks(DETECT_S),
+            resolve_max: ticks(RESOLVE_MAX_S),
+        }
     }
 
     pub fn config(&self) -> &FilterConfig {
@@ -316,7 +330,7 @@ impl Filter {
     /// Whether this filter gives way to team mates (with the right-hand rule: `deadlock`'s
     /// default), so that it wants their law commands (`Neighbour::wants`).
     pub fn gives_way(&self) -> bool {
-        self.cfg.give_way && self.cfg.safety.deadlock == Deadlock::RightHand
+        self.cfg.safety.deadlock == Deadlock::RightHand
     }
 
     /// How far (between controlled points, in the scaled metric) a mate may be for us to give
@@ -371,16 +385,11 @@ impl Filter {
         let mut cs = std::mem::take(&mut self.cs);
         cs.clear();
         let mut min_barrier = f64::INFINITY;
-        let mut wanted = if self.resolving > 0 {
-            self.resolving -= 1;
-            turn_right(nominal)
-        } else {
-            nominal
-        };
+        let mut side = Vec3::zeros();
         let give_way = self.gives_way();
         for n in neighbours {
             if give_way {
-                wanted += self.give_way(me, &n);
+                side += self.give_way(me, &n);
             }
             let Some((mut c, g)) = self.half_plane(me, &n, hold_s) else { continue };
             min_barrier = min_barrier.min(g);
@@ -389,8 +398,16 @@ impl Filter {
         }
         // With every b ≥ 0 the optimum is within ‖û‖ of û (u = 0 is feasible), so a
         // half-plane with b ≥ 2‖û‖‖a‖ cannot bind: left out, the QP stays a few constraints.
-        let reach = 2.0 * wanted.norm();
+        // (Turned right or not, the wanted command is no longer than ‖nominal‖ + ‖side‖.)
+        let reach = 2.0 * (nominal.norm() + side.norm());
         cs.retain(|c| c.b < reach * c.a.norm());
+        let plain = nominal + side;
+        if self.resolving > 0 {
+            // The right-hand rule ends as soon as the plain command is free to go.
+            let clear = cs.iter().all(|c| c.a.dot(&plain) <= c.b);
+            self.resolving = if clear { 0 } else { self.resolving - 1 };
+        }
+        let wanted = if self.resolving > 0 { turn_right(nominal) + side } else { plain };
         // Always feasible (u = 0); `None` only from rounding at a degenerate vertex.
         let u = project(self.cfg.dim, wanted, &cs).unwrap_or_else(Vec3::zeros);
         self.cs = cs;
@@ -402,7 +419,7 @@ impl Filter {
             self.stuck = if stuck { self.stuck + 1 } else { 0 };
             if self.stuck >= self.detect {
                 self.stuck = 0;
-                self.resolving = self.resolve;
+                self.resolving = self.resolve_max;
             }
         }
         Filtered { u, active, resolving, inside: min_barrier < 0.0, min_barrier }

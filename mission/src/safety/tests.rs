@@ -100,7 +100,7 @@ fn safety() -> Safety {
 }
 
 fn config(safety: Safety, dim: Dim) -> FilterConfig {
-    FilterConfig { dim, safety, separation: safety.separation(None), gain_bound: 1.0, dt: 0.01, give_way: true }
+    FilterConfig { dim, safety, separation: safety.separation(None), gain_bound: 1.0, dt: 0.01 }
 }
 
 /// Two robots driven straight at each other's places (a swap), each filtering with the other
