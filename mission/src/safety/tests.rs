@@ -152,6 +152,38 @@ fn a_head_on_deadlock_is_left_by_the_right_hand_rule() {
     assert!((p[0] - v(2.0, 0.0, 0.0)).norm() < 1e-3 && (p[1] - v(-2.0, 0.0, 0.0)).norm() < 1e-3, "{p:?}");
 }
 
+/// A robot driven at a stopped one dead ahead, held in place (its position is not stepped).
+/// The filter's right-hand rule starts after a second held, steers while the way stays shut,
+/// for at most 4 s, and ends at the first tick the plain command is free to go.
+#[test]
+fn the_right_hand_rule_steers_until_the_way_is_clear_and_no_longer() {
+    let s = Safety { deadlock: Deadlock::RightHand, ..safety() };
+    let (me, nominal) = (Vec3::zeros(), v(1.0, 0.0, 0.0));
+    let wall = Neighbour {
+        pos: v(s.separation(None) + 1e-3, 0.0, 0.0),
+        grow: 0.0,
+        cooperative: false,
+        speed: 0.0,
+        wants: Vec3::zeros(),
+    };
+    let mut f = Filter::new(config(s, Dim::D2));
+    let runs: Vec<Filtered> = (0..600).map(|_| f.command(me, nominal, 0.01, [wall])).collect();
+    let first = runs.iter().position(|r| r.resolving).expect("the rule never started");
+    assert_eq!(first, 100, "held for 1 s at 100 Hz before the rule starts");
+    let steering = runs[first..].iter().take_while(|r| r.resolving).count();
+    assert_eq!(steering, 399, "the way stays shut: the rule steers for its 4 s and stops");
+    for r in &runs[first..first + steering] {
+        // Turned clockwise: sideways to the right, never into the stopped robot.
+        assert!(r.u.y < -0.5 && r.u.x < 2e-3 / 0.01, "{r:?}");
+    }
+    // Started again, then the stopped robot is gone: the very next tick goes straight on.
+    let mut f = Filter::new(config(s, Dim::D2));
+    let started = (0..200).map(|_| f.command(me, nominal, 0.01, [wall])).filter(|r| r.resolving).count();
+    assert!(started > 0);
+    let r = f.command(me, nominal, 0.01, []);
+    assert!(!r.resolving && !r.active && r.u == nominal, "{r:?}");
+}
+
 #[test]
 fn an_obstacle_takes_the_whole_constraint_and_the_ellipsoid_keeps_its_height() {
     // A robot diving straight down onto a stopped one: with z_scale = 2 it stays twice as far
