@@ -22,7 +22,7 @@ use crate::node::Output;
 use crate::object::{ElasticObject, ObjectDeformation};
 use crate::reach::{Progress, Reach, Sample};
 use crate::records::write::{Format, ObjectSample, Record, Records, Writer};
-use crate::summary::{FinalErrors, Mode, Summary};
+use crate::summary::{FinalErrors, Mode, SafetyFilter, Summary};
 use crate::team::{Team, TeamError};
 use crate::world::World;
 
@@ -359,6 +359,7 @@ fn run(
                 security: None,
                 min_gap_m: sim.world().contacts().map(|c| c.min_gap()),
                 contacts: sim.world().contacts().map(|c| c.count()),
+                safety: SafetyFilter::of(mission),
             }
         }
         Engine::Team { team, .. } => {

@@ -6,8 +6,7 @@ use std::collections::BTreeMap;
 use mission::event::{Event, EventRecord, Source};
 use mission::law::Metrics;
 use mission::wire::Counters;
-use mission::FaultSpec;
-use mission::{FaultAction, FaultKind};
+use mission::{FaultAction, FaultKind, FaultSpec, Mission};
 use serde::{Deserialize, Serialize};
 
 use crate::reach::{Sample, TargetOutcome};
@@ -134,6 +133,33 @@ pub struct Summary {
     /// Robots with bodies: how many contacts began.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub contacts: Option<u64>,
+    /// Whether the agents' safety filter ran: absent for point robots with no `[safety]`, as
+    /// in the paper; `off` where the mission says `enabled = false`, so that a run with robots
+    /// unprotected on purpose says so in its own records.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safety: Option<SafetyFilter>,
+}
+
+/// The safety filter of a run (`summary.json`'s `safety`).
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum SafetyFilter {
+    /// Every agent filtered its commands (`[safety]` with a `radius_m`).
+    On,
+    /// `[safety] enabled = false`: bodies, if the mission gives them a size, measured and not
+    /// protected; without one, point robots and nothing measured.
+    Off,
+}
+
+impl SafetyFilter {
+    /// What `mission`'s `[safety]` table makes of the run; `None` without one.
+    pub fn of(mission: &Mission) -> Option<SafetyFilter> {
+        match (mission.filter(), mission.safety.is_some() || mission.safety_off) {
+            (Some(_), _) => Some(SafetyFilter::On),
+            (None, true) => Some(SafetyFilter::Off),
+            (None, false) => None,
+        }
+    }
 }
 
 impl Summary {
@@ -142,11 +168,19 @@ impl Summary {
         self.converged && self.contacts.unwrap_or(0) == 0
     }
 
-    /// The bodies' part of a run's closing line (`min gap 0.0312 m, 0 contacts`), if they
-    /// have bodies.
-    pub fn contact_line(&self) -> Option<String> {
-        let (gap, n) = (self.min_gap_m?, self.contacts?);
-        Some(format!("min gap {gap:.4} m, {n} contact{}", if n == 1 { "" } else { "s" }))
+    /// The bodies' part of a run's closing line (`min gap 0.0312 m, 0 contacts`, a contact
+    /// saying the run failed, and whether the filter was off), if the mission has `[safety]`.
+    pub fn bodies_line(&self) -> Option<String> {
+        let off = self.safety == Some(SafetyFilter::Off);
+        let Some((gap, n)) = self.min_gap_m.zip(self.contacts) else {
+            return off.then(|| "none (point robots), safety filter OFF (enabled = false)".to_string());
+        };
+        Some(format!(
+            "min gap {gap:.4} m, {n} contact{}{}{}",
+            if n == 1 { "" } else { "s" },
+            if off { ", safety filter OFF (enabled = false)" } else { "" },
+            if n > 0 { ": CONTACT (the run failed)" } else { "" }
+        ))
     }
 }
 

@@ -6,7 +6,7 @@ use mission::event::Event;
 use mission::safety::{Deadlock, Safety};
 use mission::{FaultSpec, Mission};
 use sim_world::node::Output;
-use sim_world::summary::Summary;
+use sim_world::summary::{SafetyFilter, Summary};
 use sim_world::team::Team;
 
 fn shipped(file: &str) -> Mission {
@@ -51,6 +51,7 @@ fn lined_up_robots_touch_without_the_filter_and_never_with_it() {
     let on = simulate(&m);
     assert!(on.success(), "{on:?}");
     assert_eq!(on.contacts, Some(0));
+    assert_eq!(on.safety, Some(SafetyFilter::On));
     let margin = m.safety.unwrap().margin_m;
     assert!(on.min_gap_m.unwrap() >= margin - 1e-6, "{on:?}");
     // The certificate alone (no giving way, which steps robots aside before they press against
@@ -63,6 +64,10 @@ fn lined_up_robots_touch_without_the_filter_and_never_with_it() {
     let off = with_safety(&m, |s| s.enabled = false);
     let (s, events) = team(&off, true);
     assert!(s.converged && !s.success(), "reached, but through contact: {s:?}");
+    // The records say the robots were unprotected on purpose, and the closing line too.
+    assert_eq!(s.safety, Some(SafetyFilter::Off));
+    let line = s.bodies_line().unwrap();
+    assert!(line.contains("safety filter OFF") && line.ends_with("CONTACT (the run failed)"), "{line}");
     let n = s.contacts.unwrap();
     assert!(n > 0 && s.min_gap_m.unwrap() < 0.0);
     // Every contact that began is an event, and so is every parting.
@@ -141,4 +146,24 @@ fn a_head_on_deadlock_is_left_by_the_right_hand_rule() {
     let resolved = with_safety(&stuck, |s| s.deadlock = Deadlock::RightHand);
     let s = simulate(&resolved);
     assert!(s.success(), "{s:?}");
+}
+
+#[test]
+fn a_summary_says_whether_the_filter_ran() {
+    // Point robots, as in the paper: nothing said, nothing measured.
+    let paper = shipped("hexagon.toml");
+    let s = simulate(&paper);
+    assert_eq!((s.safety, s.min_gap_m, s.bodies_line()), (None, None, None), "{s:?}");
+    // `[safety] enabled = false` without a size: off, said so, nothing measured.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../missions/hexagon.toml");
+    let text = format!("{}\n[safety]\nenabled = false\n", std::fs::read_to_string(&path).unwrap());
+    let off = Mission::parse("hexagon-off.toml", &text).unwrap();
+    assert!(off.safety_off && off.safety.is_none());
+    let s = simulate(&off);
+    assert_eq!(s.safety, Some(SafetyFilter::Off));
+    assert_eq!(s.min_gap_m, None);
+    assert_eq!(s.bodies_line().as_deref(), Some("none (point robots), safety filter OFF (enabled = false)"));
+    // The field survives summary.json: what the world writes, `mission run` reads.
+    let back: Summary = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
+    assert_eq!(back.safety, Some(SafetyFilter::Off));
 }

@@ -256,8 +256,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 s.steps,
                 s.wall_time_s
             );
-            if let Some(c) = s.contact_line() {
-                println!("bodies: {c}{}", if s.contacts.unwrap_or(0) > 0 { ": CONTACT (the run failed)" } else { "" });
+            if let Some(c) = s.bodies_line() {
+                println!("bodies: {c}");
             }
             for f in &s.faults {
                 println!("{}", f.line());

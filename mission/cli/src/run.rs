@@ -730,8 +730,8 @@ fn print_summary(s: &Summary, out: &Path) {
         fe.e_s,
         s.final_live.len()
     );
-    if let Some(c) = s.contact_line() {
-        println!("  bodies: {c}{}", if s.contacts.unwrap_or(0) > 0 { ": CONTACT (the run failed)" } else { "" });
+    if let Some(c) = s.bodies_line() {
+        println!("  bodies: {c}");
     }
     let m = &s.messages.counters;
     println!(

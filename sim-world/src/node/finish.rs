@@ -6,7 +6,7 @@ use mission::keys::Topic;
 
 use super::{Output, Phase, WorldNode};
 use crate::faults::Supervisor;
-use crate::summary::{FinalErrors, Latency, Mode, Status, Summary};
+use crate::summary::{FinalErrors, Latency, Mode, SafetyFilter, Status, Summary};
 
 impl WorldNode {
     /// Ends the run at `now`: its summary out, and nothing sent after it but what observers read.
@@ -47,6 +47,7 @@ impl WorldNode {
             security: self.cfg.security,
             min_gap_m: self.world.contacts().map(|c| c.min_gap()),
             contacts: self.world.contacts().map(|c| c.count()),
+            safety: SafetyFilter::of(&self.mission),
         };
         self.transmits.retain(|t| matches!(t.topic, Topic::Frame | Topic::Log | Topic::TargetNow));
         self.delayed_sense.clear();

@@ -219,6 +219,7 @@ fn the_simulated_fleet_reaches_the_hexagon_and_the_ros_graph_shows_the_agents() 
     assert_eq!(summary["converged"], true, "{summary:#}");
     // The world measured the bodies at its physics rate: never in contact.
     assert_eq!(summary["contacts"], 0, "{summary:#}");
+    assert_eq!(summary["safety"], "on", "{summary:#}");
     assert!(summary["min_gap_m"].as_f64().is_some_and(|g| g > 0.0), "{summary:#}");
     // The world took the agents' commands from their ROS topics: as many as it sensed, less the
     // few sent before a robot's first pose.

@@ -470,6 +470,9 @@ fn a_replay_shows_the_bodies_the_pairs_in_contact_and_the_smallest_gap() {
     let (st, said) = run_to_end("simulate", &bin("mission"), &args, &dir, Duration::from_secs(120));
     assert_eq!(st.code(), Some(1), "a run with contact fails: {said}");
     assert!(said.contains("CONTACT"), "{said}");
+    assert!(said.contains("safety filter OFF (enabled = false)"), "{said}");
+    let summary: Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["safety"], "off", "the records say the robots were unprotected: {summary:#}");
     let events: Vec<Value> = std::fs::read_to_string(out.join("events.jsonl"))
         .unwrap()
         .lines()
